@@ -1,1 +1,23 @@
+//! All file I/O of datasets for reloc.
+//!
+//! Every reader produces the same model, a [`Scene`] of [`Frame`]s, and [`open`] detects the
+//! layout of a folder (Cambridge Landmarks, 7-Scenes, COLMAP, reloc's own). Parsers take `&str`
+//! or `impl BufRead` plus the name of the source for error messages; path wrappers sit on top.
+//! Errors ([`DataError`]) name the file, the line and the field. Pose conventions are those of
+//! `reloc-geometry` (`world_from_cam` rotation, camera centre in world, OpenCV camera axes).
 
+pub mod cambridge;
+pub mod colmap;
+mod error;
+pub mod image_io;
+pub mod nvm;
+mod open;
+pub mod reloc_layout;
+mod scene;
+pub mod sevenscenes;
+mod text;
+
+pub use error::DataError;
+pub use image_io::{load_depth_png, load_rgb, DepthMap};
+pub use open::{detect_layout, open, open_with, Layout, OpenOptions};
+pub use scene::{DepthSource, Frame, LoadReport, Scene, Split};

@@ -101,7 +101,10 @@ impl PinholeCamera {
     /// Whether a continuous pixel coordinate falls inside the image (pixel centres `0..w-1`,
     /// each pixel covering `±0.5`).
     pub fn contains(&self, p: &Vector2<f64>) -> bool {
-        p.x >= -0.5 && p.y >= -0.5 && p.x < self.width as f64 - 0.5 && p.y < self.height as f64 - 0.5
+        p.x >= -0.5
+            && p.y >= -0.5
+            && p.x < self.width as f64 - 0.5
+            && p.y < self.height as f64 - 0.5
     }
 
     /// Intrinsics of the image resized to `width x height` (each axis scaled independently).

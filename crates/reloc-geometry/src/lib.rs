@@ -26,8 +26,8 @@ pub use orientation::{
     YawPitchRoll,
 };
 pub use pose::{
-    compose_relative, quaternion_to_wxyz, relative_pose, rotation_error_deg,
-    translation_error_m, unit_quaternion_wxyz, NormalisedQuaternion, Pose, RelativePose,
+    compose_relative, quaternion_to_wxyz, relative_pose, rotation_error_deg, translation_error_m,
+    unit_quaternion_wxyz, NormalisedQuaternion, Pose, RelativePose,
 };
 pub use up::{estimate_up, UpEstimate};
 

@@ -116,9 +116,12 @@ mod tests {
         ]));
         let q = UnitQuaternion::from_rotation_matrix(&r);
         let ypr = yaw_pitch_roll(&q, &Vector3::z());
-        assert!(ypr.yaw_deg.abs() < 1e-9 && ypr.pitch_deg.abs() < 1e-9 && ypr.roll_deg.abs() < 1e-9);
+        assert!(
+            ypr.yaw_deg.abs() < 1e-9 && ypr.pitch_deg.abs() < 1e-9 && ypr.roll_deg.abs() < 1e-9
+        );
         // Looking along +y is yaw +90.
-        let q90 = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2) * q;
+        let q90 =
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2) * q;
         assert!((yaw_pitch_roll(&q90, &Vector3::z()).yaw_deg - 90.0).abs() < 1e-9);
     }
 

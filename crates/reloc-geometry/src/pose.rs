@@ -42,7 +42,11 @@ pub fn unit_quaternion_wxyz(
 pub fn quaternion_to_wxyz(q: &UnitQuaternion<f64>) -> [f64; 4] {
     let c = q.quaternion().coords; // nalgebra stores [x, y, z, w]
     let wxyz = [c[3], c[0], c[1], c[2]];
-    let first_nonzero = wxyz.iter().copied().find(|v| v.abs() > 1e-15).unwrap_or(1.0);
+    let first_nonzero = wxyz
+        .iter()
+        .copied()
+        .find(|v| v.abs() > 1e-15)
+        .unwrap_or(1.0);
     if first_nonzero < 0.0 {
         wxyz.map(|v| -v)
     } else {
@@ -318,7 +322,8 @@ mod tests {
         let rel = relative_pose(&query, &nn);
         assert!((rel.translation_world - Vector3::new(2.0, 0.0, 0.0)).norm() < 1e-12);
         // R_rel = R_q^T R_nn = Rz(-90)
-        let expect = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), -std::f64::consts::FRAC_PI_2);
+        let expect =
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), -std::f64::consts::FRAC_PI_2);
         assert!(rel.rotation.angle_to(&expect) < 1e-12);
     }
 

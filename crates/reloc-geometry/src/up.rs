@@ -114,7 +114,12 @@ mod tests {
             ));
         }
         let est = estimate_up(&poses).unwrap();
-        let err_deg = est.up_world.dot(&truth).clamp(-1.0, 1.0).acos().to_degrees();
+        let err_deg = est
+            .up_world
+            .dot(&truth)
+            .clamp(-1.0, 1.0)
+            .acos()
+            .to_degrees();
         assert!(err_deg < 1.0, "error {err_deg} deg");
         assert!((est.inlier_fraction - 0.9).abs() < 1e-9);
     }

@@ -1,0 +1,1 @@
+//! Cambridge Landmarks pose lists.

@@ -1,0 +1,1 @@
+//! COLMAP models (`cameras`, `images`, `points3D`, `.txt` and `.bin`) and dense depth maps.

@@ -1,0 +1,195 @@
+//! Image and depth loading, resizing with intrinsics adjusted.
+
+use std::path::Path;
+
+use image::{imageops::FilterType, ImageBuffer, Luma, RgbImage};
+use reloc_geometry::PinholeCamera;
+
+use crate::DataError;
+
+/// A metric depth map, row-major; `0.0` marks an invalid pixel. Depth is along the optical axis.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DepthMap {
+    pub width: u32,
+    pub height: u32,
+    /// `[height * width]`, metres.
+    pub depth_m: Vec<f32>,
+}
+
+impl DepthMap {
+    pub fn new(width: u32, height: u32) -> Self {
+        Self {
+            width,
+            height,
+            depth_m: vec![0.0; width as usize * height as usize],
+        }
+    }
+
+    pub fn get(&self, x: u32, y: u32) -> f32 {
+        self.depth_m[y as usize * self.width as usize + x as usize]
+    }
+
+    pub fn is_valid(&self, x: u32, y: u32) -> bool {
+        let d = self.get(x, y);
+        d.is_finite() && d > 0.0
+    }
+
+    /// Fraction of valid pixels.
+    pub fn valid_fraction(&self) -> f64 {
+        if self.depth_m.is_empty() {
+            return 0.0;
+        }
+        self.depth_m
+            .iter()
+            .filter(|d| d.is_finite() && **d > 0.0)
+            .count() as f64
+            / self.depth_m.len() as f64
+    }
+
+    /// Encode as 16-bit values `round(depth / scale_m)`; invalid or out-of-range depths become 0.
+    pub fn to_u16(&self, scale_m: f64) -> ImageBuffer<Luma<u16>, Vec<u16>> {
+        let data = self
+            .depth_m
+            .iter()
+            .map(|d| {
+                let v = (*d as f64 / scale_m).round();
+                if d.is_finite() && *d > 0.0 && v >= 1.0 && v < 65535.0 {
+                    v as u16
+                } else {
+                    0
+                }
+            })
+            .collect();
+        ImageBuffer::from_raw(self.width, self.height, data)
+            .unwrap_or_else(|| ImageBuffer::new(self.width, self.height))
+    }
+
+    /// Nearest-neighbour resize (depth must not be interpolated across edges).
+    pub fn resized_nearest(&self, width: u32, height: u32) -> Self {
+        let mut out = Self::new(width, height);
+        for y in 0..height {
+            let sy = (((y as f64 + 0.5) * self.height as f64 / height as f64) as u32)
+                .min(self.height - 1);
+            for x in 0..width {
+                let sx = (((x as f64 + 0.5) * self.width as f64 / width as f64) as u32)
+                    .min(self.width - 1);
+                out.depth_m[y as usize * width as usize + x as usize] = self.get(sx, sy);
+            }
+        }
+        out
+    }
+}
+
+/// Load a colour image (PNG or JPEG) as 8-bit RGB.
+pub fn load_rgb(path: &Path) -> Result<RgbImage, DataError> {
+    let reader = image::ImageReader::open(path).map_err(|e| DataError::io(path, e))?;
+    let reader = reader
+        .with_guessed_format()
+        .map_err(|e| DataError::io(path, e))?;
+    let img = reader.decode().map_err(|e| DataError::Image {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    Ok(img.to_rgb8())
+}
+
+/// Load a colour image and resize it so that its short side is `short_side` pixels, returning the
+/// image and the intrinsics of the resized image. `camera` describes the image as stored; if the
+/// stored size differs from `camera`'s, `camera` is first rescaled to the stored size.
+pub fn load_rgb_resized(
+    path: &Path,
+    camera: &PinholeCamera,
+    short_side: u32,
+) -> Result<(RgbImage, PinholeCamera), DataError> {
+    let img = load_rgb(path)?;
+    let stored = if (img.width(), img.height()) != (camera.width, camera.height) {
+        camera.resized(img.width(), img.height())
+    } else {
+        *camera
+    };
+    let target = stored.resized_to_short_side(short_side);
+    let resized = image::imageops::resize(&img, target.width, target.height, FilterType::Triangle);
+    Ok((resized, target))
+}
+
+/// Load a 16-bit PNG depth image: metres = value × `scale_m`; values in `invalid` become `0.0`.
+/// 8-bit or colour PNGs are rejected (they cannot be metric depth).
+pub fn load_depth_png(path: &Path, scale_m: f64, invalid: &[u16]) -> Result<DepthMap, DataError> {
+    let reader = image::ImageReader::open(path).map_err(|e| DataError::io(path, e))?;
+    let img = reader.decode().map_err(|e| DataError::Image {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    let luma = match img {
+        image::DynamicImage::ImageLuma16(l) => l,
+        other => {
+            return Err(DataError::Image {
+                path: path.to_path_buf(),
+                message: format!(
+                    "depth must be a single-channel 16-bit PNG, found {:?}",
+                    other.color()
+                ),
+            })
+        }
+    };
+    let (width, height) = luma.dimensions();
+    let depth_m = luma
+        .into_raw()
+        .into_iter()
+        .map(|v| {
+            if v == 0 || invalid.contains(&v) {
+                0.0
+            } else {
+                (v as f64 * scale_m) as f32
+            }
+        })
+        .collect();
+    Ok(DepthMap {
+        width,
+        height,
+        depth_m,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn depth_png_roundtrip_with_invalid_values() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("d.png");
+        let img: ImageBuffer<Luma<u16>, Vec<u16>> =
+            ImageBuffer::from_raw(3, 1, vec![0u16, 1500, 65535]).unwrap();
+        img.save(&path).unwrap();
+        let d = load_depth_png(&path, 0.001, &[65535]).unwrap();
+        assert_eq!(d.depth_m, vec![0.0, 1.5, 0.0]);
+        assert!((d.valid_fraction() - 1.0 / 3.0).abs() < 1e-12);
+        let enc = d.to_u16(0.001);
+        assert_eq!(enc.into_raw(), vec![0, 1500, 0]);
+    }
+
+    #[test]
+    fn eight_bit_depth_is_rejected_and_missing_file_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("d8.png");
+        image::GrayImage::new(2, 2).save(&path).unwrap();
+        let err = load_depth_png(&path, 0.001, &[]).unwrap_err().to_string();
+        assert!(err.contains("d8.png") && err.contains("16-bit"), "{err}");
+        let err = load_rgb(&dir.path().join("nope.jpg"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("nope.jpg"), "{err}");
+    }
+
+    #[test]
+    fn resize_to_short_side_adjusts_intrinsics() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("c.png");
+        RgbImage::new(64, 48).save(&path).unwrap();
+        let cam = PinholeCamera::new(64, 48, 60.0, 60.0, 32.0, 24.0).unwrap();
+        let (img, c) = load_rgb_resized(&path, &cam, 24).unwrap();
+        assert_eq!((img.width(), img.height()), (32, 24));
+        assert!((c.fx - 30.0).abs() < 1e-12 && (c.cx - 15.75).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,1 @@
+//! NVM_V3 reader (VisualSFM): cameras and points.

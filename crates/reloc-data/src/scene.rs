@@ -1,0 +1,95 @@
+use std::path::PathBuf;
+
+use reloc_geometry::{PinholeCamera, Pose};
+use serde::{Deserialize, Serialize};
+
+/// Which split a frame belongs to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Split {
+    Train,
+    Test,
+}
+
+impl Split {
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Split::Train => "train",
+            Split::Test => "test",
+        }
+    }
+}
+
+/// Where the metric depth of a frame can be read from, if anywhere.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum DepthSource {
+    /// A 16-bit PNG: depth in metres = value × `scale_m`; the listed values are invalid.
+    Png16 {
+        path: PathBuf,
+        scale_m: f64,
+        invalid: Vec<u16>,
+        /// Whether the depth is registered to the colour image (false for 7-Scenes' raw depth).
+        registered: bool,
+    },
+    /// A COLMAP dense depth map (`*.geometric.bin` / `*.photometric.bin`), metres.
+    ColmapBin { path: PathBuf },
+}
+
+/// One posed image.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Frame {
+    /// The image name as the dataset writes it (e.g. `seq1/frame00001.png`); used to match
+    /// predictions with ground truth.
+    pub name: String,
+    /// Path of the colour image (may not exist for pose-only datasets such as the bare Cambridge
+    /// lists).
+    pub image_path: PathBuf,
+    pub pose: Pose,
+    pub camera: PinholeCamera,
+    pub depth: Option<DepthSource>,
+    pub split: Split,
+    /// Sequence the frame belongs to, where the dataset says.
+    pub sequence: Option<String>,
+}
+
+/// What a reader noticed and repaired or skipped while loading: the quirks of real files.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LoadReport {
+    /// Human-readable warnings, each naming the file and line.
+    pub warnings: Vec<String>,
+    /// Quaternions whose norm differed from 1 by more than `1e-3`; they were normalised.
+    pub non_unit_quaternions: usize,
+    /// Entries (lines, images) skipped because they were corrupt.
+    pub skipped: usize,
+    /// Whether intrinsics were not in the files and defaults were used.
+    pub default_intrinsics: bool,
+}
+
+impl LoadReport {
+    pub fn merge(&mut self, other: LoadReport) {
+        self.warnings.extend(other.warnings);
+        self.non_unit_quaternions += other.non_unit_quaternions;
+        self.skipped += other.skipped;
+        self.default_intrinsics |= other.default_intrinsics;
+    }
+}
+
+/// A dataset: frames with poses, intrinsics, optional depth and a split.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Scene {
+    pub name: String,
+    pub root: PathBuf,
+    pub frames: Vec<Frame>,
+    pub report: LoadReport,
+}
+
+impl Scene {
+    pub fn split(&self, split: Split) -> impl Iterator<Item = &Frame> {
+        self.frames.iter().filter(move |f| f.split == split)
+    }
+
+    pub fn count(&self, split: Split) -> usize {
+        self.split(split).count()
+    }
+}
