@@ -1,0 +1,217 @@
+//! Statistics of pose sets used by `reloc analyze` (paper Fig. 1 and Fig. 2): circular
+//! histograms and modes of yaw, and how well a training set covers a test set.
+
+use nalgebra::Vector3;
+
+use crate::{yaw_pitch_roll, Pose};
+
+/// Wrap an angle difference to `[-180, 180)` degrees.
+pub fn wrap_deg(a: f64) -> f64 {
+    (a + 180.0).rem_euclid(360.0) - 180.0
+}
+
+/// Histogram of angles on the circle: `ceil(360 / bin_deg)` bins, bin `k` covering
+/// `[-180 + k·bin, -180 + (k+1)·bin)`.
+pub fn circular_histogram(angles_deg: &[f64], bin_deg: f64) -> Vec<usize> {
+    let n = (360.0 / bin_deg).ceil().max(1.0) as usize;
+    let mut h = vec![0usize; n];
+    for a in angles_deg.iter().filter(|a| a.is_finite()) {
+        let k = ((wrap_deg(*a) + 180.0) / bin_deg).floor() as usize;
+        h[k.min(n - 1)] += 1;
+    }
+    h
+}
+
+/// Histogram of values on a line over `[lo, hi)` with `bins` bins (values outside are clamped
+/// into the end bins).
+pub fn linear_histogram(values: &[f64], lo: f64, hi: f64, bins: usize) -> Vec<usize> {
+    let mut h = vec![0usize; bins.max(1)];
+    let w = (hi - lo) / h.len() as f64;
+    for v in values.iter().filter(|v| v.is_finite()) {
+        let k = ((v - lo) / w).floor().clamp(0.0, (h.len() - 1) as f64) as usize;
+        h[k] += 1;
+    }
+    h
+}
+
+/// Modes of a set of angles on the circle: local maxima of a von-Mises-like Gaussian kernel
+/// density (bandwidth `bandwidth_deg`, evaluated every 1°) that reach at least `min_rel_height`
+/// of the highest peak, with any two modes at least `min_separation_deg` apart (the higher wins).
+/// Sorted by density, highest first.
+pub fn circular_modes(
+    angles_deg: &[f64],
+    bandwidth_deg: f64,
+    min_rel_height: f64,
+    min_separation_deg: f64,
+) -> Vec<f64> {
+    let density = circular_density(angles_deg, bandwidth_deg);
+    let max = density.iter().cloned().fold(0.0, f64::max);
+    if max <= 0.0 {
+        return Vec::new();
+    }
+    let n = density.len();
+    let mut peaks: Vec<(f64, f64)> = (0..n)
+        .filter(|&i| {
+            let (l, r) = (density[(i + n - 1) % n], density[(i + 1) % n]);
+            density[i] >= l && density[i] > r && density[i] >= min_rel_height * max
+        })
+        .map(|i| (density[i], wrap_deg(i as f64 - 180.0)))
+        .collect();
+    peaks.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let mut modes: Vec<f64> = Vec::new();
+    for (_, a) in peaks {
+        if modes
+            .iter()
+            .all(|m| wrap_deg(a - m).abs() >= min_separation_deg)
+        {
+            modes.push(a);
+        }
+    }
+    modes
+}
+
+/// Kernel density of angles at 360 points `-180, -179, …, 179` degrees (unnormalised).
+pub fn circular_density(angles_deg: &[f64], bandwidth_deg: f64) -> Vec<f64> {
+    let mut hist = [0.0f64; 360];
+    for a in angles_deg.iter().filter(|a| a.is_finite()) {
+        let k = (wrap_deg(*a) + 180.0).round() as usize % 360;
+        hist[k] += 1.0;
+    }
+    let reach = (4.0 * bandwidth_deg).ceil() as i64;
+    let kernel: Vec<f64> = (-reach..=reach)
+        .map(|d| (-0.5 * (d as f64 / bandwidth_deg).powi(2)).exp())
+        .collect();
+    (0..360)
+        .map(|i| {
+            (-reach..=reach)
+                .map(|d| {
+                    hist[(i as i64 + d).rem_euclid(360) as usize] * kernel[(d + reach) as usize]
+                })
+                .sum()
+        })
+        .collect()
+}
+
+/// Yaw angles (degrees) of poses about `up`.
+pub fn yaws_deg(poses: &[Pose], up: &Vector3<f64>) -> Vec<f64> {
+    poses
+        .iter()
+        .map(|p| yaw_pitch_roll(&p.world_from_cam, up).yaw_deg)
+        .collect()
+}
+
+/// Fraction of `test` angles with no `train` angle within `radius_deg` (on the circle).
+pub fn yaw_uncovered_fraction(train_deg: &[f64], test_deg: &[f64], radius_deg: f64) -> f64 {
+    if test_deg.is_empty() {
+        return 0.0;
+    }
+    // Sorted train angles; binary search the neighbours of each test angle.
+    let mut t: Vec<f64> = train_deg
+        .iter()
+        .map(|a| wrap_deg(*a))
+        .filter(|a| a.is_finite())
+        .collect();
+    t.sort_by(f64::total_cmp);
+    let covered = |a: f64| -> bool {
+        if t.is_empty() {
+            return false;
+        }
+        let a = wrap_deg(a);
+        let i = t.partition_point(|x| *x < a);
+        let cand = [t[i % t.len()], t[(i + t.len() - 1) % t.len()]];
+        cand.iter().any(|x| wrap_deg(a - x).abs() <= radius_deg)
+    };
+    test_deg.iter().filter(|a| !covered(**a)).count() as f64 / test_deg.len() as f64
+}
+
+/// Fraction of `test` poses with no `train` pose both within `radius_m` (camera centres) and
+/// within `radius_deg` of yaw about `up`.
+pub fn pose_uncovered_fraction(
+    train: &[Pose],
+    test: &[Pose],
+    up: &Vector3<f64>,
+    radius_deg: f64,
+    radius_m: f64,
+) -> f64 {
+    if test.is_empty() {
+        return 0.0;
+    }
+    let train_yaw = yaws_deg(train, up);
+    let uncovered = test
+        .iter()
+        .filter(|q| {
+            let qy = yaw_pitch_roll(&q.world_from_cam, up).yaw_deg;
+            !train.iter().zip(&train_yaw).any(|(p, py)| {
+                (p.centre_world - q.centre_world).norm() <= radius_m
+                    && wrap_deg(qy - py).abs() <= radius_deg
+            })
+        })
+        .count();
+    uncovered as f64 / test.len() as f64
+}
+
+/// Extent of a set of camera centres: the diagonal of their bounding box in the ground plane of
+/// `up`, metres.
+pub fn ground_extent_m(poses: &[Pose], up: &Vector3<f64>) -> f64 {
+    let (e1, e2) = crate::ground_basis(up);
+    let mut lo = [f64::INFINITY; 2];
+    let mut hi = [f64::NEG_INFINITY; 2];
+    for p in poses {
+        let c = [p.centre_world.dot(&e1), p.centre_world.dot(&e2)];
+        for k in 0..2 {
+            lo[k] = lo[k].min(c[k]);
+            hi[k] = hi[k].max(c[k]);
+        }
+    }
+    if poses.is_empty() {
+        return 0.0;
+    }
+    ((hi[0] - lo[0]).powi(2) + (hi[1] - lo[1]).powi(2)).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn histogram_wraps() {
+        let h = circular_histogram(&[-180.0, 179.9, 180.0, 0.0, 540.0], 90.0);
+        assert_eq!(h, vec![3, 0, 1, 1]);
+    }
+
+    #[test]
+    fn four_modes_found() {
+        let mut a = Vec::new();
+        for m in [0.0, 90.0, 180.0, -90.0] {
+            for k in -3..=3 {
+                a.push(m + k as f64);
+            }
+        }
+        let mut modes = circular_modes(&a, 5.0, 0.2, 20.0);
+        modes.sort_by(f64::total_cmp);
+        assert_eq!(modes.len(), 4, "{modes:?}");
+        for (m, e) in modes.iter().zip([-180.0, -90.0, 0.0, 90.0]) {
+            assert!(wrap_deg(m - e).abs() <= 1.0, "{m} vs {e}");
+        }
+    }
+
+    #[test]
+    fn uncovered_by_hand() {
+        let train = [0.0, 90.0];
+        // 3 deg and 178 deg from the nearest train yaw...: 3 covered, 45 not, -177 (=183) not,
+        // 92 covered.
+        let f = yaw_uncovered_fraction(&train, &[3.0, 45.0, -177.0, 92.0], 5.0);
+        assert!((f - 0.5).abs() < 1e-12);
+        assert_eq!(yaw_uncovered_fraction(&[], &[1.0], 5.0), 1.0);
+        // Wrap-around: 178 is covered by -179.
+        assert_eq!(yaw_uncovered_fraction(&[-179.0], &[178.0], 5.0), 0.0);
+    }
+
+    #[test]
+    fn linear_histogram_clamps() {
+        assert_eq!(
+            linear_histogram(&[-5.0, 0.5, 1.5, 9.0], 0.0, 2.0, 2),
+            vec![2, 2]
+        );
+    }
+}
