@@ -1,1 +1,40 @@
-fn main() {}
+//! `reloc`: learned camera relocalisation (Ng et al., "Reassessing the Limitations of CNN
+//! Methods for Camera Pose Regression").
+
+mod analyze;
+mod plots;
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(
+    name = "reloc",
+    version,
+    about = "Learned camera relocalisation with synthetic Out-of-Distribution views"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Pose-bias analysis of a dataset (paper Fig. 1 and 2): up vector, yaw/pitch/roll
+    /// histograms, training yaw modes, bird's-eye plot, coverage of the test poses.
+    Analyze(analyze::AnalyzeArgs),
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Analyze(args) => analyze::run(&args),
+    }
+}
+
+/// The default output folder for a command: `reloc-out/<command>/<name>` in the current folder.
+pub fn default_out(command: &str, name: &str) -> PathBuf {
+    PathBuf::from("reloc-out").join(command).join(name)
+}

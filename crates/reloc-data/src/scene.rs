@@ -58,7 +58,8 @@ pub struct Frame {
 pub struct LoadReport {
     /// Human-readable warnings, each naming the file and line.
     pub warnings: Vec<String>,
-    /// Quaternions whose norm differed from 1 by more than `1e-3`; they were normalised.
+    /// Quaternions far from unit norm (see each reader; Cambridge: |q| off by more than 1e-2).
+    /// All quaternions are normalised.
     pub non_unit_quaternions: usize,
     /// Entries (lines, images) skipped because they were corrupt.
     pub skipped: usize,

@@ -1,0 +1,171 @@
+//! PNG figures (plotters, bitmap backend, the DejaVu Sans font embedded in the binary).
+
+use std::path::Path;
+use std::sync::Once;
+
+use anyhow::{anyhow, Result};
+use plotters::prelude::*;
+
+static FONT: Once = Once::new();
+
+fn ensure_font() {
+    FONT.call_once(|| {
+        let bytes: &'static [u8] = include_bytes!("../../../assets/DejaVuSans.ttf");
+        // Registration only fails for an invalid font file, which the embedded one is not.
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, bytes);
+    });
+}
+
+/// Colours of the series, in order (train, test, synthetic, ...).
+pub const PALETTE: [RGBColor; 5] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+];
+
+fn err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
+    anyhow!("plotting failed: {e:?}")
+}
+
+/// Overlaid histograms (as density, so splits of different sizes compare) of several series
+/// over `[lo, hi)` with `bins` bins.
+pub fn histograms_png(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    series: &[(&str, &[f64])],
+    lo: f64,
+    hi: f64,
+    bins: usize,
+) -> Result<()> {
+    ensure_font();
+    let root = BitMapBackend::new(path, (900, 420)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let width = (hi - lo) / bins as f64;
+    let hists: Vec<Vec<f64>> = series
+        .iter()
+        .map(|(_, v)| {
+            let h = reloc_geometry::stats::linear_histogram(v, lo, hi, bins);
+            let n = v.len().max(1) as f64;
+            h.into_iter().map(|c| c as f64 / n).collect()
+        })
+        .collect();
+    let ymax = hists
+        .iter()
+        .flatten()
+        .cloned()
+        .fold(0.0, f64::max)
+        .max(1e-6)
+        * 1.1;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(lo..hi, 0.0..ymax)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc("fraction of frames")
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(err)?;
+    for (k, ((name, _), h)) in series.iter().zip(&hists).enumerate() {
+        let c = PALETTE[k % PALETTE.len()];
+        chart
+            .draw_series(h.iter().enumerate().map(|(i, v)| {
+                let x0 = lo + i as f64 * width;
+                Rectangle::new([(x0, 0.0), (x0 + width, *v)], c.mix(0.45).filled())
+            }))
+            .map_err(err)?
+            .label(*name)
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], c.filled()));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(err)?;
+    root.present().map_err(err)?;
+    Ok(())
+}
+
+/// One set of cameras on the bird's-eye plot: ground-plane positions and headings.
+pub struct CameraSet<'a> {
+    pub label: &'a str,
+    /// `(x, y)` in the ground basis, metres.
+    pub xy: Vec<(f64, f64)>,
+    /// Heading in degrees in the same basis.
+    pub yaw_deg: Vec<f64>,
+}
+
+/// Bird's-eye plot of camera centres with heading ticks (paper Fig. 1 style).
+pub fn trajectory_png(path: &Path, title: &str, sets: &[CameraSet]) -> Result<()> {
+    ensure_font();
+    let all: Vec<(f64, f64)> = sets.iter().flat_map(|s| s.xy.iter().copied()).collect();
+    if all.is_empty() {
+        return Err(anyhow!("no cameras to plot"));
+    }
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for (x, y) in &all {
+        x0 = x0.min(*x);
+        x1 = x1.max(*x);
+        y0 = y0.min(*y);
+        y1 = y1.max(*y);
+    }
+    // Equal axis scale: pad the shorter side.
+    let span = (x1 - x0).max(y1 - y0).max(1e-3) * 1.08;
+    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+    let (w_px, h_px) = (900u32, 900u32);
+    let root = BitMapBackend::new(path, (w_px, h_px)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(
+            (cx - span / 2.0)..(cx + span / 2.0),
+            (cy - span / 2.0)..(cy + span / 2.0),
+        )
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("ground axis 1 (m)")
+        .y_desc("ground axis 2 (m)")
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(err)?;
+    let tick = span / 60.0;
+    for (k, s) in sets.iter().enumerate() {
+        let c = PALETTE[k % PALETTE.len()];
+        chart
+            .draw_series(s.xy.iter().zip(&s.yaw_deg).map(|((x, y), yaw)| {
+                let (sn, cs) = yaw.to_radians().sin_cos();
+                PathElement::new(vec![(*x, *y), (x + tick * cs, y + tick * sn)], c.mix(0.6))
+            }))
+            .map_err(err)?
+            .label(s.label)
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], c.filled()));
+        chart
+            .draw_series(
+                s.xy.iter()
+                    .map(|(x, y)| Circle::new((*x, *y), 2, c.filled())),
+            )
+            .map_err(err)?;
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(err)?;
+    root.present().map_err(err)?;
+    Ok(())
+}
