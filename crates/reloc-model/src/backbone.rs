@@ -1,0 +1,381 @@
+//! ResNet-18/34/50 backbones in the torchvision layout, with a width multiplier.
+//!
+//! Module field names follow torchvision exactly (`conv1`, `bn1`, `layer1.0.conv1`, ...), so a
+//! torchvision state dict maps onto this module with a single rename: torchvision's
+//! `downsample.0.*` / `downsample.1.*` (an `nn.Sequential`) become `downsample.conv.*` /
+//! `downsample.bn.*` here (see [`crate::import`]).
+
+use burn::module::Module;
+use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
+use burn::nn::{BatchNorm, BatchNormConfig, Initializer, PaddingConfig2d, Relu};
+use burn::tensor::{Device, Tensor};
+use serde::{Deserialize, Serialize};
+
+use crate::ModelError;
+
+/// Configuration of a torchvision-style ResNet backbone.
+///
+/// `depth` selects the topology: 18 and 34 use `BasicBlock` (expansion 1, blocks
+/// `[2,2,2,2]` / `[3,4,6,3]`), 50 uses `Bottleneck` (expansion 4, blocks `[3,4,6,3]`).
+/// `width_multiplier` scales every channel count: stage widths are
+/// `round(64·2^i·width_multiplier)` (at least 1), so `1.0` is the torchvision network and
+/// `0.25` gives 16/32/64/128 channels (a 128-d embedding for ResNet-18/34).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BackboneConfig {
+    /// 18, 34 or 50.
+    pub depth: u32,
+    /// Channel multiplier; 1.0 is the torchvision network (and the only width that can load
+    /// ImageNet weights).
+    #[serde(default = "one")]
+    pub width_multiplier: f64,
+    /// Overrides the blocks per stage of `depth` (keeping its block type), e.g. `[1, 1, 1, 1]`
+    /// for tiny test models; `None` for the standard network.
+    #[serde(default)]
+    pub blocks: Option<[usize; 4]>,
+    /// BatchNorm epsilon (torchvision: 1e-5).
+    #[serde(default = "bn_eps")]
+    pub bn_eps: f64,
+    /// BatchNorm running-statistics momentum (torchvision/PyTorch: 0.1).
+    #[serde(default = "bn_momentum")]
+    pub bn_momentum: f64,
+}
+
+fn one() -> f64 {
+    1.0
+}
+fn bn_eps() -> f64 {
+    1e-5
+}
+fn bn_momentum() -> f64 {
+    0.1
+}
+
+/// The residual block type of a ResNet depth.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BlockKind {
+    /// Two 3x3 convolutions (ResNet-18/34), expansion 1.
+    Basic,
+    /// 1x1 → 3x3 (strided, torchvision "v1.5") → 1x1 convolutions (ResNet-50), expansion 4.
+    Bottleneck,
+}
+
+impl BlockKind {
+    /// Output channels of a block relative to its `planes`.
+    pub fn expansion(self) -> usize {
+        match self {
+            BlockKind::Basic => 1,
+            BlockKind::Bottleneck => 4,
+        }
+    }
+}
+
+impl BackboneConfig {
+    /// ResNet of the given depth at full torchvision width.
+    pub fn resnet(depth: u32) -> Self {
+        Self {
+            depth,
+            width_multiplier: 1.0,
+            blocks: None,
+            bn_eps: bn_eps(),
+            bn_momentum: bn_momentum(),
+        }
+    }
+
+    /// The paper's backbone: ResNet-34, full width (512-d embedding).
+    pub fn paper() -> Self {
+        Self::resnet(34)
+    }
+
+    /// Small CPU backbone: ResNet-18 at width 0.25 (16/32/64/128 channels, 128-d embedding).
+    pub fn cpu() -> Self {
+        Self::resnet(18).with_width(0.25)
+    }
+
+    /// Same config with another width multiplier.
+    pub fn with_width(mut self, width_multiplier: f64) -> Self {
+        self.width_multiplier = width_multiplier;
+        self
+    }
+
+    /// Same config with other blocks per stage (see [`BackboneConfig::blocks`]).
+    pub fn with_blocks(mut self, blocks: [usize; 4]) -> Self {
+        self.blocks = Some(blocks);
+        self
+    }
+
+    /// Blocks per stage and block type for this depth (and `blocks` override).
+    pub fn layout(&self) -> Result<([usize; 4], BlockKind), ModelError> {
+        let (blocks, kind) = self.standard_layout()?;
+        match self.blocks {
+            Some(b) if b.contains(&0) => Err(ModelError::Config(format!(
+                "every stage needs at least one block, got {b:?}"
+            ))),
+            Some(b) => Ok((b, kind)),
+            None => Ok((blocks, kind)),
+        }
+    }
+
+    fn standard_layout(&self) -> Result<([usize; 4], BlockKind), ModelError> {
+        match self.depth {
+            18 => Ok(([2, 2, 2, 2], BlockKind::Basic)),
+            34 => Ok(([3, 4, 6, 3], BlockKind::Basic)),
+            50 => Ok(([3, 4, 6, 3], BlockKind::Bottleneck)),
+            d => Err(ModelError::Config(format!(
+                "unsupported ResNet depth {d} (expected 18, 34 or 50)"
+            ))),
+        }
+    }
+
+    /// Channel count after scaling by the width multiplier (at least 1).
+    fn scaled(&self, channels: usize) -> usize {
+        ((channels as f64 * self.width_multiplier).round() as usize).max(1)
+    }
+
+    /// Stem width (`conv1` output channels): 64 at width 1.
+    pub fn stem_channels(&self) -> usize {
+        self.scaled(64)
+    }
+
+    /// `planes` of the four stages: 64/128/256/512 at width 1.
+    pub fn stage_planes(&self) -> [usize; 4] {
+        [64, 128, 256, 512].map(|c| self.scaled(c))
+    }
+
+    /// Embedding size after global average pooling (channels of `layer4`): 512 for
+    /// ResNet-18/34 and 2048 for ResNet-50 at width 1.
+    pub fn embedding_dim(&self) -> Result<usize, ModelError> {
+        let (_, kind) = self.layout()?;
+        Ok(self.stage_planes()[3] * kind.expansion())
+    }
+
+    fn validate(&self) -> Result<(), ModelError> {
+        self.layout()?;
+        if !(self.width_multiplier.is_finite() && self.width_multiplier > 0.0) {
+            return Err(ModelError::Config(format!(
+                "width_multiplier must be finite and > 0, got {}",
+                self.width_multiplier
+            )));
+        }
+        Ok(())
+    }
+
+    /// Builds the backbone on `device` with torchvision's initialisation (Kaiming-normal,
+    /// fan-out, for convolutions; BatchNorm γ = 1, β = 0).
+    pub fn init(&self, device: &Device) -> Result<ResNet, ModelError> {
+        self.validate()?;
+        let (blocks, kind) = self.layout()?;
+        let planes = self.stage_planes();
+        let stem = self.stem_channels();
+        let bn = |c: usize| {
+            BatchNormConfig::new(c)
+                .with_epsilon(self.bn_eps)
+                .with_momentum(self.bn_momentum)
+                .init(device)
+        };
+
+        let mut in_ch = stem;
+        let mut make_stage = |stage: usize| -> Vec<ResBlock> {
+            let stride = if stage == 0 { 1 } else { 2 };
+            (0..blocks[stage])
+                .map(|i| {
+                    let s = if i == 0 { stride } else { 1 };
+                    let block = ResBlock::new(kind, in_ch, planes[stage], s, &bn, device);
+                    in_ch = planes[stage] * kind.expansion();
+                    block
+                })
+                .collect()
+        };
+        let layer1 = make_stage(0);
+        let layer2 = make_stage(1);
+        let layer3 = make_stage(2);
+        let layer4 = make_stage(3);
+
+        Ok(ResNet {
+            conv1: conv(3, stem, 7, 2, 3, device),
+            bn1: bn(stem),
+            relu: Relu::new(),
+            maxpool: MaxPool2dConfig::new([3, 3])
+                .with_strides([2, 2])
+                .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
+                .init(),
+            layer1,
+            layer2,
+            layer3,
+            layer4,
+        })
+    }
+}
+
+/// Bias-free convolution with torchvision's `kaiming_normal_(mode="fan_out", relu)` init.
+fn conv(
+    c_in: usize,
+    c_out: usize,
+    kernel: usize,
+    stride: usize,
+    padding: usize,
+    device: &Device,
+) -> Conv2d {
+    Conv2dConfig::new([c_in, c_out], [kernel, kernel])
+        .with_stride([stride, stride])
+        .with_padding(PaddingConfig2d::Explicit(
+            padding, padding, padding, padding,
+        ))
+        .with_bias(false)
+        .with_initializer(Initializer::KaimingNormal {
+            gain: std::f64::consts::SQRT_2,
+            fan_out_only: true,
+        })
+        .init(device)
+}
+
+/// Projection shortcut: 1x1 strided convolution + BatchNorm (torchvision `downsample.0/1`).
+#[derive(Module, Debug)]
+pub struct Downsample {
+    /// torchvision `downsample.0`.
+    pub conv: Conv2d,
+    /// torchvision `downsample.1`.
+    pub bn: BatchNorm,
+}
+
+/// One residual block: a torchvision `BasicBlock` (no `conv3`/`bn3`) or `Bottleneck`.
+///
+/// A single struct for both keeps state-dict paths identical to torchvision's
+/// (`layerN.i.conv1.weight`, ...) without enum-variant path segments.
+#[derive(Module, Debug)]
+pub struct ResBlock {
+    /// 3x3 (strided) for Basic, 1x1 for Bottleneck.
+    pub conv1: Conv2d,
+    /// BatchNorm after `conv1`.
+    pub bn1: BatchNorm,
+    /// 3x3; strided in a Bottleneck.
+    pub conv2: Conv2d,
+    /// BatchNorm after `conv2`.
+    pub bn2: BatchNorm,
+    /// 1x1 expansion (Bottleneck only).
+    pub conv3: Option<Conv2d>,
+    /// BatchNorm after `conv3` (Bottleneck only).
+    pub bn3: Option<BatchNorm>,
+    /// Projection shortcut where the stride or channel count changes.
+    pub downsample: Option<Downsample>,
+    /// ReLU (stateless).
+    pub relu: Relu,
+}
+
+impl ResBlock {
+    fn new(
+        kind: BlockKind,
+        in_ch: usize,
+        planes: usize,
+        stride: usize,
+        bn: &impl Fn(usize) -> BatchNorm,
+        device: &Device,
+    ) -> Self {
+        let out_ch = planes * kind.expansion();
+        let downsample = (stride != 1 || in_ch != out_ch).then(|| Downsample {
+            conv: conv(in_ch, out_ch, 1, stride, 0, device),
+            bn: bn(out_ch),
+        });
+        match kind {
+            BlockKind::Basic => Self {
+                conv1: conv(in_ch, planes, 3, stride, 1, device),
+                bn1: bn(planes),
+                conv2: conv(planes, planes, 3, 1, 1, device),
+                bn2: bn(planes),
+                conv3: None,
+                bn3: None,
+                downsample,
+                relu: Relu::new(),
+            },
+            BlockKind::Bottleneck => Self {
+                conv1: conv(in_ch, planes, 1, 1, 0, device),
+                bn1: bn(planes),
+                conv2: conv(planes, planes, 3, stride, 1, device),
+                bn2: bn(planes),
+                conv3: Some(conv(planes, out_ch, 1, 1, 0, device)),
+                bn3: Some(bn(out_ch)),
+                downsample,
+                relu: Relu::new(),
+            },
+        }
+    }
+
+    /// `[B, C_in, H, W] -> [B, C_out, H/stride, W/stride]`.
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        let identity = match &self.downsample {
+            Some(ds) => ds.bn.forward(ds.conv.forward(x.clone())),
+            None => x.clone(),
+        };
+        let out = self.relu.forward(self.bn1.forward(self.conv1.forward(x)));
+        let mut out = self.bn2.forward(self.conv2.forward(out));
+        if let (Some(conv3), Some(bn3)) = (&self.conv3, &self.bn3) {
+            out = bn3.forward(conv3.forward(self.relu.forward(out)));
+        }
+        self.relu.forward(out + identity)
+    }
+}
+
+/// torchvision ResNet without its classifier (`fc`): stem, four stages, global average pool.
+#[derive(Module, Debug)]
+pub struct ResNet {
+    /// 7x7/2 stem convolution.
+    pub conv1: Conv2d,
+    /// Stem BatchNorm.
+    pub bn1: BatchNorm,
+    /// Stem ReLU.
+    pub relu: Relu,
+    /// 3x3/2 max pool (padding 1).
+    pub maxpool: MaxPool2d,
+    /// Stage 1 (stride 1).
+    pub layer1: Vec<ResBlock>,
+    /// Stage 2 (stride 2).
+    pub layer2: Vec<ResBlock>,
+    /// Stage 3 (stride 2).
+    pub layer3: Vec<ResBlock>,
+    /// Stage 4 (stride 2).
+    pub layer4: Vec<ResBlock>,
+}
+
+impl ResNet {
+    /// Last feature map: `[B, 3, H, W] -> [B, C, ~H/32, ~W/32]`.
+    pub fn features(&self, images: Tensor<4>) -> Tensor<4> {
+        let x = self.conv1.forward(images); // [B, c0, H/2, W/2]
+        let x = self.relu.forward(self.bn1.forward(x));
+        let mut x = self.maxpool.forward(x); // [B, c0, H/4, W/4]
+        for block in self
+            .layer1
+            .iter()
+            .chain(&self.layer2)
+            .chain(&self.layer3)
+            .chain(&self.layer4)
+        {
+            x = block.forward(x);
+        }
+        x // [B, C, H/32, W/32]
+    }
+
+    /// Global-average-pooled embedding: `[B, 3, H, W] -> [B, C]`.
+    pub fn forward(&self, images: Tensor<4>) -> Tensor<2> {
+        global_avg_pool(self.features(images))
+    }
+
+    /// Channels of the embedding (`layer4` output channels).
+    pub fn embedding_dim(&self) -> usize {
+        let last = self
+            .layer4
+            .last()
+            .map(|b| match (&b.bn3, &b.bn2) {
+                (Some(bn3), _) => bn3.gamma.shape().dims::<1>()[0],
+                (None, bn2) => bn2.gamma.shape().dims::<1>()[0],
+            })
+            .unwrap_or(0);
+        last
+    }
+}
+
+/// Global average pooling: `[B, C, H, W] -> [B, C]`.
+pub fn global_avg_pool(features: Tensor<4>) -> Tensor<2> {
+    let [b, c, _, _] = features.dims();
+    features.flatten::<3>(2, 3).mean_dim(2).reshape([b, c]) // [B, C]
+}

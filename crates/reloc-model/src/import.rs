@@ -1,0 +1,140 @@
+//! Import of torchvision ResNet weights (`.pth` / `.pt` / `.safetensors`) with burn-store, and
+//! saving / loading this crate's own models as safetensors.
+//!
+//! torchvision → this crate:
+//! * `conv1.weight`, `bn1.{weight,bias,running_mean,running_var}`, `layerN.i.convK.weight`,
+//!   `layerN.i.bnK.*`: same paths (burn-store's PyTorch adapter maps BatchNorm
+//!   `weight`/`bias` onto burn's `gamma`/`beta`);
+//! * `layerN.i.downsample.0.weight` → `layerN.i.downsample.conv.weight`,
+//!   `layerN.i.downsample.1.*` → `layerN.i.downsample.bn.*`;
+//! * a leading `module.` (DataParallel checkpoints) is stripped;
+//! * `fc.*` and `*.num_batches_tracked` are dropped (reported in [`ImportReport::ignored`]).
+//!
+//! Every backbone tensor must be found with the right shape, and no other key may remain,
+//! otherwise the import fails.
+
+use std::path::Path;
+
+use burn::module::Module;
+use burn::store::{
+    KeyRemapper, ModuleSnapshot, PyTorchToBurnAdapter, PytorchStore, SafetensorsStore,
+};
+
+use crate::backbone::ResNet;
+use crate::ModelError;
+
+/// What an import applied and ignored.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct ImportReport {
+    /// Backbone tensors loaded (burn paths).
+    pub applied: Vec<String>,
+    /// File keys deliberately dropped (`fc.*`, `num_batches_tracked`).
+    pub ignored: Vec<String>,
+}
+
+fn remapper() -> Result<KeyRemapper, ModelError> {
+    KeyRemapper::from_patterns(vec![
+        (r"^module\.", ""),
+        (r"\.downsample\.0\.", ".downsample.conv."),
+        (r"\.downsample\.1\.", ".downsample.bn."),
+    ])
+    .map_err(|e| ModelError::Config(format!("bad remap pattern: {e}")))
+}
+
+fn droppable(key: &str) -> bool {
+    key.starts_with("fc.") || key.ends_with("num_batches_tracked")
+}
+
+fn import_err(path: &Path, message: impl std::fmt::Display) -> ModelError {
+    ModelError::Import {
+        path: path.display().to_string(),
+        message: message.to_string(),
+    }
+}
+
+/// Loads torchvision ResNet weights into `backbone` from a `.pth`/`.pt` (PyTorch pickle /
+/// zip) or `.safetensors` state dict, chosen by file extension.
+///
+/// The backbone must have the file's topology (e.g. `BackboneConfig::resnet(34)` for
+/// `resnet34-b627a593.pth`); missing tensors, shape mismatches and unknown extra keys are
+/// errors.
+pub fn load_torchvision(
+    backbone: &mut ResNet,
+    path: impl AsRef<Path>,
+) -> Result<ImportReport, ModelError> {
+    let path = path.as_ref();
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("")
+        .to_ascii_lowercase();
+    let result = match ext.as_str() {
+        "pth" | "pt" | "bin" => {
+            let mut store = PytorchStore::from_file(path)
+                .remap(remapper()?)
+                .map_indices_contiguous(false)
+                .allow_partial(false);
+            backbone
+                .load_from(&mut store)
+                .map_err(|e| import_err(path, e))?
+        }
+        "safetensors" => {
+            let mut store = SafetensorsStore::from_file(path)
+                .remap(remapper()?)
+                .with_from_adapter(PyTorchToBurnAdapter)
+                .map_indices_contiguous(false)
+                .allow_partial(false);
+            backbone
+                .load_from(&mut store)
+                .map_err(|e| import_err(path, e))?
+        }
+        other => {
+            return Err(import_err(
+                path,
+                format!("unknown weights format {other:?} (expected .pth, .pt or .safetensors)"),
+            ))
+        }
+    };
+    if !result.errors.is_empty() || !result.missing.is_empty() {
+        return Err(import_err(path, &result));
+    }
+    let (ignored, unexpected): (Vec<String>, Vec<String>) =
+        result.unused.iter().cloned().partition(|k| droppable(k));
+    if !unexpected.is_empty() {
+        return Err(import_err(
+            path,
+            format!("keys not matching the backbone: {unexpected:?}"),
+        ));
+    }
+    Ok(ImportReport {
+        applied: result.applied.clone(),
+        ignored,
+    })
+}
+
+/// Saves all of `module`'s tensors (parameters and BatchNorm running statistics) as
+/// safetensors, keyed by burn module paths.
+pub fn save_safetensors<M: Module>(module: &M, path: impl AsRef<Path>) -> Result<(), ModelError> {
+    let path = path.as_ref();
+    let mut store = SafetensorsStore::from_file(path).overwrite(true);
+    module
+        .save_into(&mut store)
+        .map_err(|e| import_err(path, e))
+}
+
+/// Loads a file written by [`save_safetensors`] into a module of the same configuration
+/// (every tensor must be present).
+pub fn load_safetensors<M: Module>(
+    module: &mut M,
+    path: impl AsRef<Path>,
+) -> Result<(), ModelError> {
+    let path = path.as_ref();
+    let mut store = SafetensorsStore::from_file(path).allow_partial(false);
+    let result = module
+        .load_from(&mut store)
+        .map_err(|e| import_err(path, e))?;
+    if !result.errors.is_empty() || !result.missing.is_empty() || !result.unused.is_empty() {
+        return Err(import_err(path, &result));
+    }
+    Ok(())
+}

@@ -1,0 +1,175 @@
+//! The Pose Regression Module: backbone + relative-pose head, plus retrieval descriptors.
+
+use burn::module::Module;
+use burn::tensor::{Device, Tensor};
+use serde::{Deserialize, Serialize};
+
+use crate::backbone::{global_avg_pool, BackboneConfig, ResNet};
+use crate::mlp::{MlpHead, MlpHeadConfig};
+use crate::pooling::{l2_normalize, Gem, GemConfig};
+use crate::rpr::{RprConfig, RprTransformer};
+use crate::ModelError;
+
+/// Which relative-pose head sits on the backbone.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum HeadConfig {
+    /// The Relative Pose Regression Transformer (the paper's model).
+    Transformer(RprConfig),
+    /// The MLP baseline of the ablation.
+    Mlp(MlpHeadConfig),
+}
+
+impl HeadConfig {
+    /// Size of the embedding the head expects.
+    pub fn embed_dim(&self) -> usize {
+        match self {
+            HeadConfig::Transformer(c) => c.embed_dim,
+            HeadConfig::Mlp(c) => c.embed_dim,
+        }
+    }
+
+    /// Builds the head on `device`.
+    pub fn init(&self, device: &Device) -> Result<PoseHead, ModelError> {
+        Ok(match self {
+            HeadConfig::Transformer(c) => PoseHead::Transformer(c.init(device)?),
+            HeadConfig::Mlp(c) => PoseHead::Mlp(c.init(device)?),
+        })
+    }
+}
+
+/// Full model configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelConfig {
+    /// The CNN backbone.
+    pub backbone: BackboneConfig,
+    /// The relative-pose head; its `embed_dim` must equal the backbone's embedding size.
+    pub head: HeadConfig,
+    /// GeM pooling for [`RelativePoseModel::descriptor`].
+    #[serde(default)]
+    pub gem: GemConfig,
+}
+
+impl ModelConfig {
+    /// The paper's model: ResNet-34 (512-d) + RPR Transformer ([`RprConfig::paper`]).
+    pub fn paper() -> Self {
+        Self {
+            backbone: BackboneConfig::paper(),
+            head: HeadConfig::Transformer(RprConfig::paper()),
+            gem: GemConfig::default(),
+        }
+    }
+
+    /// Small CPU model: ResNet-18 at width 0.25 (128-d) + [`RprConfig::cpu`].
+    pub fn cpu() -> Self {
+        Self {
+            backbone: BackboneConfig::cpu(),
+            head: HeadConfig::Transformer(RprConfig::cpu()),
+            gem: GemConfig::default(),
+        }
+    }
+
+    /// The paper's MLP ablation: ResNet-34 + [`MlpHeadConfig::paper`].
+    pub fn paper_mlp() -> Self {
+        Self {
+            head: HeadConfig::Mlp(MlpHeadConfig::paper()),
+            ..Self::paper()
+        }
+    }
+
+    /// Builds the model on `device` (randomly initialised; see [`crate::import`] for weights).
+    pub fn init(&self, device: &Device) -> Result<RelativePoseModel, ModelError> {
+        let emb = self.backbone.embedding_dim()?;
+        if emb != self.head.embed_dim() {
+            return Err(ModelError::Config(format!(
+                "backbone embedding is {emb}-d but the head expects {}",
+                self.head.embed_dim()
+            )));
+        }
+        Ok(RelativePoseModel {
+            backbone: self.backbone.init(device)?,
+            head: self.head.init(device)?,
+            gem: self.gem.init(device),
+        })
+    }
+}
+
+/// A relative-pose head.
+#[derive(Module, Debug)]
+pub enum PoseHead {
+    /// The Relative Pose Regression Transformer.
+    Transformer(RprTransformer),
+    /// The MLP baseline.
+    Mlp(MlpHead),
+}
+
+impl PoseHead {
+    /// `query [B, C]`, `nn [B, C]` → `(t [B, 3], q [B, 4])`.
+    pub fn forward(&self, query: Tensor<2>, nn: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        match self {
+            PoseHead::Transformer(h) => h.forward(query, nn),
+            PoseHead::Mlp(h) => h.forward(query, nn),
+        }
+    }
+}
+
+/// The Pose Regression Module (Sec. 3.3): a ResNet embedding both images, then a head that
+/// regresses the relative pose of the query w.r.t. its nearest neighbour (NN).
+#[derive(Module, Debug)]
+pub struct RelativePoseModel {
+    /// ResNet backbone (global-average-pooled embeddings).
+    pub backbone: ResNet,
+    /// Transformer or MLP head.
+    pub head: PoseHead,
+    /// GeM pooling for retrieval descriptors.
+    pub gem: Gem,
+}
+
+impl RelativePoseModel {
+    /// Relative pose `(t_rel [B, 3], q_rel [B, 4])` of each query w.r.t. its NN, from
+    /// `query_images [B, 3, H, W]` and `nn_images [B, 3, H, W]` (ImageNet-normalised, see
+    /// [`crate::imagenet_normalize`]). Both are embedded in one backbone pass over the
+    /// concatenated `[2B, 3, H, W]` batch, so BatchNorm (in training) sees both.
+    /// `q_rel` is unnormalised.
+    pub fn forward(&self, query_images: Tensor<4>, nn_images: Tensor<4>) -> (Tensor<2>, Tensor<2>) {
+        let b = query_images.dims()[0];
+        let images = Tensor::cat(vec![query_images, nn_images], 0); // [2B, 3, H, W]
+        let emb = self.backbone.forward(images); // [2B, C]
+        let c = emb.dims()[1];
+        match &self.head {
+            PoseHead::Transformer(h) => h.forward_stacked(emb, b, c),
+            PoseHead::Mlp(h) => {
+                let query = emb.clone().narrow(0, 0, b); // [B, C]
+                let nn = emb.narrow(0, b, b); // [B, C]
+                h.forward(query, nn)
+            }
+        }
+    }
+
+    /// Relative pose from precomputed embeddings (e.g. cached NN embeddings):
+    /// `query [B, C]`, `nn [B, C]` → `(t [B, 3], q [B, 4])`.
+    pub fn forward_embeddings(&self, query: Tensor<2>, nn: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        self.head.forward(query, nn)
+    }
+
+    /// Global-average-pooled backbone embedding (the head's input): `[B, 3, H, W] -> [B, C]`.
+    pub fn embed(&self, images: Tensor<4>) -> Tensor<2> {
+        self.backbone.forward(images)
+    }
+
+    /// Retrieval descriptor: GeM over the last feature map, then L2 normalisation:
+    /// `[B, 3, H, W] -> [B, C]` with unit rows (compare by dot product).
+    pub fn descriptor(&self, images: Tensor<4>) -> Tensor<2> {
+        let features = self.backbone.features(images); // [B, C, h, w]
+        l2_normalize(self.gem.forward(features)) // [B, C]
+    }
+
+    /// Both the embedding and the descriptor from one backbone pass:
+    /// `[B, 3, H, W] -> ([B, C], [B, C])`.
+    pub fn embed_and_descriptor(&self, images: Tensor<4>) -> (Tensor<2>, Tensor<2>) {
+        let features = self.backbone.features(images); // [B, C, h, w]
+        let emb = global_avg_pool(features.clone()); // [B, C]
+        (emb, l2_normalize(self.gem.forward(features)))
+    }
+}
