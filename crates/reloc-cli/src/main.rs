@@ -3,6 +3,7 @@
 
 mod analyze;
 mod plots;
+mod synth_check;
 
 use std::path::PathBuf;
 
@@ -25,12 +26,16 @@ enum Command {
     /// Pose-bias analysis of a dataset (paper Fig. 1 and 2): up vector, yaw/pitch/roll
     /// histograms, training yaw modes, bird's-eye plot, coverage of the test poses.
     Analyze(analyze::AnalyzeArgs),
+    /// Warp frame i into frame i+k with its own depth and compare with the real frame i+k
+    /// (masked PSNR) against copying frame i: proof that poses, intrinsics and warping agree.
+    SynthCheck(synth_check::SynthCheckArgs),
 }
 
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Analyze(args) => analyze::run(&args),
+        Command::SynthCheck(args) => synth_check::run(&args),
     }
 }
 

@@ -193,3 +193,16 @@ mod tests {
         assert!((c.fx - 30.0).abs() < 1e-12 && (c.cx - 15.75).abs() < 1e-12);
     }
 }
+
+/// Load the metric depth a frame's [`crate::DepthSource`] points to.
+pub fn load_depth(source: &crate::DepthSource) -> Result<DepthMap, DataError> {
+    match source {
+        crate::DepthSource::Png16 {
+            path,
+            scale_m,
+            invalid,
+            ..
+        } => load_depth_png(path, *scale_m, invalid),
+        crate::DepthSource::ColmapBin { path } => crate::colmap::read_depth_map(path),
+    }
+}

@@ -18,6 +18,6 @@ pub mod sevenscenes;
 mod text;
 
 pub use error::DataError;
-pub use image_io::{load_depth_png, load_rgb, DepthMap};
+pub use image_io::{load_depth, load_depth_png, load_rgb, load_rgb_resized, DepthMap};
 pub use open::{detect_layout, open, open_with, Layout, OpenOptions};
 pub use scene::{DepthSource, Frame, LoadReport, Scene, Split};

@@ -10,6 +10,7 @@
 
 pub mod config;
 pub mod homography;
+pub mod metrics;
 pub mod sampler;
 pub mod select;
 pub mod warp;
