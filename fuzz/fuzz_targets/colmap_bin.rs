@@ -6,7 +6,9 @@ use libfuzzer_sys::fuzz_target;
 use reloc_data::colmap::*;
 
 fuzz_target!(|data: &[u8]| {
-    let Some((&which, rest)) = data.split_first() else { return };
+    let Some((&which, rest)) = data.split_first() else {
+        return;
+    };
     match which % 3 {
         0 => {
             if let Ok(c) = parse_cameras_bin(rest, "cameras.bin") {

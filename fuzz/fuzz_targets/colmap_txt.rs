@@ -6,7 +6,9 @@ use libfuzzer_sys::fuzz_target;
 use reloc_data::colmap::*;
 
 fuzz_target!(|data: &[u8]| {
-    let Some((&which, rest)) = data.split_first() else { return };
+    let Some((&which, rest)) = data.split_first() else {
+        return;
+    };
     let text = String::from_utf8_lossy(rest);
     match which % 3 {
         0 => {
