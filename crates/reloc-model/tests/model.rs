@@ -1,0 +1,379 @@
+//! reloc-model tests: torchvision import against PyTorch outputs, shapes of the paper and CPU
+//! configs, order sensitivity of the RPR Transformer, GeM, and a tiny training run.
+//!
+//! One test binary on purpose (each extra binary links burn again).
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::tensor::{Device, Distribution, Tensor, TensorData};
+use reloc_model::{
+    gem, global_avg_pool, import, l2_normalize, BackboneConfig, GemConfig, HeadConfig,
+    MlpHeadConfig, ModelConfig, RprConfig,
+};
+
+type TestResult = Result<(), Box<dyn std::error::Error>>;
+
+fn fixture(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests")
+        .join("fixtures")
+        .join(name)
+}
+
+fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data()
+        .convert::<f32>()
+        .try_to_vec::<f32>()
+        .unwrap_or_default()
+}
+
+fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len(), "length mismatch");
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
+}
+
+/// Reads one f32 tensor of the fixture I/O file: (data, shape).
+fn read_io(name: &str) -> Result<(Vec<f32>, Vec<usize>), Box<dyn std::error::Error>> {
+    let bytes = std::fs::read(fixture("tiny_resnet_io.safetensors"))?;
+    let st = safetensors::SafeTensors::deserialize(&bytes)?;
+    let view = st.tensor(name)?;
+    assert_eq!(view.dtype(), safetensors::Dtype::F32);
+    let data = view
+        .data()
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect();
+    Ok((data, view.shape().to_vec()))
+}
+
+fn tensor4(data: Vec<f32>, shape: &[usize], device: &Device) -> Tensor<4> {
+    Tensor::from_data(
+        TensorData::new(data, [shape[0], shape[1], shape[2], shape[3]]),
+        device,
+    )
+}
+
+/// Tolerance of the PyTorch comparison: |burn - torch| <= 1e-4 + 1e-4 * |torch|
+/// (burn in f32 vs. a float64 PyTorch reference of the same f32 weights).
+fn assert_close(burn: &[f32], torch: &[f32], what: &str) {
+    assert_eq!(burn.len(), torch.len(), "{what}: length");
+    let mut worst = 0.0f32;
+    for (i, (&b, &t)) in burn.iter().zip(torch).enumerate() {
+        let err = (b - t).abs();
+        assert!(
+            err <= 1e-4 + 1e-4 * t.abs(),
+            "{what}[{i}]: burn {b} vs torch {t} (|diff| {err})"
+        );
+        worst = worst.max(err);
+    }
+    println!(
+        "{what}: max |burn - torch| = {worst:e} over {} values",
+        burn.len()
+    );
+}
+
+fn check_torchvision_fixture(
+    config: BackboneConfig,
+    weights: &str,
+    prefix: &str,
+    embedding_dim: usize,
+) -> TestResult {
+    let device = Device::flex();
+    let mut backbone = config.init(&device)?;
+    assert_eq!(config.embedding_dim()?, embedding_dim);
+    assert_eq!(backbone.embedding_dim(), embedding_dim);
+
+    let (input, in_shape) = read_io("input")?;
+    let (want_feat, feat_shape) = read_io(&format!("{prefix}.features"))?;
+    let (want_emb, emb_shape) = read_io(&format!("{prefix}.embedding"))?;
+    let x = tensor4(input, &in_shape, &device); // [2, 3, 32, 48]
+
+    // Random init must not already match (guards against a vacuous comparison).
+    let before = to_vec(backbone.forward(x.clone()));
+    assert!(max_abs_diff(&before, &want_emb) > 1e-2);
+
+    let report = import::load_torchvision(&mut backbone, fixture(weights))?;
+    assert!(report.ignored.iter().any(|k| k == "fc.weight"));
+    assert!(report.ignored.iter().any(|k| k == "fc.bias"));
+    assert!(report
+        .ignored
+        .iter()
+        .any(|k| k.ends_with("downsample.1.num_batches_tracked")
+            || k.ends_with("downsample.bn.num_batches_tracked")));
+    assert!(report
+        .applied
+        .iter()
+        .any(|k| k.contains("downsample.bn.running_var")));
+
+    let features = backbone.features(x.clone()); // [2, C, 1, 2]
+    assert_eq!(features.dims().to_vec(), feat_shape);
+    let emb = backbone.forward(x); // [2, C]
+    assert_eq!(emb.dims().to_vec(), emb_shape);
+    assert_close(
+        &to_vec(features),
+        &want_feat,
+        &format!("{weights} features"),
+    );
+    assert_close(&to_vec(emb), &want_emb, &format!("{weights} embedding"));
+    Ok(())
+}
+
+fn tiny_basic() -> BackboneConfig {
+    // stem 4, planes 4/8/16/32: tools/make_resnet_fixture.py "tiny_resnet"
+    BackboneConfig::resnet(18)
+        .with_width(1.0 / 16.0)
+        .with_blocks([1, 1, 1, 1])
+}
+
+#[test]
+fn torchvision_import_safetensors_matches_pytorch() -> TestResult {
+    check_torchvision_fixture(tiny_basic(), "tiny_resnet.safetensors", "tiny_resnet", 32)
+}
+
+#[test]
+fn torchvision_import_pth_matches_pytorch() -> TestResult {
+    check_torchvision_fixture(tiny_basic(), "tiny_resnet.pth", "tiny_resnet", 32)
+}
+
+#[test]
+fn torchvision_import_bottleneck_matches_pytorch() -> TestResult {
+    // stem 2, planes 2/4/8/16, expansion 4: "tiny_bottleneck"
+    let config = BackboneConfig::resnet(50)
+        .with_width(1.0 / 32.0)
+        .with_blocks([1, 1, 1, 1]);
+    check_torchvision_fixture(config, "tiny_bottleneck.safetensors", "tiny_bottleneck", 64)
+}
+
+#[test]
+fn torchvision_import_rejects_wrong_topology() -> TestResult {
+    let device = Device::flex();
+    // Width 1/8 has twice the channels of the fixture: shapes mismatch.
+    let mut wide = BackboneConfig::resnet(18)
+        .with_width(1.0 / 8.0)
+        .with_blocks([1, 1, 1, 1])
+        .init(&device)?;
+    assert!(import::load_torchvision(&mut wide, fixture("tiny_resnet.safetensors")).is_err());
+    // Two blocks per stage: layerN.1.* missing from the file.
+    let mut deep = BackboneConfig::resnet(18)
+        .with_width(1.0 / 16.0)
+        .init(&device)?;
+    assert!(import::load_torchvision(&mut deep, fixture("tiny_resnet.pth")).is_err());
+    // Bottleneck weights into a BasicBlock net.
+    let mut basic = tiny_basic().init(&device)?;
+    assert!(import::load_torchvision(&mut basic, fixture("tiny_bottleneck.safetensors")).is_err());
+    Ok(())
+}
+
+#[test]
+fn model_safetensors_roundtrip() -> TestResult {
+    let device = Device::flex();
+    let config = ModelConfig::cpu();
+    let model = config.init(&device)?;
+    let dir = std::env::temp_dir().join(format!("reloc-model-rt-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let path = dir.join("model.safetensors");
+    import::save_safetensors(&model, &path)?;
+    let mut other = config.init(&device)?;
+    import::load_safetensors(&mut other, &path)?;
+    let q = Tensor::<4>::random([1, 3, 64, 64], Distribution::Default, &device);
+    let n = Tensor::<4>::random([1, 3, 64, 64], Distribution::Default, &device);
+    let (t1, q1) = model.forward(q.clone(), n.clone());
+    let (t2, q2) = other.forward(q, n);
+    assert!(max_abs_diff(&to_vec(t1), &to_vec(t2)) < 1e-6);
+    assert!(max_abs_diff(&to_vec(q1), &to_vec(q2)) < 1e-6);
+    std::fs::remove_dir_all(&dir)?;
+    Ok(())
+}
+
+#[test]
+fn cpu_config_shapes() -> TestResult {
+    let device = Device::flex();
+    let model = ModelConfig::cpu().init(&device)?;
+    let q = Tensor::<4>::random([2, 3, 64, 64], Distribution::Default, &device);
+    let n = Tensor::<4>::random([2, 3, 64, 64], Distribution::Default, &device);
+    let (t, r) = model.forward(q.clone(), n);
+    assert_eq!(t.dims(), [2, 3]);
+    assert_eq!(r.dims(), [2, 4]);
+    assert_eq!(model.embed(q.clone()).dims(), [2, 128]);
+    let desc = model.descriptor(q.clone());
+    assert_eq!(desc.dims(), [2, 128]);
+    let norms = to_vec(desc.powf_scalar(2.0).sum_dim(1).sqrt());
+    assert!(norms.iter().all(|n| (n - 1.0).abs() < 1e-4), "{norms:?}");
+    let (emb, _) = model.embed_and_descriptor(q.clone());
+    assert!(max_abs_diff(&to_vec(emb), &to_vec(model.embed(q))) < 1e-6);
+    // Non-square input, batch of 1.
+    let q = Tensor::<4>::random([1, 3, 45, 60], Distribution::Default, &device);
+    let (t, r) = model.forward(q.clone(), q);
+    assert_eq!((t.dims(), r.dims()), ([1, 3], [1, 4]));
+    Ok(())
+}
+
+#[test]
+fn mlp_head_shapes() -> TestResult {
+    let device = Device::flex();
+    let config = ModelConfig {
+        head: HeadConfig::Mlp(MlpHeadConfig::cpu()),
+        ..ModelConfig::cpu()
+    };
+    let model = config.init(&device)?;
+    let q = Tensor::<4>::random([2, 3, 64, 64], Distribution::Default, &device);
+    let n = Tensor::<4>::random([2, 3, 64, 64], Distribution::Default, &device);
+    let (t, r) = model.forward(q, n);
+    assert_eq!((t.dims(), r.dims()), ([2, 3], [2, 4]));
+    assert_eq!(ModelConfig::paper_mlp().backbone.embedding_dim()?, 512);
+    Ok(())
+}
+
+/// The paper model (ResNet-34 + 6-layer 640-d Transformer) on one tiny batch: a few seconds.
+#[test]
+fn paper_config_shapes() -> TestResult {
+    let device = Device::flex();
+    let start = Instant::now();
+    let config = ModelConfig::paper();
+    assert_eq!(config.backbone.embedding_dim()?, 512);
+    let model = config.init(&device)?;
+    let q = Tensor::<4>::random([2, 3, 64, 64], Distribution::Default, &device);
+    let n = Tensor::<4>::random([2, 3, 64, 64], Distribution::Default, &device);
+    let (t, r) = model.forward(q, n);
+    assert_eq!((t.dims(), r.dims()), ([2, 3], [2, 4]));
+    assert!(to_vec(t).iter().all(|v| v.is_finite()));
+    println!(
+        "paper model: {} parameters, init + forward {:.2?}",
+        model.num_params(),
+        start.elapsed()
+    );
+    Ok(())
+}
+
+#[test]
+fn resnet_depths_and_widths() -> TestResult {
+    let device = Device::flex();
+    for (depth, width, dim) in [(18, 0.25, 128), (34, 0.125, 64), (50, 0.125, 256)] {
+        let config = BackboneConfig::resnet(depth).with_width(width);
+        assert_eq!(config.embedding_dim()?, dim);
+        let backbone = config.init(&device)?;
+        let x = Tensor::<4>::random([1, 3, 64, 64], Distribution::Default, &device);
+        assert_eq!(backbone.features(x.clone()).dims(), [1, dim, 2, 2]);
+        assert_eq!(backbone.forward(x).dims(), [1, dim]);
+    }
+    assert_eq!(BackboneConfig::resnet(50).embedding_dim()?, 2048);
+    assert_eq!(BackboneConfig::resnet(34).embedding_dim()?, 512);
+    assert_eq!(BackboneConfig::cpu().stage_planes(), [16, 32, 64, 128]);
+    assert!(BackboneConfig::resnet(101).init(&device).is_err());
+    let bad_heads = RprConfig {
+        heads: 7,
+        ..RprConfig::cpu()
+    };
+    assert!(bad_heads.init(&device).is_err());
+    let mismatch = ModelConfig {
+        backbone: BackboneConfig::resnet(18),
+        ..ModelConfig::cpu()
+    };
+    assert!(mismatch.init(&device).is_err());
+    Ok(())
+}
+
+#[test]
+fn configs_roundtrip_serde() -> TestResult {
+    for config in [
+        ModelConfig::paper(),
+        ModelConfig::cpu(),
+        ModelConfig::paper_mlp(),
+    ] {
+        let json = serde_json::to_string(&config)?;
+        let back: ModelConfig = serde_json::from_str(&json)?;
+        assert_eq!(back, config);
+    }
+    let minimal: BackboneConfig = serde_json::from_str(r#"{"depth": 34}"#)?;
+    assert_eq!(minimal, BackboneConfig::resnet(34));
+    Ok(())
+}
+
+#[test]
+fn transformer_output_depends_on_pair_order() -> TestResult {
+    let device = Device::flex(); // inference: dropout off, BatchNorm on running stats
+    device.seed(7);
+    let head = RprConfig::cpu().init(&device)?;
+    let a = Tensor::<2>::random([4, 128], Distribution::Normal(0.0, 1.0), &device);
+    let b = Tensor::<2>::random([4, 128], Distribution::Normal(0.0, 1.0), &device);
+    let (t_ab, q_ab) = head.forward(a.clone(), b.clone());
+    let (t_ba, q_ba) = head.forward(b.clone(), a.clone());
+    let (t_ab2, _) = head.forward(a, b);
+    // Deterministic in inference mode ...
+    assert!(max_abs_diff(&to_vec(t_ab.clone()), &to_vec(t_ab2)) < 1e-6);
+    // ... and (query, NN) is not (NN, query).
+    let dt = max_abs_diff(&to_vec(t_ab), &to_vec(t_ba));
+    let dq = max_abs_diff(&to_vec(q_ab), &to_vec(q_ba));
+    assert!(dt > 1e-3 && dq > 1e-3, "swap changed t by {dt}, q by {dq}");
+    Ok(())
+}
+
+#[test]
+fn gem_p1_is_average_pooling() -> TestResult {
+    let device = Device::flex();
+    // [1, 2, 2, 2]: channel 0 = [[1, 2], [3, 6]], channel 1 = [[0, 4], [4, 8]].
+    let x = Tensor::<1>::from_floats([1.0, 2.0, 3.0, 6.0, 0.0, 4.0, 4.0, 8.0], &device)
+        .reshape([1, 2, 2, 2]);
+    // p = 1: (1+2+3+6)/4 = 3, (eps+4+4+8)/4 ≈ 4 (0 is clamped to eps = 1e-6).
+    let fixed = to_vec(gem(x.clone(), 1.0, 1e-6));
+    assert!(max_abs_diff(&fixed, &[3.0, 4.0]) < 1e-5, "{fixed:?}");
+    let layer = GemConfig {
+        p: 1.0,
+        learnable: true,
+        eps: 1e-6,
+    }
+    .init(&device);
+    let pooled = to_vec(layer.forward(x.clone()));
+    assert!(max_abs_diff(&pooled, &[3.0, 4.0]) < 1e-5, "{pooled:?}");
+    assert!(max_abs_diff(&pooled, &to_vec(global_avg_pool(x.clone()))) < 1e-5);
+    // p = 3 by hand: ((1+8+27+216)/4)^(1/3) = 63^(1/3), ((64+64+512)/4)^(1/3) = 160^(1/3).
+    let p3 = to_vec(GemConfig::default().init(&device).forward(x));
+    let want = [63f32.cbrt(), 160f32.cbrt()];
+    assert!(max_abs_diff(&p3, &want) < 1e-4, "{p3:?} vs {want:?}");
+    // L2 normalisation: [3, 4] -> [0.6, 0.8].
+    let n = to_vec(l2_normalize(Tensor::<2>::from_floats(
+        [[3.0, 4.0]],
+        &device,
+    )));
+    assert!(max_abs_diff(&n, &[0.6, 0.8]) < 1e-6);
+    Ok(())
+}
+
+/// The CPU-preset Transformer head alone fits 8 fixed random (embedding pair → pose) targets
+/// with Adam: the paper's L1 loss falls by more than 10x.
+#[test]
+fn cpu_head_fits_random_targets() -> TestResult {
+    let device = Device::flex().autodiff();
+    device.seed(42);
+    let mut head = RprConfig::cpu().init(&device)?;
+    let query = Tensor::<2>::random([8, 128], Distribution::Normal(0.0, 1.0), &device);
+    let nn = Tensor::<2>::random([8, 128], Distribution::Normal(0.0, 1.0), &device);
+    let t_star = Tensor::<2>::random([8, 3], Distribution::Normal(0.0, 1.0), &device);
+    let q_star = Tensor::<2>::random([8, 4], Distribution::Normal(0.0, 1.0), &device);
+    let mut optim = AdamConfig::new().init();
+    let start = Instant::now();
+    let mut losses = Vec::new();
+    for _ in 0..300 {
+        let (t, q) = head.forward(query.clone(), nn.clone());
+        // L = ||q - q*||_1 + ||t - t*||_1 (beta = gamma = 0), averaged over the batch.
+        let loss = (q - q_star.clone()).abs().sum_dim(1).mean()
+            + (t - t_star.clone()).abs().sum_dim(1).mean();
+        losses.push(to_vec(loss.clone())[0]);
+        let grads = GradientsParams::from_grads(loss.backward(), &head);
+        head = optim.step(1e-3, head, grads);
+    }
+    let first = losses[0];
+    let last = losses[losses.len() - 10..].iter().sum::<f32>() / 10.0;
+    println!(
+        "L1 loss {first:.4} -> {last:.4} (mean of last 10) in 300 Adam steps, {:.2?}",
+        start.elapsed()
+    );
+    assert!(last * 10.0 < first, "loss fell only from {first} to {last}");
+    Ok(())
+}
