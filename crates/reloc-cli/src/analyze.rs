@@ -64,6 +64,14 @@ pub struct Analysis {
     pub ground_extent_m: f64,
     pub train: Option<SplitStats>,
     pub test: Option<SplitStats>,
+    /// The `auto` Out-of-Distribution spreads estimated from the training poses.
+    pub ood_auto: Option<reloc_synth::sampler::OodEstimate>,
+    /// Preset used for the sampled-coverage statistic (`outdoor` when the ground extent exceeds
+    /// 20 m, else `indoor`).
+    pub ood_preset: String,
+    /// `test_yaw_uncovered_fraction` against the training yaws plus 4 Out-of-Distribution samples
+    /// per training pose (seed 0).
+    pub test_yaw_uncovered_fraction_with_ood: f64,
     pub non_unit_quaternions: usize,
     pub skipped_entries: usize,
     pub warnings: Vec<String>,
@@ -140,6 +148,23 @@ pub fn analyze_scene(
     let ae = angles(&test, &u);
     let extent = ground_extent_m(if train.is_empty() { &test } else { &train }, &u);
     let radius_m = radius_m.unwrap_or(0.05 * extent);
+    let (ood_preset, ood_cfg) = if extent > 20.0 {
+        ("outdoor", reloc_synth::OodConfig::outdoor())
+    } else {
+        ("indoor", reloc_synth::OodConfig::indoor())
+    };
+    let mut with_ood = at.yaw.clone();
+    if !train.is_empty() {
+        use rand::SeedableRng;
+        let sampler = reloc_synth::OodSampler::new(ood_cfg, &train, &u);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        for p in &train {
+            for _ in 0..4 {
+                let s = sampler.sample(p, &mut rng);
+                with_ood.push(yaw_pitch_roll(&s.pose.world_from_cam, &u).yaw_deg);
+            }
+        }
+    }
     let analysis = Analysis {
         scene: scene.name.clone(),
         frames_train: train.len(),
@@ -161,6 +186,13 @@ pub fn analyze_scene(
         ground_extent_m: extent,
         train: split_stats(&at),
         test: split_stats(&ae),
+        ood_auto: (!train.is_empty()).then(|| reloc_synth::estimate_ood_config(&train, &u)),
+        ood_preset: ood_preset.into(),
+        test_yaw_uncovered_fraction_with_ood: yaw_uncovered_fraction(
+            &with_ood,
+            &ae.yaw,
+            yaw_radius_deg,
+        ),
         non_unit_quaternions: scene.report.non_unit_quaternions,
         skipped_entries: scene.report.skipped,
         warnings: scene.report.warnings.clone(),
@@ -287,6 +319,18 @@ pub fn summary(a: &Analysis) -> String {
         "test poses with no training pose within {:.1} m and {:.1} deg yaw: {:.1}%  (ground extent {:.1} m)\n",
         a.pose_radius_m, a.yaw_radius_deg, 100.0 * a.test_pose_uncovered_fraction, a.ground_extent_m
     ));
+    s.push_str(&format!(
+        "with 4 Out-of-Distribution samples ({}) per training pose: {:.1}% of test yaws uncovered\n",
+        a.ood_preset,
+        100.0 * a.test_yaw_uncovered_fraction_with_ood
+    ));
+    if let Some(e) = &a.ood_auto {
+        let c = &e.config;
+        s.push_str(&format!(
+            "auto Out-of-Distribution spreads: yaw {:.1} / pitch {:.1} / roll {:.1} deg; large {:.2} m ground, {:.2} m height; small {:.2} m / {:.2} m  (widest empty yaw arc {:.0} deg)\n",
+            c.sigma_yaw_deg, c.sigma_pitch_deg, c.sigma_roll_deg, c.large_ground_m, c.large_height_m, c.small_ground_m, c.small_height_m, e.widest_yaw_gap_deg
+        ));
+    }
     for (name, st) in [("train", &a.train), ("test", &a.test)] {
         if let Some(st) = st {
             s.push_str(&format!(

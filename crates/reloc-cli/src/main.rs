@@ -2,8 +2,11 @@
 //! Methods for Camera Pose Regression").
 
 mod analyze;
+mod depth_cmd;
 mod plots;
+mod sheet;
 mod synth_check;
+mod synth_cmd;
 
 use std::path::PathBuf;
 
@@ -29,6 +32,10 @@ enum Command {
     /// Warp frame i into frame i+k with its own depth and compare with the real frame i+k
     /// (masked PSNR) against copying frame i: proof that poses, intrinsics and warping agree.
     SynthCheck(synth_check::SynthCheckArgs),
+    /// Fuse sparse metric depth with a dense relative prior for every training image.
+    Depth(depth_cmd::DepthArgs),
+    /// Write In-/Out-of-Distribution synthetic views with masks, poses, sources and a contact sheet.
+    Synth(synth_cmd::SynthArgs),
 }
 
 fn main() -> Result<()> {
@@ -36,6 +43,8 @@ fn main() -> Result<()> {
     match cli.command {
         Command::Analyze(args) => analyze::run(&args),
         Command::SynthCheck(args) => synth_check::run(&args),
+        Command::Depth(args) => depth_cmd::run(&args).map(|_| ()),
+        Command::Synth(args) => synth_cmd::run(&args),
     }
 }
 

@@ -8,6 +8,7 @@
 
 pub mod cambridge;
 pub mod colmap;
+pub mod depth_set;
 mod error;
 pub mod image_io;
 pub mod nvm;

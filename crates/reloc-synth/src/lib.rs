@@ -9,6 +9,7 @@
 //! * [`homography`]: rotation-only augmentation `K R K⁻¹` (no depth needed).
 
 pub mod config;
+pub mod engine;
 pub mod homography;
 pub mod metrics;
 pub mod sampler;
@@ -16,6 +17,7 @@ pub mod select;
 pub mod warp;
 
 pub use config::{InDistConfig, OodConfig, SynthConfig};
+pub use engine::{SynthEngine, SyntheticView, TrainingView};
 pub use sampler::{estimate_ood_config, sample_in_distribution, sample_query_rotation, OodSampler};
 pub use select::select_sources;
 pub use warp::{synthesize, warp_into, SourceView, WarpBuffers, WarpedView};
