@@ -1,0 +1,306 @@
+//! The I/O edge: render every planned frame and write a dataset folder.
+//!
+//! Always written: reloc's own layout (`dataset.json`, `train.txt`, `test.txt`, see
+//! `reloc_data::reloc_layout`) with `depth_exact: true` and `up_world = [0, 0, 1]`, and
+//! `world.json` (the generating [`WorldConfig`]). Where the colour and depth files lie depends on
+//! the [`OutputFormat`]:
+//!
+//! * `Reloc`: `images/<name>.png`, `depth/<name>.png` (16-bit, metres = value × depth_scale_m).
+//! * `Cambridge`: `seqK/frameNNNNN.png`, `depth/seqK/frameNNNNN.png`, plus `dataset_train.txt` /
+//!   `dataset_test.txt` with the three header lines of the original files and rows
+//!   `seqK/frameNNNNN.png X Y Z W P Q R` (camera centre; `cam_from_world` quaternion, w first).
+//! * `SevenScenes`: `seq-NN/frame-NNNNNN.{color.png,depth.png,pose.txt}` (depth uint16
+//!   millimetres, 0 = invalid; pose = 4x4 `world_from_cam`), `TrainSplit.txt` / `TestSplit.txt`
+//!   with lines `sequenceN` (CRLF). The depth scale is 0.001 m in this format whatever the config.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+use image::codecs::png::{CompressionType, FilterType, PngEncoder};
+use image::{ImageBuffer, Luma, RgbImage};
+use rayon::prelude::*;
+use reloc_data::reloc_layout::{
+    pose_row_major, write_atomic, write_manifest, FrameRecord, Manifest,
+};
+use reloc_data::{DataError, Split};
+use reloc_geometry::quaternion_to_wxyz;
+use serde::{Deserialize, Serialize};
+
+use crate::plan::{plan_frames, PlannedFrame};
+use crate::render::render_with_light;
+use crate::scene::Scene;
+use crate::{WorldConfig, WorldError};
+
+/// Where the files go (the reloc manifest is written in every case).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum OutputFormat {
+    #[default]
+    Reloc,
+    Cambridge,
+    #[serde(rename = "7scenes")]
+    SevenScenes,
+}
+
+impl OutputFormat {
+    /// Parse `reloc`, `cambridge` or `7scenes`.
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "reloc" => Some(Self::Reloc),
+            "cambridge" => Some(Self::Cambridge),
+            "7scenes" | "sevenscenes" | "7-scenes" => Some(Self::SevenScenes),
+            _ => None,
+        }
+    }
+}
+
+/// Options of the writer.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct WriteOptions {
+    pub format: OutputFormat,
+    /// Write into a folder that already holds a `dataset.json` (files are overwritten, others
+    /// left alone).
+    pub overwrite: bool,
+}
+
+/// What [`generate`] did.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GenerateSummary {
+    pub out: PathBuf,
+    pub format: OutputFormat,
+    pub train_frames: usize,
+    pub test_frames: usize,
+    pub depth_scale_m: f64,
+    /// Mean fraction of pixels with a valid (encodable) depth.
+    pub mean_valid_depth_fraction: f64,
+    pub seconds: f64,
+    pub frames_per_second: f64,
+}
+
+struct Paths {
+    name: String,
+    image: String,
+    depth: String,
+    pose_txt: Option<String>,
+}
+
+fn paths(format: OutputFormat, f: &PlannedFrame) -> Paths {
+    match format {
+        OutputFormat::Reloc => Paths {
+            name: f.name.clone(),
+            image: format!("images/{}.png", f.name),
+            depth: format!("depth/{}.png", f.name),
+            pose_txt: None,
+        },
+        OutputFormat::Cambridge => {
+            let name = format!("seq{}/frame{:05}", f.sequence_index + 1, f.frame_index + 1);
+            Paths {
+                image: format!("{name}.png"),
+                depth: format!("depth/{name}.png"),
+                name,
+                pose_txt: None,
+            }
+        }
+        OutputFormat::SevenScenes => {
+            let name = format!("seq-{:02}/frame-{:06}", f.sequence_index + 1, f.frame_index);
+            Paths {
+                image: format!("{name}.color.png"),
+                depth: format!("{name}.depth.png"),
+                pose_txt: Some(format!("{name}.pose.txt")),
+                name,
+            }
+        }
+    }
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> WorldError + '_ {
+    move |e| WorldError::Data(DataError::io(path, e))
+}
+
+fn encoder(path: &Path) -> Result<PngEncoder<BufWriter<File>>, WorldError> {
+    let file = File::create(path).map_err(io(path))?;
+    Ok(PngEncoder::new_with_quality(
+        BufWriter::new(file),
+        CompressionType::Fast,
+        FilterType::Adaptive,
+    ))
+}
+
+fn write_rgb(path: &Path, img: &RgbImage) -> Result<(), WorldError> {
+    img.write_with_encoder(encoder(path)?)
+        .map_err(|e| WorldError::Encode {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })
+}
+
+fn write_depth(path: &Path, img: &ImageBuffer<Luma<u16>, Vec<u16>>) -> Result<(), WorldError> {
+    img.write_with_encoder(encoder(path)?)
+        .map_err(|e| WorldError::Encode {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })
+}
+
+/// The 7-Scenes `pose.txt` text of a frame: 4x4 `world_from_cam`, rows on lines.
+pub fn seven_scenes_pose_text(pose: &reloc_geometry::Pose) -> String {
+    let m = pose_row_major(pose);
+    let mut s = String::new();
+    for r in 0..4 {
+        let row: Vec<String> = (0..4).map(|c| format!("{:.12e}", m[r * 4 + c])).collect();
+        s.push_str(&row.join(" "));
+        s.push('\n');
+    }
+    s
+}
+
+/// One Cambridge list row: `name X Y Z W P Q R` (centre, `cam_from_world` quaternion w first).
+pub fn cambridge_row(image: &str, pose: &reloc_geometry::Pose) -> String {
+    let c = pose.centre_world;
+    let q = quaternion_to_wxyz(&pose.world_from_cam.inverse());
+    format!(
+        "{image} {:.9} {:.9} {:.9} {:.12} {:.12} {:.12} {:.12}\n",
+        c.x, c.y, c.z, q[0], q[1], q[2], q[3]
+    )
+}
+
+/// The header of the Cambridge Landmarks `dataset_*.txt` files.
+pub const CAMBRIDGE_HEADER: &str =
+    "Visual Landmark Dataset V1\nImageFile, Camera Position [X Y Z], Camera Orientation [W P Q R]\n\n";
+
+/// Render the world described by `config` and write it as a dataset under `out`.
+/// `progress(done, total)` is called (from worker threads) as frames finish.
+pub fn generate(
+    config: &WorldConfig,
+    out: &Path,
+    opts: &WriteOptions,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<GenerateSummary, WorldError> {
+    config.validate()?;
+    let start = Instant::now();
+    let manifest_path = out.join(reloc_data::reloc_layout::MANIFEST);
+    if manifest_path.exists() && !opts.overwrite {
+        return Err(WorldError::OutputExists {
+            path: out.to_path_buf(),
+        });
+    }
+    let depth_scale_m = if opts.format == OutputFormat::SevenScenes {
+        0.001
+    } else {
+        config.depth_scale_m
+    };
+    let scene = Scene::build(config);
+    let camera = config.camera();
+    let frames = plan_frames(config);
+    let all_paths: Vec<Paths> = frames.iter().map(|f| paths(opts.format, f)).collect();
+    // Folders first (sequential, deterministic).
+    let mut dirs: Vec<PathBuf> = Vec::new();
+    for p in &all_paths {
+        for rel in [&p.image, &p.depth] {
+            if let Some(parent) = out.join(rel).parent() {
+                if !dirs.iter().any(|d| d == parent) {
+                    dirs.push(parent.to_path_buf());
+                }
+            }
+        }
+    }
+    std::fs::create_dir_all(out).map_err(io(out))?;
+    for d in &dirs {
+        std::fs::create_dir_all(d).map_err(io(d))?;
+    }
+    let total = frames.len();
+    let done = AtomicUsize::new(0);
+    let valid: Vec<f64> = frames
+        .par_iter()
+        .zip(all_paths.par_iter())
+        .map(|(f, p)| -> Result<f64, WorldError> {
+            let (img, depth) = render_with_light(&scene, &camera, &f.pose, &f.light);
+            write_rgb(&out.join(&p.image), &img)?;
+            let d16 = depth.to_u16(depth_scale_m);
+            let valid = d16.as_raw().iter().filter(|v| **v > 0).count() as f64
+                / d16.as_raw().len().max(1) as f64;
+            write_depth(&out.join(&p.depth), &d16)?;
+            if let Some(pose_txt) = &p.pose_txt {
+                let path = out.join(pose_txt);
+                std::fs::write(&path, seven_scenes_pose_text(&f.pose)).map_err(io(&path))?;
+            }
+            let n = done.fetch_add(1, Ordering::SeqCst) + 1;
+            progress(n, total);
+            Ok(valid)
+        })
+        .collect::<Result<_, _>>()?;
+
+    // Manifest.
+    let mut manifest = Manifest::new(config.name.clone(), depth_scale_m);
+    manifest.depth_exact = true;
+    manifest.up_world = Some([0.0, 0.0, 1.0]);
+    manifest.cameras.push(camera);
+    for (f, p) in frames.iter().zip(&all_paths) {
+        manifest.frames.push(FrameRecord {
+            name: p.name.clone(),
+            image: p.image.clone(),
+            depth: Some(p.depth.clone()),
+            camera: 0,
+            split: f.split,
+            sequence: Some(p.name.split('/').next().unwrap_or("").to_string()),
+            world_from_cam: pose_row_major(&f.pose),
+        });
+    }
+    write_manifest(out, &manifest)?;
+    let json = serde_json::to_string_pretty(config)
+        .map_err(|e| WorldError::InvalidConfig(e.to_string()))?;
+    write_atomic(&out.join("world.json"), json.as_bytes())?;
+
+    match opts.format {
+        OutputFormat::Reloc => {}
+        OutputFormat::Cambridge => {
+            for (split, file) in [
+                (Split::Train, "dataset_train.txt"),
+                (Split::Test, "dataset_test.txt"),
+            ] {
+                let mut text = String::from(CAMBRIDGE_HEADER);
+                for (f, p) in frames.iter().zip(&all_paths) {
+                    if f.split == split {
+                        text.push_str(&cambridge_row(&p.image, &f.pose));
+                    }
+                }
+                write_atomic(&out.join(file), text.as_bytes())?;
+            }
+        }
+        OutputFormat::SevenScenes => {
+            let mut seqs: BTreeMap<usize, Split> = BTreeMap::new();
+            for f in &frames {
+                seqs.insert(f.sequence_index + 1, f.split);
+            }
+            for (split, file) in [
+                (Split::Train, "TrainSplit.txt"),
+                (Split::Test, "TestSplit.txt"),
+            ] {
+                let mut text = String::new();
+                for (k, s) in &seqs {
+                    if *s == split {
+                        text.push_str(&format!("sequence{k}\r\n"));
+                    }
+                }
+                write_atomic(&out.join(file), text.as_bytes())?;
+            }
+        }
+    }
+
+    let seconds = start.elapsed().as_secs_f64();
+    let train_frames = frames.iter().filter(|f| f.split == Split::Train).count();
+    Ok(GenerateSummary {
+        out: out.to_path_buf(),
+        format: opts.format,
+        train_frames,
+        test_frames: total - train_frames,
+        depth_scale_m,
+        mean_valid_depth_fraction: valid.iter().sum::<f64>() / valid.len().max(1) as f64,
+        seconds,
+        frames_per_second: total as f64 / seconds.max(1e-9),
+    })
+}
