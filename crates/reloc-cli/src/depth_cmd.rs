@@ -18,6 +18,8 @@ use reloc_depth::sparse::depth_from_points;
 use reloc_depth::{fuse, AlignConfig, DensePrior, EdgeAwareDensify};
 use serde_json::json;
 
+use crate::sheet::depth_image;
+
 #[derive(Args, Debug, Clone)]
 pub struct DepthArgs {
     /// Dataset folder.
@@ -132,99 +134,111 @@ pub fn run(args: &DepthArgs) -> Result<DepthSet> {
     let scale_m = 0.001f64.max(0.0);
     let bar = ProgressBar::new(frames.len() as u64).with_message("fusing depth");
     let align = AlignConfig::default();
-    let results: Vec<Result<DepthSetFrame>> = frames
+    let preview_step = (frames.len() / 6).max(1);
+    let results: Vec<Result<(DepthSetFrame, Option<Vec<image::RgbImage>>)>> = frames
         .par_iter()
         .enumerate()
-        .map(|(k, f)| -> Result<DepthSetFrame> {
-            let short = args
-                .short_side
-                .unwrap_or(f.camera.width.min(f.camera.height));
-            let (rgb, cam) = load_rgb_resized(&f.image_path, &f.camera, short)?;
-            let own = match &f.depth {
-                Some(d) => Some(load_depth(d)?.resized_nearest(cam.width, cam.height)),
-                None => None,
-            };
-            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(
-                args.seed ^ (k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
-            );
-            let sparse_map = match &sparse {
-                Sparse::Dataset => own.clone().with_context(|| {
-                    format!(
-                        "{}: frame {} has no depth (--sparse dataset)",
-                        args.dataset.display(),
-                        f.name
-                    )
-                })?,
-                Sparse::Simulate => {
-                    let exact = own.as_ref().with_context(|| {
-                        format!("frame {} has no exact depth to simulate from", f.name)
-                    })?;
-                    simulate_sparse(exact, &rgb, &sim, &mut rng)
-                }
-                Sparse::Points(map) => {
-                    let pts = map
-                        .get(&stem(&f.name))
-                        .with_context(|| format!("frame {} is not in the SfM model", f.name))?;
-                    depth_from_points(pts, &cam, &f.pose)
-                }
-            };
-            let prior = match (args.dense.as_str(), &files) {
-                ("none", _) => None,
-                ("densify", _) => Some(densify.predict(&f.name, &rgb, &sparse_map)?),
-                ("simulate", _) => {
-                    let exact = own.as_ref().with_context(|| {
+        .map(
+            |(k, f)| -> Result<(DepthSetFrame, Option<Vec<image::RgbImage>>)> {
+                let short = args
+                    .short_side
+                    .unwrap_or(f.camera.width.min(f.camera.height));
+                let (rgb, cam) = load_rgb_resized(&f.image_path, &f.camera, short)?;
+                let own = match &f.depth {
+                    Some(d) => Some(load_depth(d)?.resized_nearest(cam.width, cam.height)),
+                    None => None,
+                };
+                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(
+                    args.seed ^ (k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+                );
+                let sparse_map = match &sparse {
+                    Sparse::Dataset => own.clone().with_context(|| {
                         format!(
-                            "frame {} has no exact depth to simulate a prior from",
+                            "{}: frame {} has no depth (--sparse dataset)",
+                            args.dataset.display(),
                             f.name
                         )
-                    })?;
-                    Some(simulate_prior(exact, &sim, &mut rng))
+                    })?,
+                    Sparse::Simulate => {
+                        let exact = own.as_ref().with_context(|| {
+                            format!("frame {} has no exact depth to simulate from", f.name)
+                        })?;
+                        simulate_sparse(exact, &rgb, &sim, &mut rng)
+                    }
+                    Sparse::Points(map) => {
+                        let pts = map
+                            .get(&stem(&f.name))
+                            .with_context(|| format!("frame {} is not in the SfM model", f.name))?;
+                        depth_from_points(pts, &cam, &f.pose)
+                    }
+                };
+                let prior = match (args.dense.as_str(), &files) {
+                    ("none", _) => None,
+                    ("densify", _) => Some(densify.predict(&f.name, &rgb, &sparse_map)?),
+                    ("simulate", _) => {
+                        let exact = own.as_ref().with_context(|| {
+                            format!(
+                                "frame {} has no exact depth to simulate a prior from",
+                                f.name
+                            )
+                        })?;
+                        Some(simulate_prior(exact, &sim, &mut rng))
+                    }
+                    (_, Some(fp)) => Some(fp.predict(&f.name, &rgb, &sparse_map)?),
+                    _ => None,
+                };
+                let (fused, mut report) = match prior {
+                    Some(p) => {
+                        let (fused, rep) = fuse(&sparse_map, &p, &align)
+                            .with_context(|| format!("fusing {}", f.name))?;
+                        (fused, serde_json::to_value(&rep)?)
+                    }
+                    None => (
+                        sparse_map.clone(),
+                        json!({"sparse_fraction": sparse_map.valid_fraction()}),
+                    ),
+                };
+                if let Some(exact) = &own {
+                    if !matches!(sparse, Sparse::Dataset) || args.dense != "none" {
+                        let (med, mean, cov) = depth_error(&fused, exact);
+                        report["error_vs_dataset_depth"] =
+                            json!({"median_rel": med, "mean_rel": mean, "coverage": cov});
+                    }
                 }
-                (_, Some(fp)) => Some(fp.predict(&f.name, &rgb, &sparse_map)?),
-                _ => None,
-            };
-            let (fused, mut report) = match prior {
-                Some(p) => {
-                    let (fused, rep) = fuse(&sparse_map, &p, &align)
-                        .with_context(|| format!("fusing {}", f.name))?;
-                    (fused, serde_json::to_value(&rep)?)
+                let file = DepthSet::file_for(&f.name);
+                let path = args.out.join(&file);
+                if let Some(parent) = path.parent() {
+                    std::fs::create_dir_all(parent)?;
                 }
-                None => (
-                    sparse_map.clone(),
-                    json!({"sparse_fraction": sparse_map.valid_fraction()}),
-                ),
-            };
-            if let Some(exact) = &own {
-                if !matches!(sparse, Sparse::Dataset) || args.dense != "none" {
-                    let (med, mean, cov) = depth_error(&fused, exact);
-                    report["error_vs_dataset_depth"] =
-                        json!({"median_rel": med, "mean_rel": mean, "coverage": cov});
-                }
-            }
-            let file = DepthSet::file_for(&f.name);
-            let path = args.out.join(&file);
-            if let Some(parent) = path.parent() {
-                std::fs::create_dir_all(parent)?;
-            }
-            fused
-                .to_u16(scale_m)
-                .save(&path)
-                .with_context(|| format!("writing {}", path.display()))?;
-            bar.inc(1);
-            Ok(DepthSetFrame {
-                name: f.name.clone(),
-                file,
-                camera: cam,
-                report,
-            })
-        })
+                fused
+                    .to_u16(scale_m)
+                    .save(&path)
+                    .with_context(|| format!("writing {}", path.display()))?;
+                bar.inc(1);
+                let tiles = (k % preview_step == 0)
+                    .then(|| vec![rgb.clone(), depth_image(&sparse_map), depth_image(&fused)]);
+                Ok((
+                    DepthSetFrame {
+                        name: f.name.clone(),
+                        file,
+                        camera: cam,
+                        report,
+                    },
+                    tiles,
+                ))
+            },
+        )
         .collect();
     bar.finish_and_clear();
     let mut set = DepthSet::new(scale_m, args.sparse.clone(), args.dense.clone());
     let mut failures = Vec::new();
+    let mut rows = Vec::new();
     for r in results {
         match r {
-            Ok(f) => set.frames.push(f),
+            Ok((f, tiles)) => {
+                set.frames.push(f);
+                rows.extend(tiles);
+            }
             Err(e) => failures.push(format!("{e:#}")),
         }
     }
@@ -235,6 +249,8 @@ pub fn run(args: &DepthArgs) -> Result<DepthSet> {
         bail!("no depth map could be made ({} failures)", failures.len());
     }
     depth_set::write(&args.out, &set)?;
+    // Preview: colour | sparse depth | fused depth (near = red, far = blue, invalid = black).
+    crate::sheet::contact_sheet(&rows).save(args.out.join("preview.png"))?;
     let med: Vec<f64> = set
         .frames
         .iter()

@@ -39,6 +39,9 @@ pub struct SynthArgs {
     pub seed: u64,
 }
 
+/// One written view: its manifest record, its provenance, and contact-sheet tiles if chosen.
+type Made = (FrameRecord, ViewRecord, Option<Vec<image::RgbImage>>);
+
 #[derive(Serialize)]
 struct ViewRecord {
     name: String,
@@ -144,7 +147,7 @@ pub fn run(args: &SynthArgs) -> Result<()> {
         ProgressBar::new(jobs.len() as u64).with_message(format!("synthesising ({})", args.mode));
     // Contact-sheet rows from anchors spread over the training set.
     let sheet_step = (engine.views.len() / 16).max(1);
-    let made: Vec<Result<(FrameRecord, ViewRecord, Option<Vec<image::RgbImage>>)>> = jobs
+    let made: Vec<Result<Made>> = jobs
         .par_iter()
         .map_init(WarpBuffers::default, |bufs, &(i, k)| {
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(

@@ -3,6 +3,8 @@
 //! yaws have no training yaw within 5°; Kings' training yaw is one broad band covering its test
 //! set.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers may panic
+
 use std::path::PathBuf;
 use std::process::Command;
 

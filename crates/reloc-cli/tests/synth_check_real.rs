@@ -1,6 +1,8 @@
 //! `reloc synth-check` on real 7-Scenes redkitchen: warping frame i into frame i+k with its own
 //! depth must beat copying frame i at every k. A wrong pose convention or wrong intrinsics lose.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers may panic
+
 use std::path::PathBuf;
 use std::process::Command;
 

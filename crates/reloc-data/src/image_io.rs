@@ -53,7 +53,7 @@ impl DepthMap {
             .iter()
             .map(|d| {
                 let v = (*d as f64 / scale_m).round();
-                if d.is_finite() && *d > 0.0 && v >= 1.0 && v < 65535.0 {
+                if d.is_finite() && *d > 0.0 && (1.0..65535.0).contains(&v) {
                     v as u16
                 } else {
                     0
@@ -151,6 +151,19 @@ pub fn load_depth_png(path: &Path, scale_m: f64, invalid: &[u16]) -> Result<Dept
     })
 }
 
+/// Load the metric depth a frame's [`crate::DepthSource`] points to.
+pub fn load_depth(source: &crate::DepthSource) -> Result<DepthMap, DataError> {
+    match source {
+        crate::DepthSource::Png16 {
+            path,
+            scale_m,
+            invalid,
+            ..
+        } => load_depth_png(path, *scale_m, invalid),
+        crate::DepthSource::ColmapBin { path } => crate::colmap::read_depth_map(path),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -191,18 +204,5 @@ mod tests {
         let (img, c) = load_rgb_resized(&path, &cam, 24).unwrap();
         assert_eq!((img.width(), img.height()), (32, 24));
         assert!((c.fx - 30.0).abs() < 1e-12 && (c.cx - 15.75).abs() < 1e-12);
-    }
-}
-
-/// Load the metric depth a frame's [`crate::DepthSource`] points to.
-pub fn load_depth(source: &crate::DepthSource) -> Result<DepthMap, DataError> {
-    match source {
-        crate::DepthSource::Png16 {
-            path,
-            scale_m,
-            invalid,
-            ..
-        } => load_depth_png(path, *scale_m, invalid),
-        crate::DepthSource::ColmapBin { path } => crate::colmap::read_depth_map(path),
     }
 }

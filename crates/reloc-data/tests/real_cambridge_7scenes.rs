@@ -1,6 +1,8 @@
 //! Integration tests on the real files in `$RELOC_DATA` (default `../shared/data`): every
 //! Cambridge pose list and every 7-Scenes file. Skips with a message when the data is absent.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers may panic
+
 use std::path::PathBuf;
 
 use reloc_data::{cambridge, sevenscenes, Split};

@@ -49,6 +49,7 @@ pub struct WarpBuffers {
 /// Warp one source into the target camera. Writes, for every target pixel not yet `filled`,
 /// the nearest source point landing on it into `out_rgb`/`out_depth`, and marks it filled.
 /// Returns the number of pixels newly filled.
+#[allow(clippy::too_many_arguments)] // the outputs are three buffers the caller owns
 pub fn warp_into(
     src: &SourceView,
     target_camera: &PinholeCamera,
@@ -117,9 +118,9 @@ pub fn warp_into(
         }
     }
     let mut newly = 0;
-    for i in 0..n {
-        if !filled[i] && bufs.zbuf[i].is_finite() {
-            filled[i] = true;
+    for (i, f) in filled.iter_mut().enumerate().take(n) {
+        if !*f && bufs.zbuf[i].is_finite() {
+            *f = true;
             newly += 1;
             out_rgb.put_pixel((i % w) as u32, (i / w) as u32, image::Rgb(bufs.colour[i]));
             out_depth.depth_m[i] = bufs.zbuf[i];
