@@ -362,15 +362,13 @@ impl ResNet {
 
     /// Channels of the embedding (`layer4` output channels).
     pub fn embedding_dim(&self) -> usize {
-        let last = self
-            .layer4
+        self.layer4
             .last()
             .map(|b| match (&b.bn3, &b.bn2) {
                 (Some(bn3), _) => bn3.gamma.shape().dims::<1>()[0],
                 (None, bn2) => bn2.gamma.shape().dims::<1>()[0],
             })
-            .unwrap_or(0);
-        last
+            .unwrap_or(0)
     }
 }
 

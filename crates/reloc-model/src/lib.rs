@@ -29,7 +29,8 @@
 //!
 //! Training vs. inference follows burn: BatchNorm uses batch statistics and dropout is active
 //! only for modules on an autodiff device (`device.autodiff()`) in training mode; use
-//! `model.valid()` (or a plain device) for evaluation.
+//! `model.valid()` (or a plain device) for evaluation, and [`eval_mode_training`] for the
+//! paper's "evaluation mode" while still training.
 
 pub mod backbone;
 pub mod import;
@@ -42,7 +43,7 @@ pub mod rpr;
 pub use backbone::{global_avg_pool, BackboneConfig, BlockKind, Downsample, ResBlock, ResNet};
 pub use import::{load_torchvision, ImportReport};
 pub use mlp::{MlpHead, MlpHeadConfig};
-pub use model::{HeadConfig, ModelConfig, PoseHead, RelativePoseModel};
+pub use model::{eval_mode_training, HeadConfig, ModelConfig, PoseHead, RelativePoseModel};
 pub use normalize::{imagenet_denormalize, imagenet_normalize, IMAGENET_MEAN, IMAGENET_STD};
 pub use pooling::{gem, l2_normalize, Gem, GemConfig};
 pub use rpr::{PreProcessing, Regressor, RprConfig, RprTransformer};

@@ -95,7 +95,30 @@ impl ModelConfig {
     }
 }
 
+/// PyTorch's `model.eval()` in the middle of training, for any module: BatchNorm switches to
+/// (and stops updating) its running statistics and dropout turns off, while every float
+/// parameter keeps (or gets) gradients. The paper does this after the first learning-rate drop
+/// ("Due to issues with batch normalisation, we switch the networks to evaluation mode").
+///
+/// burn 0.22 has no `eval()` that keeps gradients: this is `freeze()` (flags off, gradients
+/// off) followed by `set_require_grad(true)` (gradients back on, flags untouched) and, on an
+/// autodiff device, `train()`, which also folds BatchNorm's pending running-statistics update
+/// into the value used for inference (burn's `RunningState` lags one update behind otherwise).
+/// It makes *every* float parameter trainable; [`RelativePoseModel::into_eval_mode_training`]
+/// keeps a fixed GeM exponent fixed. Undo with `unfreeze()`.
+pub fn eval_mode_training<M: Module>(module: M) -> M {
+    let autodiff = module.devices().iter().any(|d| d.is_autodiff());
+    let module = module.freeze().set_require_grad(true);
+    if autodiff {
+        module.train()
+    } else {
+        module
+    }
+}
+
 /// A relative-pose head.
+// One per model: the size difference between the variants does not matter.
+#[allow(clippy::large_enum_variant)]
 #[derive(Module, Debug)]
 pub enum PoseHead {
     /// The Relative Pose Regression Transformer.
@@ -136,15 +159,24 @@ impl RelativePoseModel {
         let b = query_images.dims()[0];
         let images = Tensor::cat(vec![query_images, nn_images], 0); // [2B, 3, H, W]
         let emb = self.backbone.forward(images); // [2B, C]
-        let c = emb.dims()[1];
         match &self.head {
-            PoseHead::Transformer(h) => h.forward_stacked(emb, b, c),
+            PoseHead::Transformer(h) => h.forward_stacked(emb), // [B, 3], [B, 4]
             PoseHead::Mlp(h) => {
                 let query = emb.clone().narrow(0, 0, b); // [B, C]
                 let nn = emb.narrow(0, b, b); // [B, C]
                 h.forward(query, nn)
             }
         }
+    }
+
+    /// [`eval_mode_training`] for this model, keeping a non-learnable GeM exponent fixed.
+    pub fn into_eval_mode_training(self) -> Self {
+        let gem_trainable = self.gem.p.is_require_grad();
+        let mut model = eval_mode_training(self);
+        if !gem_trainable {
+            model.gem.p = model.gem.p.set_require_grad(false);
+        }
+        model
     }
 
     /// Relative pose from precomputed embeddings (e.g. cached NN embeddings):

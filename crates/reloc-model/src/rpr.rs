@@ -107,7 +107,7 @@ impl RprConfig {
                 "RprConfig sizes must be > 0: {self:?}"
             )));
         }
-        if self.d_model() % self.heads != 0 {
+        if (self.d_model() / self.heads) * self.heads != self.d_model() {
             return Err(ModelError::Config(format!(
                 "d_model = embed_dim + pos_dim = {} is not divisible by heads = {}",
                 self.d_model(),
@@ -215,14 +215,20 @@ impl RprTransformer {
     ///
     /// `query [B, C]`, `nn [B, C]` → `(t [B, 3], q [B, 4])`.
     pub fn forward(&self, query: Tensor<2>, nn: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
-        let [b, c] = query.dims();
         let both = Tensor::cat(vec![query, nn], 0); // [2B, C]: queries, then NNs
-        self.forward_stacked(both, b, c)
+        self.forward_stacked(both)
     }
 
     /// As [`forward`](Self::forward) with the embeddings already stacked as
     /// `[query_0..query_{B-1}, nn_0..nn_{B-1}]`: `[2B, C] -> (t [B, 3], q [B, 4])`.
-    pub fn forward_stacked(&self, both: Tensor<2>, b: usize, c: usize) -> (Tensor<2>, Tensor<2>) {
+    ///
+    /// # Panics
+    ///
+    /// If the number of rows is odd.
+    pub fn forward_stacked(&self, both: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        let [n, c] = both.dims();
+        assert!(n % 2 == 0, "forward_stacked needs [2B, C] rows, got {n}");
+        let b = n / 2;
         let device = both.device();
         let x = self.pre.forward(both); // [2B, C]
         let x = x.reshape([2, b, c]).swap_dims(0, 1); // [B, 2, C]: (query, NN) per pair

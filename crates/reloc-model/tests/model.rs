@@ -377,3 +377,46 @@ fn cpu_head_fits_random_targets() -> TestResult {
     assert!(last * 10.0 < first, "loss fell only from {first} to {last}");
     Ok(())
 }
+
+/// `into_eval_mode_training`: on an autodiff device, BatchNorm uses running statistics (and
+/// does not update them) and dropout is off, but gradients still reach the backbone.
+#[test]
+fn eval_mode_training_keeps_gradients() -> TestResult {
+    let device = Device::flex().autodiff();
+    let model = ModelConfig::cpu().init(&device)?;
+    let q = Tensor::<4>::random([2, 3, 64, 64], Distribution::Default, &device);
+    let n = Tensor::<4>::random([2, 3, 64, 64], Distribution::Default, &device);
+
+    // Training mode: batch statistics, dropout on -> two passes differ.
+    let (t1, _) = model.forward(q.clone(), n.clone());
+    let (t2, _) = model.forward(q.clone(), n.clone());
+    assert!(max_abs_diff(&to_vec(t1), &to_vec(t2)) > 1e-6);
+
+    let model = model.into_eval_mode_training();
+    let mean_before = to_vec(model.backbone.bn1.running_mean.value());
+    let (t1, q1) = model.forward(q.clone(), n.clone());
+    let (t2, _) = model.forward(q.clone(), n.clone());
+    assert!(max_abs_diff(&to_vec(t1.clone()), &to_vec(t2)) < 1e-6);
+    assert_eq!(to_vec(model.backbone.bn1.running_mean.value()), mean_before);
+    // Same outputs as the inference snapshot.
+    let (t_valid, _) = model.valid().forward(q.clone().inner(), n.clone().inner());
+    assert!(max_abs_diff(&to_vec(t1.clone()), &to_vec(t_valid)) < 1e-5);
+
+    let grads = (t1.sum() + q1.sum()).backward();
+    assert!(model.backbone.conv1.weight.grad(&grads).is_some());
+    assert!(model.gem.p.grad(&grads).is_none());
+    Ok(())
+}
+
+#[test]
+fn imagenet_normalisation() {
+    let device = Device::flex();
+    let x = Tensor::<4>::ones([1, 3, 2, 2], &device).mul_scalar(0.5);
+    let y = to_vec(reloc_model::imagenet_normalize(x.clone()));
+    let want: Vec<f32> = (0..3)
+        .flat_map(|c| [(0.5 - reloc_model::IMAGENET_MEAN[c]) / reloc_model::IMAGENET_STD[c]; 4])
+        .collect();
+    assert!(max_abs_diff(&y, &want) < 1e-6);
+    let back = reloc_model::imagenet_denormalize(reloc_model::imagenet_normalize(x.clone()));
+    assert!(max_abs_diff(&to_vec(back), &to_vec(x)) < 1e-6);
+}
