@@ -2,11 +2,13 @@
 //! Methods for Camera Pose Regression").
 
 mod analyze;
+mod demo;
 mod depth_cmd;
 mod plots;
 mod sheet;
 mod synth_check;
 mod synth_cmd;
+mod world_cmd;
 
 use std::path::PathBuf;
 
@@ -26,6 +28,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// The whole method on a built-in world, resumable stage by stage, with a report.
+    Demo(demo::DemoArgs),
     /// Pose-bias analysis of a dataset (paper Fig. 1 and 2): up vector, yaw/pitch/roll
     /// histograms, training yaw modes, bird's-eye plot, coverage of the test poses.
     Analyze(analyze::AnalyzeArgs),
@@ -36,15 +40,22 @@ enum Command {
     Depth(depth_cmd::DepthArgs),
     /// Write In-/Out-of-Distribution synthetic views with masks, poses, sources and a contact sheet.
     Synth(synth_cmd::SynthArgs),
+    /// Built-in procedural worlds rendered with exact depth.
+    #[command(subcommand)]
+    World(world_cmd::WorldCommand),
 }
 
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
+        Command::Demo(args) => demo::run(&args),
         Command::Analyze(args) => analyze::run(&args),
         Command::SynthCheck(args) => synth_check::run(&args),
         Command::Depth(args) => depth_cmd::run(&args).map(|_| ()),
         Command::Synth(args) => synth_cmd::run(&args),
+        Command::World(world_cmd::WorldCommand::Generate(args)) => {
+            world_cmd::run_generate(&args).map(|_| ())
+        }
     }
 }
 

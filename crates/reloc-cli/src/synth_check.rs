@@ -10,6 +10,7 @@ use clap::Args;
 use image::RgbImage;
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
+use reloc_data::depth_set::{self, DepthSet};
 use reloc_data::{load_depth, load_rgb_resized, DepthMap, Frame};
 use reloc_geometry::PinholeCamera;
 use reloc_synth::metrics::masked_psnr;
@@ -35,9 +36,13 @@ pub struct SynthCheckArgs {
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// Use the fused depth maps of this `reloc depth` folder for the source frames instead of
+    /// the frames' own depth (frames without a map are skipped).
+    #[arg(long)]
+    pub depth: Option<PathBuf>,
 }
 
-#[derive(Serialize, Debug)]
+#[derive(Serialize, serde::Deserialize, Debug, Clone)]
 pub struct KResult {
     pub k: usize,
     pub pairs: usize,
@@ -48,7 +53,7 @@ pub struct KResult {
     pub warp_wins_fraction: f64,
 }
 
-#[derive(Serialize, Debug)]
+#[derive(Serialize, serde::Deserialize, Debug, Clone)]
 pub struct SynthCheck {
     pub dataset: String,
     pub short_side: u32,
@@ -61,20 +66,89 @@ struct Loaded {
     camera: PinholeCamera,
 }
 
-fn load(frame: &Frame, short_side: u32) -> Result<Loaded> {
-    let (rgb, camera) = load_rgb_resized(&frame.image_path, &frame.camera, short_side)?;
-    let src = frame
-        .depth
-        .as_ref()
-        .with_context(|| format!("frame {} has no depth", frame.name))?;
-    let depth = load_depth(src)?.resized_nearest(camera.width, camera.height);
+fn load(
+    frame: &Frame,
+    short_side: u32,
+    set: Option<(&std::path::Path, &DepthSet)>,
+) -> Result<Loaded> {
+    let short = if short_side == 0 {
+        frame.camera.width.min(frame.camera.height)
+    } else {
+        short_side
+    };
+    let (rgb, camera) = load_rgb_resized(&frame.image_path, &frame.camera, short)?;
+    let depth = match set {
+        Some((dir, set)) => {
+            let rec = set
+                .frames
+                .iter()
+                .find(|f| f.name == frame.name)
+                .with_context(|| format!("no fused depth for {}", frame.name))?;
+            depth_set::load_map(dir, set, rec)?
+        }
+        None => load_depth(
+            frame
+                .depth
+                .as_ref()
+                .with_context(|| format!("frame {} has no depth", frame.name))?,
+        )?,
+    };
+    let depth = depth.resized_nearest(camera.width, camera.height);
     Ok(Loaded { rgb, depth, camera })
 }
 
 pub fn run(args: &SynthCheckArgs) -> Result<()> {
+    let out = check(args)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&out)?);
+    } else {
+        println!(
+            "{}: warp of frame i into frame i+k vs copying frame i (masked PSNR, dB)",
+            out.dataset
+        );
+        println!(
+            "{:>4} {:>6} {:>10} {:>10} {:>8} {:>10}",
+            "k", "pairs", "warp", "copy", "filled", "warp wins"
+        );
+        for r in &out.results {
+            println!(
+                "{:>4} {:>6} {:>10.2} {:>10.2} {:>7.1}% {:>9.1}%",
+                r.k,
+                r.pairs,
+                r.warp_psnr_db,
+                r.copy_psnr_db,
+                100.0 * r.filled_fraction,
+                100.0 * r.warp_wins_fraction
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Run the check and return its numbers.
+pub fn check(args: &SynthCheckArgs) -> Result<SynthCheck> {
+    let set = match &args.depth {
+        Some(d) => Some(depth_set::read(d)?),
+        None => None,
+    };
+    let set_ref = args.depth.as_deref().zip(set.as_ref());
     let scene = reloc_data::open(&args.dataset)
         .with_context(|| format!("opening {}", args.dataset.display()))?;
-    let mut frames: Vec<&Frame> = scene.frames.iter().filter(|f| f.depth.is_some()).collect();
+    let in_set: std::collections::HashSet<&str> = set
+        .iter()
+        .flat_map(|s| s.frames.iter().map(|f| f.name.as_str()))
+        .collect();
+    let mut frames: Vec<&Frame> = scene
+        .frames
+        .iter()
+        .filter(|f| {
+            if set.is_some() {
+                f.split == reloc_data::Split::Train
+            } else {
+                f.depth.is_some()
+            }
+        })
+        .collect();
     if frames.is_empty() {
         bail!("{}: no frame has depth", args.dataset.display());
     }
@@ -82,7 +156,9 @@ pub fn run(args: &SynthCheckArgs) -> Result<()> {
     let mut pairs: Vec<(usize, usize, usize)> = Vec::new(); // (k, i, j)
     for &k in &args.k {
         for i in (0..frames.len().saturating_sub(k)).step_by(args.stride.max(1)) {
-            if frames[i].sequence == frames[i + k].sequence {
+            if frames[i].sequence == frames[i + k].sequence
+                && (set.is_none() || in_set.contains(frames[i].name.as_str()))
+            {
                 pairs.push((k, i, i + k));
             }
         }
@@ -99,8 +175,18 @@ pub fn run(args: &SynthCheckArgs) -> Result<()> {
     let per_pair: Vec<Result<(usize, f64, f64, f64)>> = pairs
         .par_iter()
         .map_init(WarpBuffers::default, |bufs, &(k, i, j)| {
-            let a = load(frames[i], args.short_side)?;
-            let b = load(frames[j], args.short_side)?;
+            let a = load(frames[i], args.short_side, set_ref)?;
+            let short = if args.short_side == 0 {
+                frames[j].camera.width.min(frames[j].camera.height)
+            } else {
+                args.short_side
+            };
+            let (b_rgb, b_cam) = load_rgb_resized(&frames[j].image_path, &frames[j].camera, short)?;
+            let b = Loaded {
+                rgb: b_rgb,
+                depth: DepthMap::new(1, 1),
+                camera: b_cam,
+            };
             let src = SourceView {
                 rgb: &a.rgb,
                 depth: &a.depth,
@@ -136,33 +222,9 @@ pub fn run(args: &SynthCheckArgs) -> Result<()> {
             warp_wins_fraction: rows.iter().filter(|r| r.0 > r.1).count() as f64 / n,
         });
     }
-    let out = SynthCheck {
+    Ok(SynthCheck {
         dataset: args.dataset.display().to_string(),
         short_side: args.short_side,
         results,
-    };
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&out)?);
-    } else {
-        println!(
-            "{}: warp of frame i into frame i+k vs copying frame i (masked PSNR, dB)",
-            out.dataset
-        );
-        println!(
-            "{:>4} {:>6} {:>10} {:>10} {:>8} {:>10}",
-            "k", "pairs", "warp", "copy", "filled", "warp wins"
-        );
-        for r in &out.results {
-            println!(
-                "{:>4} {:>6} {:>10.2} {:>10.2} {:>7.1}% {:>9.1}%",
-                r.k,
-                r.pairs,
-                r.warp_psnr_db,
-                r.copy_psnr_db,
-                100.0 * r.filled_fraction,
-                100.0 * r.warp_wins_fraction
-            );
-        }
-    }
-    Ok(())
+    })
 }
