@@ -8,6 +8,7 @@ mod plots;
 mod sheet;
 mod synth_check;
 mod synth_cmd;
+mod train_cmd;
 mod world_cmd;
 
 use std::path::PathBuf;
@@ -40,6 +41,8 @@ enum Command {
     Depth(depth_cmd::DepthArgs),
     /// Write In-/Out-of-Distribution synthetic views with masks, poses, sources and a contact sheet.
     Synth(synth_cmd::SynthArgs),
+    /// Train the relative pose regressor on real and synthetic pairs.
+    Train(train_cmd::TrainArgs),
     /// Built-in procedural worlds rendered with exact depth.
     #[command(subcommand)]
     World(world_cmd::WorldCommand),
@@ -53,6 +56,7 @@ fn main() -> Result<()> {
         Command::SynthCheck(args) => synth_check::run(&args),
         Command::Depth(args) => depth_cmd::run(&args).map(|_| ()),
         Command::Synth(args) => synth_cmd::run(&args),
+        Command::Train(args) => train_cmd::run(&args).map(|_| ()),
         Command::World(world_cmd::WorldCommand::Generate(args)) => {
             world_cmd::run_generate(&args).map(|_| ())
         }

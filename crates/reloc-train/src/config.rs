@@ -1,0 +1,120 @@
+//! Training configuration.
+
+use reloc_model::ModelConfig;
+use serde::{Deserialize, Serialize};
+
+/// Which synthetic pairs are mixed into training.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SynthMode {
+    /// Real pairs only.
+    None,
+    /// In-Distribution: the NN replaced by a small perturbation of itself with 50%.
+    In,
+    /// Out-of-Distribution with the paper's spreads.
+    Out,
+    /// Out-of-Distribution with spreads estimated from the training poses.
+    Auto,
+}
+
+impl SynthMode {
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "none" | "real" => Some(Self::None),
+            "in" => Some(Self::In),
+            "out" => Some(Self::Out),
+            "auto" => Some(Self::Auto),
+            _ => None,
+        }
+    }
+}
+
+/// Everything that defines a training run. Saved next to every checkpoint.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    pub model: ModelConfig,
+    /// Images are resized so their short side is this many pixels (paper: 180).
+    pub short_side: u32,
+    pub epochs: usize,
+    pub batch_size: usize,
+    /// Optimiser steps per epoch (the paper iterates over all pairs; CPU presets cap it).
+    pub steps_per_epoch: usize,
+    /// Adam learning rate (paper: 1e-4).
+    pub learning_rate: f64,
+    /// Multiply the learning rate by `lr_gamma` every `lr_step_epochs` (paper: ×0.1 every 500).
+    pub lr_step_epochs: usize,
+    pub lr_gamma: f64,
+    /// Loss weights of Eq. 3: `‖q − q*‖₁ e^β + ‖t − t*‖₁ e^γ`. Paper: (3, 0) outdoor, (0, 0) indoor.
+    pub beta: f64,
+    pub gamma: f64,
+    /// Switch BatchNorm (and dropout) to evaluation mode after the first learning-rate drop
+    /// (paper: yes, "due to issues with batch normalisation").
+    pub bn_eval_after_first_drop: bool,
+    /// Real pairs: each training image with its top-N retrieval neighbours (paper: 20 outdoor).
+    pub pairs_top_n: usize,
+    /// Drop pairs whose camera centres differ by more than this L1 distance, metres (paper: 20 m
+    /// for Street).
+    pub max_pair_distance_l1_m: f64,
+    /// Fraction of training images held out as validation queries (their real pairs).
+    pub val_fraction: f64,
+    /// Colour jitter: brightness and contrast factors drawn from `[1 − j, 1 + j]`.
+    pub colour_jitter: f64,
+    pub seed: u64,
+}
+
+impl TrainConfig {
+    /// The paper's setup (Sec. 4.1, supplementary): ResNet-34 + 6-layer Transformer, 180 px,
+    /// 1200 epochs, batch 16, Adam 1e-4 ×0.1 every 500 epochs, BatchNorm to eval after 500.
+    pub fn paper() -> Self {
+        Self {
+            model: ModelConfig::paper(),
+            short_side: 180,
+            epochs: 1200,
+            batch_size: 16,
+            steps_per_epoch: usize::MAX,
+            learning_rate: 1e-4,
+            lr_step_epochs: 500,
+            lr_gamma: 0.1,
+            beta: 3.0,
+            gamma: 0.0,
+            bn_eval_after_first_drop: true,
+            pairs_top_n: 20,
+            max_pair_distance_l1_m: 20.0,
+            val_fraction: 0.05,
+            colour_jitter: 0.2,
+            seed: 0,
+        }
+    }
+
+    /// Sized to train to a useful model on 2 CPU cores in minutes: the small CPU model
+    /// (ResNet-18 at width 0.25, 2-layer Transformer), 72 px short side, 12 epochs of 40 steps
+    /// at batch 16, a higher learning rate (1e-3, ×0.1 at epoch 8).
+    pub fn cpu() -> Self {
+        Self {
+            model: ModelConfig::cpu(),
+            short_side: 72,
+            epochs: 12,
+            batch_size: 16,
+            steps_per_epoch: 40,
+            learning_rate: 1e-3,
+            lr_step_epochs: 8,
+            ..Self::paper()
+        }
+    }
+
+    pub fn preset(name: &str) -> Option<Self> {
+        match name {
+            "paper" => Some(Self::paper()),
+            "cpu" => Some(Self::cpu()),
+            _ => None,
+        }
+    }
+
+    /// Learning rate at an epoch (step decay).
+    pub fn lr_at(&self, epoch: usize) -> f64 {
+        self.learning_rate
+            * self
+                .lr_gamma
+                .powi((epoch / self.lr_step_epochs.max(1)) as i32)
+    }
+}

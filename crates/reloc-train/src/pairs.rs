@@ -1,0 +1,183 @@
+//! Training pairs: real pairs from retrieval neighbours (supplementary "Pairs Selection - Real
+//! Data") and the In-/Out-of-Distribution mixing (supplementary "In-Distribution",
+//! "Out-of-Distribution").
+
+use image::RgbImage;
+use rand::Rng;
+use reloc_geometry::{quaternion_to_wxyz, relative_pose, Pose};
+use reloc_retrieval::{thumbnail_descriptor, Index, ThumbnailConfig};
+use reloc_synth::homography::rotate_view;
+use reloc_synth::sampler::bernoulli;
+use reloc_synth::{sample_query_rotation, SynthEngine, TrainingView, WarpBuffers};
+
+use crate::{SynthMode, TrainConfig};
+
+/// Real pairs and the validation split.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PairSet {
+    /// `(query, nn)` indices into the training views.
+    pub pairs: Vec<(usize, usize)>,
+    /// Held-out validation queries with their retrieved NN (never used for training).
+    pub val: Vec<(usize, usize)>,
+}
+
+/// The weight-free retrieval index of training views (thumbnails).
+pub fn thumbnail_index(views: &[TrainingView]) -> Index {
+    let cfg = ThumbnailConfig::default();
+    let mut idx = Index::new((3 * cfg.width * cfg.height) as usize, "thumbnail 16x12");
+    for v in views {
+        idx.push(&thumbnail_descriptor(&v.rgb, &cfg));
+    }
+    idx
+}
+
+/// Real pairs: each training image with its top-N retrieval neighbours (N = `pairs_top_n`;
+/// 0 = all other images, the paper's indoor choice), dropping pairs whose centres differ by
+/// more than `max_pair_distance_l1_m` in L1. Every `1/val_fraction`-th image (deterministic) is
+/// held out as a validation query with its top-1 neighbour among the rest.
+pub fn real_pairs(views: &[TrainingView], index: &Index, cfg: &TrainConfig) -> PairSet {
+    let n = views.len();
+    let step = if cfg.val_fraction > 0.0 {
+        (1.0 / cfg.val_fraction).round().max(2.0) as usize
+    } else {
+        usize::MAX
+    };
+    let is_val = |i: usize| step != usize::MAX && i % step == step / 2;
+    let l1 = |a: &Pose, b: &Pose| (a.centre_world - b.centre_world).abs().sum();
+    let mut pairs = Vec::new();
+    let mut val = Vec::new();
+    let k = if cfg.pairs_top_n == 0 {
+        n
+    } else {
+        cfg.pairs_top_n + 1 + n / step.max(1)
+    };
+    for i in 0..n {
+        let nn: Vec<usize> = index
+            .top_k(index.row(i), k.min(n))
+            .into_iter()
+            .map(|(j, _)| j)
+            .filter(|&j| j != i && !is_val(j))
+            .collect();
+        if is_val(i) {
+            if let Some(&j) = nn.first() {
+                val.push((i, j));
+            }
+            continue;
+        }
+        let take = if cfg.pairs_top_n == 0 {
+            nn.len()
+        } else {
+            cfg.pairs_top_n
+        };
+        for j in nn.into_iter().take(take) {
+            if l1(&views[i].pose, &views[j].pose) <= cfg.max_pair_distance_l1_m {
+                pairs.push((i, j));
+            }
+        }
+    }
+    PairSet { pairs, val }
+}
+
+/// One training sample: two images, their poses and the loss weight.
+pub struct Sample {
+    pub query: RgbImage,
+    pub nn: RgbImage,
+    pub query_pose: Pose,
+    pub nn_pose: Pose,
+    /// 0 when a synthetic view is under `min_fill` (no loss, supplementary).
+    pub weight: f32,
+    pub synthetic: bool,
+}
+
+impl Sample {
+    /// Targets `(t*, q*)`: Sec. 3.3, `R*_rel = R*ᵀ R_NN`, `t*_rel = t* − t_NN`.
+    pub fn targets(&self) -> ([f32; 3], [f32; 4]) {
+        let rel = relative_pose(&self.query_pose, &self.nn_pose);
+        let q = quaternion_to_wxyz(&rel.rotation);
+        let t = rel.translation_world;
+        (
+            [t.x as f32, t.y as f32, t.z as f32],
+            [q[0] as f32, q[1] as f32, q[2] as f32, q[3] as f32],
+        )
+    }
+}
+
+/// Build one sample from a real pair following the supplementary's mixing rules:
+/// * the query gets the rotation-only augmentation (α_q = 0.02, homography) with 50%;
+/// * `In`: the NN is replaced by its In-Distribution perturbation with 50%;
+/// * `Out`/`Auto`: with 25% the real NN is kept; otherwise the NN is an Out-of-Distribution view
+///   around the query, and until `swap_until_epoch` (scaled to the run's length: the paper's
+///   700 of 1200 epochs) the synthetic view is the query instead with 50%.
+pub fn make_sample(
+    engine: &SynthEngine,
+    pair: (usize, usize),
+    mode: SynthMode,
+    epoch: usize,
+    epochs: usize,
+    rng: &mut impl Rng,
+    bufs: &mut WarpBuffers,
+) -> Sample {
+    let (i, j) = pair;
+    let vq = &engine.views[i];
+    let vn = &engine.views[j];
+    let (mut query, mut query_pose) = (vq.rgb.clone(), vq.pose);
+    if bernoulli(rng, engine.in_dist.query_probability) {
+        let p = sample_query_rotation(&vq.pose, &engine.in_dist, rng);
+        query = rotate_view(&vq.rgb, &vq.camera, &vq.pose, &p).0;
+        query_pose = p;
+    }
+    let real = |q: RgbImage, qp: Pose| Sample {
+        query: q,
+        nn: vn.rgb.clone(),
+        query_pose: qp,
+        nn_pose: vn.pose,
+        weight: 1.0,
+        synthetic: false,
+    };
+    match mode {
+        SynthMode::None => real(query, query_pose),
+        SynthMode::In => {
+            if bernoulli(rng, engine.in_dist.nn_probability) {
+                let s = engine.in_distribution(j, rng, bufs);
+                Sample {
+                    query,
+                    nn: s.view.rgb,
+                    query_pose,
+                    nn_pose: s.pose,
+                    weight: if s.usable { 1.0 } else { 0.0 },
+                    synthetic: true,
+                }
+            } else {
+                real(query, query_pose)
+            }
+        }
+        SynthMode::Out | SynthMode::Auto => {
+            let ood = engine.ood_config();
+            if bernoulli(rng, ood.real_nn_probability) {
+                return real(query, query_pose);
+            }
+            let s = engine.out_of_distribution(i, false, rng, bufs);
+            let weight = if s.usable { 1.0 } else { 0.0 };
+            let swap_until = ood.swap_until_epoch * epochs / 1200;
+            if epoch < swap_until && bernoulli(rng, 0.5) {
+                Sample {
+                    query: s.view.rgb,
+                    nn: query,
+                    query_pose: s.pose,
+                    nn_pose: query_pose,
+                    weight,
+                    synthetic: true,
+                }
+            } else {
+                Sample {
+                    query,
+                    nn: s.view.rgb,
+                    query_pose,
+                    nn_pose: s.pose,
+                    weight,
+                    synthetic: true,
+                }
+            }
+        }
+    }
+}

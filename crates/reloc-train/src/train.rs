@@ -1,0 +1,282 @@
+//! The training loop.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::tensor::Device;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use reloc_geometry::{compose_relative, rotation_error_deg, translation_error_m};
+use reloc_model::import::{load_safetensors, save_safetensors};
+use reloc_synth::{SynthEngine, WarpBuffers};
+use serde::{Deserialize, Serialize};
+
+use crate::loss::pose_loss;
+use crate::pairs::{make_sample, real_pairs, thumbnail_index, Sample};
+use crate::predict::{predict_relative, Predictor};
+use crate::tensor::{images_to_tensor, rows_to_tensor, to_vec};
+use crate::{SynthMode, TrainConfig, TrainError};
+
+/// One epoch's line of `metrics.jsonl`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct EpochMetrics {
+    pub epoch: usize,
+    pub lr: f64,
+    pub loss: f64,
+    pub loss_quaternion: f64,
+    pub loss_translation_m: f64,
+    pub synthetic_fraction: f64,
+    pub usable_fraction: f64,
+    pub seconds: f64,
+    pub pairs_per_second: f64,
+    pub val_median_translation_m: f64,
+    pub val_median_rotation_deg: f64,
+}
+
+/// `state.json` beside the checkpoint.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TrainState {
+    pub epochs_completed: usize,
+    pub mode: SynthMode,
+    pub config: TrainConfig,
+}
+
+/// What a run produced.
+#[derive(Clone, Debug)]
+pub struct TrainOutcome {
+    pub checkpoint: PathBuf,
+    pub metrics: Vec<EpochMetrics>,
+    pub real_pairs: usize,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn io(path: &Path, e: impl std::fmt::Display) -> TrainError {
+    TrainError::Io {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    }
+}
+
+/// Train a relative pose model on the engine's training views (already at the working
+/// resolution) and write `checkpoint.safetensors` (eval-mode weights), `state.json`,
+/// `config.json` and `metrics.jsonl` into `out`. With `resume`, a run continues after the last
+/// completed epoch: the data of every epoch is drawn from an RNG seeded by `(seed, epoch)`, so a
+/// resumed run sees the same samples; the Adam moments restart from zero (not saved yet).
+/// `progress(epoch, step, steps, loss)` is called after every step.
+pub fn train(
+    engine: &SynthEngine,
+    cfg: &TrainConfig,
+    mode: SynthMode,
+    out: &Path,
+    resume: bool,
+    progress: &(dyn Fn(usize, usize, usize, f64) + Sync),
+) -> Result<TrainOutcome, TrainError> {
+    std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
+    let views = &engine.views;
+    if views.len() < 2 {
+        return Err(TrainError::Invalid("need at least 2 training views".into()));
+    }
+    let (w, h) = views[0].rgb.dimensions();
+    let index = thumbnail_index(views);
+    let pairs = real_pairs(views, &index, cfg);
+    if pairs.pairs.is_empty() {
+        return Err(TrainError::Invalid(
+            "no real training pairs (check max_pair_distance_l1_m)".into(),
+        ));
+    }
+    std::fs::write(
+        out.join("config.json"),
+        serde_json::to_string_pretty(&(cfg, mode)).unwrap_or_default(),
+    )
+    .map_err(|e| io(out, e))?;
+    let device = Device::flex().autodiff();
+    device.seed(cfg.seed);
+    let mut model = cfg.model.init(&device)?;
+    let ckpt = out.join("checkpoint.safetensors");
+    let state_path = out.join("state.json");
+    let mut start_epoch = 0;
+    let mut metrics: Vec<EpochMetrics> = Vec::new();
+    if resume && state_path.is_file() && ckpt.is_file() {
+        let st: TrainState = serde_json::from_str(
+            &std::fs::read_to_string(&state_path).map_err(|e| io(&state_path, e))?,
+        )
+        .map_err(|e| io(&state_path, e))?;
+        load_safetensors(&mut model, &ckpt)?;
+        start_epoch = st.epochs_completed;
+        if let Ok(text) = std::fs::read_to_string(out.join("metrics.jsonl")) {
+            metrics = text
+                .lines()
+                .filter_map(|l| serde_json::from_str(l).ok())
+                .filter(|m: &EpochMetrics| m.epoch < start_epoch)
+                .collect();
+        }
+    } else {
+        let _ = std::fs::remove_file(out.join("metrics.jsonl"));
+    }
+    if cfg.bn_eval_after_first_drop && start_epoch >= cfg.lr_step_epochs {
+        model = model.into_eval_mode_training();
+    }
+    let mut optim = AdamConfig::new().init();
+    let steps = cfg
+        .steps_per_epoch
+        .min(pairs.pairs.len().div_ceil(cfg.batch_size.max(1)))
+        .max(1);
+    for epoch in start_epoch..cfg.epochs {
+        if cfg.bn_eval_after_first_drop && epoch == cfg.lr_step_epochs && epoch > 0 {
+            model = model.into_eval_mode_training();
+        }
+        let lr = cfg.lr_at(epoch);
+        let t0 = Instant::now();
+        let mut rng = ChaCha8Rng::seed_from_u64(
+            cfg.seed ^ (epoch as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+        );
+        let (mut sum_l, mut sum_q, mut sum_t, mut n_syn, mut n_use, mut n_all) =
+            (0.0, 0.0, 0.0, 0usize, 0usize, 0usize);
+        for step in 0..steps {
+            let chosen: Vec<((usize, usize), u64)> = (0..cfg.batch_size)
+                .map(|_| {
+                    (
+                        pairs.pairs[rand::Rng::gen_range(&mut rng, 0..pairs.pairs.len())],
+                        rand::Rng::gen::<u64>(&mut rng),
+                    )
+                })
+                .collect();
+            let samples: Vec<Sample> = chosen
+                .par_iter()
+                .map_init(WarpBuffers::default, |bufs, (pair, s)| {
+                    let mut r = ChaCha8Rng::seed_from_u64(*s);
+                    make_sample(engine, *pair, mode, epoch, cfg.epochs, &mut r, bufs)
+                })
+                .collect();
+            let qi: Vec<&image::RgbImage> = samples.iter().map(|s| &s.query).collect();
+            let ni: Vec<&image::RgbImage> = samples.iter().map(|s| &s.nn).collect();
+            let q = images_to_tensor(&qi, w, h, Some((cfg.colour_jitter, &mut rng)), &device); // [B, 3, H, W]
+            let n = images_to_tensor(&ni, w, h, Some((cfg.colour_jitter, &mut rng)), &device); // [B, 3, H, W]
+            let targets: Vec<([f32; 3], [f32; 4])> = samples.iter().map(Sample::targets).collect();
+            let t_star = rows_to_tensor(&targets.iter().map(|t| t.0).collect::<Vec<_>>(), &device); // [B, 3]
+            let q_star = rows_to_tensor(&targets.iter().map(|t| t.1).collect::<Vec<_>>(), &device); // [B, 4]
+            let wts = rows_to_tensor(
+                &samples.iter().map(|s| [s.weight]).collect::<Vec<_>>(),
+                &device,
+            ); // [B, 1]
+            let (t_pred, q_pred) = model.forward(q, n);
+            let (loss, lq, lt) = pose_loss(
+                t_pred,
+                q_pred,
+                t_star,
+                q_star,
+                wts.clone(),
+                cfg.beta,
+                cfg.gamma,
+            );
+            let lv = to_vec(loss.clone())[0] as f64;
+            let wv = to_vec(wts);
+            let wsum: f32 = wv.iter().sum::<f32>().max(1e-6);
+            let mq: f32 = to_vec(lq).iter().zip(&wv).map(|(a, b)| a * b).sum::<f32>() / wsum;
+            let mt: f32 = to_vec(lt).iter().zip(&wv).map(|(a, b)| a * b).sum::<f32>() / wsum;
+            if wv.iter().any(|x| *x > 0.0) {
+                let grads = GradientsParams::from_grads(loss.backward(), &model);
+                model = optim.step(lr, model, grads);
+            }
+            sum_l += lv;
+            sum_q += mq as f64;
+            sum_t += mt as f64;
+            n_syn += samples.iter().filter(|s| s.synthetic).count();
+            n_use += samples.iter().filter(|s| s.weight > 0.0).count();
+            n_all += samples.len();
+            progress(epoch, step + 1, steps, lv);
+        }
+        let secs = t0.elapsed().as_secs_f64();
+        // Validation on held-out real pairs: relative pose → absolute pose → errors.
+        let (vt, vr) = if pairs.val.is_empty() {
+            (f64::NAN, f64::NAN)
+        } else {
+            let pred = Predictor {
+                model: model.valid(),
+                width: w,
+                height: h,
+                device: Device::flex(),
+            };
+            let qs: Vec<&image::RgbImage> = pairs.val.iter().map(|(i, _)| &views[*i].rgb).collect();
+            let ns: Vec<&image::RgbImage> = pairs.val.iter().map(|(_, j)| &views[*j].rgb).collect();
+            let rel = predict_relative(&pred, &qs, &ns, 16);
+            let mut et = Vec::new();
+            let mut er = Vec::new();
+            for ((i, j), r) in pairs.val.iter().zip(&rel) {
+                let est = compose_relative(&views[*j].pose, r);
+                et.push(translation_error_m(&est, &views[*i].pose));
+                er.push(rotation_error_deg(&est, &views[*i].pose));
+            }
+            (median(et), median(er))
+        };
+        let m = EpochMetrics {
+            epoch,
+            lr,
+            loss: sum_l / steps as f64,
+            loss_quaternion: sum_q / steps as f64,
+            loss_translation_m: sum_t / steps as f64,
+            synthetic_fraction: n_syn as f64 / n_all.max(1) as f64,
+            usable_fraction: n_use as f64 / n_all.max(1) as f64,
+            seconds: secs,
+            pairs_per_second: n_all as f64 / secs.max(1e-9),
+            val_median_translation_m: vt,
+            val_median_rotation_deg: vr,
+        };
+        // Checkpoint (atomically, from the eval-mode snapshot), then state, then metrics.
+        let tmp = out.join("checkpoint.tmp.safetensors");
+        save_safetensors(&model.valid(), &tmp)?;
+        std::fs::rename(&tmp, &ckpt).map_err(|e| io(&ckpt, e))?;
+        let st = TrainState {
+            epochs_completed: epoch + 1,
+            mode,
+            config: cfg.clone(),
+        };
+        let tmp_state = out.join("state.tmp.json");
+        std::fs::write(
+            &tmp_state,
+            serde_json::to_string_pretty(&st).unwrap_or_default(),
+        )
+        .map_err(|e| io(&tmp_state, e))?;
+        std::fs::rename(&tmp_state, &state_path).map_err(|e| io(&state_path, e))?;
+        let mut f = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(out.join("metrics.jsonl"))
+            .map_err(|e| io(out, e))?;
+        writeln!(f, "{}", serde_json::to_string(&m).unwrap_or_default()).map_err(|e| io(out, e))?;
+        metrics.push(m);
+    }
+    Ok(TrainOutcome {
+        checkpoint: ckpt,
+        metrics,
+        real_pairs: pairs.pairs.len(),
+    })
+}
+
+/// Load a checkpoint written by [`train`] for inference.
+pub fn load_predictor(dir: &Path, width: u32, height: u32) -> Result<Predictor, TrainError> {
+    let st: TrainState = serde_json::from_str(
+        &std::fs::read_to_string(dir.join("state.json")).map_err(|e| io(dir, e))?,
+    )
+    .map_err(|e| io(dir, e))?;
+    let device = Device::flex();
+    let mut model = st.config.model.init(&device)?;
+    load_safetensors(&mut model, dir.join("checkpoint.safetensors"))?;
+    Ok(Predictor {
+        model: model.valid(),
+        width,
+        height,
+        device,
+    })
+}
