@@ -1,5 +1,5 @@
-//! Contact sheets of the built-in worlds: a few frames with their depth (colour-mapped, near =
-//! yellow, far = dark blue, invalid = black), saved to `docs/images/world_street.png` and
+//! Contact sheets of the built-in worlds: a few frames with their depth (log-depth colour map,
+//! near = yellow, far = dark violet, invalid/sky = black), saved to `docs/images/world_street.png` and
 //! `docs/images/world_room.png`.
 //!
 //! `cargo run --release -p reloc-world --example contact_sheet [-- OUT_DIR]`
@@ -32,7 +32,7 @@ fn sheet(
     w: u32,
     h: u32,
     picks: &[(Split, usize, usize)],
-    max_depth: f32,
+    (min_depth, max_depth): (f32, f32),
 ) -> RgbImage {
     let cfg = WorldConfig::preset(preset).unwrap().with_size(w, h);
     let scene = Scene::build(&cfg);
@@ -60,7 +60,7 @@ fn sheet(
             // Inverse-depth colour map: near = bright.
             *p = if d > 0.0 && d < 65535.0 * cfg.depth_scale_m as f32 {
                 Rgb(colormap(
-                    1.0 - (d.ln() - 0.3f32.ln()) / (max_depth.ln() - 0.3f32.ln()),
+                    1.0 - (d.ln() - min_depth.ln()) / (max_depth.ln() - min_depth.ln()),
                 ))
             } else {
                 Rgb([0, 0, 0])
@@ -104,7 +104,7 @@ fn main() {
             (Split::Test, 4, 40),
             (Split::Test, 5, 210),
         ],
-        330.0,
+        (2.0f32, 330.0f32),
     );
     street.save(format!("{dir}/world_street.png")).unwrap();
     let room = sheet(
@@ -119,7 +119,7 @@ fn main() {
             (Split::Test, 4, 80),
             (Split::Test, 5, 200),
         ],
-        8.0,
+        (0.5f32, 7.0f32),
     );
     room.save(format!("{dir}/world_room.png")).unwrap();
     println!("wrote {dir}/world_street.png and {dir}/world_room.png");

@@ -74,6 +74,14 @@ impl Aabb {
     }
 }
 
+fn nz(d: f64) -> f64 {
+    if d == 0.0 {
+        1e300
+    } else {
+        1.0 / d
+    }
+}
+
 /// A ray with precomputed reciprocal direction. `dir` need not be unit: hit parameters `t` are
 /// in units of `dir` (the renderer uses `dir_cam.z = 1`, so `t` is the depth).
 #[derive(Clone, Copy, Debug)]
@@ -88,7 +96,8 @@ impl Ray {
         Self {
             origin: [origin.x, origin.y, origin.z],
             dir: [dir.x, dir.y, dir.z],
-            inv: [1.0 / dir.x, 1.0 / dir.y, 1.0 / dir.z],
+            // A zero component becomes a tiny one so that no slab product is 0 * inf = NaN.
+            inv: [nz(dir.x), nz(dir.y), nz(dir.z)],
         }
     }
 
@@ -112,6 +121,36 @@ impl Ray {
             }
         }
         (t_in, t_out, axis)
+    }
+
+    /// Entry and exit parameters only (node tests): branch-free min/max.
+    #[inline(always)]
+    fn slab_t(&self, b: &Aabb) -> (f64, f64) {
+        #[inline(always)]
+        fn mn(a: f64, b: f64) -> f64 {
+            if a < b {
+                a
+            } else {
+                b
+            }
+        }
+        #[inline(always)]
+        fn mx(a: f64, b: f64) -> f64 {
+            if a > b {
+                a
+            } else {
+                b
+            }
+        }
+        let tx1 = (b.min[0] - self.origin[0]) * self.inv[0];
+        let tx2 = (b.max[0] - self.origin[0]) * self.inv[0];
+        let ty1 = (b.min[1] - self.origin[1]) * self.inv[1];
+        let ty2 = (b.max[1] - self.origin[1]) * self.inv[1];
+        let tz1 = (b.min[2] - self.origin[2]) * self.inv[2];
+        let tz2 = (b.max[2] - self.origin[2]) * self.inv[2];
+        let t_in = mx(mx(mn(tx1, tx2), mn(ty1, ty2)), mn(tz1, tz2));
+        let t_out = mn(mn(mx(tx1, tx2), mx(ty1, ty2)), mx(tz1, tz2));
+        (t_in, t_out)
     }
 }
 
@@ -257,22 +296,25 @@ impl Bvh {
         id
     }
 
+    #[inline]
+    fn child_hit(&self, ray: &Ray, id: usize, t_min: f64, t_max: f64) -> Option<f64> {
+        let (a, b) = ray.slab_t(&self.nodes[id].bounds);
+        (a <= b && b > t_min && a < t_max).then_some(a)
+    }
+
     /// The nearest box entered at `t_min < t < t_max`.
     pub fn closest(&self, boxes: &[Aabb], ray: &Ray, t_min: f64, t_max: f64) -> Option<BoxHit> {
-        if self.nodes.is_empty() {
+        if self.nodes.is_empty() || self.child_hit(ray, 0, t_min, t_max).is_none() {
             return None;
         }
         let mut best: Option<BoxHit> = None;
         let mut t_best = t_max;
-        let mut stack = [0u32; 64];
-        let mut sp = 1;
-        while sp > 0 {
-            sp -= 1;
-            let node = &self.nodes[stack[sp] as usize];
-            let (a, b, _) = ray.slab(&node.bounds);
-            if a > b || b <= t_min || a >= t_best {
-                continue;
-            }
+        // Stack of (node, entry parameter): entries farther than the best hit are skipped.
+        let mut stack = [(0u32, 0f64); 64];
+        let mut sp = 0usize;
+        let mut id = 0usize;
+        loop {
+            let node = &self.nodes[id];
             if node.count > 0 {
                 let first = node.first_or_right as usize;
                 for &i in &self.order[first..first + node.count as usize] {
@@ -288,40 +330,55 @@ impl Bvh {
                     }
                 }
             } else {
-                let id = stack[sp] as usize;
-                let (first, second) = (id as u32 + 1, node.first_or_right);
-                // Visit the child on the ray's side of the split first.
-                if ray.dir[node.axis as usize] > 0.0 {
-                    stack[sp] = second;
-                    stack[sp + 1] = first;
-                } else {
-                    stack[sp] = first;
-                    stack[sp + 1] = second;
+                let (l, r) = (id + 1, node.first_or_right as usize);
+                let hl = self.child_hit(ray, l, t_min, t_best);
+                let hr = self.child_hit(ray, r, t_min, t_best);
+                match (hl, hr) {
+                    (Some(a), Some(b)) => {
+                        let (near, far, tf) = if a <= b { (l, r, b) } else { (r, l, a) };
+                        if sp < stack.len() {
+                            stack[sp] = (far as u32, tf);
+                            sp += 1;
+                        }
+                        id = near;
+                        continue;
+                    }
+                    (Some(_), None) => {
+                        id = l;
+                        continue;
+                    }
+                    (None, Some(_)) => {
+                        id = r;
+                        continue;
+                    }
+                    (None, None) => {}
                 }
-                sp += 2;
-                if sp + 2 > stack.len() {
-                    // Cannot happen for trees of depth < 62; stay safe.
-                    sp = stack.len() - 2;
+            }
+            // Pop the next subtree still in front of the best hit.
+            loop {
+                if sp == 0 {
+                    return best;
+                }
+                sp -= 1;
+                let (n, t) = stack[sp];
+                if t < t_best {
+                    id = n as usize;
+                    break;
                 }
             }
         }
-        best
     }
 
     /// Whether any box is entered at `t_min < t < t_max` (shadow rays).
     pub fn any(&self, boxes: &[Aabb], ray: &Ray, t_min: f64, t_max: f64) -> bool {
-        if self.nodes.is_empty() {
+        if self.nodes.is_empty() || self.child_hit(ray, 0, t_min, t_max).is_none() {
             return false;
         }
         let mut stack = [0u32; 64];
-        let mut sp = 1;
-        while sp > 0 {
-            sp -= 1;
-            let node = &self.nodes[stack[sp] as usize];
-            let (a, b, _) = ray.slab(&node.bounds);
-            if a > b || b <= t_min || a >= t_max {
-                continue;
-            }
+        let mut sp = 0usize;
+        let mut id = 0usize;
+        loop {
+            let node = &self.nodes[id];
             if node.count > 0 {
                 let first = node.first_or_right as usize;
                 for &i in &self.order[first..first + node.count as usize] {
@@ -331,16 +388,30 @@ impl Bvh {
                     }
                 }
             } else {
-                let id = stack[sp] as usize;
-                stack[sp] = id as u32 + 1;
-                stack[sp + 1] = node.first_or_right;
-                sp += 2;
-                if sp + 2 > stack.len() {
-                    sp = stack.len() - 2;
+                let (l, r) = (id + 1, node.first_or_right as usize);
+                let hl = self.child_hit(ray, l, t_min, t_max).is_some();
+                let hr = self.child_hit(ray, r, t_min, t_max).is_some();
+                if hl && hr {
+                    if sp < stack.len() {
+                        stack[sp] = r as u32;
+                        sp += 1;
+                    }
+                    id = l;
+                    continue;
+                } else if hl {
+                    id = l;
+                    continue;
+                } else if hr {
+                    id = r;
+                    continue;
                 }
             }
+            if sp == 0 {
+                return false;
+            }
+            sp -= 1;
+            id = stack[sp] as usize;
         }
-        false
     }
 }
 

@@ -32,7 +32,7 @@ pub use config::{
     StreetTrainSequence, WorldConfig, WorldKind,
 };
 pub use plan::{plan_frames, PlannedFrame};
-pub use render::{depth_at, render, render_with_light};
+pub use render::{depth_at, render, render_ray_cast, render_with_light};
 pub use scene::{Light, Scene};
 pub use street::END_EXTENSION_M;
 pub use write::{generate, GenerateSummary, OutputFormat, WriteOptions};

@@ -6,7 +6,9 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use crate::bvh::Aabb;
-use crate::tex::{cell, detail, fbm, frame, hash2, mix, noise, pulse, rand2, range, scale, Rgb};
+use crate::tex::{
+    cell, detail, fbm, ffloor, frame, hash2, mix, noise, pulse, rand2, range, scale, Rgb,
+};
 
 /// Which face of a box was hit: normal axis (0 = x, 1 = y, 2 = z) and outward sign.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -250,7 +252,7 @@ impl Material {
                 let col = cell(x, *tile_m * 1.5, off);
                 let k = detail(fp, *tile_m);
                 let var = (rand2(*seed, col, row) - 0.5) * 0.22 * k;
-                let base = scale(*colour, 1.0 + var + 0.25 * fbm(*seed ^ 3, x, y, 1.5, 3, fp));
+                let base = scale(*colour, 1.0 + var + 0.25 * fbm(*seed ^ 3, x, y, 1.5, 2, fp));
                 let g = 0.025;
                 let gx = pulse(x, tile_m * 1.5, off - g / 2.0, g, fp);
                 let gy = pulse(y, *tile_m, -g / 2.0, g, fp);
@@ -433,7 +435,7 @@ fn wall_pattern(
 ) -> Rgb {
     match pattern {
         WallPattern::Plaster => {
-            let n = fbm(seed, u, v, 1.2, 3, fp);
+            let n = fbm(seed, u, v, 1.2, 2, fp);
             scale(wall, 1.0 + 0.18 * n)
         }
         WallPattern::Brick => {
@@ -519,7 +521,7 @@ fn facade(s: &FacadeStyle, p: &Vector3<f64>, face: Face, b: &Aabb, fp: f64) -> R
     let (u, v, w, h) = face_uv(p, face, b);
     let mut c = wall_pattern(s.seed, s.pattern, s.wall, s.mortar, u, v, fp);
     // Weathering: streaks darker towards the bottom and under windows.
-    let dirt = fbm(s.seed ^ 17, u * 0.7, v * 0.15, 2.0, 2, fp);
+    let dirt = noise(s.seed ^ 17, u * 0.7, v * 0.15, 2.0, fp);
     c = scale(
         c,
         1.0 + 0.25 * dirt - 0.08 * (1.0 - (v / h).min(1.0) as f32),
@@ -537,7 +539,7 @@ fn facade(s: &FacadeStyle, p: &Vector3<f64>, face: Face, b: &Aabb, fp: f64) -> R
         c = mix(c, s.band, band);
     }
     // Upper-floor windows.
-    let n_cols = ((w - 0.6) / s.window_spacing).floor().max(0.0);
+    let n_cols = ffloor((w - 0.6) / s.window_spacing).max(0.0);
     if n_cols >= 1.0 && v > gf - 0.1 {
         let margin = (w - n_cols * s.window_spacing) / 2.0;
         let col = cell(u, s.window_spacing, margin);
@@ -580,7 +582,7 @@ fn facade(s: &FacadeStyle, p: &Vector3<f64>, face: Face, b: &Aabb, fp: f64) -> R
     if is_street && v < gf {
         if s.shopfront {
             let sw = 3.6;
-            let n = ((w - 1.0) / sw).floor().max(1.0);
+            let n = ffloor((w - 1.0) / sw).max(1.0);
             let margin = (w - n * sw) / 2.0;
             let col = cell(u, sw, margin);
             let u0 = margin + col as f64 * sw + 0.25;
@@ -602,7 +604,7 @@ fn facade(s: &FacadeStyle, p: &Vector3<f64>, face: Face, b: &Aabb, fp: f64) -> R
                 range(v, gf - 0.8, gf - 0.3, fp) * range(u, 0.2, w - 0.2, fp),
             );
         } else {
-            let n_cols = ((w - 0.6) / s.window_spacing).floor().max(0.0);
+            let n_cols = ffloor((w - 0.6) / s.window_spacing).max(0.0);
             if n_cols >= 1.0 {
                 let margin = (w - n_cols * s.window_spacing) / 2.0;
                 let col = cell(u, s.window_spacing, margin);
@@ -669,7 +671,7 @@ fn sign(s: &SignStyle, p: &Vector3<f64>, face: Face, b: &Aabb, fp: f64) -> Rgb {
     // Text: letters on a 5x7 grid, each letter's bitmap from a hash.
     let lh = h * 0.6;
     let lw = s.letter_width;
-    let n_letters = ((w - 2.0 * m - lw * 0.5) / lw).floor().max(0.0);
+    let n_letters = ffloor((w - 2.0 * m - lw * 0.5) / lw).max(0.0);
     if n_letters < 1.0 {
         return c;
     }
@@ -683,8 +685,8 @@ fn sign(s: &SignStyle, p: &Vector3<f64>, face: Face, b: &Aabb, fp: f64) -> Rgb {
     let li = cell(u, lw, x0);
     let lu = (u - x0 - li as f64 * lw) / lw; // 0..1 within letter cell
     let lv = (v - y0) / lh;
-    let gx = (lu * 6.0).floor() as i64; // 5 columns + 1 spacing
-    let gy = (lv * 7.0).floor() as i64;
+    let gx = ffloor(lu * 6.0) as i64; // 5 columns + 1 spacing
+    let gy = ffloor(lv * 7.0) as i64;
     let on = (0..5).contains(&gx) && (0..7).contains(&gy) && {
         // Letters are symmetric-ish strokes: a random 5x7 bitmap thinned for legibility.
         let hbits = hash2(s.seed, li, 0);

@@ -18,13 +18,119 @@ use crate::scene::{Hit, Light, Scene};
 use crate::tex::{fbm, mix, scale, Rgb};
 
 const T_MIN: f64 = 1e-6;
+/// Occluders farther than this along a shadow ray are ignored (taller than any building here).
+const SHADOW_RANGE_M: f64 = 120.0;
 
 /// Render colour and depth of `scene` seen by `camera` at `pose`, with the scene's default light.
 pub fn render(scene: &Scene, camera: &PinholeCamera, pose: &Pose) -> (RgbImage, DepthMap) {
     render_with_light(scene, camera, pose, &scene.light)
 }
 
+/// A box face turned towards the camera, with the pixel rectangle that can see it.
+#[derive(Clone, Copy, Debug)]
+struct FaceProj {
+    box_index: u32,
+    axis: u8,
+    positive: bool,
+    plane: f64,
+    /// Ranges of the two other axes (in axis order) that the face covers.
+    lo: [f64; 2],
+    hi: [f64; 2],
+    x0: u32,
+    x1: u32,
+    y0: u32,
+    y1: u32,
+}
+
+/// Front faces of all boxes with their conservative pixel bounding rectangles (faces clipped at
+/// the camera plane, rectangles grown by one pixel).
+fn visible_faces(scene: &Scene, camera: &PinholeCamera, pose: &Pose) -> Vec<FaceProj> {
+    let o = pose.centre_world;
+    let cam_from_world: Matrix3<f64> = pose
+        .world_from_cam
+        .to_rotation_matrix()
+        .matrix()
+        .transpose();
+    let (w, h) = (camera.width as f64, camera.height as f64);
+    let mut out = Vec::new();
+    for (i, b) in scene.boxes.iter().enumerate() {
+        for axis in 0..3 {
+            let (plane, positive) = if o[axis] > b.max[axis] {
+                (b.max[axis], true)
+            } else if o[axis] < b.min[axis] {
+                (b.min[axis], false)
+            } else {
+                continue;
+            };
+            let (a1, a2) = ((axis + 1) % 3, (axis + 2) % 3);
+            let (a1, a2) = if a1 < a2 { (a1, a2) } else { (a2, a1) };
+            let mut corners = [Vector3::zeros(); 4];
+            for (k, (s1, s2)) in [(0, 0), (1, 0), (1, 1), (0, 1)].iter().enumerate() {
+                let mut p = Vector3::zeros();
+                p[axis] = plane;
+                p[a1] = if *s1 == 0 { b.min[a1] } else { b.max[a1] };
+                p[a2] = if *s2 == 0 { b.min[a2] } else { b.max[a2] };
+                corners[k] = cam_from_world * (p - o);
+            }
+            // Clip the quad at z = NEAR and take the bounding box of the projections.
+            const NEAR: f64 = 1e-6;
+            let (mut umin, mut umax, mut vmin, mut vmax) = (
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+            );
+            let mut any = false;
+            let mut add = |p: &Vector3<f64>| {
+                let u = camera.fx * p.x / p.z + camera.cx;
+                let v = camera.fy * p.y / p.z + camera.cy;
+                umin = umin.min(u);
+                umax = umax.max(u);
+                vmin = vmin.min(v);
+                vmax = vmax.max(v);
+                any = true;
+            };
+            for k in 0..4 {
+                let (p, q) = (corners[k], corners[(k + 1) % 4]);
+                if p.z >= NEAR {
+                    add(&p);
+                }
+                if (p.z >= NEAR) != (q.z >= NEAR) {
+                    let s = (NEAR - p.z) / (q.z - p.z);
+                    add(&(p + (q - p) * s));
+                }
+            }
+            if !any || umax < -1.0 || vmax < -1.0 || umin > w || vmin > h {
+                continue;
+            }
+            let clampf = |x: f64, hi: f64| x.max(0.0).min(hi);
+            let x0 = clampf((umin - 1.0).floor(), w - 1.0) as u32;
+            let x1 = clampf((umax + 1.0).ceil(), w - 1.0) as u32;
+            let y0 = clampf((vmin - 1.0).floor(), h - 1.0) as u32;
+            let y1 = clampf((vmax + 1.0).ceil(), h - 1.0) as u32;
+            out.push(FaceProj {
+                box_index: i as u32,
+                axis: axis as u8,
+                positive,
+                plane,
+                lo: [b.min[a1], b.min[a2]],
+                hi: [b.max[a1], b.max[a2]],
+                x0,
+                x1,
+                y0,
+                y1,
+            });
+        }
+    }
+    out
+}
+
 /// Render with a given light (sequences of a world each have their own).
+///
+/// Primary visibility is found by projecting the front faces of all boxes and testing, for each
+/// pixel in a face's rectangle, the exact ray-plane intersection (inside the face, nearer than
+/// what the pixel has): the same hit the ray caster finds, at a fraction of the cost. Shadow rays
+/// and supersampled colour rays use the BVH.
 pub fn render_with_light(
     scene: &Scene,
     camera: &PinholeCamera,
@@ -39,41 +145,152 @@ pub fn render_with_light(
     let origin = pose.centre_world;
     let ss = scene.render.supersample.clamp(1, 4) as usize;
     let l = Vector3::new(light.direction[0], light.direction[1], light.direction[2]).normalize();
+    let faces = visible_faces(scene, camera, pose);
+    const BAND: usize = 8;
+    rgb.par_chunks_mut(w * 3 * BAND)
+        .zip(depth.par_chunks_mut(w * BAND))
+        .enumerate()
+        .for_each(|(band, (rgb_band, depth_band))| {
+            let r0 = band * BAND;
+            let rows = depth_band.len() / w;
+            let dir_of = |u: f64, v: f64| {
+                r * Vector3::new(
+                    (u - camera.cx) / camera.fx,
+                    (v - camera.cy) / camera.fy,
+                    1.0,
+                )
+            };
+            // Nearest hit per pixel: start with the ground plane, then every face.
+            let mut t_buf = vec![f64::INFINITY; rows * w];
+            let mut hit_buf: Vec<Option<Hit>> = vec![None; rows * w];
+            if let Some(g) = &scene.ground {
+                for y in 0..rows {
+                    for x in 0..w {
+                        let d = dir_of(x as f64, (r0 + y) as f64);
+                        if d.z < 0.0 && origin.z > g.height {
+                            let t = (g.height - origin.z) / d.z;
+                            t_buf[y * w + x] = t;
+                            hit_buf[y * w + x] = Some(Hit::Ground { t });
+                        }
+                    }
+                }
+            }
+            let (band_y0, band_y1) = (r0 as u32, (r0 + rows - 1) as u32);
+            for f in &faces {
+                if f.y1 < band_y0 || f.y0 > band_y1 {
+                    continue;
+                }
+                let axis = f.axis as usize;
+                let (a1, a2) = ((axis + 1) % 3, (axis + 2) % 3);
+                let (a1, a2) = if a1 < a2 { (a1, a2) } else { (a2, a1) };
+                let face = Face {
+                    axis,
+                    positive: f.positive,
+                };
+                for yy in f.y0.max(band_y0)..=f.y1.min(band_y1) {
+                    let y = (yy - band_y0) as usize;
+                    let row_base = r * Vector3::new(
+                        -camera.cx / camera.fx,
+                        (yy as f64 - camera.cy) / camera.fy,
+                        1.0,
+                    );
+                    let col = r.column(0) / camera.fx;
+                    for xx in f.x0..=f.x1 {
+                        let d = row_base + col * xx as f64;
+                        let da = d[axis];
+                        if da == 0.0 {
+                            continue;
+                        }
+                        let t = (f.plane - origin[axis]) / da;
+                        let idx = y * w + xx as usize;
+                        if !(t > T_MIN && t < t_buf[idx]) {
+                            continue;
+                        }
+                        let p1 = origin[a1] + t * d[a1];
+                        let p2 = origin[a2] + t * d[a2];
+                        if p1 < f.lo[0] || p1 > f.hi[0] || p2 < f.lo[1] || p2 > f.hi[1] {
+                            continue;
+                        }
+                        t_buf[idx] = t;
+                        hit_buf[idx] = Some(Hit::Box {
+                            t,
+                            index: f.box_index as usize,
+                            face,
+                        });
+                    }
+                }
+            }
+            for y in 0..rows {
+                let v = (r0 + y) as f64;
+                for x in 0..w {
+                    let u = x as f64;
+                    let idx = y * w + x;
+                    let hit = hit_buf[idx];
+                    depth_band[idx] = hit.map_or(0.0, |hh| hh.t() as f32);
+                    let colour = if ss == 1 {
+                        shade(scene, &origin, &dir_of(u, v), hit, &l, light, camera.fx)
+                    } else {
+                        let mut acc = [0.0f32; 3];
+                        for sj in 0..ss {
+                            for si in 0..ss {
+                                let du = (si as f64 + 0.5) / ss as f64 - 0.5;
+                                let dv = (sj as f64 + 0.5) / ss as f64 - 0.5;
+                                let d = dir_of(u + du, v + dv);
+                                let hh = scene.intersect(&origin, &d, T_MIN);
+                                let c =
+                                    shade(scene, &origin, &d, hh, &l, light, camera.fx * ss as f64);
+                                acc = [acc[0] + c[0], acc[1] + c[1], acc[2] + c[2]];
+                            }
+                        }
+                        scale(acc, 1.0 / (ss * ss) as f32)
+                    };
+                    for k in 0..3 {
+                        rgb_band[idx * 3 + k] = (colour[k].clamp(0.0, 1.0) * 255.0 + 0.5) as u8;
+                    }
+                }
+            }
+        });
+    let img = RgbImage::from_raw(camera.width, camera.height, rgb)
+        .unwrap_or_else(|| RgbImage::new(camera.width, camera.height));
+    (
+        img,
+        DepthMap {
+            width: camera.width,
+            height: camera.height,
+            depth_m: depth,
+        },
+    )
+}
+
+/// The same image rendered by casting every pixel's ray through the BVH (reference for tests).
+pub fn render_ray_cast(
+    scene: &Scene,
+    camera: &PinholeCamera,
+    pose: &Pose,
+    light: &Light,
+) -> (RgbImage, DepthMap) {
+    let w = camera.width as usize;
+    let h = camera.height as usize;
+    let mut rgb = vec![0u8; w * h * 3];
+    let mut depth = vec![0f32; w * h];
+    let r: Matrix3<f64> = *pose.world_from_cam.to_rotation_matrix().matrix();
+    let origin = pose.centre_world;
+    let l = Vector3::new(light.direction[0], light.direction[1], light.direction[2]).normalize();
     rgb.par_chunks_mut(w * 3)
         .zip(depth.par_chunks_mut(w))
         .enumerate()
         .for_each(|(row, (rgb_row, depth_row))| {
             for col in 0..w {
-                let (u, v) = (col as f64, row as f64);
-                let dir = r * Vector3::new(
-                    (u - camera.cx) / camera.fx,
-                    (v - camera.cy) / camera.fy,
+                let d = r * Vector3::new(
+                    (col as f64 - camera.cx) / camera.fx,
+                    (row as f64 - camera.cy) / camera.fy,
                     1.0,
                 );
-                let hit = scene.intersect(&origin, &dir, T_MIN);
-                depth_row[col] = hit.map_or(0.0, |h| h.t() as f32);
-                let colour = if ss == 1 {
-                    shade(scene, &origin, &dir, hit, &l, light, camera.fx)
-                } else {
-                    let mut acc = [0.0f32; 3];
-                    for sj in 0..ss {
-                        for si in 0..ss {
-                            let du = (si as f64 + 0.5) / ss as f64 - 0.5;
-                            let dv = (sj as f64 + 0.5) / ss as f64 - 0.5;
-                            let d = r * Vector3::new(
-                                (u + du - camera.cx) / camera.fx,
-                                (v + dv - camera.cy) / camera.fy,
-                                1.0,
-                            );
-                            let hh = scene.intersect(&origin, &d, T_MIN);
-                            let c = shade(scene, &origin, &d, hh, &l, light, camera.fx * ss as f64);
-                            acc = [acc[0] + c[0], acc[1] + c[1], acc[2] + c[2]];
-                        }
-                    }
-                    scale(acc, 1.0 / (ss * ss) as f32)
-                };
+                let hit = scene.intersect(&origin, &d, T_MIN);
+                depth_row[col] = hit.map_or(0.0, |hh| hh.t() as f32);
+                let c = shade(scene, &origin, &d, hit, &l, light, camera.fx);
                 for k in 0..3 {
-                    rgb_row[col * 3 + k] = (colour[k].clamp(0.0, 1.0) * 255.0 + 0.5) as u8;
+                    rgb_row[col * 3 + k] = (c[k].clamp(0.0, 1.0) * 255.0 + 0.5) as u8;
                 }
             }
         });
@@ -172,7 +389,7 @@ fn shade(
         let mut direct = 0.0;
         if ndl > 0.0 {
             let lit =
-                !scene.render.shadows || !scene.occluded(&(p + n * 1e-5), l, 0.0, f64::INFINITY);
+                !scene.render.shadows || !scene.occluded(&(p + n * 1e-5), l, 0.0, SHADOW_RANGE_M);
             if lit {
                 direct = light.intensity * ndl;
             }

@@ -523,13 +523,16 @@ fn build_side(b: &mut SceneBuilder, r: &mut ChaCha8Rng, cfg: &StreetConfig, side
         grout: [0.38, 0.37, 0.35],
         kerb: [0.62, 0.62, 0.6],
     });
-    b.add(
-        Aabb::new(
-            [-END_EXTENSION_M - 1.0, side * kerb_y, 0.0],
-            [x_end + 1.0, side * half, kerb],
-        ),
-        paving,
-    );
+    // In 10 m pieces: one long box would make every BVH node along the street overlap it.
+    let mut px = -END_EXTENSION_M - 1.0;
+    while px < x_end + 1.0 {
+        let px1 = (px + 10.0).min(x_end + 1.0);
+        b.add(
+            Aabb::new([px, side * kerb_y, 0.0], [px1, side * half, kerb]),
+            paving,
+        );
+        px = px1;
+    }
 }
 
 pub fn build(config: &WorldConfig, cfg: &StreetConfig) -> Scene {

@@ -30,9 +30,18 @@ pub fn hash64(mut x: u64) -> u64 {
     x ^ (x >> 31)
 }
 
-/// Hash of a seed and two lattice coordinates.
+/// Hash of a seed and two lattice coordinates (one multiply-xorshift round per input; good
+/// enough for textures).
+#[inline]
 pub fn hash2(seed: u64, i: i64, j: i64) -> u64 {
-    hash64(seed ^ hash64((i as u64).wrapping_mul(0x1656_67B1) ^ hash64(j as u64)))
+    let mut h = seed
+        ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ (j as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
+    h ^= h >> 32;
+    h = h.wrapping_mul(0xD6E8_FEB8_6659_FD93);
+    h ^= h >> 29;
+    h = h.wrapping_mul(0xD6E8_FEB8_6659_FD93);
+    h ^ (h >> 32)
 }
 
 /// Uniform in `[0, 1)` from a hash.
@@ -45,13 +54,24 @@ pub fn rand2(seed: u64, i: i64, j: i64) -> f32 {
     unit(hash2(seed, i, j))
 }
 
+/// `floor` without a libm call (the x86-64 baseline has no `roundsd`); exact for |x| < 2^52.
+#[inline(always)]
+pub fn ffloor(x: f64) -> f64 {
+    let i = x as i64 as f64;
+    if i > x {
+        i - 1.0
+    } else {
+        i
+    }
+}
+
 fn smooth(t: f64) -> f64 {
     t * t * (3.0 - 2.0 * t)
 }
 
 /// 2D value noise in `[0, 1)`, lattice spacing 1.
 pub fn value_noise(seed: u64, x: f64, y: f64) -> f32 {
-    let (fx, fy) = (x.floor(), y.floor());
+    let (fx, fy) = (ffloor(x), ffloor(y));
     let (i, j) = (fx as i64, fy as i64);
     let (tx, ty) = (smooth(x - fx) as f32, smooth(y - fy) as f32);
     let a = rand2(seed, i, j);
@@ -96,7 +116,7 @@ pub fn fbm(seed: u64, x: f64, y: f64, feature: f64, octaves: u32, fp: f64) -> f3
 
 /// Integral over `(-inf, x]`-from-0 of the periodic indicator of `[0, width)` mod `period`.
 fn pulse_integral(x: f64, period: f64, width: f64) -> f64 {
-    let k = (x / period).floor();
+    let k = ffloor(x / period);
     k * width + (x - k * period).clamp(0.0, width)
 }
 
@@ -105,7 +125,7 @@ fn pulse_integral(x: f64, period: f64, width: f64) -> f64 {
 pub fn pulse(x: f64, period: f64, start: f64, width: f64, fp: f64) -> f32 {
     let x = x - start;
     if fp < 1e-9 {
-        let r = x - (x / period).floor() * period;
+        let r = x - ffloor(x / period) * period;
         return if r < width { 1.0 } else { 0.0 };
     }
     let h = fp * 0.5;
@@ -136,13 +156,13 @@ pub fn frame(u: f64, v: f64, a: (f64, f64), b: (f64, f64), line: f64, fp: f64) -
 
 /// Index of the cell of `x` in a grid of `period` starting at `start`.
 pub fn cell(x: f64, period: f64, start: f64) -> i64 {
-    ((x - start) / period).floor() as i64
+    ffloor((x - start) / period) as i64
 }
 
 /// A colour from hue (turns), saturation and value.
 pub fn hsv(h: f32, s: f32, v: f32) -> Rgb {
     let h = (h.rem_euclid(1.0)) * 6.0;
-    let i = h.floor();
+    let i = ffloor(h as f64) as f32;
     let f = h - i;
     let p = v * (1.0 - s);
     let q = v * (1.0 - s * f);

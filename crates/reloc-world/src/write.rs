@@ -126,7 +126,7 @@ fn encoder(path: &Path) -> Result<PngEncoder<BufWriter<File>>, WorldError> {
     Ok(PngEncoder::new_with_quality(
         BufWriter::new(file),
         CompressionType::Fast,
-        FilterType::Adaptive,
+        FilterType::Paeth,
     ))
 }
 

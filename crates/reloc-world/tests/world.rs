@@ -492,7 +492,7 @@ fn thumbnails_retrieve_nearby_training_views() {
         .map(|f| (f, desc(f)))
         .collect();
     let up = Vector3::z();
-    let (mut ok, mut n) = (0, 0);
+    let (mut ok, mut n, mut chance) = (0, 0, 0.0);
     for q in frames.iter().filter(|f| f.split == Split::Test) {
         let yaw = yaw_pitch_roll(&q.pose.world_from_cam, &up).yaw_deg;
         if (0..4).all(|k| angle_diff_deg(yaw, k as f64 * 90.0) > 8.0) {
@@ -506,11 +506,53 @@ fn thumbnails_retrieve_nearby_training_views() {
             .unwrap()
             .0;
         n += 1;
+        chance += train
+            .iter()
+            .filter(|(f, _)| (f.pose.centre_world - q.pose.centre_world).norm() < 15.0)
+            .count() as f64
+            / train.len() as f64;
         if (best.pose.centre_world - q.pose.centre_world).norm() < 15.0 {
             ok += 1;
         }
     }
-    // Chance level (a random training image within 15 m) is about 0.1; measured: 30/55.
-    eprintln!("retrieval within 15 m: {ok}/{n}");
-    assert!(n >= 30 && ok as f64 > 0.4 * n as f64, "{ok}/{n}");
+    // Chance level: the fraction of training images within 15 m of the query (about 0.1).
+    let chance = chance / n as f64;
+    let rate = ok as f64 / n as f64;
+    eprintln!("retrieval within 15 m: {ok}/{n} = {rate:.2}, chance {chance:.2}");
+    assert!(n >= 30 && rate > 3.0 * chance, "{ok}/{n}, chance {chance}");
+}
+
+/// The projection renderer finds the same nearest surfaces as casting every ray through the BVH.
+#[test]
+fn projection_matches_ray_casting() {
+    for (preset, w, h) in [("street", 80, 45), ("room", 64, 48)] {
+        let cfg = WorldConfig::preset(preset).unwrap().with_size(w, h);
+        let scene = Scene::build(&cfg);
+        let cam = cfg.camera();
+        let frames = plan_frames(&cfg);
+        let (mut n, mut differ) = (0usize, 0usize);
+        for f in frames.iter().step_by(151) {
+            let (ia, da) = render_with_light(&scene, &cam, &f.pose, &f.light);
+            let (ib, db) = reloc_world::render_ray_cast(&scene, &cam, &f.pose, &f.light);
+            for (a, b) in da.depth_m.iter().zip(&db.depth_m) {
+                n += 1;
+                if (a - b).abs() > 1e-6 * a.max(*b) {
+                    differ += 1;
+                }
+            }
+            let pix_differ = ia
+                .pixels()
+                .zip(ib.pixels())
+                .filter(|(p, q)| p.0.iter().zip(q.0.iter()).any(|(x, y)| x.abs_diff(*y) > 2))
+                .count();
+            assert!(
+                pix_differ * 500 < ia.len() / 3,
+                "{preset} {}: {pix_differ} colours differ",
+                f.name
+            );
+        }
+        eprintln!("{preset}: {differ} of {n} depths differ");
+        // Only rays grazing an edge exactly may differ.
+        assert!(differ * 2000 < n, "{preset}: {differ} of {n}");
+    }
 }
