@@ -1,0 +1,703 @@
+//! Pose files of predictions and ground truth: parsers from `&str` (with a source name for
+//! errors), the detection rule, and writers.
+//!
+//! | format | text | pose convention |
+//! | --- | --- | --- |
+//! | [`PoseFormat::Cambridge`] | `ImageFile X Y Z W P Q R`, optional header | camera centre, `cam_from_world` quaternion (w first) |
+//! | [`PoseFormat::Hloc`] | `name qw qx qy qz tx ty tz`; `#` comments, blank lines ignored | `cam_from_world` `(q, t)`: `x_cam = R x_world + t` |
+//! | [`PoseFormat::SevenScenes`] | 4 rows of 4 numbers (`frame-NNNNNN.pose.txt`) | `world_from_cam` 4x4 |
+//! | [`PoseFormat::RelocJson`] | `{"format":"reloc-predictions","version":1,"predictions":[…]}` | `world_from_cam` 4x4 row-major |
+//! | [`PoseFormat::Dataset`] | a dataset folder any reloc reader opens (see `reloc_data::open`) | — |
+//!
+//! # Detection rule ([`detect_text_format`], [`crate::read::detect_path_format`])
+//! 1. A folder is a dataset ([`PoseFormat::Dataset`]); so is a file named `dataset.json` or a
+//!    JSON file whose `format` is `reloc-dataset` (its folder is opened).
+//! 2. Text whose first non-blank character is `{` is reloc's JSON predictions.
+//! 3. A file name ending in `.pose.txt`, or text of exactly 4 non-blank lines of 4 numbers, is a
+//!    7-Scenes pose file.
+//! 4. A file named `dataset_train.txt`/`dataset_test.txt`, or text with a Cambridge header
+//!    (`Visual Landmark Dataset…` or a line starting with `ImageFile`) before its first row, is a
+//!    Cambridge list.
+//! 5. Rows of a name and 7 numbers are either: of the first 100 rows, those where numbers 1–4
+//!    have unit norm (within 0.01) vote for hloc (quaternion first), those where numbers 4–7
+//!    have unit norm vote for Cambridge (quaternion last); the larger vote wins, a tie is an
+//!    error asking for an explicit format.
+//!
+//! An explicit format (`--format`) skips detection.
+
+use std::fmt;
+use std::str::FromStr;
+
+use reloc_data::{DataError, Split};
+use reloc_geometry::{quaternion_to_wxyz, unit_quaternion_wxyz, Matrix4, Pose, Vector3};
+use serde::{Deserialize, Serialize};
+
+/// `format` field of reloc's JSON predictions.
+pub const PREDICTIONS_FORMAT: &str = "reloc-predictions";
+/// `version` field of reloc's JSON predictions.
+pub const PREDICTIONS_VERSION: u32 = 1;
+
+/// Quaternions whose norm differs from 1 by more than this are reported (all are normalised).
+pub const NON_UNIT_TOLERANCE: f64 = 1e-2;
+
+/// The pose formats reloc evaluates.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PoseFormat {
+    /// Cambridge Landmarks pose list.
+    Cambridge,
+    /// hloc / COLMAP results: `name qw qx qy qz tx ty tz`, `cam_from_world`.
+    Hloc,
+    /// 7-Scenes `pose.txt` (one file, or a folder of `seq-NN/frame-NNNNNN.pose.txt`).
+    #[serde(rename = "7scenes")]
+    SevenScenes,
+    /// reloc's JSON predictions.
+    RelocJson,
+    /// A whole dataset folder (reloc, Cambridge, 7-Scenes or COLMAP layout).
+    Dataset,
+}
+
+impl PoseFormat {
+    pub const ALL: [PoseFormat; 5] = [
+        PoseFormat::Cambridge,
+        PoseFormat::Hloc,
+        PoseFormat::SevenScenes,
+        PoseFormat::RelocJson,
+        PoseFormat::Dataset,
+    ];
+
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            PoseFormat::Cambridge => "cambridge",
+            PoseFormat::Hloc => "hloc",
+            PoseFormat::SevenScenes => "7scenes",
+            PoseFormat::RelocJson => "reloc-json",
+            PoseFormat::Dataset => "dataset",
+        }
+    }
+}
+
+impl fmt::Display for PoseFormat {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl FromStr for PoseFormat {
+    type Err = String;
+
+    /// `cambridge`, `hloc` (or `colmap`), `7scenes` (or `sevenscenes`, `7-scenes`),
+    /// `reloc-json` (or `reloc`, `json`), `dataset`.
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.to_ascii_lowercase().as_str() {
+            "cambridge" => Ok(Self::Cambridge),
+            "hloc" | "colmap" => Ok(Self::Hloc),
+            "7scenes" | "7-scenes" | "sevenscenes" | "seven-scenes" => Ok(Self::SevenScenes),
+            "reloc-json" | "reloc" | "json" => Ok(Self::RelocJson),
+            "dataset" => Ok(Self::Dataset),
+            other => Err(format!(
+                "unknown pose format `{other}`: expected one of cambridge, hloc, 7scenes, reloc-json, dataset"
+            )),
+        }
+    }
+}
+
+/// One named pose read from a file.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PoseEntry {
+    pub name: String,
+    pub pose: Pose,
+    /// The nearest neighbour (database image) the prediction was made from, where the file says.
+    pub nn: Option<String>,
+    /// 1-based line of the entry in a text file.
+    pub line: Option<usize>,
+}
+
+impl PoseEntry {
+    pub fn new(name: impl Into<String>, pose: Pose) -> Self {
+        Self {
+            name: name.into(),
+            pose,
+            nn: None,
+            line: None,
+        }
+    }
+}
+
+/// Poses read from one source.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PoseSet {
+    /// The file or folder, as named in messages.
+    pub source: String,
+    pub format: PoseFormat,
+    pub entries: Vec<PoseEntry>,
+    /// What the reader repaired or skipped, each naming the file (and line).
+    pub warnings: Vec<String>,
+    /// The scene name a dataset gives itself (dataset folders only).
+    pub scene_name: Option<String>,
+}
+
+impl PoseSet {
+    pub fn new(source: impl Into<String>, format: PoseFormat) -> Self {
+        Self {
+            source: source.into(),
+            format,
+            entries: Vec::new(),
+            warnings: Vec::new(),
+            scene_name: None,
+        }
+    }
+
+    /// `(name, pose)` pairs for [`crate::evaluate`].
+    pub fn pairs(&self) -> Vec<(String, Pose)> {
+        self.entries
+            .iter()
+            .map(|e| (e.name.clone(), e.pose))
+            .collect()
+    }
+}
+
+fn parse_num(source: &str, line: usize, field: &str, token: &str) -> Result<f64, DataError> {
+    let v: f64 = token
+        .parse()
+        .map_err(|_| DataError::parse(source, line, field, format!("`{token}` is not a number")))?;
+    if !v.is_finite() {
+        return Err(DataError::parse(
+            source,
+            line,
+            field,
+            format!("`{token}` is not finite"),
+        ));
+    }
+    Ok(v)
+}
+
+/// Parse a Cambridge Landmarks list (via `reloc_data::cambridge::parse_list`: header lines,
+/// corrupt rows excluded with a warning, quaternions normalised).
+pub fn parse_cambridge(text: &str, source: &str) -> Result<PoseSet, DataError> {
+    let list = reloc_data::cambridge::parse_list(text, source, Split::Test)?;
+    let mut set = PoseSet::new(source, PoseFormat::Cambridge);
+    set.warnings = list.report.warnings;
+    set.entries = list
+        .entries
+        .into_iter()
+        .map(|e| PoseEntry {
+            name: e.name,
+            pose: e.pose,
+            nn: None,
+            line: Some(e.line),
+        })
+        .collect();
+    Ok(set)
+}
+
+/// Parse hloc / COLMAP localisation results: one line per query `name qw qx qy qz tx ty tz`
+/// with `(q, t)` the `cam_from_world` transform (`x_cam = R(q) x_world + t`). Lines starting
+/// with `#` and blank lines are ignored; quaternions are normalised (a norm off by more than
+/// [`NON_UNIT_TOLERANCE`] is warned about).
+pub fn parse_hloc(text: &str, source: &str) -> Result<PoseSet, DataError> {
+    let mut set = PoseSet::new(source, PoseFormat::Hloc);
+    for (i, raw) in text.lines().enumerate() {
+        let line_no = i + 1;
+        let line = raw.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let tokens: Vec<&str> = line.split_whitespace().collect();
+        if tokens.len() != 8 {
+            return Err(DataError::parse(
+                source,
+                line_no,
+                "row",
+                format!(
+                    "expected `name qw qx qy qz tx ty tz` (8 fields), found {} fields",
+                    tokens.len()
+                ),
+            ));
+        }
+        let names = ["qw", "qx", "qy", "qz", "tx", "ty", "tz"];
+        let mut v = [0.0f64; 7];
+        for (k, field) in names.iter().enumerate() {
+            v[k] = parse_num(source, line_no, field, tokens[k + 1])?;
+        }
+        let q = unit_quaternion_wxyz(v[0], v[1], v[2], v[3])
+            .map_err(|e| DataError::parse(source, line_no, "qw qx qy qz", e.to_string()))?;
+        if q.was_non_unit(NON_UNIT_TOLERANCE) {
+            set.warnings.push(format!(
+                "{source}:{line_no}: {}: quaternion norm {:.4}, normalised",
+                tokens[0], q.input_norm
+            ));
+        }
+        let pose = Pose::from_cam_from_world(q.quaternion, Vector3::new(v[4], v[5], v[6]));
+        set.entries.push(PoseEntry {
+            name: tokens[0].to_string(),
+            pose,
+            nn: None,
+            line: Some(line_no),
+        });
+    }
+    Ok(set)
+}
+
+/// Parse one 7-Scenes `pose.txt` (4x4 `world_from_cam`), naming the pose `name`.
+pub fn parse_seven_scenes_pose(text: &str, source: &str, name: &str) -> Result<PoseSet, DataError> {
+    let (pose, deviation) = reloc_data::sevenscenes::parse_pose(text, source)?;
+    let mut set = PoseSet::new(source, PoseFormat::SevenScenes);
+    if deviation > 1e-2 {
+        set.warnings.push(format!(
+            "{source}: rotation orthogonality error {deviation:.1e}"
+        ));
+    }
+    set.entries.push(PoseEntry::new(name, pose));
+    Ok(set)
+}
+
+/// The name a 7-Scenes pose file stands for: `frame-000000.pose.txt` in folder `seq-01` is
+/// `seq-01/frame-000000.color.png` (the name the 7-Scenes reader gives the frame); in any other
+/// folder just `frame-000000.color.png`.
+pub fn seven_scenes_name(file_name: &str, parent: Option<&str>) -> String {
+    let stem = file_name
+        .strip_suffix(".pose.txt")
+        .or_else(|| file_name.strip_suffix(".txt"))
+        .unwrap_or(file_name);
+    let frame = format!("{stem}.color.png");
+    match parent {
+        Some(p) if p.starts_with("seq-") => format!("{p}/{frame}"),
+        _ => frame,
+    }
+}
+
+/// reloc's JSON predictions, as written by `reloc localize`.
+///
+/// ```json
+/// {"format": "reloc-predictions", "version": 1,
+///  "predictions": [{"name": "seq1/frame00001.png",
+///                   "world_from_cam": [r00, r01, r02, cx, r10, r11, r12, cy, r20, r21, r22, cz, 0, 0, 0, 1],
+///                   "nn": "seq2/frame00042.png"}]}
+/// ```
+/// `world_from_cam` is the 4x4 camera-to-world matrix, row-major (camera centre in the last
+/// column); `nn`, the nearest neighbour the pose was regressed from, is optional.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PredictionsFile {
+    pub format: String,
+    pub version: u32,
+    pub predictions: Vec<PredictionRecord>,
+}
+
+/// One record of [`PredictionsFile`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PredictionRecord {
+    pub name: String,
+    /// 4x4 `world_from_cam`, row-major.
+    pub world_from_cam: [f64; 16],
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub nn: Option<String>,
+}
+
+/// Parse reloc's JSON predictions ([`PredictionsFile`]).
+pub fn parse_reloc_json(text: &str, source: &str) -> Result<PoseSet, DataError> {
+    let file: PredictionsFile = serde_json::from_str(text)
+        .map_err(|e| DataError::parse(source, e.line(), "json", e.to_string()))?;
+    if file.format != PREDICTIONS_FORMAT {
+        return Err(DataError::Invalid {
+            file: source.into(),
+            message: format!(
+                "field `format`: `{}`, expected `{PREDICTIONS_FORMAT}`",
+                file.format
+            ),
+        });
+    }
+    if file.version != PREDICTIONS_VERSION {
+        return Err(DataError::Invalid {
+            file: source.into(),
+            message: format!(
+                "field `version`: {} is not supported (this reader knows version {PREDICTIONS_VERSION})",
+                file.version
+            ),
+        });
+    }
+    let mut set = PoseSet::new(source, PoseFormat::RelocJson);
+    for (i, rec) in file.predictions.into_iter().enumerate() {
+        let m = Matrix4::from_row_slice(&rec.world_from_cam);
+        let (pose, deviation) =
+            Pose::from_world_from_cam_matrix(&m).map_err(|e| DataError::Invalid {
+                file: source.into(),
+                message: format!(
+                    "field `predictions[{i}].world_from_cam` ({}): {e}",
+                    rec.name
+                ),
+            })?;
+        if deviation > 1e-2 {
+            set.warnings.push(format!(
+                "{source}: predictions[{i}] ({}): rotation orthogonality error {deviation:.1e}",
+                rec.name
+            ));
+        }
+        set.entries.push(PoseEntry {
+            name: rec.name,
+            pose,
+            nn: rec.nn,
+            line: None,
+        });
+    }
+    Ok(set)
+}
+
+fn data_rows(text: &str) -> impl Iterator<Item = Vec<&str>> {
+    text.lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty() && !l.starts_with('#'))
+        .map(|l| l.split_whitespace().collect::<Vec<_>>())
+}
+
+fn is_name_and_seven_numbers(tokens: &[&str]) -> bool {
+    tokens.len() == 8 && tokens[1..].iter().all(|t| t.parse::<f64>().is_ok())
+}
+
+fn is_unit(v: &[f64]) -> bool {
+    (v.iter().map(|x| x * x).sum::<f64>().sqrt() - 1.0).abs() < 0.01
+}
+
+/// Detect the format of a text file from its content and file name (rules 2–5 of the module
+/// documentation). `file_name` is the last path component, if known.
+pub fn detect_text_format(
+    text: &str,
+    file_name: Option<&str>,
+    source: &str,
+) -> Result<PoseFormat, DataError> {
+    let trimmed = text.trim_start();
+    if trimmed.starts_with('{') {
+        return Ok(PoseFormat::RelocJson);
+    }
+    if file_name.is_some_and(|n| n.ends_with(".pose.txt")) {
+        return Ok(PoseFormat::SevenScenes);
+    }
+    let rows: Vec<Vec<&str>> = data_rows(text).collect();
+    if rows.len() == 4
+        && rows
+            .iter()
+            .all(|r| r.len() == 4 && r.iter().all(|t| t.parse::<f64>().is_ok()))
+    {
+        return Ok(PoseFormat::SevenScenes);
+    }
+    if file_name.is_some_and(|n| n == "dataset_train.txt" || n == "dataset_test.txt") {
+        return Ok(PoseFormat::Cambridge);
+    }
+    for r in &rows {
+        if is_name_and_seven_numbers(r) {
+            break;
+        }
+        let line = r.join(" ");
+        if line.starts_with("Visual Landmark Dataset") || line.starts_with("ImageFile") {
+            return Ok(PoseFormat::Cambridge);
+        }
+    }
+    let (mut front, mut back, mut seen) = (0usize, 0usize, 0usize);
+    for r in rows
+        .iter()
+        .filter(|r| is_name_and_seven_numbers(r))
+        .take(100)
+    {
+        let v: Vec<f64> = r[1..].iter().filter_map(|t| t.parse().ok()).collect();
+        seen += 1;
+        front += usize::from(is_unit(&v[0..4]));
+        back += usize::from(is_unit(&v[3..7]));
+    }
+    if seen == 0 {
+        return Err(DataError::Invalid {
+            file: source.into(),
+            message: "cannot tell the pose format: no JSON, no 4x4 matrix and no \
+                      `name` + 7-number rows; pass the format explicitly"
+                .into(),
+        });
+    }
+    match front.cmp(&back) {
+        std::cmp::Ordering::Greater => Ok(PoseFormat::Hloc),
+        std::cmp::Ordering::Less => Ok(PoseFormat::Cambridge),
+        std::cmp::Ordering::Equal => Err(DataError::Invalid {
+            file: source.into(),
+            message: format!(
+                "cannot tell hloc (`name qw qx qy qz tx ty tz`) from Cambridge (`name X Y Z W P Q R`) rows: \
+                 {front} of {seen} rows have a unit quaternion in front and {back} at the back; \
+                 pass the format explicitly (hloc or cambridge)"
+            ),
+        }),
+    }
+}
+
+/// Parse a text file of a known or detected format. `file_name` (last path component) names
+/// 7-Scenes poses and helps detection; `parent` is the folder name (7-Scenes sequence).
+pub fn parse_text(
+    text: &str,
+    source: &str,
+    file_name: Option<&str>,
+    parent: Option<&str>,
+    format: Option<PoseFormat>,
+) -> Result<PoseSet, DataError> {
+    let format = match format {
+        Some(f) => f,
+        None => detect_text_format(text, file_name, source)?,
+    };
+    match format {
+        PoseFormat::Cambridge => parse_cambridge(text, source),
+        PoseFormat::Hloc => parse_hloc(text, source),
+        PoseFormat::SevenScenes => {
+            let name = seven_scenes_name(file_name.unwrap_or("frame.pose.txt"), parent);
+            parse_seven_scenes_pose(text, source, &name)
+        }
+        PoseFormat::RelocJson => parse_reloc_json(text, source),
+        PoseFormat::Dataset => Err(DataError::Invalid {
+            file: source.into(),
+            message: "a dataset is a folder, not a text file".into(),
+        }),
+    }
+}
+
+/// Write a Cambridge list: the three original header lines, then `name X Y Z W P Q R` rows
+/// (camera centre, `cam_from_world` quaternion with `W >= 0`, six decimals).
+pub fn format_cambridge(entries: &[PoseEntry]) -> String {
+    let mut s = String::new();
+    for h in reloc_data::cambridge::HEADER {
+        s.push_str(h);
+        s.push('\n');
+    }
+    for e in entries {
+        s.push_str(&reloc_data::cambridge::format_row(&e.name, &e.pose));
+        s.push('\n');
+    }
+    s
+}
+
+/// Write hloc results: `name qw qx qy qz tx ty tz` per line, `cam_from_world`, `qw >= 0`,
+/// numbers in Rust's shortest exact form.
+pub fn format_hloc(entries: &[PoseEntry]) -> String {
+    let mut s = String::new();
+    for e in entries {
+        let (q, t) = e.pose.cam_from_world();
+        let w = quaternion_to_wxyz(&q);
+        s.push_str(&format!(
+            "{} {} {} {} {} {} {} {}\n",
+            e.name, w[0], w[1], w[2], w[3], t.x, t.y, t.z
+        ));
+    }
+    s
+}
+
+/// Write reloc's JSON predictions ([`PredictionsFile`]), pretty-printed.
+pub fn format_reloc_json(entries: &[PoseEntry]) -> String {
+    let file = PredictionsFile {
+        format: PREDICTIONS_FORMAT.into(),
+        version: PREDICTIONS_VERSION,
+        predictions: entries
+            .iter()
+            .map(|e| PredictionRecord {
+                name: e.name.clone(),
+                world_from_cam: reloc_data::reloc_layout::pose_row_major(&e.pose),
+                nn: e.nn.clone(),
+            })
+            .collect(),
+    };
+    // Serialising plain numbers and strings cannot fail.
+    serde_json::to_string_pretty(&file).unwrap_or_default() + "\n"
+}
+
+/// Write entries in a text format: Cambridge, hloc or reloc JSON (`None` for the others).
+pub fn format_entries(entries: &[PoseEntry], format: PoseFormat) -> Option<String> {
+    match format {
+        PoseFormat::Cambridge => Some(format_cambridge(entries)),
+        PoseFormat::Hloc => Some(format_hloc(entries)),
+        PoseFormat::RelocJson => Some(format_reloc_json(entries)),
+        PoseFormat::SevenScenes | PoseFormat::Dataset => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use reloc_geometry::{rotation_error_deg, translation_error_m, UnitQuaternion};
+
+    fn sample_pose() -> Pose {
+        Pose::new(
+            UnitQuaternion::from_euler_angles(0.4, -0.1, 2.0),
+            Vector3::new(1.5, -2.0, 0.25),
+        )
+    }
+
+    fn same(a: &Pose, b: &Pose, tol: f64) -> bool {
+        translation_error_m(a, b) < tol && rotation_error_deg(a, b) < tol
+    }
+
+    #[test]
+    fn hloc_is_cam_from_world() {
+        // Identity rotation, t = (1, 2, 3): camera centre at -t.
+        let set = parse_hloc("# comment\n\nquery/a.jpg 1 0 0 0 1 2 3\n", "r.txt").unwrap();
+        assert_eq!(set.entries.len(), 1);
+        assert_eq!(set.entries[0].line, Some(3));
+        assert!((set.entries[0].pose.centre_world - Vector3::new(-1.0, -2.0, -3.0)).norm() < 1e-12);
+        // 90° about z, t = (1, 0, 0): c = -R^T t = -(Rz(-90) (1,0,0)) = (0, 1, 0).
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        let set = parse_hloc(&format!("b.png {h} 0 0 {h} 1 0 0\n"), "r.txt").unwrap();
+        let p = &set.entries[0].pose;
+        assert!(
+            (p.centre_world - Vector3::new(0.0, 1.0, 0.0)).norm() < 1e-12,
+            "{p:?}"
+        );
+        assert!((p.forward_world() - Vector3::z()).norm() < 1e-12);
+    }
+
+    #[test]
+    fn hloc_errors_name_line_and_field() {
+        let err = parse_hloc("a 1 0 0 0 1 2 3\nb 1 0 0 0 1 x 3\n", "r.txt")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("r.txt:2") && err.contains("`ty`"), "{err}");
+        let err = parse_hloc("a 1 0 0 0 1 2\n", "r.txt")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("r.txt:1") && err.contains("8 fields"), "{err}");
+        let err = parse_hloc("a 0 0 0 0 1 2 3\n", "r.txt")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("qw qx qy qz"), "{err}");
+        let set = parse_hloc("a 2 0 0 0 1 2 3\n", "r.txt").unwrap();
+        assert!(set.warnings[0].contains("r.txt:1"));
+    }
+
+    #[test]
+    fn writers_roundtrip() {
+        let mut e = PoseEntry::new("seq1/frame00001.png", sample_pose());
+        e.nn = Some("seq2/frame00007.png".into());
+        let entries = vec![e, PoseEntry::new("seq1/frame00002.png", Pose::identity())];
+        for format in [
+            PoseFormat::Cambridge,
+            PoseFormat::Hloc,
+            PoseFormat::RelocJson,
+        ] {
+            let text = format_entries(&entries, format).unwrap();
+            assert_eq!(
+                detect_text_format(&text, Some("x.txt"), "x").unwrap(),
+                format,
+                "{text}"
+            );
+            let back = parse_text(&text, "x", None, None, Some(format)).unwrap();
+            assert_eq!(back.entries.len(), 2, "{format}");
+            for (a, b) in entries.iter().zip(&back.entries) {
+                assert_eq!(a.name, b.name);
+                // Cambridge writes six decimals; the others are exact.
+                assert!(same(&a.pose, &b.pose, 1e-4), "{format}");
+            }
+            if format == PoseFormat::RelocJson {
+                assert_eq!(back.entries[0].nn.as_deref(), Some("seq2/frame00007.png"));
+                assert!(same(&entries[0].pose, &back.entries[0].pose, 1e-9));
+            }
+        }
+        assert!(format_entries(&entries, PoseFormat::SevenScenes).is_none());
+    }
+
+    #[test]
+    fn reloc_json_checks() {
+        let err = parse_reloc_json(
+            "{\"format\":\"x\",\"version\":1,\"predictions\":[]}",
+            "p.json",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("p.json") && err.contains("`format`"), "{err}");
+        let err = parse_reloc_json(
+            "{\"format\":\"reloc-predictions\",\"version\":2,\"predictions\":[]}",
+            "p.json",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("`version`"), "{err}");
+        let bad = "{\"format\":\"reloc-predictions\",\"version\":1,\"predictions\":[\n\
+                   {\"name\":\"a\",\"world_from_cam\":[2,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,1]}]}";
+        let err = parse_reloc_json(bad, "p.json").unwrap_err().to_string();
+        assert!(
+            err.contains("predictions[0].world_from_cam") && err.contains("(a)"),
+            "{err}"
+        );
+        let err = parse_reloc_json(
+            "{\"format\":\"reloc-predictions\",\n\"version\":1}",
+            "p.json",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("p.json:2"), "{err}");
+    }
+
+    #[test]
+    fn detection_rule() {
+        let real_cambridge = "Visual Landmark Dataset V1\nImageFile, Camera Position [X Y Z W P Q R]\n\n\
+            seq7/frame00030.png -20.134839 -16.641770 1.735459 0.672315 0.574745 -0.296687 0.360053\n";
+        assert_eq!(
+            detect_text_format(real_cambridge, None, "t").unwrap(),
+            PoseFormat::Cambridge
+        );
+        let rows = "seq7/frame00030.png -20.134839 -16.641770 1.735459 0.672315 0.574745 -0.296687 0.360053\n";
+        assert_eq!(
+            detect_text_format(rows, None, "t").unwrap(),
+            PoseFormat::Cambridge
+        );
+        assert_eq!(
+            detect_text_format("a 0 0 0 1 0 0 0\n", Some("dataset_test.txt"), "t").unwrap(),
+            PoseFormat::Cambridge
+        );
+        let hloc =
+            "# hloc\nseq7/frame00030.png 0.672315 0.574745 -0.296687 0.360053 -20.1 -16.6 1.7\n";
+        assert_eq!(
+            detect_text_format(hloc, None, "t").unwrap(),
+            PoseFormat::Hloc
+        );
+        let pose = "1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n";
+        assert_eq!(
+            detect_text_format(pose, None, "t").unwrap(),
+            PoseFormat::SevenScenes
+        );
+        assert_eq!(
+            detect_text_format("", Some("frame-000001.pose.txt"), "t").unwrap(),
+            PoseFormat::SevenScenes
+        );
+        assert_eq!(
+            detect_text_format("  {\"a\":1}", None, "t").unwrap(),
+            PoseFormat::RelocJson
+        );
+        // (1,0,0,0) in front and (0,1,0,0) at the back: both readings have a unit quaternion.
+        let err = detect_text_format("a 1 0 0 0 1 0 0\n", Some("r.txt"), "r.txt")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("r.txt") && err.contains("explicitly"), "{err}");
+        assert!(detect_text_format("hello world\n", None, "t").is_err());
+        assert_eq!("colmap".parse::<PoseFormat>().unwrap(), PoseFormat::Hloc);
+        assert_eq!(
+            "7scenes".parse::<PoseFormat>().unwrap(),
+            PoseFormat::SevenScenes
+        );
+        assert!("nope".parse::<PoseFormat>().is_err());
+        for f in PoseFormat::ALL {
+            assert_eq!(f.as_str().parse::<PoseFormat>().unwrap(), f);
+        }
+    }
+
+    #[test]
+    fn seven_scenes_names() {
+        assert_eq!(
+            seven_scenes_name("frame-000012.pose.txt", Some("seq-03")),
+            "seq-03/frame-000012.color.png"
+        );
+        assert_eq!(
+            seven_scenes_name("frame-000012.pose.txt", Some("tmp")),
+            "frame-000012.color.png"
+        );
+        let set = parse_text(
+            "1 0 0 0.5\n0 1 0 0\n0 0 1 0\n0 0 0 1\n",
+            "p",
+            Some("frame-000012.pose.txt"),
+            Some("seq-03"),
+            None,
+        )
+        .unwrap();
+        assert_eq!(set.entries[0].name, "seq-03/frame-000012.color.png");
+        assert_eq!(set.entries[0].pose.centre_world.x, 0.5);
+    }
+}

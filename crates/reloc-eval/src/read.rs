@@ -1,0 +1,236 @@
+//! The file-system edge: read pose files and dataset folders, write prediction files.
+//! Everything else in the crate works on strings and in-memory poses.
+
+use std::path::Path;
+
+use reloc_data::{DataError, Split};
+
+use crate::formats::{format_entries, parse_text, PoseEntry, PoseFormat, PoseSet};
+
+fn read_text(path: &Path) -> Result<String, DataError> {
+    std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))
+}
+
+fn file_name(path: &Path) -> Option<String> {
+    path.file_name().map(|n| n.to_string_lossy().into_owned())
+}
+
+fn parent_name(path: &Path) -> Option<String> {
+    path.parent()
+        .and_then(Path::file_name)
+        .map(|n| n.to_string_lossy().into_owned())
+}
+
+fn is_dataset_manifest(path: &Path, text: &str) -> bool {
+    if file_name(path).as_deref() == Some(reloc_data::reloc_layout::MANIFEST) {
+        return true;
+    }
+    text.trim_start().starts_with('{')
+        && serde_json::from_str::<serde_json::Value>(text)
+            .ok()
+            .and_then(|v| v.get("format").and_then(|f| f.as_str()).map(str::to_string))
+            .as_deref()
+            == Some(reloc_data::reloc_layout::FORMAT)
+}
+
+/// Detect the format of a path (rule 1 of [`crate::formats`], then the content rules of
+/// [`crate::formats::detect_text_format`]).
+pub fn detect_path_format(path: &Path) -> Result<PoseFormat, DataError> {
+    if path.is_dir() {
+        return Ok(PoseFormat::Dataset);
+    }
+    let text = read_text(path)?;
+    if is_dataset_manifest(path, &text) {
+        return Ok(PoseFormat::Dataset);
+    }
+    crate::formats::detect_text_format(
+        &text,
+        file_name(path).as_deref(),
+        &path.display().to_string(),
+    )
+}
+
+/// Read the poses of a file or dataset folder.
+///
+/// `format`: `None` detects it ([`crate::formats`] documents the rule). `split` applies to
+/// dataset folders only: `Some(split)` keeps that split, `None` keeps every frame; a split with
+/// no frames in a non-empty dataset is an error (a 7-Scenes folder without
+/// `TrainSplit.txt`/`TestSplit.txt` has only training frames). Files always give all entries.
+pub fn read_poses(
+    path: &Path,
+    format: Option<PoseFormat>,
+    split: Option<Split>,
+) -> Result<PoseSet, DataError> {
+    let source = path.display().to_string();
+    let format = match format {
+        Some(f) => f,
+        None => detect_path_format(path)?,
+    };
+    if path.is_dir() {
+        return match format {
+            PoseFormat::Dataset | PoseFormat::SevenScenes | PoseFormat::Cambridge => {
+                read_dataset(path, split)
+            }
+            other => Err(DataError::Layout {
+                path: path.to_path_buf(),
+                message: format!("is a folder; format `{other}` is a file format"),
+            }),
+        };
+    }
+    if format == PoseFormat::Dataset {
+        let text = read_text(path)?;
+        if is_dataset_manifest(path, &text) {
+            let dir = path.parent().unwrap_or(Path::new("."));
+            let dir = if dir.as_os_str().is_empty() {
+                Path::new(".")
+            } else {
+                dir
+            };
+            return read_dataset(dir, split);
+        }
+        return Err(DataError::Layout {
+            path: path.to_path_buf(),
+            message: "is a file; a dataset is a folder (or its dataset.json)".into(),
+        });
+    }
+    let text = read_text(path)?;
+    parse_text(
+        &text,
+        &source,
+        file_name(path).as_deref(),
+        parent_name(path).as_deref(),
+        Some(format),
+    )
+}
+
+/// Read a dataset folder with `reloc_data::open` and keep one split (or all frames).
+pub fn read_dataset(dir: &Path, split: Option<Split>) -> Result<PoseSet, DataError> {
+    let scene = reloc_data::open(dir)?;
+    let mut set = PoseSet::new(dir.display().to_string(), PoseFormat::Dataset);
+    set.warnings = scene.report.warnings.clone();
+    set.scene_name = Some(scene.name.clone());
+    let total = scene.frames.len();
+    set.entries = scene
+        .frames
+        .into_iter()
+        .filter(|f| split.is_none_or(|s| f.split == s))
+        .map(|f| PoseEntry::new(f.name, f.pose))
+        .collect();
+    if let Some(s) = split {
+        if set.entries.is_empty() && total > 0 {
+            return Err(DataError::Layout {
+                path: dir.to_path_buf(),
+                message: format!(
+                    "has no {} frames ({total} frames in other splits); choose another split, or all frames (`reloc eval --split all`)",
+                    s.as_str()
+                ),
+            });
+        }
+    }
+    Ok(set)
+}
+
+/// Write entries as Cambridge, hloc or reloc JSON (chosen by `format`).
+pub fn write_poses(
+    path: &Path,
+    format: PoseFormat,
+    entries: &[PoseEntry],
+) -> Result<(), DataError> {
+    let text = format_entries(entries, format).ok_or_else(|| DataError::Invalid {
+        file: path.display().to_string(),
+        message: format!("format `{format}` has no writer (cambridge, hloc, reloc-json have)"),
+    })?;
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| DataError::io(dir, e))?;
+    }
+    std::fs::write(path, text).map_err(|e| DataError::io(path, e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use reloc_geometry::Pose;
+
+    fn pose_text(x: f64) -> String {
+        reloc_data::sevenscenes::format_pose(&Pose::new(
+            reloc_geometry::UnitQuaternion::identity(),
+            reloc_geometry::Vector3::new(x, 0.0, 0.0),
+        ))
+    }
+
+    fn seven_scenes(dir: &Path, splits: bool) {
+        for (seq, x) in [("seq-01", 1.0), ("seq-02", 2.0)] {
+            std::fs::create_dir_all(dir.join(seq)).unwrap();
+            std::fs::write(dir.join(seq).join("frame-000000.pose.txt"), pose_text(x)).unwrap();
+        }
+        if splits {
+            std::fs::write(dir.join("TrainSplit.txt"), "sequence1\r\n").unwrap();
+            std::fs::write(dir.join("TestSplit.txt"), "sequence2\r\n").unwrap();
+        }
+    }
+
+    #[test]
+    fn seven_scenes_folder_splits_and_single_file() {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("chess");
+        seven_scenes(&dir, true);
+        assert_eq!(detect_path_format(&dir).unwrap(), PoseFormat::Dataset);
+        let test = read_poses(&dir, None, Some(Split::Test)).unwrap();
+        assert_eq!(test.entries.len(), 1);
+        assert_eq!(test.entries[0].name, "seq-02/frame-000000.color.png");
+        assert_eq!(test.scene_name.as_deref(), Some("chess"));
+        assert_eq!(read_poses(&dir, None, None).unwrap().entries.len(), 2);
+        let file = dir.join("seq-02/frame-000000.pose.txt");
+        assert_eq!(detect_path_format(&file).unwrap(), PoseFormat::SevenScenes);
+        let one = read_poses(&file, None, Some(Split::Test)).unwrap();
+        assert_eq!(one.entries[0].name, "seq-02/frame-000000.color.png");
+        assert_eq!(one.entries[0].pose.centre_world.x, 2.0);
+
+        let bare = tmp.path().join("bare");
+        seven_scenes(&bare, false);
+        let err = read_poses(&bare, None, Some(Split::Test))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("no test frames"), "{err}");
+        assert_eq!(
+            read_poses(&bare, Some(PoseFormat::SevenScenes), None)
+                .unwrap()
+                .entries
+                .len(),
+            2
+        );
+    }
+
+    #[test]
+    fn write_and_read_each_format() {
+        let tmp = tempfile::tempdir().unwrap();
+        let entries = vec![PoseEntry::new(
+            "seq1/frame00001.png",
+            Pose::new(
+                reloc_geometry::UnitQuaternion::from_euler_angles(0.1, 0.2, 0.3),
+                reloc_geometry::Vector3::new(3.0, 1.0, -2.0),
+            ),
+        )];
+        for (file, format) in [
+            ("a/dataset_test.txt", PoseFormat::Cambridge),
+            ("b/results.txt", PoseFormat::Hloc),
+            ("c/predictions.json", PoseFormat::RelocJson),
+        ] {
+            let path = tmp.path().join(file);
+            write_poses(&path, format, &entries).unwrap();
+            assert_eq!(detect_path_format(&path).unwrap(), format);
+            let back = read_poses(&path, None, None).unwrap();
+            assert_eq!(back.format, format);
+            assert_eq!(back.entries[0].name, "seq1/frame00001.png");
+        }
+        // A Cambridge folder is a dataset; its test split is the test list.
+        let cam = tmp.path().join("a");
+        let set = read_poses(&cam, None, Some(Split::Test)).unwrap();
+        assert_eq!((set.format, set.entries.len()), (PoseFormat::Dataset, 1));
+        assert!(write_poses(&tmp.path().join("x"), PoseFormat::Dataset, &entries).is_err());
+        let err = read_poses(&tmp.path().join("missing.txt"), None, None)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("missing.txt"), "{err}");
+    }
+}
