@@ -12,7 +12,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use serde_json::json;
 
-use crate::{analyze, depth_cmd, synth_check, synth_cmd, world_cmd};
+use crate::{analyze, depth_cmd, localize, synth_check, synth_cmd, train_cmd, world_cmd};
 
 #[derive(Args, Debug)]
 pub struct DemoArgs {
@@ -181,9 +181,177 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         )?;
         Ok(v)
     })?;
+    // Training: real-only, In-Distribution, Out-of-Distribution (the paper's three rows).
+    let (epochs, steps) = if args.quick {
+        (2, 4)
+    } else if args.paper {
+        (1200, usize::MAX)
+    } else {
+        (6, 25)
+    };
+    let methods = [
+        ("train-real", "none", "real only"),
+        ("train-in", "in", "In-Distribution"),
+        ("train-ood", "out", "Out-of-Distribution"),
+    ];
+    for (name, synth, _) in methods {
+        let ta = train_cmd::TrainArgs {
+            dataset: dataset.clone(),
+            depth: out.join("depth"),
+            synth: synth.into(),
+            preset: if args.paper {
+                "paper".into()
+            } else {
+                "cpu".into()
+            },
+            epochs: Some(epochs),
+            steps: Some(steps),
+            mlp: false,
+            scene_preset: None,
+            out: out.join(name),
+            resume: true,
+            seed: args.seed,
+            print_config: false,
+        };
+        run_stage(out, name, &mut timings, |_| {
+            let o = train_cmd::run(&ta)?;
+            Ok(json!({"real_pairs": o.real_pairs, "metrics": o.metrics}))
+        })?;
+    }
+    run_stage(out, "results", &mut timings, |dir| {
+        localize_and_evaluate(&dataset, out, dir, &methods)
+    })?;
     write_report(out, &args.preset, &timings)?;
     eprintln!("[demo] report: {}", out.join("report.md").display());
     Ok(())
+}
+
+/// Localise the test split with retrieval alone and with each trained model; evaluate.
+fn localize_and_evaluate(
+    dataset: &Path,
+    out: &Path,
+    dir: &Path,
+    methods: &[(&str, &str, &str)],
+) -> Result<serde_json::Value> {
+    std::fs::create_dir_all(dir)?;
+    let (scene, views) = synth_cmd::load_training_views(dataset, &out.join("depth"))?;
+    let (w, h) = views[0].rgb.dimensions();
+    let short = w.min(h);
+    let test: Vec<_> = scene.split(reloc_data::Split::Test).collect();
+    let mut queries = Vec::new();
+    for f in &test {
+        let (img, _) = reloc_data::load_rgb_resized(&f.image_path, &f.camera, short)?;
+        queries.push((f.name.clone(), img));
+    }
+    let truth: Vec<(String, reloc_geometry::Pose)> =
+        test.iter().map(|f| (f.name.clone(), f.pose)).collect();
+    let mut rows = Vec::new();
+    let mut curves_t = Vec::new();
+    let mut curves_r = Vec::new();
+    let mut entries: Vec<(String, Option<PathBuf>)> =
+        vec![("retrieval only (thumbnail NN)".into(), None)];
+    for (name, _, label) in methods {
+        entries.push(((*label).to_string(), Some(out.join(name))));
+    }
+    for (label, ckpt) in entries {
+        let predictor = match &ckpt {
+            Some(d) => Some(reloc_train::load_predictor(d, w, h)?),
+            None => None,
+        };
+        let (loc, speed) = localize::localize(&views, &queries, predictor.as_ref());
+        let preds: Vec<(String, reloc_geometry::Pose)> =
+            loc.iter().map(|l| (l.name.clone(), l.pose)).collect();
+        let errors = reloc_eval::evaluate(&preds, &truth);
+        let summary = reloc_eval::summarize(&errors);
+        let cum = |mut v: Vec<f64>| -> Vec<(f64, f64)> {
+            v.sort_by(f64::total_cmp);
+            let n = v.len().max(1) as f64;
+            v.iter()
+                .enumerate()
+                .map(|(i, e)| (*e, (i + 1) as f64 / n))
+                .collect()
+        };
+        curves_t.push((
+            label.clone(),
+            cum(errors.iter().map(|e| e.translation_m).collect()),
+        ));
+        curves_r.push((
+            label.clone(),
+            cum(errors.iter().map(|e| e.rotation_deg).collect()),
+        ));
+        let slug: String = label
+            .chars()
+            .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+            .collect();
+        std::fs::write(
+            dir.join(format!("predictions_{slug}.json")),
+            serde_json::to_string_pretty(&loc)?,
+        )?;
+        rows.push(json!({"method": label, "summary": summary, "throughput": speed}));
+    }
+    crate::plots::lines_png(
+        &dir.join("error_curve_translation.png"),
+        "Cumulative translation error (test set)",
+        "translation error (m)",
+        "fraction of queries",
+        &curves_t,
+    )?;
+    crate::plots::lines_png(
+        &dir.join("error_curve_rotation.png"),
+        "Cumulative rotation error (test set)",
+        "rotation error (deg)",
+        "fraction of queries",
+        &curves_r,
+    )?;
+    let mut loss = Vec::new();
+    let mut val = Vec::new();
+    for (name, _, label) in methods {
+        let text =
+            std::fs::read_to_string(out.join(name).join("metrics.jsonl")).unwrap_or_default();
+        let m: Vec<serde_json::Value> = text
+            .lines()
+            .filter_map(|l| serde_json::from_str(l).ok())
+            .collect();
+        loss.push((
+            (*label).to_string(),
+            m.iter()
+                .map(|e| {
+                    (
+                        e["epoch"].as_f64().unwrap_or(0.0) + 1.0,
+                        e["loss"].as_f64().unwrap_or(f64::NAN),
+                    )
+                })
+                .collect(),
+        ));
+        val.push((
+            (*label).to_string(),
+            m.iter()
+                .map(|e| {
+                    (
+                        e["epoch"].as_f64().unwrap_or(0.0) + 1.0,
+                        e["val_median_translation_m"].as_f64().unwrap_or(f64::NAN),
+                    )
+                })
+                .collect(),
+        ));
+    }
+    crate::plots::lines_png(
+        &dir.join("loss_curves.png"),
+        "Training loss (Eq. 3)",
+        "epoch",
+        "loss",
+        &loss,
+    )?;
+    crate::plots::lines_png(
+        &dir.join("val_curves.png"),
+        "Validation median translation error",
+        "epoch",
+        "m",
+        &val,
+    )?;
+    let v = json!({"queries": queries.len(), "rows": rows});
+    std::fs::write(dir.join("results.json"), serde_json::to_string_pretty(&v)?)?;
+    Ok(v)
 }
 
 fn read_json(p: &Path) -> serde_json::Value {
@@ -198,7 +366,39 @@ fn write_report(out: &Path, preset: &str, timings: &[(String, f64, bool)]) -> Re
     let sc = read_json(&out.join("synth-check/synth_check.json"));
     let mut r = String::new();
     r.push_str(&format!("# reloc demo: built-in `{preset}` world\n\n"));
-    r.push_str("Stages run so far: world generation, pose-bias analysis, depth fusion (simulated sparse MVS depth + simulated dense prior), Out-of-Distribution view synthesis, and the synthesis check. **Training, localisation and the results table are not implemented yet** (issues 5 and 6); they will be added to this report when they land.\n\n");
+    r.push_str("Stages: world generation, pose-bias analysis, depth fusion (simulated sparse MVS depth + simulated dense prior), Out-of-Distribution view synthesis, synthesis check, training (real only, In-Distribution, Out-of-Distribution; Transformer head, `cpu` preset unless `--paper`), localisation of the test set (thumbnail retrieval + relative pose) and evaluation.\n\n");
+    let res = read_json(&out.join("results/results.json"));
+    if let Some(rows) = res["rows"].as_array() {
+        r.push_str(&format!("## Results on the {} test images (median translation / rotation error; recall at thresholds)\n\n", res["queries"]));
+        r.push_str("| method | median m | median ° | 5 m, 10° | 0.5 m, 5° | 0.25 m, 2° | images/s |\n|---|---|---|---|---|---|---|\n");
+        for row in rows {
+            let s = &row["summary"];
+            let within = |m: f64, d: f64| -> String {
+                s["within"]
+                    .as_array()
+                    .and_then(|w| {
+                        w.iter()
+                            .find(|t| t[0].as_f64() == Some(m) && t[1].as_f64() == Some(d))
+                    })
+                    .and_then(|t| t[2].as_f64())
+                    .map(|f| format!("{:.1}%", 100.0 * f))
+                    .unwrap_or_else(|| "-".into())
+            };
+            r.push_str(&format!(
+                "| {} | {:.2} | {:.2} | {} | {} | {} | {:.0} |\n",
+                row["method"].as_str().unwrap_or("?"),
+                s["median_translation_m"].as_f64().unwrap_or(f64::NAN),
+                s["median_rotation_deg"].as_f64().unwrap_or(f64::NAN),
+                within(5.0, 10.0),
+                within(0.5, 5.0),
+                within(0.25, 2.0),
+                row["throughput"]["total_images_per_sec"]
+                    .as_f64()
+                    .unwrap_or(f64::NAN)
+            ));
+        }
+        r.push_str("\nTraining here is the CPU-sized run (see Timings and the configs in each `train-*/config.json`); the paper's result needs `--paper` on a GPU. Read the table as what this run measured, not as the paper's numbers.\n\n![translation error curves](results/error_curve_translation.png)\n\n![rotation error curves](results/error_curve_rotation.png)\n\n![loss](results/loss_curves.png)\n\n![validation](results/val_curves.png)\n\n");
+    }
     r.push_str("## The pose bias (paper Fig. 1 and Fig. 2)\n\n");
     r.push_str(&format!(
         "- frames: {} train / {} test\n- training yaw modes (deg): {}\n- test yaws with no training yaw within 5°: **{:.1}%**; with 4 Out-of-Distribution samples per training pose: **{:.1}%**\n\n",

@@ -8,7 +8,6 @@
 //! in-process.
 
 use std::path::{Path, PathBuf};
-use std::sync::Once;
 
 use anyhow::{anyhow, bail, Context, Result};
 use clap::{Args, ValueEnum};
@@ -321,15 +320,7 @@ fn print_text(report: &EvalReport, outputs: &EvalOutputs) {
     );
 }
 
-static FONT: Once = Once::new();
-
-fn ensure_font() {
-    FONT.call_once(|| {
-        let bytes: &'static [u8] = include_bytes!("../../../assets/DejaVuSans.ttf");
-        // Registration only fails for an invalid font file, which the embedded one is not.
-        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, bytes);
-    });
-}
+use crate::plots::ensure_font;
 
 fn plot_err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
     anyhow!("plotting failed: {e:?}")

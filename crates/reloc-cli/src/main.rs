@@ -4,6 +4,8 @@
 mod analyze;
 mod demo;
 mod depth_cmd;
+mod eval_cmd;
+mod localize;
 mod plots;
 mod sheet;
 mod synth_check;
@@ -41,6 +43,8 @@ enum Command {
     Depth(depth_cmd::DepthArgs),
     /// Write In-/Out-of-Distribution synthetic views with masks, poses, sources and a contact sheet.
     Synth(synth_cmd::SynthArgs),
+    /// Median translation/rotation errors against ground truth (paper Table 1).
+    Eval(eval_cmd::EvalArgs),
     /// Train the relative pose regressor on real and synthetic pairs.
     Train(train_cmd::TrainArgs),
     /// Built-in procedural worlds rendered with exact depth.
@@ -56,6 +60,7 @@ fn main() -> Result<()> {
         Command::SynthCheck(args) => synth_check::run(&args),
         Command::Depth(args) => depth_cmd::run(&args).map(|_| ()),
         Command::Synth(args) => synth_cmd::run(&args),
+        Command::Eval(args) => eval_cmd::run(&args),
         Command::Train(args) => train_cmd::run(&args).map(|_| ()),
         Command::World(world_cmd::WorldCommand::Generate(args)) => {
             world_cmd::run_generate(&args).map(|_| ())
