@@ -125,7 +125,7 @@ impl Ray {
 
     /// Entry and exit parameters only (node tests): branch-free min/max.
     #[inline(always)]
-    fn slab_t(&self, b: &Aabb) -> (f64, f64) {
+    pub fn slab_t(&self, b: &Aabb) -> (f64, f64) {
         #[inline(always)]
         fn mn(a: f64, b: f64) -> f64 {
             if a < b {
@@ -371,8 +371,13 @@ impl Bvh {
 
     /// Whether any box is entered at `t_min < t < t_max` (shadow rays).
     pub fn any(&self, boxes: &[Aabb], ray: &Ray, t_min: f64, t_max: f64) -> bool {
+        self.any_index(boxes, ray, t_min, t_max).is_some()
+    }
+
+    /// Some box entered at `t_min < t < t_max`, if any.
+    pub fn any_index(&self, boxes: &[Aabb], ray: &Ray, t_min: f64, t_max: f64) -> Option<usize> {
         if self.nodes.is_empty() || self.child_hit(ray, 0, t_min, t_max).is_none() {
-            return false;
+            return None;
         }
         let mut stack = [0u32; 64];
         let mut sp = 0usize;
@@ -382,9 +387,9 @@ impl Bvh {
             if node.count > 0 {
                 let first = node.first_or_right as usize;
                 for &i in &self.order[first..first + node.count as usize] {
-                    let (a, b, _) = ray.slab(&boxes[i as usize]);
+                    let (a, b) = ray.slab_t(&boxes[i as usize]);
                     if a <= b && a > t_min && a < t_max {
-                        return true;
+                        return Some(i as usize);
                     }
                 }
             } else {
@@ -407,7 +412,7 @@ impl Bvh {
                 }
             }
             if sp == 0 {
-                return false;
+                return None;
             }
             sp -= 1;
             id = stack[sp] as usize;

@@ -220,6 +220,7 @@ pub fn render_with_light(
                     }
                 }
             }
+            let mut cache = None;
             for y in 0..rows {
                 let v = (r0 + y) as f64;
                 for x in 0..w {
@@ -228,7 +229,16 @@ pub fn render_with_light(
                     let hit = hit_buf[idx];
                     depth_band[idx] = hit.map_or(0.0, |hh| hh.t() as f32);
                     let colour = if ss == 1 {
-                        shade(scene, &origin, &dir_of(u, v), hit, &l, light, camera.fx)
+                        shade(
+                            scene,
+                            &origin,
+                            &dir_of(u, v),
+                            hit,
+                            &l,
+                            light,
+                            camera.fx,
+                            &mut cache,
+                        )
                     } else {
                         let mut acc = [0.0f32; 3];
                         for sj in 0..ss {
@@ -237,8 +247,8 @@ pub fn render_with_light(
                                 let dv = (sj as f64 + 0.5) / ss as f64 - 0.5;
                                 let d = dir_of(u + du, v + dv);
                                 let hh = scene.intersect(&origin, &d, T_MIN);
-                                let c =
-                                    shade(scene, &origin, &d, hh, &l, light, camera.fx * ss as f64);
+                                let fx = camera.fx * ss as f64;
+                                let c = shade(scene, &origin, &d, hh, &l, light, fx, &mut cache);
                                 acc = [acc[0] + c[0], acc[1] + c[1], acc[2] + c[2]];
                             }
                         }
@@ -280,6 +290,7 @@ pub fn render_ray_cast(
         .zip(depth.par_chunks_mut(w))
         .enumerate()
         .for_each(|(row, (rgb_row, depth_row))| {
+            let mut cache = None;
             for col in 0..w {
                 let d = r * Vector3::new(
                     (col as f64 - camera.cx) / camera.fx,
@@ -288,7 +299,7 @@ pub fn render_ray_cast(
                 );
                 let hit = scene.intersect(&origin, &d, T_MIN);
                 depth_row[col] = hit.map_or(0.0, |hh| hh.t() as f32);
-                let c = shade(scene, &origin, &d, hit, &l, light, camera.fx);
+                let c = shade(scene, &origin, &d, hit, &l, light, camera.fx, &mut cache);
                 for k in 0..3 {
                     rgb_row[col * 3 + k] = (c[k].clamp(0.0, 1.0) * 255.0 + 0.5) as u8;
                 }
@@ -340,6 +351,7 @@ fn sky_colour(scene: &Scene, origin: &Vector3<f64>, dir: &Vector3<f64>, l: &Vect
     [c[0] + glow, c[1] + glow * 0.95, c[2] + glow * 0.8]
 }
 
+#[allow(clippy::too_many_arguments)]
 fn shade(
     scene: &Scene,
     origin: &Vector3<f64>,
@@ -348,6 +360,7 @@ fn shade(
     l: &Vector3<f64>,
     light: &Light,
     fx: f64,
+    cache: &mut Option<usize>,
 ) -> Rgb {
     let Some(hit) = hit else {
         return sky_colour(scene, origin, dir, l);
@@ -388,8 +401,8 @@ fn shade(
         let ndl = n.dot(l);
         let mut direct = 0.0;
         if ndl > 0.0 {
-            let lit =
-                !scene.render.shadows || !scene.occluded(&(p + n * 1e-5), l, 0.0, SHADOW_RANGE_M);
+            let lit = !scene.render.shadows
+                || !scene.occluded_cached(&(p + n * 1e-5), l, 0.0, SHADOW_RANGE_M, cache);
             if lit {
                 direct = light.intensity * ndl;
             }

@@ -170,6 +170,32 @@ impl Scene {
         self.bvh.any(&self.boxes, &ray, t_min, t_max)
     }
 
+    /// Like [`Scene::occluded`], trying first the box that occluded the previous query (`cache`,
+    /// updated): neighbouring shadowed pixels usually share their occluder.
+    pub fn occluded_cached(
+        &self,
+        origin: &Vector3<f64>,
+        dir: &Vector3<f64>,
+        t_min: f64,
+        t_max: f64,
+        cache: &mut Option<usize>,
+    ) -> bool {
+        let ray = Ray::new(origin, dir);
+        if let Some(i) = *cache {
+            let (a, b) = ray.slab_t(&self.boxes[i]);
+            if a <= b && a > t_min && a < t_max {
+                return true;
+            }
+        }
+        match self.bvh.any_index(&self.boxes, &ray, t_min, t_max) {
+            Some(i) => {
+                *cache = Some(i);
+                true
+            }
+            None => false,
+        }
+    }
+
     /// Whether a point lies strictly inside some box (cameras must not).
     pub fn inside_any_box(&self, p: &Vector3<f64>) -> bool {
         self.boxes.iter().any(|b| b.contains(p))

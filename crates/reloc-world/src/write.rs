@@ -11,7 +11,8 @@
 //!   `seqK/frameNNNNN.png X Y Z W P Q R` (camera centre; `cam_from_world` quaternion, w first).
 //! * `SevenScenes`: `seq-NN/frame-NNNNNN.{color.png,depth.png,pose.txt}` (depth uint16
 //!   millimetres, 0 = invalid; pose = 4x4 `world_from_cam`), `TrainSplit.txt` / `TestSplit.txt`
-//!   with lines `sequenceN` (CRLF). The depth scale is 0.001 m in this format whatever the config.
+//!   with lines `sequenceN` (CRLF), `camera-intrinsics.txt` (3x3 `K`). The depth scale is
+//!   0.001 m in this format whatever the config.
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -272,6 +273,15 @@ pub fn generate(
             }
         }
         OutputFormat::SevenScenes => {
+            // The original has no intrinsics file; some copies ship one, and reloc-data reads it.
+            let k = camera.k();
+            let mut text = String::new();
+            for r in 0..3 {
+                let row: Vec<String> = (0..3).map(|c| format!("{:.9}", k[(r, c)])).collect();
+                text.push_str(&row.join(" "));
+                text.push('\n');
+            }
+            write_atomic(&out.join("camera-intrinsics.txt"), text.as_bytes())?;
             let mut seqs: BTreeMap<usize, Split> = BTreeMap::new();
             for f in &frames {
                 seqs.insert(f.sequence_index + 1, f.split);

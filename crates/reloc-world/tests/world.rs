@@ -348,6 +348,14 @@ fn cambridge_and_seven_scenes_files() {
     }
     assert!(dir.join("dataset_test.txt").exists());
     assert!(reloc_data::open(&dir).is_ok());
+    // The Cambridge list reader proper gives the same poses.
+    let text = std::fs::read_to_string(dir.join("dataset_train.txt")).unwrap();
+    let list = reloc_data::cambridge::parse_list(&text, "dataset_train.txt", Split::Train).unwrap();
+    assert_eq!(list.entries.len(), train.len());
+    for (e, f) in list.entries.iter().zip(&train) {
+        assert!((e.pose.centre_world - f.pose.centre_world).norm() < 1e-6);
+        assert!(e.pose.world_from_cam.angle_to(&f.pose.world_from_cam) < 1e-9);
+    }
 
     let cfg = tiny("room");
     let dir = tmp.path().join("7s");
@@ -380,6 +388,22 @@ fn cambridge_and_seven_scenes_files() {
     assert!(dir.join("seq-01/frame-000001.color.png").exists());
     let scene = reloc_data::open(&dir).unwrap();
     assert_eq!(scene.frames.len(), 12);
+    // The 7-Scenes reader proper gives the same poses and splits.
+    let planned = plan_frames(&cfg);
+    let s7 = reloc_data::sevenscenes::open_scene(&dir, &Default::default()).unwrap();
+    assert_eq!(s7.frames.len(), planned.len());
+    for f in &s7.frames {
+        let p = planned
+            .iter()
+            .find(|p| f.image_path.ends_with(format!("{}.color.png", p.name)))
+            .unwrap_or_else(|| panic!("{} not planned", f.name));
+        assert_eq!(f.split, p.split);
+        assert!((f.pose.centre_world - p.pose.centre_world).norm() < 1e-9);
+        assert!(f.pose.world_from_cam.angle_to(&p.pose.world_from_cam) < 1e-9);
+    }
+    let k = std::fs::read_to_string(dir.join("camera-intrinsics.txt")).unwrap();
+    let cam = reloc_data::sevenscenes::parse_intrinsics(&k, "K", 48, 32).unwrap();
+    assert_eq!(cam, cfg.camera());
 }
 
 #[test]
