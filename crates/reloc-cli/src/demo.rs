@@ -185,7 +185,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     let (epochs, steps) = if args.quick {
         (2, 4)
     } else if args.paper {
-        (1200, usize::MAX)
+        (1200, 0)
     } else {
         (6, 25)
     };

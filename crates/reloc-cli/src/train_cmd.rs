@@ -108,7 +108,7 @@ pub fn run(args: &TrainArgs) -> Result<TrainOutcome> {
     if engine.synth.source_max_rotation_deg < 20.0 {
         cfg.beta = 0.0;
     }
-    let total = (cfg.epochs * cfg.steps_per_epoch) as u64;
+    let total = cfg.epochs.saturating_mul(cfg.steps_per_epoch.max(1)) as u64;
     let bar = ProgressBar::new(total).with_message(format!("training ({})", args.synth));
     bar.set_style(
         ProgressStyle::with_template(
@@ -117,7 +117,7 @@ pub fn run(args: &TrainArgs) -> Result<TrainOutcome> {
         .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let progress = |epoch: usize, step: usize, steps: usize, loss: f64| {
-        bar.set_length((cfg.epochs * steps) as u64);
+        bar.set_length(cfg.epochs.saturating_mul(steps) as u64);
         bar.set_position((epoch * steps + step) as u64);
         bar.set_prefix(format!("epoch {} loss {loss:.3}", epoch + 1));
     };

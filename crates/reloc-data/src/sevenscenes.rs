@@ -52,7 +52,7 @@ impl SevenScenesIntrinsics {
 }
 
 /// Settings of the 7-Scenes reader.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SevenScenesOptions {
     /// Intrinsics; a `camera-intrinsics.txt` beside the sequences overrides only when this is the
     /// default and `prefer_intrinsics_file` is true.
@@ -66,6 +66,16 @@ pub struct SevenScenesOptions {
 
 fn yes() -> bool {
     true
+}
+
+impl Default for SevenScenesOptions {
+    fn default() -> Self {
+        Self {
+            intrinsics: SevenScenesIntrinsics::default(),
+            prefer_intrinsics_file: true,
+            splits_dir: None,
+        }
+    }
 }
 
 /// Parse a 4x4 camera-to-world pose file. Returns the pose and the orthogonality error of the
@@ -374,5 +384,7 @@ mod tests {
         let c = parse_intrinsics("585 0 320\n0 585 240\n0 0 1\n", "k", 640, 480).unwrap();
         assert_eq!((c.fx, c.cy), (585.0, 240.0));
         assert_eq!(SevenScenesIntrinsics::Rgb525.camera().fx, 525.0);
+        // The default reads `camera-intrinsics.txt` when present (as deserialised configs do).
+        assert!(SevenScenesOptions::default().prefer_intrinsics_file);
     }
 }

@@ -37,7 +37,8 @@ pub struct TrainConfig {
     pub short_side: u32,
     pub epochs: usize,
     pub batch_size: usize,
-    /// Optimiser steps per epoch (the paper iterates over all pairs; CPU presets cap it).
+    /// Optimiser steps per epoch; `0` = one pass over all real pairs (the paper's epoch). CPU
+    /// presets cap it.
     pub steps_per_epoch: usize,
     /// Adam learning rate (paper: 1e-4).
     pub learning_rate: f64,
@@ -71,7 +72,7 @@ impl TrainConfig {
             short_side: 180,
             epochs: 1200,
             batch_size: 16,
-            steps_per_epoch: usize::MAX,
+            steps_per_epoch: 0,
             learning_rate: 1e-4,
             lr_step_epochs: 500,
             lr_gamma: 0.1,
@@ -110,11 +111,44 @@ impl TrainConfig {
         }
     }
 
+    /// Steps in one epoch for a number of real pairs.
+    pub fn steps_for(&self, pairs: usize) -> usize {
+        let all = pairs.div_ceil(self.batch_size.max(1)).max(1);
+        if self.steps_per_epoch == 0 {
+            all
+        } else {
+            self.steps_per_epoch
+        }
+    }
+
     /// Learning rate at an epoch (step decay).
     pub fn lr_at(&self, epoch: usize) -> f64 {
         self.learning_rate
             * self
                 .lr_gamma
                 .powi((epoch / self.lr_step_epochs.max(1)) as i32)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The preset files under `configs/` are the presets (regenerate with
+    /// `reloc train --preset cpu|paper --print-config --dataset x --depth y --out z`).
+    #[test]
+    fn config_files_match_presets() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+        for (file, preset) in [
+            ("cpu.toml", TrainConfig::cpu()),
+            ("paper.toml", TrainConfig::paper()),
+        ] {
+            let text = std::fs::read_to_string(dir.join(file)).unwrap();
+            let parsed: TrainConfig = toml::from_str(&text).unwrap();
+            assert_eq!(parsed, preset, "{file}");
+        }
+        assert_eq!(TrainConfig::paper().steps_for(100), 7);
+        assert_eq!(TrainConfig::cpu().steps_for(100), 40);
+        assert!((TrainConfig::paper().lr_at(500) - 1e-5).abs() < 1e-12);
     }
 }

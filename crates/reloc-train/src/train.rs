@@ -128,10 +128,7 @@ pub fn train(
         model = model.into_eval_mode_training();
     }
     let mut optim = AdamConfig::new().init();
-    let steps = cfg
-        .steps_per_epoch
-        .min(pairs.pairs.len().div_ceil(cfg.batch_size.max(1)))
-        .max(1);
+    let steps = cfg.steps_for(pairs.pairs.len());
     for epoch in start_epoch..cfg.epochs {
         if cfg.bn_eval_after_first_drop && epoch == cfg.lr_step_epochs && epoch > 0 {
             model = model.into_eval_mode_training();
