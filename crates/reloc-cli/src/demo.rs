@@ -258,7 +258,20 @@ fn localize_and_evaluate(
             Some(d) => Some(reloc_train::load_predictor(d, w, h)?),
             None => None,
         };
-        let (loc, speed) = localize::localize(&views, &queries, predictor.as_ref());
+        let map: Vec<localize::MapImage> = views
+            .iter()
+            .map(|v| localize::MapImage {
+                name: v.name.clone(),
+                rgb: v.rgb.clone(),
+                pose: v.pose,
+            })
+            .collect();
+        let (loc, speed) = localize::localize(
+            &map,
+            &queries,
+            predictor.as_ref(),
+            localize::NnChoice::Retrieval,
+        );
         let preds: Vec<(String, reloc_geometry::Pose)> =
             loc.iter().map(|l| (l.name.clone(), l.pose)).collect();
         let errors = reloc_eval::evaluate(&preds, &truth);

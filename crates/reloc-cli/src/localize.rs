@@ -5,9 +5,8 @@ use std::time::Instant;
 
 use image::RgbImage;
 use reloc_geometry::{compose_relative, Pose};
+use reloc_retrieval::Index;
 use reloc_retrieval::{thumbnail_descriptor, ThumbnailConfig};
-use reloc_synth::TrainingView;
-use reloc_train::pairs::thumbnail_index;
 use reloc_train::{predict_relative, Predictor};
 use serde::Serialize;
 
@@ -30,26 +29,58 @@ pub struct Throughput {
     pub total_images_per_sec: f64,
 }
 
+/// A map (database) image: name, image at the working resolution, pose.
+pub struct MapImage {
+    pub name: String,
+    pub rgb: RgbImage,
+    pub pose: Pose,
+}
+
+/// How the NN of each query is chosen.
+#[derive(Clone, Copy, Debug)]
+pub enum NnChoice {
+    /// Top-1 retrieval (thumbnail descriptors).
+    Retrieval,
+    /// A random map image (supplementary Table 5), seeded.
+    Random(u64),
+}
+
 /// Localise `queries` (images at the map's working resolution) against the map `views`.
 /// Without a predictor the answer is the NN's pose (the retrieval-only baseline).
 pub fn localize(
-    views: &[TrainingView],
+    views: &[MapImage],
     queries: &[(String, RgbImage)],
     predictor: Option<&Predictor>,
+    choice: NnChoice,
 ) -> (Vec<Localized>, Throughput) {
     let t0 = Instant::now();
-    let index = thumbnail_index(views);
     let cfg = ThumbnailConfig::default();
-    let nn: Vec<usize> = queries
-        .iter()
-        .map(|(_, img)| {
-            index
-                .top_k(&thumbnail_descriptor(img, &cfg), 1)
-                .first()
-                .map(|x| x.0)
-                .unwrap_or(0)
-        })
-        .collect();
+    let nn: Vec<usize> = match choice {
+        NnChoice::Retrieval => {
+            let mut index = Index::new((3 * cfg.width * cfg.height) as usize, "thumbnail 16x12");
+            for v in views {
+                index.push(&thumbnail_descriptor(&v.rgb, &cfg));
+            }
+            queries
+                .iter()
+                .map(|(_, img)| {
+                    index
+                        .top_k(&thumbnail_descriptor(img, &cfg), 1)
+                        .first()
+                        .map(|x| x.0)
+                        .unwrap_or(0)
+                })
+                .collect()
+        }
+        NnChoice::Random(seed) => {
+            use rand::{Rng, SeedableRng};
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            queries
+                .iter()
+                .map(|_| rng.gen_range(0..views.len().max(1)))
+                .collect()
+        }
+    };
     let retrieval_secs = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
     let poses: Vec<Pose> = match predictor {
@@ -96,4 +127,106 @@ pub fn localize(
             total_images_per_sec: n / total.max(1e-9),
         },
     )
+}
+
+/// `reloc localize`: localise the test split of a dataset with a trained model.
+#[derive(clap::Args, Debug)]
+pub struct LocalizeArgs {
+    /// Dataset: its training split is the map, its test split the queries.
+    #[arg(long)]
+    pub dataset: std::path::PathBuf,
+    /// Training output folder (`checkpoint.safetensors`, `state.json`).
+    #[arg(long)]
+    pub model: std::path::PathBuf,
+    /// Use a random map image as NN instead of retrieval (supplementary Table 5).
+    #[arg(long)]
+    pub random_nn: bool,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long)]
+    pub out: std::path::PathBuf,
+}
+
+/// Load the split of a dataset at a short side.
+pub fn load_split(
+    scene: &reloc_data::Scene,
+    split: reloc_data::Split,
+    short_side: u32,
+) -> anyhow::Result<Vec<MapImage>> {
+    use rayon::prelude::*;
+    let frames: Vec<_> = scene.split(split).collect();
+    frames
+        .par_iter()
+        .map(|f| {
+            let (rgb, _) = reloc_data::load_rgb_resized(&f.image_path, &f.camera, short_side)?;
+            Ok(MapImage {
+                name: f.name.clone(),
+                rgb,
+                pose: f.pose,
+            })
+        })
+        .collect()
+}
+
+pub fn run(args: &LocalizeArgs) -> anyhow::Result<()> {
+    use anyhow::Context;
+    let scene = reloc_data::open(&args.dataset)
+        .with_context(|| format!("opening {}", args.dataset.display()))?;
+    let state: reloc_train::train::TrainState = serde_json::from_str(
+        &std::fs::read_to_string(args.model.join("state.json"))
+            .with_context(|| format!("{}: no state.json", args.model.display()))?,
+    )?;
+    let (w, h) = (state.input_width, state.input_height);
+    anyhow::ensure!(
+        w > 0 && h > 0,
+        "{}: state.json has no input size (retrain with this version)",
+        args.model.display()
+    );
+    let predictor = reloc_train::load_predictor(&args.model, w, h)?;
+    let map = load_split(&scene, reloc_data::Split::Train, w.min(h))?;
+    let queries: Vec<(String, RgbImage)> = load_split(&scene, reloc_data::Split::Test, w.min(h))?
+        .into_iter()
+        .map(|m| (m.name, m.rgb))
+        .collect();
+    anyhow::ensure!(
+        !map.is_empty() && !queries.is_empty(),
+        "the dataset needs training (map) and test (query) frames"
+    );
+    let choice = if args.random_nn {
+        NnChoice::Random(args.seed)
+    } else {
+        NnChoice::Retrieval
+    };
+    let (loc, speed) = localize(&map, &queries, Some(&predictor), choice);
+    std::fs::create_dir_all(&args.out)?;
+    let entries: Vec<reloc_eval::PoseEntry> = loc
+        .iter()
+        .map(|l| reloc_eval::PoseEntry {
+            name: l.name.clone(),
+            pose: l.pose,
+            nn: Some(l.nn.clone()),
+            line: None,
+        })
+        .collect();
+    std::fs::write(
+        args.out.join("predictions.json"),
+        reloc_eval::formats::format_reloc_json(&entries),
+    )?;
+    std::fs::write(
+        args.out.join("predictions_hloc.txt"),
+        reloc_eval::formats::format_hloc(&entries),
+    )?;
+    std::fs::write(
+        args.out.join("predictions_cambridge.txt"),
+        reloc_eval::formats::format_cambridge(&entries),
+    )?;
+    std::fs::write(
+        args.out.join("throughput.json"),
+        serde_json::to_string_pretty(&speed)?,
+    )?;
+    eprintln!(
+        "localize: {} queries; retrieval {:.0} images/s, regression {:.1} images/s, total {:.1} images/s; predictions in {}/predictions{{.json,_hloc.txt,_cambridge.txt}}",
+        speed.queries, speed.retrieval_images_per_sec, speed.regression_images_per_sec, speed.total_images_per_sec, args.out.display()
+    );
+    Ok(())
 }

@@ -45,6 +45,9 @@ enum Command {
     Synth(synth_cmd::SynthArgs),
     /// Median translation/rotation errors against ground truth (paper Table 1).
     Eval(eval_cmd::EvalArgs),
+    /// Localise the test split with a trained model (retrieval NN + relative pose); writes
+    /// predictions as reloc JSON, hloc results and a Cambridge list, with throughput.
+    Localize(localize::LocalizeArgs),
     /// Train the relative pose regressor on real and synthetic pairs.
     Train(train_cmd::TrainArgs),
     /// Built-in procedural worlds rendered with exact depth.
@@ -61,6 +64,7 @@ fn main() -> Result<()> {
         Command::Depth(args) => depth_cmd::run(&args).map(|_| ()),
         Command::Synth(args) => synth_cmd::run(&args),
         Command::Eval(args) => eval_cmd::run(&args),
+        Command::Localize(args) => localize::run(&args),
         Command::Train(args) => train_cmd::run(&args).map(|_| ()),
         Command::World(world_cmd::WorldCommand::Generate(args)) => {
             world_cmd::run_generate(&args).map(|_| ())

@@ -41,6 +41,11 @@ pub struct EpochMetrics {
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct TrainState {
     pub epochs_completed: usize,
+    /// Network input size (the training views' size).
+    #[serde(default)]
+    pub input_width: u32,
+    #[serde(default)]
+    pub input_height: u32,
     pub mode: SynthMode,
     pub config: TrainConfig,
 }
@@ -236,6 +241,8 @@ pub fn train(
         std::fs::rename(&tmp, &ckpt).map_err(|e| io(&ckpt, e))?;
         let st = TrainState {
             epochs_completed: epoch + 1,
+            input_width: w,
+            input_height: h,
             mode,
             config: cfg.clone(),
         };
