@@ -54,10 +54,7 @@ enum Sparse {
 }
 
 fn stem(name: &str) -> String {
-    match name.rfind('.') {
-        Some(i) if !name[i..].contains('/') => name[..i].to_string(),
-        _ => name.to_string(),
-    }
+    reloc_data::name_stem(name).to_string()
 }
 
 fn sparse_source(spec: &str) -> Result<Sparse> {

@@ -297,10 +297,7 @@ pub fn open_scene(dir: &Path, options: &CambridgeOptions) -> Result<Scene, DataE
 }
 
 fn stem(name: &str) -> String {
-    match name.rfind('.') {
-        Some(i) if !name[i..].contains('/') => name[..i].to_string(),
-        _ => name.to_string(),
-    }
+    crate::name_stem(name).to_string()
 }
 
 #[cfg(test)]

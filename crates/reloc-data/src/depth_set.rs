@@ -51,11 +51,7 @@ impl DepthSet {
 
     /// Map file name for a frame name: extension dropped, `.png` added, sub-folders kept.
     pub fn file_for(name: &str) -> String {
-        let stem = match name.rfind('.') {
-            Some(i) if !name[i..].contains('/') => &name[..i],
-            _ => name,
-        };
-        format!("maps/{stem}.png")
+        format!("maps/{}.png", crate::name_stem(name))
     }
 
     pub fn by_name(&self) -> HashMap<&str, &DepthSetFrame> {

@@ -19,6 +19,26 @@ pub mod sevenscenes;
 mod text;
 
 pub use error::DataError;
+
+/// An image name without its extension (`seq1/frame00001.png` → `seq1/frame00001`); sub-folders
+/// are kept and a dot in a folder name is not an extension. Used to match names across formats
+/// whose extensions differ (NVM `.jpg` vs list `.png`) and to name derived files.
+pub fn name_stem(name: &str) -> &str {
+    match name.rfind('.') {
+        Some(i) if !name[i..].contains('/') => &name[..i],
+        _ => name,
+    }
+}
 pub use image_io::{load_depth, load_depth_png, load_rgb, load_rgb_resized, DepthMap};
 pub use open::{detect_layout, open, open_with, Layout, OpenOptions};
 pub use scene::{DepthSource, Frame, LoadReport, Scene, Split};
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn name_stem_keeps_folders() {
+        assert_eq!(super::name_stem("seq1/frame00001.png"), "seq1/frame00001");
+        assert_eq!(super::name_stem("dir.v2/frame"), "dir.v2/frame");
+        assert_eq!(super::name_stem("a.b.jpg"), "a.b");
+    }
+}

@@ -86,10 +86,7 @@ pub struct FilePrior {
 
 impl FilePrior {
     pub fn path_for(&self, frame_name: &str) -> Option<PathBuf> {
-        let stem = match frame_name.rfind('.') {
-            Some(i) if !frame_name[i..].contains('/') => &frame_name[..i],
-            _ => frame_name,
-        };
+        let stem = reloc_data::name_stem(frame_name);
         ["npy", "pfm", "png"]
             .iter()
             .map(|e| self.dir.join(format!("{stem}.{e}")))
