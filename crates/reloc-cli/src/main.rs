@@ -5,6 +5,7 @@ mod analyze;
 mod demo;
 mod depth_cmd;
 mod eval_cmd;
+mod index_cmd;
 mod localize;
 mod plots;
 mod sheet;
@@ -48,6 +49,9 @@ enum Command {
     /// Localise the test split with a trained model (retrieval NN + relative pose); writes
     /// predictions as reloc JSON, hloc results and a Cambridge list, with throughput.
     Localize(localize::LocalizeArgs),
+    /// The retrieval database of the map images (weight-free thumbnail descriptors).
+    #[command(subcommand)]
+    Index(index_cmd::IndexCommand),
     /// Train the relative pose regressor on real and synthetic pairs.
     Train(train_cmd::TrainArgs),
     /// Built-in procedural worlds rendered with exact depth.
@@ -64,6 +68,7 @@ fn main() -> Result<()> {
         Command::Depth(args) => depth_cmd::run(&args).map(|_| ()),
         Command::Synth(args) => synth_cmd::run(&args),
         Command::Eval(args) => eval_cmd::run(&args),
+        Command::Index(cmd) => index_cmd::run(&cmd),
         Command::Localize(args) => localize::run(&args),
         Command::Train(args) => train_cmd::run(&args).map(|_| ()),
         Command::World(world_cmd::WorldCommand::Generate(args)) => {
