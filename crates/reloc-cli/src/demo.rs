@@ -248,12 +248,38 @@ fn localize_and_evaluate(
     let mut rows = Vec::new();
     let mut curves_t = Vec::new();
     let mut curves_r = Vec::new();
-    let mut entries: Vec<(String, Option<PathBuf>)> =
-        vec![("retrieval only (thumbnail NN)".into(), None)];
+    // Rows: retrieval alone (thumbnail, and GeM of the Out-of-Distribution backbone), then each
+    // model with its own GeM retrieval (the paper's pipeline) and with the thumbnail NN.
+    let ood_dir = out.join(methods[methods.len() - 1].0);
+    let mut entries: Vec<(String, Option<PathBuf>, localize::NnChoice, bool)> = vec![
+        (
+            "retrieval only (thumbnail NN)".into(),
+            None,
+            localize::NnChoice::Retrieval,
+            false,
+        ),
+        (
+            "retrieval only (GeM, OoD backbone)".into(),
+            Some(ood_dir),
+            localize::NnChoice::Gem,
+            true,
+        ),
+    ];
     for (name, _, label) in methods {
-        entries.push(((*label).to_string(), Some(out.join(name))));
+        entries.push((
+            format!("{label} (GeM NN)"),
+            Some(out.join(name)),
+            localize::NnChoice::Gem,
+            false,
+        ));
+        entries.push((
+            format!("{label} (thumbnail NN)"),
+            Some(out.join(name)),
+            localize::NnChoice::Retrieval,
+            false,
+        ));
     }
-    for (label, ckpt) in entries {
+    for (label, ckpt, choice, nn_only) in entries {
         let predictor = match &ckpt {
             Some(d) => Some(reloc_train::load_predictor(d, w, h)?),
             None => None,
@@ -266,12 +292,17 @@ fn localize_and_evaluate(
                 pose: v.pose,
             })
             .collect();
-        let (loc, speed) = localize::localize(
-            &map,
-            &queries,
-            predictor.as_ref(),
-            localize::NnChoice::Retrieval,
-        );
+        let (mut loc, speed) = localize::localize(&map, &queries, predictor.as_ref(), choice);
+        if nn_only {
+            // The NN's own pose: the retrieval baseline with these descriptors.
+            let by_name: std::collections::HashMap<&str, reloc_geometry::Pose> =
+                map.iter().map(|m| (m.name.as_str(), m.pose)).collect();
+            for l in loc.iter_mut() {
+                if let Some(p) = by_name.get(l.nn.as_str()) {
+                    l.pose = *p;
+                }
+            }
+        }
         let preds: Vec<(String, reloc_geometry::Pose)> =
             loc.iter().map(|l| (l.name.clone(), l.pose)).collect();
         let errors = reloc_eval::evaluate(&preds, &truth);

@@ -43,6 +43,9 @@ pub enum NnChoice {
     Retrieval,
     /// A random map image (supplementary Table 5), seeded.
     Random(u64),
+    /// Top-1 by GeM descriptors of the predictor's trained backbone (the default when a model
+    /// is given and no other retrieval weights are).
+    Gem,
 }
 
 /// Localise `queries` (images at the map's working resolution) against the map `views`.
@@ -72,6 +75,25 @@ pub fn localize(
                 })
                 .collect()
         }
+        NnChoice::Gem => match predictor {
+            Some(p) => {
+                let map_imgs: Vec<&RgbImage> = views.iter().map(|v| &v.rgb).collect();
+                let q_imgs: Vec<&RgbImage> = queries.iter().map(|(_, i)| i).collect();
+                let db = reloc_train::descriptors(p, &map_imgs, 32);
+                let mut index = Index::new(
+                    db.first().map(|d| d.len()).unwrap_or(0),
+                    "GeM (trained backbone)",
+                );
+                for d in &db {
+                    index.push(d);
+                }
+                reloc_train::descriptors(p, &q_imgs, 32)
+                    .iter()
+                    .map(|d| index.top_k(d, 1).first().map(|x| x.0).unwrap_or(0))
+                    .collect()
+            }
+            None => return localize(views, queries, None, NnChoice::Retrieval),
+        },
         NnChoice::Random(seed) => {
             use rand::{Rng, SeedableRng};
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
@@ -141,6 +163,9 @@ pub struct LocalizeArgs {
     /// Use a random map image as NN instead of retrieval (supplementary Table 5).
     #[arg(long)]
     pub random_nn: bool,
+    /// Retrieval: `gem` (GeM on the trained backbone, default) or `thumbnail` (weight-free).
+    #[arg(long, default_value = "gem")]
+    pub retrieval: String,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     #[arg(long)]

@@ -54,3 +54,19 @@ pub fn predict_relative(
     }
     out
 }
+
+/// GeM retrieval descriptors (`[C]`, unit norm) of images from the model's backbone, in
+/// batches: the paper's retrieval on the trained relative-pose backbone.
+pub fn descriptors(p: &Predictor, images: &[&RgbImage], batch: usize) -> Vec<Vec<f32>> {
+    let mut out = Vec::with_capacity(images.len());
+    for chunk in images.chunks(batch.max(1)) {
+        let x = images_to_tensor(chunk, p.width, p.height, None, &p.device); // [B, 3, H, W]
+        let d = p.model.descriptor(x); // [B, C]
+        let c = d.dims()[1];
+        let v = to_vec(d);
+        for b in 0..chunk.len() {
+            out.push(v[b * c..(b + 1) * c].to_vec());
+        }
+    }
+    out
+}
