@@ -279,19 +279,20 @@ fn localize_and_evaluate(
             false,
         ));
     }
+    // The map, built once for all rows.
+    let map: Vec<localize::MapImage> = views
+        .into_iter()
+        .map(|v| localize::MapImage {
+            name: v.name,
+            rgb: v.rgb,
+            pose: v.pose,
+        })
+        .collect();
     for (label, ckpt, choice, nn_only) in entries {
         let predictor = match &ckpt {
             Some(d) => Some(reloc_train::load_predictor(d, w, h)?),
             None => None,
         };
-        let map: Vec<localize::MapImage> = views
-            .iter()
-            .map(|v| localize::MapImage {
-                name: v.name.clone(),
-                rgb: v.rgb.clone(),
-                pose: v.pose,
-            })
-            .collect();
         let (mut loc, speed) = localize::localize(&map, &queries, predictor.as_ref(), choice);
         if nn_only {
             // The NN's own pose: the retrieval baseline with these descriptors.

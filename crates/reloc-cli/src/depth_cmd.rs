@@ -128,7 +128,8 @@ pub fn run(args: &DepthArgs) -> Result<DepthSet> {
     }
     std::fs::create_dir_all(args.out.join("maps"))
         .with_context(|| format!("creating {}", args.out.display()))?;
-    let scale_m = 0.001f64.max(0.0);
+    // Fused maps are written at 1 mm per unit (65 m range); see docs/formats.md.
+    let scale_m = 0.001;
     let bar = ProgressBar::new(frames.len() as u64).with_message("fusing depth");
     let align = AlignConfig::default();
     let preview_step = (frames.len() / 6).max(1);

@@ -58,13 +58,7 @@ pub fn run(cmd: &IndexCommand) -> Result<()> {
                 .with_context(|| format!("opening {}", a.dataset.display()))?;
             let map = load_split(&scene, Split::Train, a.short_side)?;
             let cfg = ThumbnailConfig::default();
-            let mut index = Index::new(
-                (3 * cfg.width * cfg.height) as usize,
-                "thumbnail 16x12 (weight-free baseline)",
-            );
-            for m in &map {
-                index.push(&thumbnail_descriptor(&m.rgb, &cfg));
-            }
+            let index = reloc_retrieval::thumbnail_index(map.iter().map(|m| &m.rgb), &cfg);
             let saved = SavedIndex {
                 format: "reloc-index".into(),
                 descriptor: cfg,

@@ -60,10 +60,7 @@ pub fn localize(
     let cfg = ThumbnailConfig::default();
     let nn: Vec<usize> = match choice {
         NnChoice::Retrieval => {
-            let mut index = Index::new((3 * cfg.width * cfg.height) as usize, "thumbnail 16x12");
-            for v in views {
-                index.push(&thumbnail_descriptor(&v.rgb, &cfg));
-            }
+            let index = reloc_retrieval::thumbnail_index(views.iter().map(|v| &v.rgb), &cfg);
             queries
                 .iter()
                 .map(|(_, img)| {

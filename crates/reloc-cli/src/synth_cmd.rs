@@ -98,7 +98,6 @@ pub fn load_training_views(
 }
 
 pub fn engine_for(
-    scene: &reloc_data::Scene,
     views: Vec<TrainingView>,
     mode: &str,
     preset: Option<&str>,
@@ -112,7 +111,6 @@ pub fn engine_for(
         Some(p) => bail!("unknown preset `{p}`: outdoor or indoor"),
         None => extent > 20.0,
     };
-    let _ = scene;
     let (in_dist, mut ood, synth) = if outdoor {
         (
             InDistConfig::outdoor(),
@@ -136,7 +134,7 @@ pub fn engine_for(
 
 pub fn run(args: &SynthArgs) -> Result<()> {
     let (scene, views) = load_training_views(&args.dataset, &args.depth)?;
-    let engine = engine_for(&scene, views, &args.mode, args.preset.as_deref())?;
+    let engine = engine_for(views, &args.mode, args.preset.as_deref())?;
     std::fs::create_dir_all(args.out.join("images"))
         .with_context(|| format!("creating {}", args.out.display()))?;
     std::fs::create_dir_all(args.out.join("masks"))?;

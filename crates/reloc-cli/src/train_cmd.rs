@@ -92,9 +92,8 @@ pub fn run(args: &TrainArgs) -> Result<TrainOutcome> {
             real_pairs: 0,
         });
     }
-    let (scene, views) = load_training_views(&args.dataset, &args.depth)?;
+    let (_scene, views) = load_training_views(&args.dataset, &args.depth)?;
     let engine = engine_for(
-        &scene,
         views,
         if mode == SynthMode::Auto {
             "auto"

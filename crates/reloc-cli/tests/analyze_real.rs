@@ -9,11 +9,7 @@ use std::path::PathBuf;
 use std::process::Command;
 
 fn data_dir() -> Option<PathBuf> {
-    let dir = std::env::var_os("RELOC_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data"))
-        });
+    let dir = reloc_data::real_data_dir();
     if dir.is_dir() {
         Some(dir)
     } else {

@@ -3,16 +3,11 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers may panic
 
-use std::path::PathBuf;
 use std::process::Command;
 
 #[test]
 fn warp_beats_copy_on_redkitchen() {
-    let dir = std::env::var_os("RELOC_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data"))
-        });
+    let dir = reloc_data::real_data_dir();
     let scene = dir.join("7scenes/redkitchen");
     if !scene.is_dir() {
         eprintln!("skipping: {} not found (set RELOC_DATA)", scene.display());

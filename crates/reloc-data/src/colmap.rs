@@ -1510,9 +1510,7 @@ mod tests {
     use super::*;
 
     fn data_dir() -> Option<PathBuf> {
-        let root = std::env::var("RELOC_DATA").unwrap_or_else(|_| {
-            concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data").into()
-        });
+        let root = crate::real_data_dir();
         let p = Path::new(&root).join("colmap/maupertuis");
         if p.join("reconstruction/cameras.txt").is_file() {
             Some(p)

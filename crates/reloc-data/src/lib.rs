@@ -20,6 +20,16 @@ mod text;
 
 pub use error::DataError;
 
+/// Where the shared real data lives: `$RELOC_DATA`, else `../shared/data` beside the repository
+/// (the project's layout). Tests call this and skip, with a message, when what they need is absent.
+pub fn real_data_dir() -> std::path::PathBuf {
+    std::env::var_os("RELOC_DATA")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| {
+            std::path::PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data"))
+        })
+}
+
 /// An image name without its extension (`seq1/frame00001.png` → `seq1/frame00001`); sub-folders
 /// are kept and a dot in a folder name is not an extension. Used to match names across formats
 /// whose extensions differ (NVM `.jpg` vs list `.png`) and to name derived files.

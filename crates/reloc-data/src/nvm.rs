@@ -451,9 +451,7 @@ mod tests {
     use reloc_geometry::{quaternion_to_wxyz, PinholeCamera};
 
     fn real_file() -> Option<std::path::PathBuf> {
-        let root = std::env::var("RELOC_DATA").unwrap_or_else(|_| {
-            concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data").into()
-        });
+        let root = crate::real_data_dir();
         let p = Path::new(&root).join("nvm/aachen-sample/aachen_cvpr2018_db.nvm");
         if p.is_file() {
             Some(p)

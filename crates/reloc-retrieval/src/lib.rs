@@ -66,6 +66,24 @@ pub fn thumbnail_descriptor(img: &RgbImage, cfg: &ThumbnailConfig) -> Vec<f32> {
     out
 }
 
+/// An [`Index`] of the thumbnail descriptors of `images`, in order.
+pub fn thumbnail_index<'a>(
+    images: impl IntoIterator<Item = &'a RgbImage>,
+    cfg: &ThumbnailConfig,
+) -> Index {
+    let mut index = Index::new(
+        (3 * cfg.width * cfg.height) as usize,
+        format!(
+            "thumbnail {}x{} (weight-free baseline)",
+            cfg.width, cfg.height
+        ),
+    );
+    for img in images {
+        index.push(&thumbnail_descriptor(img, cfg));
+    }
+    index
+}
+
 /// Scale a vector to unit L2 norm (zero vectors are left as they are).
 pub fn l2_normalise(v: &mut [f32]) {
     let n = v.iter().map(|x| x * x).sum::<f32>().sqrt();

@@ -5,7 +5,7 @@
 use image::RgbImage;
 use rand::Rng;
 use reloc_geometry::{quaternion_to_wxyz, relative_pose, Pose};
-use reloc_retrieval::{thumbnail_descriptor, Index, ThumbnailConfig};
+use reloc_retrieval::{Index, ThumbnailConfig};
 use reloc_synth::homography::rotate_view;
 use reloc_synth::sampler::bernoulli;
 use reloc_synth::{sample_query_rotation, SynthEngine, TrainingView, WarpBuffers};
@@ -23,12 +23,7 @@ pub struct PairSet {
 
 /// The weight-free retrieval index of training views (thumbnails).
 pub fn thumbnail_index(views: &[TrainingView]) -> Index {
-    let cfg = ThumbnailConfig::default();
-    let mut idx = Index::new((3 * cfg.width * cfg.height) as usize, "thumbnail 16x12");
-    for v in views {
-        idx.push(&thumbnail_descriptor(&v.rgb, &cfg));
-    }
-    idx
+    reloc_retrieval::thumbnail_index(views.iter().map(|v| &v.rgb), &ThumbnailConfig::default())
 }
 
 /// Real pairs: each training image with its top-N retrieval neighbours (N = `pairs_top_n`;
