@@ -344,7 +344,7 @@ pub fn summary(a: &Analysis) -> String {
 }
 
 pub fn run(args: &AnalyzeArgs) -> Result<()> {
-    let scene = reloc_data::open(&args.dataset)
+    let scene = crate::dataset::open(&args.dataset)
         .with_context(|| format!("opening {}", args.dataset.display()))?;
     for w in scene.report.warnings.iter().take(20) {
         eprintln!("warning: {w}");

@@ -219,7 +219,9 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         })?;
     }
     run_stage(out, "results", &mut timings, |dir| {
-        localize_and_evaluate(&dataset, out, dir, &methods)
+        // The oracle NN obeys the synthesis source rule: within 30° outdoor, 15° indoor.
+        let oracle_deg = if args.preset == "room" { 15.0 } else { 30.0 };
+        localize_and_evaluate(&dataset, out, dir, &methods, oracle_deg)
     })?;
     write_report(out, &args.preset, &timings)?;
     eprintln!("[demo] report: {}", out.join("report.md").display());
@@ -232,6 +234,7 @@ fn localize_and_evaluate(
     out: &Path,
     dir: &Path,
     methods: &[(&str, &str, &str)],
+    oracle_max_rotation_deg: f64,
 ) -> Result<serde_json::Value> {
     std::fs::create_dir_all(dir)?;
     let (scene, views) = synth_cmd::load_training_views(dataset, &out.join("depth"))?;
@@ -248,14 +251,29 @@ fn localize_and_evaluate(
     let mut rows = Vec::new();
     let mut curves_t = Vec::new();
     let mut curves_r = Vec::new();
-    // Rows: retrieval alone (thumbnail, and GeM of the Out-of-Distribution backbone), then each
-    // model with its own GeM retrieval (the paper's pipeline) and with the thumbnail NN.
+    // Rows: retrieval alone (colour histogram, thumbnail, GeM of the Out-of-Distribution
+    // backbone, and the oracle NN), then each model with the histogram NN (the pipeline) and
+    // with the oracle NN (diagnostic: regression alone, retrieval errors removed).
     let ood_dir = out.join(methods[methods.len() - 1].0);
+    let query_poses: Vec<reloc_geometry::Pose> = truth.iter().map(|t| t.1).collect();
+    let oracle = localize::NnChoice::Oracle {
+        query_poses: &query_poses,
+        max_rotation_deg: oracle_max_rotation_deg,
+    };
+    let histogram = localize::NnChoice::WeightFree(reloc_retrieval::WeightFree::default());
     let mut entries: Vec<(String, Option<PathBuf>, localize::NnChoice, bool)> = vec![
+        (
+            "retrieval only (colour histogram NN)".into(),
+            None,
+            histogram,
+            false,
+        ),
         (
             "retrieval only (thumbnail NN)".into(),
             None,
-            localize::NnChoice::Retrieval,
+            localize::NnChoice::WeightFree(reloc_retrieval::WeightFree::Thumbnail(
+                Default::default(),
+            )),
             false,
         ),
         (
@@ -264,18 +282,26 @@ fn localize_and_evaluate(
             localize::NnChoice::Gem,
             true,
         ),
+        (
+            "retrieval only (oracle NN, diagnostic)".into(),
+            None,
+            oracle,
+            false,
+        ),
     ];
     for (name, _, label) in methods {
         entries.push((
-            format!("{label} (GeM NN)"),
+            format!("{label} (histogram NN)"),
             Some(out.join(name)),
-            localize::NnChoice::Gem,
+            histogram,
             false,
         ));
+    }
+    for (name, _, label) in methods {
         entries.push((
-            format!("{label} (thumbnail NN)"),
+            format!("{label} (oracle NN, diagnostic)"),
             Some(out.join(name)),
-            localize::NnChoice::Retrieval,
+            oracle,
             false,
         ));
     }
@@ -411,7 +437,7 @@ fn write_report(out: &Path, preset: &str, timings: &[(String, f64, bool)]) -> Re
     let sc = read_json(&out.join("synth-check/synth_check.json"));
     let mut r = String::new();
     r.push_str(&format!("# reloc demo: built-in `{preset}` world\n\n"));
-    r.push_str("Stages: world generation, pose-bias analysis, depth fusion (simulated sparse MVS depth + simulated dense prior), Out-of-Distribution view synthesis, synthesis check, training (real only, In-Distribution, Out-of-Distribution; Transformer head, `cpu` preset unless `--paper`), localisation of the test set (thumbnail retrieval + relative pose) and evaluation.\n\n");
+    r.push_str("Stages: world generation, pose-bias analysis, depth fusion (simulated sparse MVS depth + simulated dense prior), Out-of-Distribution view synthesis, synthesis check, training (real only, In-Distribution, Out-of-Distribution; Transformer head, `cpu` preset unless `--paper`), localisation of the test set (weight-free colour-histogram retrieval + relative pose) and evaluation. Rows marked *oracle NN, diagnostic* replace retrieval by the map image a perfect retrieval would return (chosen from the test ground truth: the nearest camera centre within the synthesis source rotation limit); they are not a method, they show how much of the error is retrieval and how much regression.\n\n");
     let res = read_json(&out.join("results/results.json"));
     if let Some(rows) = res["rows"].as_array() {
         r.push_str(&format!("## Results on the {} test images (median translation / rotation error; recall at thresholds)\n\n", res["queries"]));

@@ -93,7 +93,7 @@ fn sparse_source(spec: &str) -> Result<Sparse> {
 }
 
 pub fn run(args: &DepthArgs) -> Result<DepthSet> {
-    let scene = reloc_data::open(&args.dataset)
+    let scene = crate::dataset::open(&args.dataset)
         .with_context(|| format!("opening {}", args.dataset.display()))?;
     let frames: Vec<&Frame> = scene
         .frames

@@ -5,8 +5,7 @@ use std::time::Instant;
 
 use image::RgbImage;
 use reloc_geometry::{compose_relative, Pose};
-use reloc_retrieval::Index;
-use reloc_retrieval::{thumbnail_descriptor, ThumbnailConfig};
+use reloc_retrieval::{Index, WeightFree};
 use reloc_train::{predict_relative, Predictor};
 use serde::Serialize;
 
@@ -37,15 +36,65 @@ pub struct MapImage {
 }
 
 /// How the NN of each query is chosen.
-#[derive(Clone, Copy, Debug)]
-pub enum NnChoice {
-    /// Top-1 retrieval (thumbnail descriptors).
-    Retrieval,
+#[derive(Clone, Copy)]
+pub enum NnChoice<'a> {
+    /// Top-1 retrieval by a weight-free descriptor (colour histogram or thumbnail).
+    WeightFree(WeightFree),
     /// A random map image (supplementary Table 5), seeded.
     Random(u64),
     /// Top-1 by GeM descriptors of the predictor's trained backbone (the default when a model
     /// is given and no other retrieval weights are).
     Gem,
+    /// Top-1 by GeM descriptors of an off-the-shelf network (the paper's retrieval: GeM on a
+    /// ResNet-50 from user weights).
+    Network(&'a reloc_train::GemNetwork),
+    /// Diagnostic, not a method: the map image a perfect retrieval would return, chosen from the
+    /// queries' ground-truth poses by the rule that picks synthesis sources (the nearest camera
+    /// centre among map images within `max_rotation_deg` of the query's rotation; the map image
+    /// of least rotation error when none is). It separates retrieval errors from regression
+    /// errors.
+    Oracle {
+        query_poses: &'a [Pose],
+        max_rotation_deg: f64,
+    },
+}
+
+impl NnChoice<'_> {
+    /// Parse `--retrieval` (`gem`, `histogram`, `thumbnail`); `oracle` needs poses, see
+    /// [`NnChoice::Oracle`].
+    pub fn from_name(name: &str) -> anyhow::Result<Self> {
+        if name == "gem" {
+            return Ok(Self::Gem);
+        }
+        WeightFree::from_name(name)
+            .map(Self::WeightFree)
+            .ok_or_else(|| {
+                anyhow::anyhow!(
+                    "unknown retrieval `{name}` (expected gem, histogram, thumbnail or oracle)"
+                )
+            })
+    }
+}
+
+/// The oracle NN of one query (see [`NnChoice::Oracle`]).
+pub fn oracle_nn(query: &Pose, map: &[Pose], max_rotation_deg: f64) -> usize {
+    use reloc_geometry::{rotation_error_deg, translation_error_m};
+    let within = map
+        .iter()
+        .enumerate()
+        .filter(|(_, p)| rotation_error_deg(p, query) <= max_rotation_deg)
+        .min_by(|a, b| translation_error_m(a.1, query).total_cmp(&translation_error_m(b.1, query)))
+        .map(|x| x.0);
+    within
+        .or_else(|| {
+            map.iter()
+                .enumerate()
+                .min_by(|a, b| {
+                    rotation_error_deg(a.1, query).total_cmp(&rotation_error_deg(b.1, query))
+                })
+                .map(|x| x.0)
+        })
+        .unwrap_or(0)
 }
 
 /// Localise `queries` (images at the map's working resolution) against the map `views`.
@@ -56,16 +105,17 @@ pub fn localize(
     predictor: Option<&Predictor>,
     choice: NnChoice,
 ) -> (Vec<Localized>, Throughput) {
+    use rayon::prelude::*;
     let t0 = Instant::now();
-    let cfg = ThumbnailConfig::default();
     let nn: Vec<usize> = match choice {
-        NnChoice::Retrieval => {
-            let index = reloc_retrieval::thumbnail_index(views.iter().map(|v| &v.rgb), &cfg);
+        NnChoice::WeightFree(desc) => {
+            let map_imgs: Vec<&RgbImage> = views.iter().map(|v| &v.rgb).collect();
+            let index = desc.index(&map_imgs);
             queries
-                .iter()
+                .par_iter()
                 .map(|(_, img)| {
                     index
-                        .top_k(&thumbnail_descriptor(img, &cfg), 1)
+                        .top_k(&desc.describe(img), 1)
                         .first()
                         .map(|x| x.0)
                         .unwrap_or(0)
@@ -89,14 +139,46 @@ pub fn localize(
                     .map(|d| index.top_k(d, 1).first().map(|x| x.0).unwrap_or(0))
                     .collect()
             }
-            None => return localize(views, queries, None, NnChoice::Retrieval),
+            None => {
+                return localize(
+                    views,
+                    queries,
+                    None,
+                    NnChoice::WeightFree(WeightFree::default()),
+                )
+            }
         },
+        NnChoice::Network(net) => {
+            let map_imgs: Vec<&RgbImage> = views.iter().map(|v| &v.rgb).collect();
+            let q_imgs: Vec<&RgbImage> = queries.iter().map(|(_, i)| i).collect();
+            let mut index = Index::new(0, "GeM (user weights)");
+            for (i, d) in net.descriptors(&map_imgs, 16).iter().enumerate() {
+                if i == 0 {
+                    index.dim = d.len();
+                }
+                index.push(d);
+            }
+            net.descriptors(&q_imgs, 16)
+                .iter()
+                .map(|d| index.top_k(d, 1).first().map(|x| x.0).unwrap_or(0))
+                .collect()
+        }
         NnChoice::Random(seed) => {
             use rand::{Rng, SeedableRng};
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
             queries
                 .iter()
                 .map(|_| rng.gen_range(0..views.len().max(1)))
+                .collect()
+        }
+        NnChoice::Oracle {
+            query_poses,
+            max_rotation_deg,
+        } => {
+            let map: Vec<Pose> = views.iter().map(|v| v.pose).collect();
+            query_poses
+                .par_iter()
+                .map(|q| oracle_nn(q, &map, max_rotation_deg))
                 .collect()
         }
     };
@@ -160,9 +242,21 @@ pub struct LocalizeArgs {
     /// Use a random map image as NN instead of retrieval (supplementary Table 5).
     #[arg(long)]
     pub random_nn: bool,
-    /// Retrieval: `gem` (GeM on the trained backbone, default) or `thumbnail` (weight-free).
+    /// Retrieval: `gem` (GeM on the trained backbone, default), `histogram` or `thumbnail`
+    /// (weight-free), or `oracle` (diagnostic: the NN chosen from the test ground truth, see
+    /// the docs of `NnChoice::Oracle`).
     #[arg(long, default_value = "gem")]
     pub retrieval: String,
+    /// Off-the-shelf GeM retrieval (the paper's): torchvision ResNet weights (`.pth` or
+    /// `.safetensors`); implies `--retrieval gem-weights`.
+    #[arg(long)]
+    pub gem_weights: Option<std::path::PathBuf>,
+    /// The ResNet depth of `--gem-weights`.
+    #[arg(long, default_value_t = 50)]
+    pub gem_depth: u32,
+    /// For `--retrieval oracle`: the largest rotation (°) between query and oracle NN.
+    #[arg(long, default_value_t = 30.0)]
+    pub oracle_max_rotation_deg: f64,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     #[arg(long)]
@@ -192,7 +286,7 @@ pub fn load_split(
 
 pub fn run(args: &LocalizeArgs) -> anyhow::Result<()> {
     use anyhow::Context;
-    let scene = reloc_data::open(&args.dataset)
+    let scene = crate::dataset::open(&args.dataset)
         .with_context(|| format!("opening {}", args.dataset.display()))?;
     let state: reloc_train::train::TrainState = serde_json::from_str(
         &std::fs::read_to_string(args.model.join("state.json"))
@@ -206,18 +300,37 @@ pub fn run(args: &LocalizeArgs) -> anyhow::Result<()> {
     );
     let predictor = reloc_train::load_predictor(&args.model, w, h)?;
     let map = load_split(&scene, reloc_data::Split::Train, w.min(h))?;
-    let queries: Vec<(String, RgbImage)> = load_split(&scene, reloc_data::Split::Test, w.min(h))?
-        .into_iter()
-        .map(|m| (m.name, m.rgb))
-        .collect();
+    let test = load_split(&scene, reloc_data::Split::Test, w.min(h))?;
+    let query_poses: Vec<Pose> = test.iter().map(|m| m.pose).collect();
+    let queries: Vec<(String, RgbImage)> = test.into_iter().map(|m| (m.name, m.rgb)).collect();
     anyhow::ensure!(
         !map.is_empty() && !queries.is_empty(),
         "the dataset needs training (map) and test (query) frames"
     );
+    let network = match &args.gem_weights {
+        Some(wpath) => {
+            let (mw, mh) = map[0].rgb.dimensions();
+            Some(reloc_train::GemNetwork::load(
+                &reloc_model::BackboneConfig::resnet(args.gem_depth),
+                wpath,
+                3.0,
+                mw,
+                mh,
+            )?)
+        }
+        None => None,
+    };
     let choice = if args.random_nn {
         NnChoice::Random(args.seed)
+    } else if let Some(net) = &network {
+        NnChoice::Network(net)
+    } else if args.retrieval == "oracle" {
+        NnChoice::Oracle {
+            query_poses: &query_poses,
+            max_rotation_deg: args.oracle_max_rotation_deg,
+        }
     } else {
-        NnChoice::Retrieval
+        NnChoice::from_name(&args.retrieval)?
     };
     let (loc, speed) = localize(&map, &queries, Some(&predictor), choice);
     std::fs::create_dir_all(&args.out)?;

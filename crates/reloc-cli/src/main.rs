@@ -2,6 +2,7 @@
 //! Methods for Camera Pose Regression").
 
 mod analyze;
+mod dataset;
 mod demo;
 mod depth_cmd;
 mod eval_cmd;
@@ -26,6 +27,12 @@ use clap::{Parser, Subcommand};
     about = "Learned camera relocalisation with synthetic Out-of-Distribution views"
 )]
 struct Cli {
+    /// How 7-Scenes datasets are read: `file` (`camera-intrinsics.txt` when present, else
+    /// f = 585; raw depth, not registered to colour) or `kinect` (colour f = 525 and the depth
+    /// registered into the colour camera with the Kinect calibration; measured better on
+    /// redkitchen, see BENCHMARKS.md).
+    #[arg(long, global = true, default_value = "file")]
+    seven_scenes: String,
     #[command(subcommand)]
     command: Command,
 }
@@ -49,7 +56,7 @@ enum Command {
     /// Localise the test split with a trained model (retrieval NN + relative pose); writes
     /// predictions as reloc JSON, hloc results and a Cambridge list, with throughput.
     Localize(localize::LocalizeArgs),
-    /// The retrieval database of the map images (weight-free thumbnail descriptors).
+    /// The retrieval database of the map images (weight-free colour histogram or thumbnail, or GeM).
     #[command(subcommand)]
     Index(index_cmd::IndexCommand),
     /// Train the relative pose regressor on real and synthetic pairs.
@@ -61,6 +68,7 @@ enum Command {
 
 fn main() -> Result<()> {
     let cli = Cli::parse();
+    dataset::set_options(dataset::options_from_args(&cli.seven_scenes)?);
     match cli.command {
         Command::Demo(args) => demo::run(&args),
         Command::Analyze(args) => analyze::run(&args),

@@ -132,7 +132,7 @@ pub fn check(args: &SynthCheckArgs) -> Result<SynthCheck> {
         None => None,
     };
     let set_ref = args.depth.as_deref().zip(set.as_ref());
-    let scene = reloc_data::open(&args.dataset)
+    let scene = crate::dataset::open(&args.dataset)
         .with_context(|| format!("opening {}", args.dataset.display()))?;
     let in_set: std::collections::HashSet<&str> = set
         .iter()

@@ -57,7 +57,7 @@ pub fn load_training_views(
     depth_dir: &Path,
 ) -> Result<(reloc_data::Scene, Vec<TrainingView>)> {
     let scene =
-        reloc_data::open(dataset).with_context(|| format!("opening {}", dataset.display()))?;
+        crate::dataset::open(dataset).with_context(|| format!("opening {}", dataset.display()))?;
     let set = depth_set::read(depth_dir)?;
     let by_name = set.by_name();
     let frames: Vec<_> = scene

@@ -122,6 +122,7 @@ pub fn run(args: &TrainArgs) -> Result<TrainOutcome> {
     };
     let outcome = train(&engine, &cfg, mode, &args.out, args.resume, &progress)?;
     bar.finish_and_clear();
+    write_curves(&args.out, &outcome.metrics)?;
     if let (Some(first), Some(last)) = (outcome.metrics.first(), outcome.metrics.last()) {
         eprintln!(
             "train ({}): {} real pairs; loss {:.3} -> {:.3}; validation median {:.2} m / {:.1} deg -> {:.2} m / {:.1} deg; {:.1} pairs/s; checkpoint {}",
@@ -130,4 +131,45 @@ pub fn run(args: &TrainArgs) -> Result<TrainOutcome> {
         );
     }
     Ok(outcome)
+}
+
+/// `loss_curve.png` (Eq. 3 loss and its two terms per epoch) and `val_curve.png` (validation
+/// median errors per epoch) beside the checkpoint.
+pub fn write_curves(out: &std::path::Path, metrics: &[reloc_train::EpochMetrics]) -> Result<()> {
+    let series = |f: &dyn Fn(&reloc_train::EpochMetrics) -> f64| -> Vec<(f64, f64)> {
+        metrics
+            .iter()
+            .map(|m| (m.epoch as f64 + 1.0, f(m)))
+            .collect()
+    };
+    crate::plots::lines_png(
+        &out.join("loss_curve.png"),
+        "Training loss (Eq. 3) per epoch",
+        "epoch",
+        "loss",
+        &[
+            ("total (weighted)".to_string(), series(&|m| m.loss)),
+            ("quaternion L1".to_string(), series(&|m| m.loss_quaternion)),
+            (
+                "translation L1 (m)".to_string(),
+                series(&|m| m.loss_translation_m),
+            ),
+        ],
+    )?;
+    crate::plots::lines_png(
+        &out.join("val_curve.png"),
+        "Validation median error per epoch (held-out real pairs)",
+        "epoch",
+        "m / deg",
+        &[
+            (
+                "translation (m)".to_string(),
+                series(&|m| m.val_median_translation_m),
+            ),
+            (
+                "rotation (deg)".to_string(),
+                series(&|m| m.val_median_rotation_deg),
+            ),
+        ],
+    )
 }

@@ -158,8 +158,15 @@ pub fn load_depth(source: &crate::DepthSource) -> Result<DepthMap, DataError> {
             path,
             scale_m,
             invalid,
+            registration,
             ..
-        } => load_depth_png(path, *scale_m, invalid),
+        } => {
+            let d = load_depth_png(path, *scale_m, invalid)?;
+            Ok(match registration {
+                Some(r) => r.register(&d),
+                None => d,
+            })
+        }
         crate::DepthSource::ColmapBin { path } => crate::colmap::read_depth_map(path),
     }
 }

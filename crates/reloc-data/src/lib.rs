@@ -13,6 +13,7 @@ mod error;
 pub mod image_io;
 pub mod nvm;
 mod open;
+pub mod registration;
 pub mod reloc_layout;
 mod scene;
 pub mod sevenscenes;
@@ -41,6 +42,7 @@ pub fn name_stem(name: &str) -> &str {
 }
 pub use image_io::{load_depth, load_depth_png, load_rgb, load_rgb_resized, DepthMap};
 pub use open::{detect_layout, open, open_with, Layout, OpenOptions};
+pub use registration::DepthRegistration;
 pub use scene::{DepthSource, Frame, LoadReport, Scene, Split};
 
 #[cfg(test)]

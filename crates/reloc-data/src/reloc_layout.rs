@@ -198,6 +198,7 @@ pub fn scene_from_manifest(dir: &Path, m: &Manifest, source: &str) -> Result<Sce
                 scale_m: m.depth_scale_m,
                 invalid: vec![0],
                 registered: true,
+                registration: None,
             }),
             split: rec.split,
             sequence: rec.sequence.clone(),

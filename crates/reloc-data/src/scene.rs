@@ -31,6 +31,10 @@ pub enum DepthSource {
         invalid: Vec<u16>,
         /// Whether the depth is registered to the colour image (false for 7-Scenes' raw depth).
         registered: bool,
+        /// Applied on loading when present: the depth is re-projected into the colour camera
+        /// (then `registered` is true).
+        #[serde(default)]
+        registration: Option<Box<crate::registration::DepthRegistration>>,
     },
     /// A COLMAP dense depth map (`*.geometric.bin` / `*.photometric.bin`), metres.
     ColmapBin { path: PathBuf },

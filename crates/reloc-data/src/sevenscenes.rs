@@ -4,8 +4,10 @@
 //!   slightly non-orthonormal; the rotation is projected onto SO(3) (see
 //!   [`Pose::from_world_from_cam_matrix`]).
 //! * `depth.png`: uint16 millimetres, `0` and `65535` invalid. The depth camera is **not
-//!   registered** to the colour camera (a few pixels of parallax); frames carry
-//!   `registered: false` so that consumers can decide (the depth stage documents the effect).
+//!   registered** to the colour camera (a few pixels of parallax, and a different focal length);
+//!   frames carry `registered: false` unless [`SevenScenesOptions::register_depth`] is set
+//!   ([`SevenScenesOptions::kinect`], `reloc --seven-scenes kinect`), which re-projects the depth
+//!   into the colour camera on loading.
 //! * `TrainSplit.txt` / `TestSplit.txt`: lines `sequenceN` (CRLF in the originals).
 //! * Intrinsics: not in the files (some copies ship `camera-intrinsics.txt`, which is read when
 //!   present). The dataset's published calibration is f = 585, c = (320, 240) at 640x480
@@ -62,6 +64,26 @@ pub struct SevenScenesOptions {
     pub prefer_intrinsics_file: bool,
     /// Folder holding `TrainSplit.txt`/`TestSplit.txt` when they are not in the scene folder.
     pub splits_dir: Option<PathBuf>,
+    /// Register the raw depth to the colour camera on loading (its `colour_camera` is replaced
+    /// by the resolved colour intrinsics). `None` (default): the depth is used as if the colour
+    /// camera had taken it, the consequence being a few pixels of parallax and a focal-length
+    /// mismatch; [`SevenScenesOptions::kinect`] measures what that costs.
+    #[serde(default)]
+    pub register_depth: Option<crate::DepthRegistration>,
+}
+
+impl SevenScenesOptions {
+    /// The Kinect calibration: colour f = 525 px and the depth registered into the colour
+    /// camera ([`crate::DepthRegistration::kinect_7scenes`]); ignores `camera-intrinsics.txt`
+    /// (which in the common copies holds the depth camera's f = 585).
+    pub fn kinect() -> Self {
+        Self {
+            intrinsics: SevenScenesIntrinsics::Rgb525,
+            prefer_intrinsics_file: false,
+            splits_dir: None,
+            register_depth: Some(crate::DepthRegistration::kinect_7scenes()),
+        }
+    }
 }
 
 fn yes() -> bool {
@@ -74,6 +96,7 @@ impl Default for SevenScenesOptions {
             intrinsics: SevenScenesIntrinsics::default(),
             prefer_intrinsics_file: true,
             splits_dir: None,
+            register_depth: None,
         }
     }
 }
@@ -225,6 +248,10 @@ pub fn open_scene(dir: &Path, options: &SevenScenesOptions) -> Result<Scene, Dat
             480,
         )?;
     }
+    let registration = options.register_depth.map(|r| crate::DepthRegistration {
+        colour_camera: camera,
+        ..r
+    });
     // Splits: in the scene folder, else in `splits_dir`.
     let mut split_of = std::collections::HashMap::new();
     let split_dir = [Some(dir.to_path_buf()), options.splits_dir.clone()]
@@ -313,7 +340,8 @@ pub fn open_scene(dir: &Path, options: &SevenScenesOptions) -> Result<Scene, Dat
                     path: depth_path,
                     scale_m: 0.001,
                     invalid: vec![0, 65535],
-                    registered: false,
+                    registered: registration.is_some(),
+                    registration: registration.map(Box::new),
                 }),
                 split,
                 sequence: Some(seq_name.clone()),

@@ -140,11 +140,12 @@ fn seven_scenes_redkitchen_loads_all_frames() {
         scale_m,
         invalid,
         registered,
+        registration,
     }) = &f.depth
     else {
         panic!("no depth")
     };
-    assert!(!registered);
+    assert!(!registered && registration.is_none());
     let d = reloc_data::load_depth_png(path, *scale_m, invalid).unwrap();
     assert_eq!((d.width, d.height), (640, 480));
     let valid: Vec<f32> = d.depth_m.iter().copied().filter(|v| *v > 0.0).collect();
@@ -154,6 +155,63 @@ fn seven_scenes_redkitchen_loads_all_frames() {
     // Open through the generic entry point too (no split files beside the scene: all train).
     let g = reloc_data::open(&data.join("7scenes/redkitchen")).unwrap();
     assert_eq!(g.frames.len(), 1000);
+}
+
+/// The Kinect calibration option: colour f = 525 and the depth re-projected into the colour
+/// camera on loading. The registered map differs from the raw one (parallax + focal change) but
+/// covers the same depth range and most of the image.
+#[test]
+fn seven_scenes_kinect_registration_on_redkitchen() {
+    let Some(data) = data_dir() else { return };
+    let s = sevenscenes::open_scene(
+        &data.join("7scenes/redkitchen"),
+        &sevenscenes::SevenScenesOptions::kinect(),
+    )
+    .unwrap();
+    let f = &s.frames[0];
+    assert_eq!((f.camera.fx, f.camera.fy), (525.0, 525.0));
+    let Some(
+        src @ reloc_data::DepthSource::Png16 {
+            path, registered, ..
+        },
+    ) = &f.depth
+    else {
+        panic!("no depth")
+    };
+    assert!(registered);
+    let raw = reloc_data::load_depth_png(path, 0.001, &[0, 65535]).unwrap();
+    let reg = reloc_data::load_depth(src).unwrap();
+    assert_eq!((reg.width, reg.height), (640, 480));
+    // f 585 -> 525 shrinks the footprint: the border of the colour image gets no depth, so the
+    // registered map covers a bit less, but still most of the image.
+    eprintln!(
+        "frame 0: raw valid {:.3}, registered valid {:.3}",
+        raw.valid_fraction(),
+        reg.valid_fraction()
+    );
+    assert!(reg.valid_fraction() > 0.5 && reg.valid_fraction() < raw.valid_fraction());
+    let range = |d: &reloc_data::DepthMap| {
+        let v: Vec<f32> = d.depth_m.iter().copied().filter(|v| *v > 0.0).collect();
+        (
+            v.iter().copied().fold(f32::INFINITY, f32::min),
+            v.iter().copied().fold(0.0, f32::max),
+        )
+    };
+    let (a, b) = (range(&raw), range(&reg));
+    assert!(
+        (a.0 - b.0).abs() < 0.05 && (a.1 - b.1).abs() < 0.05,
+        "{a:?} vs {b:?}"
+    );
+    let changed = raw
+        .depth_m
+        .iter()
+        .zip(&reg.depth_m)
+        .filter(|(x, y)| (*x - *y).abs() > 0.01)
+        .count();
+    assert!(
+        changed > 640 * 480 / 10,
+        "registration changed only {changed} pixels"
+    );
 }
 
 #[test]

@@ -1,7 +1,8 @@
 //! Image retrieval for reloc: descriptors and an exact top-k index.
 //!
 //! Descriptors are plain L2-normalised `f32` vectors, so any source plugs in: the weight-free
-//! [`thumbnail_descriptor`] (below, the default on a fresh machine), or GeM descriptors from
+//! [`WeightFree`] descriptors (spatial colour histogram, the default on a fresh machine, or the
+//! tiny-image thumbnail), or GeM descriptors from
 //! `reloc-model` (`RelativePoseModel::descriptor`, the paper's retrieval) copied out of the
 //! tensor. Similarity is the dot product (cosine for unit vectors); search is exact, by blocked
 //! dot products over the database, parallel over queries.
@@ -64,6 +65,130 @@ pub fn thumbnail_descriptor(img: &RgbImage, cfg: &ThumbnailConfig) -> Vec<f32> {
     }
     l2_normalise(&mut out);
     out
+}
+
+/// The second weight-free descriptor: a spatial colour histogram. The image is cut into a
+/// `grid_x x grid_y` grid; in each cell the pixels are counted in `bins³` RGB bins (each channel
+/// cut into `bins` equal ranges of 0..=255), the counts divided by the cell's pixel count and
+/// square-rooted (Hellinger / RootSIFT-style), the cells concatenated and the whole vector
+/// L2-normalised. Default 8 bins, 2x2 grid → 2048-d.
+///
+/// Unlike the thumbnail it is orderless inside a cell, so a view turned by tens of degrees
+/// still shares most of its colour statistics with the view it was turned from. Measured on the
+/// default demo street (600 test queries, 1600 map images): median distance from the query to
+/// its retrieved image 6.8 m (thumbnail 16x12: 39.1 m); on 7-Scenes redkitchen (frames 0–599
+/// map, 700–999 queries) 0.62 m / 23.5° view direction (thumbnail 0.45 m / 27.2°).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct HistogramConfig {
+    pub bins: u32,
+    pub grid_x: u32,
+    pub grid_y: u32,
+}
+
+impl Default for HistogramConfig {
+    fn default() -> Self {
+        Self {
+            bins: 8,
+            grid_x: 2,
+            grid_y: 2,
+        }
+    }
+}
+
+impl HistogramConfig {
+    /// Descriptor length `bins³ · grid_x · grid_y`.
+    pub fn dim(&self) -> usize {
+        let b = self.bins.max(1) as usize;
+        b * b * b * (self.grid_x.max(1) * self.grid_y.max(1)) as usize
+    }
+}
+
+/// Compute the spatial colour histogram descriptor (`[bins³ · grid_x · grid_y]`, unit norm).
+pub fn histogram_descriptor(img: &RgbImage, cfg: &HistogramConfig) -> Vec<f32> {
+    let (b, gx, gy) = (cfg.bins.max(1), cfg.grid_x.max(1), cfg.grid_y.max(1));
+    let cell_len = (b * b * b) as usize;
+    let (iw, ih) = img.dimensions();
+    let mut out = vec![0f32; cfg.dim()];
+    let bin = |v: u8| (v as u32 * b / 256) as usize;
+    for cy in 0..gy {
+        let (y0, y1) = (cy * ih / gy, (cy + 1) * ih / gy);
+        for cx in 0..gx {
+            let (x0, x1) = (cx * iw / gx, (cx + 1) * iw / gx);
+            let cell = &mut out[(cy * gx + cx) as usize * cell_len..][..cell_len];
+            for y in y0..y1 {
+                for x in x0..x1 {
+                    let [r, g, bl] = img.get_pixel(x, y).0;
+                    cell[(bin(r) * b as usize + bin(g)) * b as usize + bin(bl)] += 1.0;
+                }
+            }
+            let n = ((y1 - y0) * (x1 - x0)).max(1) as f32;
+            cell.iter_mut().for_each(|v| *v = (*v / n).sqrt());
+        }
+    }
+    l2_normalise(&mut out);
+    out
+}
+
+/// A weight-free global descriptor: what `reloc index`, `reloc localize` and the training pair
+/// mining use when no network descriptor is asked for.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case")]
+pub enum WeightFree {
+    Thumbnail(ThumbnailConfig),
+    Histogram(HistogramConfig),
+}
+
+impl Default for WeightFree {
+    /// The spatial colour histogram (see [`HistogramConfig`] for the measurement that chose it).
+    fn default() -> Self {
+        Self::Histogram(HistogramConfig::default())
+    }
+}
+
+impl WeightFree {
+    /// Parse a command-line name: `histogram` or `thumbnail` (default sizes).
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "histogram" | "hist" => Some(Self::Histogram(HistogramConfig::default())),
+            "thumbnail" | "thumb" => Some(Self::Thumbnail(ThumbnailConfig::default())),
+            _ => None,
+        }
+    }
+
+    pub fn dim(&self) -> usize {
+        match self {
+            Self::Thumbnail(c) => (3 * c.width.max(1) * c.height.max(1)) as usize,
+            Self::Histogram(c) => c.dim(),
+        }
+    }
+
+    /// A short human name, saved with an index (e.g. `colour histogram 8 bins 2x2`).
+    pub fn name(&self) -> String {
+        match self {
+            Self::Thumbnail(c) => format!("thumbnail {}x{} (weight-free)", c.width, c.height),
+            Self::Histogram(c) => format!(
+                "colour histogram {} bins {}x{} (weight-free)",
+                c.bins, c.grid_x, c.grid_y
+            ),
+        }
+    }
+
+    pub fn describe(&self, img: &RgbImage) -> Vec<f32> {
+        match self {
+            Self::Thumbnail(c) => thumbnail_descriptor(img, c),
+            Self::Histogram(c) => histogram_descriptor(img, c),
+        }
+    }
+
+    /// An [`Index`] of the descriptors of `images`, in order (computed in parallel).
+    pub fn index(&self, images: &[&RgbImage]) -> Index {
+        let rows: Vec<Vec<f32>> = images.par_iter().map(|i| self.describe(i)).collect();
+        let mut index = Index::new(self.dim(), self.name());
+        for r in &rows {
+            index.push(r);
+        }
+        index
+    }
 }
 
 /// An [`Index`] of the thumbnail descriptors of `images`, in order.
@@ -197,5 +322,64 @@ mod tests {
         assert!((a.iter().map(|x| x * x).sum::<f32>() - 1.0).abs() < 1e-5);
         let dot: f32 = a.iter().zip(&b).map(|(x, y)| x * y).sum();
         assert!(dot > 0.999, "{dot}");
+    }
+    #[test]
+    fn histogram_by_hand() {
+        // 2x1 image, 2 bins, 1x1 grid: pixel (0,0,0) -> bin 0; pixel (255,0,255) -> r=1,g=0,b=1
+        // -> bin (1*2+0)*2+1 = 5. Counts/2 = 0.5 each, sqrt = 0.7071 each, already unit norm.
+        let img = RgbImage::from_fn(2, 1, |x, _| {
+            if x == 0 {
+                image::Rgb([0, 0, 0])
+            } else {
+                image::Rgb([255, 0, 255])
+            }
+        });
+        let cfg = HistogramConfig {
+            bins: 2,
+            grid_x: 1,
+            grid_y: 1,
+        };
+        let d = histogram_descriptor(&img, &cfg);
+        assert_eq!(d.len(), 8);
+        let h = std::f32::consts::FRAC_1_SQRT_2;
+        let want = [h, 0.0, 0.0, 0.0, 0.0, h, 0.0, 0.0];
+        for (a, b) in d.iter().zip(want) {
+            assert!((a - b).abs() < 1e-6, "{d:?}");
+        }
+        // 2x1 grid: each cell holds one pixel (count 1 -> 1.0), two cells -> 1/sqrt(2) each, the
+        // second cell's entry at offset 8 + 5.
+        let d2 = histogram_descriptor(&img, &HistogramConfig { grid_x: 2, ..cfg });
+        assert_eq!(d2.len(), 16);
+        assert!((d2[0] - h).abs() < 1e-6 && (d2[13] - h).abs() < 1e-6);
+        assert!((d2.iter().map(|x| x * x).sum::<f32>() - 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn histogram_ignores_order_within_a_cell() {
+        // A horizontal flip keeps a 1x1-grid histogram exactly and a 2x2 one not.
+        let img = RgbImage::from_fn(40, 30, |x, y| {
+            image::Rgb([(x * 6) as u8, (y * 8) as u8, ((x + y) * 3) as u8])
+        });
+        let flipped = image::imageops::flip_horizontal(&img);
+        let one = HistogramConfig {
+            grid_x: 1,
+            grid_y: 1,
+            ..Default::default()
+        };
+        assert_eq!(
+            histogram_descriptor(&img, &one),
+            histogram_descriptor(&flipped, &one)
+        );
+        let w = WeightFree::default();
+        assert_eq!(w.dim(), 2048);
+        assert_ne!(w.describe(&img), w.describe(&flipped));
+        let idx = w.index(&[&img, &flipped]);
+        assert_eq!(idx.len(), 2);
+        assert_eq!(idx.top_k(&w.describe(&flipped), 1)[0].0, 1);
+        assert_eq!(
+            WeightFree::from_name("thumbnail").map(|w| w.dim()),
+            Some(576)
+        );
+        assert!(WeightFree::from_name("sift").is_none());
     }
 }

@@ -1,6 +1,7 @@
 //! Training configuration.
 
 use reloc_model::ModelConfig;
+use reloc_retrieval::WeightFree;
 use serde::{Deserialize, Serialize};
 
 /// Which synthetic pairs are mixed into training.
@@ -53,6 +54,10 @@ pub struct TrainConfig {
     pub bn_eval_after_first_drop: bool,
     /// Real pairs: each training image with its top-N retrieval neighbours (paper: 20 outdoor).
     pub pairs_top_n: usize,
+    /// The descriptor that mines those neighbours (the paper uses GeM; reloc uses a weight-free
+    /// one so that training needs no pre-trained weights). Default: the spatial colour
+    /// histogram, the same default as `reloc localize --retrieval histogram`.
+    pub pair_retrieval: WeightFree,
     /// Drop pairs whose camera centres differ by more than this L1 distance, metres (paper: 20 m
     /// for Street).
     pub max_pair_distance_l1_m: f64,
@@ -80,6 +85,7 @@ impl TrainConfig {
             gamma: 0.0,
             bn_eval_after_first_drop: true,
             pairs_top_n: 20,
+            pair_retrieval: WeightFree::default(),
             max_pair_distance_l1_m: 20.0,
             val_fraction: 0.05,
             colour_jitter: 0.2,

@@ -16,7 +16,7 @@ pub mod tensor;
 pub mod train;
 
 pub use config::{SynthMode, TrainConfig};
-pub use predict::{descriptors, predict_relative, Predictor};
+pub use predict::{descriptors, predict_relative, GemNetwork, Predictor};
 pub use train::{load_predictor, train, EpochMetrics, TrainOutcome};
 
 use thiserror::Error;

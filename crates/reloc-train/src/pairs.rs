@@ -5,7 +5,7 @@
 use image::RgbImage;
 use rand::Rng;
 use reloc_geometry::{quaternion_to_wxyz, relative_pose, Pose};
-use reloc_retrieval::{Index, ThumbnailConfig};
+use reloc_retrieval::{Index, WeightFree};
 use reloc_synth::homography::rotate_view;
 use reloc_synth::sampler::bernoulli;
 use reloc_synth::{sample_query_rotation, SynthEngine, TrainingView, WarpBuffers};
@@ -21,9 +21,11 @@ pub struct PairSet {
     pub val: Vec<(usize, usize)>,
 }
 
-/// The weight-free retrieval index of training views (thumbnails).
-pub fn thumbnail_index(views: &[TrainingView]) -> Index {
-    reloc_retrieval::thumbnail_index(views.iter().map(|v| &v.rgb), &ThumbnailConfig::default())
+/// The weight-free retrieval index of training views (`descriptor`, e.g.
+/// [`TrainConfig::pair_retrieval`]).
+pub fn pair_index(views: &[TrainingView], descriptor: &WeightFree) -> Index {
+    let imgs: Vec<&RgbImage> = views.iter().map(|v| &v.rgb).collect();
+    descriptor.index(&imgs)
 }
 
 /// Real pairs: each training image with its top-N retrieval neighbours (N = `pairs_top_n`;

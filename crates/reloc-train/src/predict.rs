@@ -70,3 +70,129 @@ pub fn descriptors(p: &Predictor, images: &[&RgbImage], batch: usize) -> Vec<Vec
     }
     out
 }
+
+/// An off-the-shelf retrieval network: a torchvision ResNet (ResNet-50 in the paper's GeM
+/// retrieval) loaded from user weights, GeM-pooled with a fixed exponent and L2-normalised.
+/// The classification layer of the file is ignored.
+pub struct GemNetwork {
+    pub backbone: reloc_model::ResNet,
+    /// GeM exponent (3 in GeM).
+    pub p: f64,
+    pub width: u32,
+    pub height: u32,
+    pub device: Device,
+}
+
+impl GemNetwork {
+    /// Load `weights` (`.pth`/`.pt`/`.safetensors`, torchvision names) into a backbone of
+    /// `config` (e.g. `BackboneConfig::resnet(50)`); images are fed at `width x height`.
+    pub fn load(
+        config: &reloc_model::BackboneConfig,
+        weights: &std::path::Path,
+        p: f64,
+        width: u32,
+        height: u32,
+    ) -> Result<Self, reloc_model::ModelError> {
+        use burn::module::Module;
+        let device = Device::flex();
+        let mut backbone = config.init(&device)?;
+        reloc_model::load_torchvision(&mut backbone, weights)?;
+        Ok(Self {
+            backbone: backbone.valid(),
+            p,
+            width,
+            height,
+            device,
+        })
+    }
+
+    /// Descriptors of an ImageNet-normalised batch: `[B, 3, H, W] -> [B, C]`, unit rows.
+    pub fn describe_tensor(&self, x: burn::tensor::Tensor<4>) -> burn::tensor::Tensor<2> {
+        let features = self.backbone.features(x); // [B, C, h, w]
+        reloc_model::l2_normalize(reloc_model::gem(features, self.p, 1e-6)) // [B, C]
+    }
+
+    /// Descriptors (`[C]`, unit norm) of images, in batches of `batch`.
+    pub fn descriptors(&self, images: &[&RgbImage], batch: usize) -> Vec<Vec<f32>> {
+        let mut out = Vec::with_capacity(images.len());
+        for chunk in images.chunks(batch.max(1)) {
+            let x = images_to_tensor(chunk, self.width, self.height, None, &self.device); // [B, 3, H, W]
+            let d = self.describe_tensor(x); // [B, C]
+            let c = d.dims()[1];
+            let v = to_vec(d);
+            for b in 0..chunk.len() {
+                out.push(v[b * c..(b + 1) * c].to_vec());
+            }
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::tensor::{Tensor, TensorData};
+
+    /// GeM on user weights, checked against PyTorch: the tiny Bottleneck ResNet fixture of
+    /// reloc-model (`tools/make_resnet_fixture.py`) gives the torch feature map of a fixed input;
+    /// GeM (p = 3) of those features, L2-normalised, computed here by hand in f64, must equal
+    /// the network's descriptor within 1e-4 (f32 network vs f64 reference).
+    #[test]
+    fn gem_on_torchvision_weights_matches_pytorch_features() {
+        use safetensors::SafeTensors;
+        let dir =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../reloc-model/tests/fixtures");
+        let config = reloc_model::BackboneConfig::resnet(50)
+            .with_width(1.0 / 32.0)
+            .with_blocks([1, 1, 1, 1]);
+        let net = GemNetwork::load(
+            &config,
+            &dir.join("tiny_bottleneck.safetensors"),
+            3.0,
+            48,
+            32,
+        )
+        .unwrap();
+        let io = std::fs::read(dir.join("tiny_resnet_io.safetensors")).unwrap();
+        let io = SafeTensors::deserialize(&io).unwrap();
+        let read = |name: &str| {
+            let t = io.tensor(name).unwrap();
+            let v: Vec<f32> = t
+                .data()
+                .chunks_exact(4)
+                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                .collect();
+            (v, t.shape().to_vec())
+        };
+        let (input, in_shape) = read("input"); // [2, 3, 32, 48]
+        let (feat, fs) = read("tiny_bottleneck.features"); // [2, C, h, w]
+        let x = Tensor::<4>::from_data(
+            TensorData::new(input, [in_shape[0], in_shape[1], in_shape[2], in_shape[3]]),
+            &net.device,
+        );
+        let got = to_vec(net.describe_tensor(x));
+        let (b, c, hw) = (fs[0], fs[1], fs[2] * fs[3]);
+        assert_eq!(got.len(), b * c);
+        for bi in 0..b {
+            let mut want: Vec<f64> = (0..c)
+                .map(|ci| {
+                    let s: f64 = (0..hw)
+                        .map(|k| (feat[(bi * c + ci) * hw + k] as f64).max(1e-6).powi(3))
+                        .sum();
+                    (s / hw as f64).cbrt()
+                })
+                .collect();
+            let n = want.iter().map(|v| v * v).sum::<f64>().sqrt();
+            want.iter_mut().for_each(|v| *v /= n);
+            for ci in 0..c {
+                let (g, w) = (got[bi * c + ci] as f64, want[ci]);
+                assert!((g - w).abs() < 1e-4, "[{bi},{ci}] {g} vs {w}");
+            }
+        }
+        // A missing file is an error naming it, not a panic.
+        let err = GemNetwork::load(&config, &dir.join("nope.safetensors"), 3.0, 48, 32)
+            .err()
+            .unwrap();
+        assert!(err.to_string().contains("nope.safetensors"), "{err}");
+    }
+}

@@ -1,6 +1,5 @@
 //! The training loop.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -16,7 +15,7 @@ use reloc_synth::{SynthEngine, WarpBuffers};
 use serde::{Deserialize, Serialize};
 
 use crate::loss::pose_loss;
-use crate::pairs::{make_sample, real_pairs, thumbnail_index, Sample};
+use crate::pairs::{make_sample, pair_index, real_pairs, Sample};
 use crate::predict::{predict_relative, Predictor};
 use crate::tensor::{images_to_tensor, rows_to_tensor, to_vec};
 use crate::{SynthMode, TrainConfig, TrainError};
@@ -75,9 +74,16 @@ fn io(path: &Path, e: impl std::fmt::Display) -> TrainError {
 
 /// Train a relative pose model on the engine's training views (already at the working
 /// resolution) and write `checkpoint.safetensors` (eval-mode weights), `state.json`,
-/// `config.json` and `metrics.jsonl` into `out`. With `resume`, a run continues after the last
-/// completed epoch: the data of every epoch is drawn from an RNG seeded by `(seed, epoch)`, so a
-/// resumed run sees the same samples; the Adam moments restart from zero (not saved yet).
+/// `config.json` and `metrics.jsonl` (one line per epoch) into `out`, plus the
+/// training state needed to resume (`resume/model-E.bpk`, `resume/optim-E.bpk`: burnpack files
+/// of the weights with their parameter ids and of the Adam moments and step counts).
+///
+/// With `resume`, a run continues after the last completed epoch and ends exactly where an
+/// uninterrupted run of the same seed ends (tested with SIGKILL in `reloc-cli`): the data of
+/// every epoch is drawn from an RNG seeded by `(seed, epoch)`, the backend RNG (dropout) is
+/// re-seeded the same way at each epoch start, and the optimiser state is restored. Every epoch
+/// is committed by writing its files first and renaming `state.json` last, so a kill at any
+/// moment leaves a consistent last epoch.
 /// `progress(epoch, step, steps, loss)` is called after every step.
 pub fn train(
     engine: &SynthEngine,
@@ -93,7 +99,7 @@ pub fn train(
         return Err(TrainError::Invalid("need at least 2 training views".into()));
     }
     let (w, h) = views[0].rgb.dimensions();
-    let index = thumbnail_index(views);
+    let index = pair_index(views, &cfg.pair_retrieval);
     let pairs = real_pairs(views, &index, cfg);
     if pairs.pairs.is_empty() {
         return Err(TrainError::Invalid(
@@ -108,6 +114,7 @@ pub fn train(
     let device = Device::flex().autodiff();
     device.seed(cfg.seed);
     let mut model = cfg.model.init(&device)?;
+    let mut optim = AdamConfig::new().init();
     let ckpt = out.join("checkpoint.safetensors");
     let state_path = out.join("state.json");
     let mut start_epoch = 0;
@@ -117,8 +124,22 @@ pub fn train(
             &std::fs::read_to_string(&state_path).map_err(|e| io(&state_path, e))?,
         )
         .map_err(|e| io(&state_path, e))?;
-        load_safetensors(&mut model, &ckpt)?;
         start_epoch = st.epochs_completed;
+        let (model_path, optim_path) = resume_paths(out, start_epoch);
+        if model_path.is_file() && optim_path.is_file() {
+            model = model
+                .try_load_file(&model_path)
+                .map_err(|e| io(&model_path, e))?;
+            optim = optim.load(&optim_path).map_err(|e| io(&optim_path, e))?;
+        } else {
+            // A folder from before the resume files existed: weights only, Adam restarts.
+            eprintln!(
+                "warning: {} has no optimiser state for epoch {start_epoch}; resuming from the weights with fresh Adam moments",
+                out.display()
+            );
+            load_safetensors(&mut model, &ckpt)?;
+        }
+        // Keep only the committed epochs' lines (a kill may have left one more).
         if let Ok(text) = std::fs::read_to_string(out.join("metrics.jsonl")) {
             metrics = text
                 .lines()
@@ -126,13 +147,14 @@ pub fn train(
                 .filter(|m: &EpochMetrics| m.epoch < start_epoch)
                 .collect();
         }
+        write_metrics(out, &metrics)?;
     } else {
         let _ = std::fs::remove_file(out.join("metrics.jsonl"));
+        let _ = std::fs::remove_dir_all(out.join("resume"));
     }
     if cfg.bn_eval_after_first_drop && start_epoch >= cfg.lr_step_epochs {
         model = model.into_eval_mode_training();
     }
-    let mut optim = AdamConfig::new().init();
     let steps = cfg.steps_for(pairs.pairs.len());
     for epoch in start_epoch..cfg.epochs {
         if cfg.bn_eval_after_first_drop && epoch == cfg.lr_step_epochs && epoch > 0 {
@@ -140,9 +162,9 @@ pub fn train(
         }
         let lr = cfg.lr_at(epoch);
         let t0 = Instant::now();
-        let mut rng = ChaCha8Rng::seed_from_u64(
-            cfg.seed ^ (epoch as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15),
-        );
+        let epoch_seed = cfg.seed ^ (epoch as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        let mut rng = ChaCha8Rng::seed_from_u64(epoch_seed);
+        device.seed(epoch_seed.rotate_left(17)); // dropout masks of this epoch
         let (mut sum_l, mut sum_q, mut sum_t, mut n_syn, mut n_use, mut n_all) =
             (0.0, 0.0, 0.0, 0usize, 0usize, 0usize);
         for step in 0..steps {
@@ -235,10 +257,23 @@ pub fn train(
             val_median_translation_m: vt,
             val_median_rotation_deg: vr,
         };
-        // Checkpoint (atomically, from the eval-mode snapshot), then state, then metrics.
+        // Commit the epoch: resume files, inference checkpoint (atomically, from the eval-mode
+        // snapshot) and metrics first, `state.json` last (its rename is the commit), then drop
+        // the previous epoch's resume files.
+        let (model_path, optim_path) = resume_paths(out, epoch + 1);
+        if let Some(parent) = model_path.parent() {
+            std::fs::create_dir_all(parent).map_err(|e| io(parent, e))?;
+        }
+        model
+            .valid()
+            .save_file(&model_path)
+            .map_err(|e| io(&model_path, e))?;
+        optim.save(&optim_path).map_err(|e| io(&optim_path, e))?;
         let tmp = out.join("checkpoint.tmp.safetensors");
         save_safetensors(&model.valid(), &tmp)?;
         std::fs::rename(&tmp, &ckpt).map_err(|e| io(&ckpt, e))?;
+        metrics.push(m);
+        write_metrics(out, &metrics)?;
         let st = TrainState {
             epochs_completed: epoch + 1,
             input_width: w,
@@ -253,19 +288,37 @@ pub fn train(
         )
         .map_err(|e| io(&tmp_state, e))?;
         std::fs::rename(&tmp_state, &state_path).map_err(|e| io(&state_path, e))?;
-        let mut f = std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(out.join("metrics.jsonl"))
-            .map_err(|e| io(out, e))?;
-        writeln!(f, "{}", serde_json::to_string(&m).unwrap_or_default()).map_err(|e| io(out, e))?;
-        metrics.push(m);
+        let (old_model, old_optim) = resume_paths(out, epoch);
+        let _ = std::fs::remove_file(old_model);
+        let _ = std::fs::remove_file(old_optim);
     }
     Ok(TrainOutcome {
         checkpoint: ckpt,
         metrics,
         real_pairs: pairs.pairs.len(),
     })
+}
+
+/// The resume files of the state after `epochs_completed` epochs.
+fn resume_paths(out: &Path, epochs_completed: usize) -> (PathBuf, PathBuf) {
+    let dir = out.join("resume");
+    (
+        dir.join(format!("model-{epochs_completed}.bpk")),
+        dir.join(format!("optim-{epochs_completed}.bpk")),
+    )
+}
+
+/// Rewrite `metrics.jsonl` (one line per epoch) atomically.
+fn write_metrics(out: &Path, metrics: &[EpochMetrics]) -> Result<(), TrainError> {
+    let mut text = String::new();
+    for m in metrics {
+        text.push_str(&serde_json::to_string(m).unwrap_or_default());
+        text.push('\n');
+    }
+    let tmp = out.join("metrics.tmp.jsonl");
+    let path = out.join("metrics.jsonl");
+    std::fs::write(&tmp, text).map_err(|e| io(&tmp, e))?;
+    std::fs::rename(&tmp, &path).map_err(|e| io(&path, e))
 }
 
 /// Load a checkpoint written by [`train`] for inference.
