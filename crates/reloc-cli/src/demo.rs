@@ -29,6 +29,9 @@ pub struct DemoArgs {
     pub out: PathBuf,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Also train the MLP head of the ablation (paper Table 3) on Out-of-Distribution pairs.
+    #[arg(long)]
+    pub mlp: bool,
 }
 
 struct Stage<'a> {
@@ -189,12 +192,20 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     } else {
         (6, 25)
     };
-    let methods = [
-        ("train-real", "none", "real only"),
-        ("train-in", "in", "In-Distribution"),
-        ("train-ood", "out", "Out-of-Distribution"),
+    let mut methods = vec![
+        ("train-real", "none", "real only", false),
+        ("train-in", "in", "In-Distribution", false),
+        ("train-ood", "out", "Out-of-Distribution", false),
     ];
-    for (name, synth, _) in methods {
+    if args.mlp {
+        methods.push((
+            "train-ood-mlp",
+            "out",
+            "Out-of-Distribution, MLP head (ablation, Table 3)",
+            true,
+        ));
+    }
+    for &(name, synth, _, mlp) in &methods {
         let ta = train_cmd::TrainArgs {
             dataset: dataset.clone(),
             depth: out.join("depth"),
@@ -206,7 +217,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
             },
             epochs: Some(epochs),
             steps: Some(steps),
-            mlp: false,
+            mlp,
             scene_preset: None,
             out: out.join(name),
             resume: true,
@@ -233,7 +244,7 @@ fn localize_and_evaluate(
     dataset: &Path,
     out: &Path,
     dir: &Path,
-    methods: &[(&str, &str, &str)],
+    methods: &[(&str, &str, &str, bool)],
     oracle_max_rotation_deg: f64,
 ) -> Result<serde_json::Value> {
     std::fs::create_dir_all(dir)?;
@@ -254,7 +265,7 @@ fn localize_and_evaluate(
     // Rows: retrieval alone (colour histogram, thumbnail, GeM of the Out-of-Distribution
     // backbone, and the oracle NN), then each model with the histogram NN (the pipeline) and
     // with the oracle NN (diagnostic: regression alone, retrieval errors removed).
-    let ood_dir = out.join(methods[methods.len() - 1].0);
+    let ood_dir = out.join("train-ood");
     let query_poses: Vec<reloc_geometry::Pose> = truth.iter().map(|t| t.1).collect();
     let oracle = localize::NnChoice::Oracle {
         query_poses: &query_poses,
@@ -289,7 +300,7 @@ fn localize_and_evaluate(
             false,
         ),
     ];
-    for (name, _, label) in methods {
+    for (name, _, label, _) in methods {
         entries.push((
             format!("{label} (histogram NN)"),
             Some(out.join(name)),
@@ -297,7 +308,7 @@ fn localize_and_evaluate(
             false,
         ));
     }
-    for (name, _, label) in methods {
+    for (name, _, label, _) in methods {
         entries.push((
             format!("{label} (oracle NN, diagnostic)"),
             Some(out.join(name)),
@@ -319,7 +330,7 @@ fn localize_and_evaluate(
             Some(d) => Some(reloc_train::load_predictor(d, w, h)?),
             None => None,
         };
-        let (mut loc, speed) = localize::localize(&map, &queries, predictor.as_ref(), choice);
+        let (mut loc, speed) = localize::localize(&map, &queries, predictor.as_ref(), choice, 1);
         if nn_only {
             // The NN's own pose: the retrieval baseline with these descriptors.
             let by_name: std::collections::HashMap<&str, reloc_geometry::Pose> =
@@ -376,7 +387,7 @@ fn localize_and_evaluate(
     )?;
     let mut loss = Vec::new();
     let mut val = Vec::new();
-    for (name, _, label) in methods {
+    for (name, _, label, _) in methods {
         let text =
             std::fs::read_to_string(out.join(name).join("metrics.jsonl")).unwrap_or_default();
         let m: Vec<serde_json::Value> = text
@@ -425,6 +436,56 @@ fn localize_and_evaluate(
     Ok(v)
 }
 
+/// A paragraph computed from the results rows: how much each model moves the median error away
+/// from its NN's own pose, with retrieved and with oracle NNs. It states what the run measured,
+/// whichever way it came out.
+fn what_the_table_shows(rows: &[serde_json::Value]) -> String {
+    let median = |label: &str| -> Option<(f64, f64)> {
+        rows.iter()
+            .find(|r| r["method"].as_str() == Some(label))
+            .map(|r| {
+                (
+                    r["summary"]["median_translation_m"]
+                        .as_f64()
+                        .unwrap_or(f64::NAN),
+                    r["summary"]["median_rotation_deg"]
+                        .as_f64()
+                        .unwrap_or(f64::NAN),
+                )
+            })
+    };
+    let (Some(ret), Some(orc)) = (
+        median("retrieval only (colour histogram NN)"),
+        median("retrieval only (oracle NN, diagnostic)"),
+    ) else {
+        return String::new();
+    };
+    let mut out = format!(
+        "\n**What this run shows.** Retrieval alone (colour histogram) is {:.2} m / {:.1}°; a perfect retrieval (oracle NN) would be {:.2} m / {:.1}°. Each model's change of the median error relative to the pose of the NN it was given (negative = the regressor helped):\n\n| model | with retrieved NN | with oracle NN |\n|---|---|---|\n",
+        ret.0, ret.1, orc.0, orc.1
+    );
+    let mut helped = false;
+    for label in ["real only", "In-Distribution", "Out-of-Distribution"] {
+        let (Some(h), Some(o)) = (
+            median(&format!("{label} (histogram NN)")),
+            median(&format!("{label} (oracle NN, diagnostic)")),
+        ) else {
+            continue;
+        };
+        let (dh, dr, oh, or) = (h.0 - ret.0, h.1 - ret.1, o.0 - orc.0, o.1 - orc.1);
+        helped |= dh < -0.1 * ret.0 || dr < -0.1 * ret.1;
+        out.push_str(&format!(
+            "| {label} | {dh:+.2} m / {dr:+.1}° | {oh:+.2} m / {or:+.1}° |\n"
+        ));
+    }
+    out.push_str(if helped {
+        "\nAt least one model improves on its NN's pose by more than 10% in translation or rotation.\n"
+    } else {
+        "\nNo model moves the median by more than 10% of its NN's error: in this CPU budget the regressors predict close to the average relative pose of their training pairs, so every row is close to the retrieval it starts from (see the README's *Status* for the measurements behind this).\n"
+    });
+    out
+}
+
 fn read_json(p: &Path) -> serde_json::Value {
     std::fs::read_to_string(p)
         .ok()
@@ -468,6 +529,7 @@ fn write_report(out: &Path, preset: &str, timings: &[(String, f64, bool)]) -> Re
                     .unwrap_or(f64::NAN)
             ));
         }
+        r.push_str(&what_the_table_shows(rows));
         r.push_str("\nTraining here is the CPU-sized run (see Timings and the configs in each `train-*/config.json`); the paper's result needs `--paper` on a GPU. Read the table as what this run measured, not as the paper's numbers.\n\n![translation error curves](results/error_curve_translation.png)\n\n![rotation error curves](results/error_curve_rotation.png)\n\n![loss](results/loss_curves.png)\n\n![validation](results/val_curves.png)\n\n");
     }
     r.push_str("## The pose bias (paper Fig. 1 and Fig. 2)\n\n");

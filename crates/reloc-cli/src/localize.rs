@@ -99,76 +99,77 @@ pub fn oracle_nn(query: &Pose, map: &[Pose], max_rotation_deg: f64) -> usize {
 
 /// Localise `queries` (images at the map's working resolution) against the map `views`.
 /// Without a predictor the answer is the NN's pose (the retrieval-only baseline).
+///
+/// `top_k` (beyond the paper; 1 = the paper): the relative pose is predicted against each of the
+/// query's `top_k` retrieved map images and the `top_k` absolute estimates are fused by
+/// [`reloc_geometry::stats::fuse_poses`] (translation medoid → inliers within twice the median
+/// distance → their mean centre and chordal-mean rotation). Random and oracle NNs give one
+/// neighbour.
 pub fn localize(
     views: &[MapImage],
     queries: &[(String, RgbImage)],
     predictor: Option<&Predictor>,
     choice: NnChoice,
+    top_k: usize,
 ) -> (Vec<Localized>, Throughput) {
     use rayon::prelude::*;
+    let k = top_k.max(1);
     let t0 = Instant::now();
-    let nn: Vec<usize> = match choice {
+    let ids = |index: &Index, d: &[f32]| -> Vec<usize> {
+        let top: Vec<usize> = index.top_k(d, k).into_iter().map(|x| x.0).collect();
+        if top.is_empty() {
+            vec![0]
+        } else {
+            top
+        }
+    };
+    let from_rows = |map_rows: Vec<Vec<f32>>, query_rows: Vec<Vec<f32>>, source: &str| {
+        let mut index = Index::new(map_rows.first().map(|d| d.len()).unwrap_or(0), source);
+        for d in &map_rows {
+            index.push(d);
+        }
+        query_rows
+            .iter()
+            .map(|d| ids(&index, d))
+            .collect::<Vec<_>>()
+    };
+    let map_imgs: Vec<&RgbImage> = views.iter().map(|v| &v.rgb).collect();
+    let q_imgs: Vec<&RgbImage> = queries.iter().map(|(_, i)| i).collect();
+    let nn: Vec<Vec<usize>> = match choice {
         NnChoice::WeightFree(desc) => {
-            let map_imgs: Vec<&RgbImage> = views.iter().map(|v| &v.rgb).collect();
             let index = desc.index(&map_imgs);
-            queries
+            q_imgs
                 .par_iter()
-                .map(|(_, img)| {
-                    index
-                        .top_k(&desc.describe(img), 1)
-                        .first()
-                        .map(|x| x.0)
-                        .unwrap_or(0)
-                })
+                .map(|img| ids(&index, &desc.describe(img)))
                 .collect()
         }
         NnChoice::Gem => match predictor {
-            Some(p) => {
-                let map_imgs: Vec<&RgbImage> = views.iter().map(|v| &v.rgb).collect();
-                let q_imgs: Vec<&RgbImage> = queries.iter().map(|(_, i)| i).collect();
-                let db = reloc_train::descriptors(p, &map_imgs, 32);
-                let mut index = Index::new(
-                    db.first().map(|d| d.len()).unwrap_or(0),
-                    "GeM (trained backbone)",
-                );
-                for d in &db {
-                    index.push(d);
-                }
-                reloc_train::descriptors(p, &q_imgs, 32)
-                    .iter()
-                    .map(|d| index.top_k(d, 1).first().map(|x| x.0).unwrap_or(0))
-                    .collect()
-            }
+            Some(p) => from_rows(
+                reloc_train::descriptors(p, &map_imgs, 32),
+                reloc_train::descriptors(p, &q_imgs, 32),
+                "GeM (trained backbone)",
+            ),
             None => {
                 return localize(
                     views,
                     queries,
                     None,
                     NnChoice::WeightFree(WeightFree::default()),
+                    top_k,
                 )
             }
         },
-        NnChoice::Network(net) => {
-            let map_imgs: Vec<&RgbImage> = views.iter().map(|v| &v.rgb).collect();
-            let q_imgs: Vec<&RgbImage> = queries.iter().map(|(_, i)| i).collect();
-            let mut index = Index::new(0, "GeM (user weights)");
-            for (i, d) in net.descriptors(&map_imgs, 16).iter().enumerate() {
-                if i == 0 {
-                    index.dim = d.len();
-                }
-                index.push(d);
-            }
-            net.descriptors(&q_imgs, 16)
-                .iter()
-                .map(|d| index.top_k(d, 1).first().map(|x| x.0).unwrap_or(0))
-                .collect()
-        }
+        NnChoice::Network(net) => from_rows(
+            net.descriptors(&map_imgs, 16),
+            net.descriptors(&q_imgs, 16),
+            "GeM (user weights)",
+        ),
         NnChoice::Random(seed) => {
             use rand::{Rng, SeedableRng};
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
             queries
                 .iter()
-                .map(|_| rng.gen_range(0..views.len().max(1)))
+                .map(|_| vec![rng.gen_range(0..views.len().max(1))])
                 .collect()
         }
         NnChoice::Oracle {
@@ -178,40 +179,54 @@ pub fn localize(
             let map: Vec<Pose> = views.iter().map(|v| v.pose).collect();
             query_poses
                 .par_iter()
-                .map(|q| oracle_nn(q, &map, max_rotation_deg))
+                .map(|q| vec![oracle_nn(q, &map, max_rotation_deg)])
                 .collect()
         }
     };
     let retrieval_secs = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
-    let poses: Vec<Pose> = match predictor {
+    // Every (query, neighbour) pair, flattened: the regression runs in batches over all of them.
+    let pairs: Vec<(usize, usize)> = nn
+        .iter()
+        .enumerate()
+        .flat_map(|(qi, list)| list.iter().map(move |&j| (qi, j)))
+        .collect();
+    let estimates: Vec<Pose> = match predictor {
         Some(p) => {
-            let qs: Vec<&RgbImage> = queries.iter().map(|(_, i)| i).collect();
-            let ns: Vec<&RgbImage> = nn.iter().map(|j| &views[*j].rgb).collect();
+            let qs: Vec<&RgbImage> = pairs.iter().map(|(qi, _)| &queries[*qi].1).collect();
+            let ns: Vec<&RgbImage> = pairs.iter().map(|(_, j)| &views[*j].rgb).collect();
             let rel = predict_relative(p, &qs, &ns, 16);
-            nn.iter()
+            pairs
+                .iter()
                 .zip(&rel)
-                .map(|(j, r)| compose_relative(&views[*j].pose, r))
+                .map(|((_, j), r)| compose_relative(&views[*j].pose, r))
                 .collect()
         }
-        None => nn.iter().map(|j| views[*j].pose).collect(),
+        None => pairs.iter().map(|(_, j)| views[*j].pose).collect(),
     };
+    let mut out = Vec::with_capacity(queries.len());
+    let mut at = 0;
+    for ((name, _), list) in queries.iter().zip(&nn) {
+        let own = &estimates[at..at + list.len()];
+        at += list.len();
+        let pose = if predictor.is_some() {
+            reloc_geometry::stats::fuse_poses(own).unwrap_or(own[0])
+        } else {
+            // Retrieval only: the top-1 neighbour's pose (fusing NN poses is another method).
+            own[0]
+        };
+        out.push(Localized {
+            name: name.clone(),
+            nn: views[list[0]].name.clone(),
+            pose,
+        });
+    }
     let regression_secs = if predictor.is_some() {
         t1.elapsed().as_secs_f64()
     } else {
         0.0
     };
     let n = queries.len() as f64;
-    let out = queries
-        .iter()
-        .zip(&nn)
-        .zip(poses)
-        .map(|(((name, _), j), pose)| Localized {
-            name: name.clone(),
-            nn: views[*j].name.clone(),
-            pose,
-        })
-        .collect();
     let total = retrieval_secs + regression_secs;
     (
         out,
@@ -236,9 +251,13 @@ pub struct LocalizeArgs {
     /// Dataset: its training split is the map, its test split the queries.
     #[arg(long)]
     pub dataset: std::path::PathBuf,
-    /// Training output folder (`checkpoint.safetensors`, `state.json`).
+    /// Training output folder (`checkpoint.safetensors`, `state.json`). Without it the answer
+    /// is the retrieved map image's pose: the retrieval-only baseline.
     #[arg(long)]
-    pub model: std::path::PathBuf,
+    pub model: Option<std::path::PathBuf>,
+    /// Without `--model`: images are resized to this short side for retrieval.
+    #[arg(long, default_value_t = 90)]
+    pub short_side: u32,
     /// Use a random map image as NN instead of retrieval (supplementary Table 5).
     #[arg(long)]
     pub random_nn: bool,
@@ -254,6 +273,10 @@ pub struct LocalizeArgs {
     /// The ResNet depth of `--gem-weights`.
     #[arg(long, default_value_t = 50)]
     pub gem_depth: u32,
+    /// Fuse the relative-pose estimates against the top K retrieved map images (beyond the
+    /// paper, which uses K = 1; see `localize`'s docs for the fusion rule).
+    #[arg(long, default_value_t = 1)]
+    pub top_k: usize,
     /// For `--retrieval oracle`: the largest rotation (°) between query and oracle NN.
     #[arg(long, default_value_t = 30.0)]
     pub oracle_max_rotation_deg: f64,
@@ -288,19 +311,30 @@ pub fn run(args: &LocalizeArgs) -> anyhow::Result<()> {
     use anyhow::Context;
     let scene = crate::dataset::open(&args.dataset)
         .with_context(|| format!("opening {}", args.dataset.display()))?;
-    let state: reloc_train::train::TrainState = serde_json::from_str(
-        &std::fs::read_to_string(args.model.join("state.json"))
-            .with_context(|| format!("{}: no state.json", args.model.display()))?,
-    )?;
-    let (w, h) = (state.input_width, state.input_height);
-    anyhow::ensure!(
-        w > 0 && h > 0,
-        "{}: state.json has no input size (retrain with this version)",
-        args.model.display()
-    );
-    let predictor = reloc_train::load_predictor(&args.model, w, h)?;
-    let map = load_split(&scene, reloc_data::Split::Train, w.min(h))?;
-    let test = load_split(&scene, reloc_data::Split::Test, w.min(h))?;
+    let (predictor, short) = match &args.model {
+        Some(model) => {
+            let state: reloc_train::train::TrainState = serde_json::from_str(
+                &std::fs::read_to_string(model.join("state.json"))
+                    .with_context(|| format!("{}: no state.json", model.display()))?,
+            )?;
+            let (w, h) = (state.input_width, state.input_height);
+            anyhow::ensure!(
+                w > 0 && h > 0,
+                "{}: state.json has no input size (retrain with this version)",
+                model.display()
+            );
+            (Some(reloc_train::load_predictor(model, w, h)?), w.min(h))
+        }
+        None => {
+            anyhow::ensure!(
+                args.retrieval != "gem" || args.gem_weights.is_some() || args.random_nn,
+                "--retrieval gem uses the trained backbone of --model; without a model use histogram, thumbnail, oracle or --gem-weights"
+            );
+            (None, args.short_side)
+        }
+    };
+    let map = load_split(&scene, reloc_data::Split::Train, short)?;
+    let test = load_split(&scene, reloc_data::Split::Test, short)?;
     let query_poses: Vec<Pose> = test.iter().map(|m| m.pose).collect();
     let queries: Vec<(String, RgbImage)> = test.into_iter().map(|m| (m.name, m.rgb)).collect();
     anyhow::ensure!(
@@ -332,7 +366,7 @@ pub fn run(args: &LocalizeArgs) -> anyhow::Result<()> {
     } else {
         NnChoice::from_name(&args.retrieval)?
     };
-    let (loc, speed) = localize(&map, &queries, Some(&predictor), choice);
+    let (loc, speed) = localize(&map, &queries, predictor.as_ref(), choice, args.top_k);
     std::fs::create_dir_all(&args.out)?;
     let entries: Vec<reloc_eval::PoseEntry> = loc
         .iter()

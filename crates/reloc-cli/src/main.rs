@@ -10,6 +10,7 @@ mod index_cmd;
 mod localize;
 mod plots;
 mod sheet;
+mod split_cmd;
 mod synth_check;
 mod synth_cmd;
 mod train_cmd;
@@ -61,6 +62,9 @@ enum Command {
     Index(index_cmd::IndexCommand),
     /// Train the relative pose regressor on real and synthetic pairs.
     Train(train_cmd::TrainArgs),
+    /// A reloc-layout view of a dataset with a train/test split by frame index (files stay
+    /// where they are).
+    Split(split_cmd::SplitArgs),
     /// Built-in procedural worlds rendered with exact depth.
     #[command(subcommand)]
     World(world_cmd::WorldCommand),
@@ -79,6 +83,7 @@ fn main() -> Result<()> {
         Command::Index(cmd) => index_cmd::run(&cmd),
         Command::Localize(args) => localize::run(&args),
         Command::Train(args) => train_cmd::run(&args).map(|_| ()),
+        Command::Split(args) => split_cmd::run(&args),
         Command::World(world_cmd::WorldCommand::Generate(args)) => {
             world_cmd::run_generate(&args).map(|_| ())
         }

@@ -194,6 +194,8 @@ pub fn run(args: &SynthArgs) -> Result<()> {
                     split: Split::Train,
                     sequence: Some(format!("synthetic-{}", args.mode)),
                     world_from_cam: pose_row_major(&s.pose),
+                    depth_invalid: None,
+                    depth_registration: None,
                 },
                 ViewRecord {
                     name,

@@ -71,8 +71,12 @@ pub fn config_for(args: &TrainArgs) -> Result<TrainConfig> {
         cfg.steps_per_epoch = s;
     }
     if args.mlp {
+        let embed_dim = cfg.model.embedding_dim()?;
         cfg.model = reloc_model::ModelConfig {
-            head: reloc_model::HeadConfig::Mlp(reloc_model::MlpHeadConfig::cpu()),
+            head: reloc_model::HeadConfig::Mlp(reloc_model::MlpHeadConfig {
+                embed_dim,
+                ..reloc_model::MlpHeadConfig::cpu()
+            }),
             ..cfg.model
         };
     }

@@ -1,4 +1,5 @@
-//! `reloc train` on a tiny built-in world: the outputs of a run, and `--resume` after SIGKILL
+//! `reloc train` on a tiny built-in world: the outputs of a run, localisation with it (top-1,
+//! top-K fusion, oracle NN, retrieval alone) and `--resume` after SIGKILL
 //! ending bit-identical to an uninterrupted run of the same seed (weights and every logged
 //! loss; the optimiser state comes back from the resume files).
 
@@ -112,6 +113,61 @@ fn train_writes_its_outputs_and_resume_after_sigkill_is_exact() {
     }
     // Only the last epoch's resume files are kept.
     assert!(!a.join("resume/model-3.bpk").exists());
+
+    // Localisation with the trained model: top-1, top-3 fusion, the oracle NN, and retrieval
+    // alone (no model); every query gets a prediction in every format; eval reads them.
+    let a_str = a.to_str().unwrap();
+    let mut evals = Vec::new();
+    for (tag, extra) in [
+        ("top1", vec!["--model", a_str, "--retrieval", "histogram"]),
+        (
+            "top3",
+            vec!["--model", a_str, "--retrieval", "histogram", "--top-k", "3"],
+        ),
+        ("oracle", vec!["--model", a_str, "--retrieval", "oracle"]),
+        (
+            "retrieval",
+            vec!["--retrieval", "histogram", "--short-side", "36"],
+        ),
+    ] {
+        let out = dir.path().join(format!("loc-{tag}"));
+        let mut args = vec!["localize", "--dataset", w, "--out", out.to_str().unwrap()];
+        args.extend(extra);
+        reloc(&args);
+        let preds: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("predictions.json")).unwrap())
+                .unwrap();
+        let n = preds["predictions"]
+            .as_array()
+            .map(|a| a.len())
+            .unwrap_or(0);
+        assert_eq!(n, 12, "{tag}: 2 test walks x 6 frames");
+        let hloc = std::fs::read_to_string(out.join("predictions_hloc.txt")).unwrap();
+        assert_eq!(
+            hloc.lines().filter(|l| !l.starts_with('#')).count(),
+            12,
+            "{tag}"
+        );
+        evals.push(format!("{tag}={}", out.join("predictions.json").display()));
+    }
+    let mut eval_args = vec!["eval", "--gt", w, "--json"];
+    for e in &evals {
+        eval_args.extend(["--pred", e.as_str()]);
+    }
+    let ev = reloc(&eval_args);
+    let v: serde_json::Value = serde_json::from_slice(&ev.stdout).unwrap();
+    let text = v.to_string();
+    for tag in ["top1", "top3", "oracle", "retrieval"] {
+        assert!(text.contains(tag), "eval output lacks {tag}: {text}");
+    }
+    // Without a model, `--retrieval gem` has no backbone: a clear error.
+    let bad = Command::new(env!("CARGO_BIN_EXE_reloc"))
+        .args(["localize", "--dataset", w, "--retrieval", "gem", "--out"])
+        .arg(dir.path().join("bad"))
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--model"));
 
     // The same run, killed with SIGKILL after its first committed epoch, then resumed.
     let b = dir.path().join("b");

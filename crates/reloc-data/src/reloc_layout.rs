@@ -55,6 +55,13 @@ pub struct FrameRecord {
     pub sequence: Option<String>,
     /// 4x4 `world_from_cam`, row-major.
     pub world_from_cam: [f64; 16],
+    /// Depth values that mean "invalid" (default: `[0]`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub depth_invalid: Option<Vec<u16>>,
+    /// The depth is from a separate depth camera and is re-projected into the colour camera on
+    /// loading (e.g. a view of raw 7-Scenes written by `reloc split --seven-scenes kinect`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub depth_registration: Option<crate::DepthRegistration>,
 }
 
 impl FrameRecord {
@@ -196,9 +203,9 @@ pub fn scene_from_manifest(dir: &Path, m: &Manifest, source: &str) -> Result<Sce
             depth: rec.depth.as_ref().map(|d| DepthSource::Png16 {
                 path: dir.join(d),
                 scale_m: m.depth_scale_m,
-                invalid: vec![0],
+                invalid: rec.depth_invalid.clone().unwrap_or_else(|| vec![0]),
                 registered: true,
-                registration: None,
+                registration: rec.depth_registration.map(Box::new),
             }),
             split: rec.split,
             sequence: rec.sequence.clone(),
@@ -239,6 +246,19 @@ pub fn manifest_from_scene(scene: &Scene, dir: &Path, depth_scale_m: f64) -> Man
             split: f.split,
             sequence: f.sequence.clone(),
             world_from_cam: pose_row_major(&f.pose),
+            depth_invalid: match &f.depth {
+                Some(DepthSource::Png16 { invalid, .. }) if invalid.as_slice() != [0] => {
+                    Some(invalid.clone())
+                }
+                _ => None,
+            },
+            depth_registration: match &f.depth {
+                Some(DepthSource::Png16 {
+                    registration: Some(r),
+                    ..
+                }) => Some(**r),
+                _ => None,
+            },
         });
     }
     m
@@ -267,6 +287,8 @@ mod tests {
             split: Split::Test,
             sequence: Some("s0".into()),
             world_from_cam: pose_row_major(&pose),
+            depth_invalid: None,
+            depth_registration: None,
         });
         write_manifest(dir.path(), &m).unwrap();
         let scene = read(dir.path()).unwrap();

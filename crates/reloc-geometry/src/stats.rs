@@ -169,6 +169,57 @@ pub fn ground_extent_m(poses: &[Pose], up: &Vector3<f64>) -> f64 {
     ((hi[0] - lo[0]).powi(2) + (hi[1] - lo[1]).powi(2)).sqrt()
 }
 
+/// Robust fusion of several estimates of one camera pose (`reloc localize --top-k`, beyond the
+/// paper): the **medoid** in translation (the estimate whose centre has the least summed
+/// distance to the others) defines the inliers — every estimate whose centre lies within
+/// `max(2 × the median distance to the medoid, 1e-9)` of it; the result is the mean centre of the
+/// inliers and the chordal L2 mean of their rotations (the normalised sum of the quaternions,
+/// each flipped into the medoid's hemisphere). With one or two estimates the medoid wins ties by
+/// order, so `K = 1` returns the estimate itself. `None` for an empty slice.
+pub fn fuse_poses(estimates: &[Pose]) -> Option<Pose> {
+    let n = estimates.len();
+    let medoid = (0..n).min_by(|&a, &b| {
+        let cost = |i: usize| -> f64 {
+            estimates
+                .iter()
+                .map(|e| (e.centre_world - estimates[i].centre_world).norm())
+                .sum()
+        };
+        cost(a).total_cmp(&cost(b)).then(a.cmp(&b))
+    })?;
+    let m = &estimates[medoid];
+    let mut d: Vec<f64> = estimates
+        .iter()
+        .map(|e| (e.centre_world - m.centre_world).norm())
+        .collect();
+    let dist = d.clone();
+    d.sort_by(f64::total_cmp);
+    let radius = (2.0 * d[n / 2]).max(1e-9);
+    let inliers: Vec<&Pose> = estimates
+        .iter()
+        .zip(&dist)
+        .filter(|(_, &di)| di <= radius)
+        .map(|(e, _)| e)
+        .collect();
+    let centre = inliers
+        .iter()
+        .fold(Vector3::zeros(), |acc, e| acc + e.centre_world)
+        / inliers.len() as f64;
+    let q0 = m.world_from_cam.into_inner();
+    let sum = inliers
+        .iter()
+        .fold(nalgebra::Quaternion::new(0.0, 0.0, 0.0, 0.0), |acc, e| {
+            let q = e.world_from_cam.into_inner();
+            if q.dot(&q0) < 0.0 {
+                acc - q
+            } else {
+                acc + q
+            }
+        });
+    let rotation = nalgebra::UnitQuaternion::try_new(sum, 1e-12).unwrap_or(m.world_from_cam);
+    Some(Pose::new(rotation, centre))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -213,5 +264,45 @@ mod tests {
             linear_histogram(&[-5.0, 0.5, 1.5, 9.0], 0.0, 2.0, 2),
             vec![2, 2]
         );
+    }
+    #[test]
+    fn fuse_poses_by_hand() {
+        use nalgebra::UnitQuaternion;
+        let yaw = |deg: f64, x: f64| {
+            Pose::new(
+                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), deg.to_radians()),
+                Vector3::new(x, 0.0, 0.0),
+            )
+        };
+        // Three agreeing estimates (x = 0, 1, 2; yaw 10°, 20°, 30°) and one outlier (x = 50).
+        // Summed distances: 53, 51, 51, 147 → medoid x = 1 (first of the tie). Distances to it:
+        // 1, 0, 1, 49 → median (sorted [0, 1, 1, 49], index 2) = 1, radius 2: inliers x = 0, 1,
+        // 2 → centre x = 1, yaw = mean of 10/20/30 = 20° (the chordal mean of three rotations
+        // about one axis symmetric around 20° is exactly 20°).
+        let f = fuse_poses(&[
+            yaw(10.0, 0.0),
+            yaw(20.0, 1.0),
+            yaw(30.0, 2.0),
+            yaw(0.0, 50.0),
+        ])
+        .unwrap();
+        assert!((f.centre_world - Vector3::new(1.0, 0.0, 0.0)).norm() < 1e-12);
+        let angle = f.world_from_cam.angle_to(&UnitQuaternion::from_axis_angle(
+            &Vector3::z_axis(),
+            20f64.to_radians(),
+        ));
+        assert!(angle < 1e-9, "{angle}");
+        // One estimate: itself. None: nothing.
+        let one = yaw(45.0, 3.0);
+        assert_eq!(fuse_poses(&[one]).unwrap(), one);
+        assert!(fuse_poses(&[]).is_none());
+        // Antipodal quaternions of the same rotation do not cancel.
+        let q = yaw(30.0, 0.0);
+        let flipped = Pose::new(
+            UnitQuaternion::new_unchecked(-q.world_from_cam.into_inner()),
+            q.centre_world,
+        );
+        let f = fuse_poses(&[q, flipped]).unwrap();
+        assert!(f.world_from_cam.angle_to(&q.world_from_cam) < 1e-9);
     }
 }

@@ -49,6 +49,19 @@ pub struct ModelConfig {
     /// GeM pooling for [`RelativePoseModel::descriptor`].
     #[serde(default)]
     pub gem: GemConfig,
+    /// How the last feature map becomes the head's embedding: `[1, 1]` (default) is the
+    /// paper's global average pooling; `[gh, gw]` average-pools to a `gh x gw` grid and
+    /// flattens it (`C·gh·gw`-d), which keeps where things are in the image. Beyond the paper:
+    /// a global average is nearly invariant to the horizontal image shift that a yaw rotation
+    /// causes, so the relative yaw is only visible to a GAP network through border effects and
+    /// warping holes — fine for the paper's 1200 GPU epochs, too slow to learn in a CPU budget
+    /// (see BENCHMARKS.md for the measurement behind the `cpu` preset's choice).
+    #[serde(default = "gap_grid")]
+    pub embedding_grid: [usize; 2],
+}
+
+fn gap_grid() -> [usize; 2] {
+    [1, 1]
 }
 
 impl ModelConfig {
@@ -58,6 +71,7 @@ impl ModelConfig {
             backbone: BackboneConfig::paper(),
             head: HeadConfig::Transformer(RprConfig::paper()),
             gem: GemConfig::default(),
+            embedding_grid: gap_grid(),
         }
     }
 
@@ -67,6 +81,7 @@ impl ModelConfig {
             backbone: BackboneConfig::cpu(),
             head: HeadConfig::Transformer(RprConfig::cpu()),
             gem: GemConfig::default(),
+            embedding_grid: gap_grid(),
         }
     }
 
@@ -78,9 +93,20 @@ impl ModelConfig {
         }
     }
 
+    /// The head's input size: backbone channels × grid cells.
+    pub fn embedding_dim(&self) -> Result<usize, ModelError> {
+        Ok(self.backbone.embedding_dim()? * self.embedding_grid[0] * self.embedding_grid[1])
+    }
+
     /// Builds the model on `device` (randomly initialised; see [`crate::import`] for weights).
     pub fn init(&self, device: &Device) -> Result<RelativePoseModel, ModelError> {
-        let emb = self.backbone.embedding_dim()?;
+        let [gh, gw] = self.embedding_grid;
+        if gh == 0 || gw == 0 {
+            return Err(ModelError::Config(format!(
+                "embedding_grid must be at least [1, 1], got [{gh}, {gw}]"
+            )));
+        }
+        let emb = self.embedding_dim()?;
         if emb != self.head.embed_dim() {
             return Err(ModelError::Config(format!(
                 "backbone embedding is {emb}-d but the head expects {}",
@@ -91,6 +117,8 @@ impl ModelConfig {
             backbone: self.backbone.init(device)?,
             head: self.head.init(device)?,
             gem: self.gem.init(device),
+            grid_h: gh,
+            grid_w: gw,
         })
     }
 }
@@ -147,6 +175,9 @@ pub struct RelativePoseModel {
     pub head: PoseHead,
     /// GeM pooling for retrieval descriptors.
     pub gem: Gem,
+    /// Embedding grid rows and columns ([`ModelConfig::embedding_grid`]; 1 x 1 = GAP).
+    pub grid_h: usize,
+    pub grid_w: usize,
 }
 
 impl RelativePoseModel {
@@ -158,7 +189,7 @@ impl RelativePoseModel {
     pub fn forward(&self, query_images: Tensor<4>, nn_images: Tensor<4>) -> (Tensor<2>, Tensor<2>) {
         let b = query_images.dims()[0];
         let images = Tensor::cat(vec![query_images, nn_images], 0); // [2B, 3, H, W]
-        let emb = self.backbone.forward(images); // [2B, C]
+        let emb = self.embed(images); // [2B, C·gh·gw]
         match &self.head {
             PoseHead::Transformer(h) => h.forward_stacked(emb), // [B, 3], [B, 4]
             PoseHead::Mlp(h) => {
@@ -185,9 +216,19 @@ impl RelativePoseModel {
         self.head.forward(query, nn)
     }
 
-    /// Global-average-pooled backbone embedding (the head's input): `[B, 3, H, W] -> [B, C]`.
+    /// The head's input: the backbone's last feature map global-average-pooled (`[B, C]`) or
+    /// pooled to the embedding grid and flattened (`[B, C·gh·gw]`): `[B, 3, H, W] -> [B, E]`.
     pub fn embed(&self, images: Tensor<4>) -> Tensor<2> {
-        self.backbone.forward(images)
+        self.pool_embedding(self.backbone.features(images))
+    }
+
+    fn pool_embedding(&self, features: Tensor<4>) -> Tensor<2> {
+        if self.grid_h * self.grid_w <= 1 {
+            return global_avg_pool(features); // [B, C]
+        }
+        let [b, c, _, _] = features.dims();
+        burn::tensor::module::adaptive_avg_pool2d(features, [self.grid_h, self.grid_w]) // [B, C, gh, gw]
+            .reshape([b, c * self.grid_h * self.grid_w]) // [B, C·gh·gw]
     }
 
     /// Retrieval descriptor: GeM over the last feature map, then L2 normalisation:
@@ -198,10 +239,10 @@ impl RelativePoseModel {
     }
 
     /// Both the embedding and the descriptor from one backbone pass:
-    /// `[B, 3, H, W] -> ([B, C], [B, C])`.
+    /// `[B, 3, H, W] -> ([B, E], [B, C])`.
     pub fn embed_and_descriptor(&self, images: Tensor<4>) -> (Tensor<2>, Tensor<2>) {
         let features = self.backbone.features(images); // [B, C, h, w]
-        let emb = global_avg_pool(features.clone()); // [B, C]
+        let emb = self.pool_embedding(features.clone()); // [B, E]
         (emb, l2_normalize(self.gem.forward(features)))
     }
 }

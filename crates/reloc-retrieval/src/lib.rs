@@ -74,10 +74,12 @@ pub fn thumbnail_descriptor(img: &RgbImage, cfg: &ThumbnailConfig) -> Vec<f32> {
 /// L2-normalised. Default 8 bins, 2x2 grid → 2048-d.
 ///
 /// Unlike the thumbnail it is orderless inside a cell, so a view turned by tens of degrees
-/// still shares most of its colour statistics with the view it was turned from. Measured on the
-/// default demo street (600 test queries, 1600 map images): median distance from the query to
-/// its retrieved image 6.8 m (thumbnail 16x12: 39.1 m); on 7-Scenes redkitchen (frames 0–599
-/// map, 700–999 queries) 0.62 m / 23.5° view direction (thumbnail 0.45 m / 27.2°).
+/// still shares most of its colour statistics with the view it was turned from. Measured as
+/// retrieval-only localisation (the retrieved image's pose as the answer, median errors): on the
+/// default demo street (600 queries, 1600 map images) 6.83 m / 26.5° (thumbnail 16x12: 39.21 m /
+/// 35.3°); on 7-Scenes redkitchen (frames 0–599 map, 700–999 queries,
+/// `tools/redkitchen_benchmark.sh`) 0.62 m / 31.5° (thumbnail 0.45 m / 32.1°): much better
+/// where views turn, a little worse where they mostly translate.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct HistogramConfig {
     pub bins: u32,

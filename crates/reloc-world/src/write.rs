@@ -249,6 +249,8 @@ pub fn generate(
             split: f.split,
             sequence: Some(p.name.split('/').next().unwrap_or("").to_string()),
             world_from_cam: pose_row_major(&f.pose),
+            depth_invalid: None,
+            depth_registration: None,
         });
     }
     write_manifest(out, &manifest)?;
