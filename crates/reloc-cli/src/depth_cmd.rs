@@ -32,7 +32,9 @@ pub struct DepthArgs {
     pub sparse: String,
     /// Dense relative prior: `densify` (built-in edge-aware densification), `simulate` (affine
     /// map of the exact inverse depth, blurred and noisy), `files:DIR` or `files:DIR:depth`
-    /// (MiDaS/DPT outputs; inverse depth unless `:depth`), `none` (sparse only).
+    /// (MiDaS/DPT outputs; inverse depth unless `:depth`), `onnx:MODEL.onnx[:WxH][:depth]` (run
+    /// a user-supplied ONNX depth network in-process; needs the `onnx` cargo feature; input
+    /// 384x384 and ImageNet normalisation unless given), `none` (sparse only).
     #[arg(long, default_value = "densify")]
     pub dense: String,
     #[arg(long)]
@@ -110,19 +112,10 @@ pub fn run(args: &DepthArgs) -> Result<DepthSet> {
     let sparse = sparse_source(&args.sparse)?;
     let sim = SimulationConfig::default();
     let densify = EdgeAwareDensify::default();
-    let files = args.dense.strip_prefix("files:").map(|rest| {
-        let (dir, kind) = match rest.strip_suffix(":depth") {
-            Some(d) => (d, DenseKind::Depth),
-            None => (rest, DenseKind::InverseDepth),
-        };
-        FilePrior {
-            dir: PathBuf::from(dir),
-            kind,
-        }
-    });
-    if !matches!(args.dense.as_str(), "densify" | "simulate" | "none") && files.is_none() {
+    let external: Option<Box<dyn reloc_depth::DensePrior>> = external_prior(&args.dense)?;
+    if !matches!(args.dense.as_str(), "densify" | "simulate" | "none") && external.is_none() {
         bail!(
-            "unknown --dense `{}`: expected densify, simulate, files:DIR[:depth] or none",
+            "unknown --dense `{}`: expected densify, simulate, files:DIR[:depth], onnx:MODEL[:WxH][:depth] or none",
             args.dense
         );
     }
@@ -170,7 +163,7 @@ pub fn run(args: &DepthArgs) -> Result<DepthSet> {
                         depth_from_points(pts, &cam, &f.pose)
                     }
                 };
-                let prior = match (args.dense.as_str(), &files) {
+                let prior = match (args.dense.as_str(), &external) {
                     ("none", _) => None,
                     ("densify", _) => Some(densify.predict(&f.name, &rgb, &sparse_map)?),
                     ("simulate", _) => {
@@ -182,7 +175,7 @@ pub fn run(args: &DepthArgs) -> Result<DepthSet> {
                         })?;
                         Some(simulate_prior(exact, &sim, &mut rng))
                     }
-                    (_, Some(fp)) => Some(fp.predict(&f.name, &rgb, &sparse_map)?),
+                    (_, Some(ext)) => Some(ext.predict(&f.name, &rgb, &sparse_map)?),
                     _ => None,
                 };
                 let (fused, mut report) = match prior {
@@ -275,4 +268,47 @@ pub fn run(args: &DepthArgs) -> Result<DepthSet> {
         mean(&med)
     );
     Ok(set)
+}
+
+/// The `files:` and `onnx:` priors of `--dense` (`None` for the built-in ones).
+fn external_prior(spec: &str) -> Result<Option<Box<dyn reloc_depth::DensePrior>>> {
+    if let Some(rest) = spec.strip_prefix("files:") {
+        let (dir, kind) = match rest.strip_suffix(":depth") {
+            Some(d) => (d, DenseKind::Depth),
+            None => (rest, DenseKind::InverseDepth),
+        };
+        return Ok(Some(Box::new(FilePrior {
+            dir: PathBuf::from(dir),
+            kind,
+        })));
+    }
+    if let Some(rest) = spec.strip_prefix("onnx:") {
+        return onnx_prior(rest).map(Some);
+    }
+    Ok(None)
+}
+
+#[cfg(feature = "onnx")]
+fn onnx_prior(rest: &str) -> Result<Box<dyn reloc_depth::DensePrior>> {
+    use reloc_depth::onnx::{OnnxPrior, OnnxPriorConfig};
+    let mut cfg = OnnxPriorConfig::default();
+    let mut parts: Vec<&str> = rest.split(':').collect();
+    if parts.last() == Some(&"depth") && parts.len() > 1 {
+        cfg.kind = DenseKind::Depth;
+        parts.pop();
+    }
+    if let Some(size) = parts
+        .last()
+        .and_then(|p| crate::world_cmd::parse_size(p).ok())
+    {
+        (cfg.input_width, cfg.input_height) = size;
+        parts.pop();
+    }
+    let path = PathBuf::from(parts.join(":"));
+    Ok(Box::new(OnnxPrior::load(&path, cfg)?))
+}
+
+#[cfg(not(feature = "onnx"))]
+fn onnx_prior(_rest: &str) -> Result<Box<dyn reloc_depth::DensePrior>> {
+    bail!("--dense onnx:… needs reloc built with the `onnx` feature: cargo build --release -p reloc-cli --features onnx")
 }

@@ -150,7 +150,15 @@ fn train_writes_its_outputs_and_resume_after_sigkill_is_exact() {
         );
         evals.push(format!("{tag}={}", out.join("predictions.json").display()));
     }
-    let mut eval_args = vec!["eval", "--gt", w, "--json"];
+    let eval_out = dir.path().join("eval");
+    let mut eval_args = vec![
+        "eval",
+        "--gt",
+        w,
+        "--json",
+        "--out",
+        eval_out.to_str().unwrap(),
+    ];
     for e in &evals {
         eval_args.extend(["--pred", e.as_str()]);
     }

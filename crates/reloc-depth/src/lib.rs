@@ -15,6 +15,8 @@
 pub mod align;
 pub mod dense;
 pub mod fuse;
+#[cfg(feature = "onnx")]
+pub mod onnx;
 pub mod simulate;
 pub mod sparse;
 
