@@ -130,6 +130,14 @@ def main() -> None:
     ap.add_argument("--fy", type=float, default=585.0)
     ap.add_argument("--cx", type=float, default=320.0)
     ap.add_argument("--cy", type=float, default=240.0)
+    ap.add_argument("--size", choices=["full", "320x180"], default="full",
+                    help="full 640x480, or 320x180 views (the issue's 180x320): centre crop to "
+                         "640x360 (rows 60..419), then halve (colour 2x2 box average, depth the "
+                         "pixel at (2y+1, 2x+1), as the Rust `resized_nearest`)")
+    ap.add_argument("--sources", type=int, default=1,
+                    help="source views per target: frame i, then i-2, i-4, ... (clamped at 0), "
+                         "each filling only the pixels still empty; all are projected (no early "
+                         "stop), so the time is that of N sources")
     args = ap.parse_args()
 
     torch.set_num_threads(args.threads)
@@ -149,21 +157,51 @@ def main() -> None:
     def p(i: int, ext: str) -> str:
         return os.path.join(args.seq, f"frame-{i:06d}.{ext}")
 
+    def src_list(i: int) -> list:
+        return [max(i - 2 * m, 0) for m in range(max(args.sources, 1))]
+
+    fx, fy, cx, cy = args.fx, args.fy, args.cx, args.cy
+    if args.size == "320x180":
+        fx, fy, cx, cy = fx / 2, fy / 2, (cx + 0.5) / 2 - 0.5, (cy - 60 + 0.5) / 2 - 0.5
+
+    def small_rgb(t: torch.Tensor) -> torch.Tensor:
+        if args.size == "full":
+            return t
+        c = t[60:420].double()
+        return ((c[0::2, 0::2] + c[1::2, 0::2] + c[0::2, 1::2] + c[1::2, 1::2]) / 4).round().to(torch.uint8)
+
+    def small_depth(t: torch.Tensor) -> torch.Tensor:
+        return t if args.size == "full" else t[60:420][1::2, 1::2].contiguous()
+
     t0 = time.perf_counter()
-    sources = sorted({i for _, i, _ in pairs})
-    needed = sorted({i for _, i, _ in pairs} | {j for _, _, j in pairs})
-    rgb = {i: load_rgb(p(i, "color.jpg")) for i in needed}
+    sources = sorted({s for _, i, _ in pairs for s in src_list(i)})
+    needed = sorted(set(sources) | {i for _, i, _ in pairs} | {j for _, _, j in pairs})
+    rgb = {i: small_rgb(load_rgb(p(i, "color.jpg"))) for i in needed}
     pose = {i: load_pose(p(i, "pose.txt")) for i in needed}
-    depth = {i: load_depth_m(p(i, "depth.png")) for i in sources}
+    depth = {i: small_depth(load_depth_m(p(i, "depth.png"))) for i in sources}
     # Target-from-source transforms, computed (in float64) outside the timed region.
     t_ts = {
-        (i, j): torch.from_numpy(np.linalg.inv(pose[j]) @ pose[i]) for _, i, j in pairs
+        (s, j): torch.from_numpy(np.linalg.inv(pose[j]) @ pose[s])
+        for _, i, j in pairs
+        for s in src_list(i)
     }
     load_s = time.perf_counter() - t0
 
     h, w = rgb[needed[0]].shape[:2]
     dtype = torch.float32 if args.dtype == "float32" else torch.float64
-    warper = Warper(h, w, args.fx, args.fy, args.cx, args.cy, dtype)
+    warper = Warper(h, w, fx, fy, cx, cy, dtype)
+
+    def warp_many(i: int, j: int):
+        out, filled = None, None
+        for s in src_list(i):
+            o, f = warper.warp(rgb[s], depth[s], t_ts[(s, j)])
+            if out is None:
+                out, filled = o.reshape(-1, 3).clone(), f.clone()
+            else:
+                new = f & ~filled
+                out[new] = o.reshape(-1, 3)[new]
+                filled |= f
+        return out.reshape(h, w, 3), filled
 
     k0, i0, j0 = pairs[0]
     warper.warp(rgb[i0], depth[i0], t_ts[(i0, j0)])  # warm-up
@@ -172,7 +210,7 @@ def main() -> None:
     warp_s = 0.0
     for k, i, j in pairs:
         start = time.perf_counter()
-        out, filled = warper.warp(rgb[i], depth[i], t_ts[(i, j)])
+        out, filled = warp_many(i, j)
         warp_s += time.perf_counter() - start
         per_pair.append(
             (
@@ -206,6 +244,8 @@ def main() -> None:
                 "dtype": args.dtype,
                 "seq": args.seq,
                 "resolution": [w, h],
+                "sources": max(args.sources, 1),
+                "views_per_s": round(len(pairs) / warp_s, 2),
                 "stride": args.stride,
                 "warps": len(pairs),
                 "load_s": round(load_s, 2),

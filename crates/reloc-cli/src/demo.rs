@@ -32,6 +32,9 @@ pub struct DemoArgs {
     /// Also train the MLP head of the ablation (paper Table 3) on Out-of-Distribution pairs.
     #[arg(long)]
     pub mlp: bool,
+    /// Training device: `cpu` (default), `cuda[:N]` or `wgpu` (needs `--features cuda|wgpu`).
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
 }
 
 struct Stage<'a> {
@@ -223,6 +226,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
             resume: true,
             seed: args.seed,
             print_config: false,
+            device: args.device.clone(),
         };
         run_stage(out, name, &mut timings, |_| {
             let o = train_cmd::run(&ta)?;
@@ -232,7 +236,8 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     run_stage(out, "results", &mut timings, |dir| {
         // The oracle NN obeys the synthesis source rule: within 30° outdoor, 15° indoor.
         let oracle_deg = if args.preset == "room" { 15.0 } else { 30.0 };
-        localize_and_evaluate(&dataset, out, dir, &methods, oracle_deg)
+        let device = reloc_train::select_device(&args.device)?;
+        localize_and_evaluate(&dataset, out, dir, &methods, oracle_deg, &device)
     })?;
     write_report(out, &args.preset, &timings)?;
     eprintln!("[demo] report: {}", out.join("report.md").display());
@@ -246,6 +251,7 @@ fn localize_and_evaluate(
     dir: &Path,
     methods: &[(&str, &str, &str, bool)],
     oracle_max_rotation_deg: f64,
+    device: &burn::tensor::Device,
 ) -> Result<serde_json::Value> {
     std::fs::create_dir_all(dir)?;
     let (scene, views) = synth_cmd::load_training_views(dataset, &out.join("depth"))?;
@@ -327,7 +333,7 @@ fn localize_and_evaluate(
         .collect();
     for (label, ckpt, choice, nn_only) in entries {
         let predictor = match &ckpt {
-            Some(d) => Some(reloc_train::load_predictor(d, w, h)?),
+            Some(d) => Some(reloc_train::load_predictor_on(d, w, h, device)?),
             None => None,
         };
         let (mut loc, speed) = localize::localize(&map, &queries, predictor.as_ref(), choice, 1);

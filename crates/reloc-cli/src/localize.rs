@@ -255,6 +255,9 @@ pub struct LocalizeArgs {
     /// is the retrieved map image's pose: the retrieval-only baseline.
     #[arg(long)]
     pub model: Option<std::path::PathBuf>,
+    /// Inference device: `cpu` (default), `cuda[:N]` or `wgpu` (needs `--features cuda|wgpu`).
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
     /// Without `--model`: images are resized to this short side for retrieval.
     #[arg(long, default_value_t = 90)]
     pub short_side: u32,
@@ -323,7 +326,11 @@ pub fn run(args: &LocalizeArgs) -> anyhow::Result<()> {
                 "{}: state.json has no input size (retrain with this version)",
                 model.display()
             );
-            (Some(reloc_train::load_predictor(model, w, h)?), w.min(h))
+            let device = reloc_train::select_device(&args.device)?;
+            (
+                Some(reloc_train::load_predictor_on(model, w, h, &device)?),
+                w.min(h),
+            )
         }
         None => {
             anyhow::ensure!(

@@ -2,6 +2,7 @@
 //! Methods for Camera Pose Regression").
 
 mod analyze;
+mod bench_cmd;
 mod dataset;
 mod demo;
 mod depth_cmd;
@@ -62,6 +63,9 @@ enum Command {
     Index(index_cmd::IndexCommand),
     /// Train the relative pose regressor on real and synthetic pairs.
     Train(train_cmd::TrainArgs),
+    /// Benchmarks that need a dataset (`pipeline`: loading, pair synthesis, tensors).
+    #[command(subcommand)]
+    Bench(bench_cmd::BenchCommand),
     /// A reloc-layout view of a dataset with a train/test split by frame index (files stay
     /// where they are).
     Split(split_cmd::SplitArgs),
@@ -84,6 +88,7 @@ fn main() -> Result<()> {
         Command::Localize(args) => localize::run(&args),
         Command::Train(args) => train_cmd::run(&args).map(|_| ()),
         Command::Split(args) => split_cmd::run(&args),
+        Command::Bench(cmd) => bench_cmd::run(&cmd),
         Command::World(world_cmd::WorldCommand::Generate(args)) => {
             world_cmd::run_generate(&args).map(|_| ())
         }

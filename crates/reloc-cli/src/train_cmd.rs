@@ -44,6 +44,9 @@ pub struct TrainArgs {
     /// Print the resolved training config as TOML and exit.
     #[arg(long)]
     pub print_config: bool,
+    /// `cpu` (default), `cuda[:N]` or `wgpu` (GPU backends need `--features cuda|wgpu`).
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
 }
 
 /// The training config the arguments describe.
@@ -124,7 +127,16 @@ pub fn run(args: &TrainArgs) -> Result<TrainOutcome> {
         bar.set_position((epoch * steps + step) as u64);
         bar.set_prefix(format!("epoch {} loss {loss:.3}", epoch + 1));
     };
-    let outcome = train(&engine, &cfg, mode, &args.out, args.resume, &progress)?;
+    let device = reloc_train::select_device(&args.device)?;
+    let outcome = train(
+        &engine,
+        &cfg,
+        mode,
+        &args.out,
+        args.resume,
+        &device,
+        &progress,
+    )?;
     bar.finish_and_clear();
     write_curves(&args.out, &outcome.metrics)?;
     if let (Some(first), Some(last)) = (outcome.metrics.first(), outcome.metrics.last()) {

@@ -91,6 +91,23 @@ fn train_writes_its_outputs_and_resume_after_sigkill_is_exact() {
         d,
     ]);
 
+    // The data pipeline benchmark runs on the same data and is deterministic in parallel.
+    let bench = reloc(&[
+        "bench",
+        "pipeline",
+        "--dataset",
+        w,
+        "--depth",
+        d,
+        "--samples",
+        "8",
+        "--json",
+    ]);
+    let b: serde_json::Value = serde_json::from_slice(&bench.stdout).unwrap();
+    assert_eq!(b["sampling"].as_array().unwrap().len(), 3);
+    assert!(b["load_images_per_s"].as_f64().unwrap() > 0.0);
+    assert!(b["sampling"][2]["samples_per_s_parallel"].as_f64().unwrap() > 0.0);
+
     // Uninterrupted run.
     let a = dir.path().join("a");
     reloc(&train_args(w, d, a.to_str().unwrap()));

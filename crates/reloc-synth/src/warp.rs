@@ -4,7 +4,7 @@
 //! `x̂ = K Ĉ⁻¹ x`, `p̂ = π(x̂)`; the target pixel keeps the colour of the source pixel with the
 //! smallest `ẑ` (occlusions retained); pixels nothing lands on are white `(1, 1, 1)`.
 //! With reloc's pixel convention (centres at integers) the paper's `⌊x̂/ẑ⌋` on corner-based
-//! coordinates is `round(x̂/ẑ)`.
+//! coordinates is `⌊x̂/ẑ + ½⌋` (round half up).
 //!
 //! Several sources fill one view in order, each only filling the pixels still empty
 //! (supplementary), until `fill_target` of the pixels are filled or the sources run out.
@@ -80,32 +80,56 @@ pub fn warp_into(
         target_camera.cy,
     );
     let rad = splat_radius_px as i64;
+    // Per-pixel work, hoisted: the source ray of pixel (u, v) is (x_u, y_v, 1) with
+    // x_u = (u − cx)/fx, y_v = (v − cy)/fy; its target-frame direction is
+    // R (x_u, y_v, 1) = x_u R₀ + (y_v R₁ + R₂), so a point at depth d is d · that + t.
+    let r0 = r.column(0).into_owned();
+    let r1 = r.column(1).into_owned();
+    let r2 = r.column(2).into_owned();
+    let xs: Vec<f64> = (0..sw).map(|u| (u as f64 - c.cx) / c.fx).collect();
+    let src_rgb = src.rgb.as_raw();
+    let (wi, hi) = (w as i64, h as i64);
     for v in 0..sh {
         let y = (v as f64 - c.cy) / c.fy;
-        for u in 0..sw {
-            let d = src.depth.depth_m[v * sw + u];
+        let row_dir = r1 * y + r2;
+        let depth_row = &src.depth.depth_m[v * sw..(v + 1) * sw];
+        for (u, (&d, &x)) in depth_row.iter().zip(&xs).enumerate() {
             if !(d > 0.0 && d.is_finite()) {
                 continue;
             }
             let d = d as f64;
-            let x = (u as f64 - c.cx) / c.fx;
-            let ps = Vector3::new(x * d, y * d, d);
-            let pt = r * ps + t;
+            let pt = (r0 * x + row_dir) * d + t;
             if pt.z <= 1e-6 {
                 continue;
             }
-            let px = (tfx * pt.x / pt.z + tcx).round() as i64;
-            let py = (tfy * pt.y / pt.z + tcy).round() as i64;
+            // Nearest pixel: ⌊x + 0.5⌋, by truncation once x + 0.5 is known to be ≥ 0 (a plain
+            // cast, no libm call; points left of / above the image are dropped first).
+            let inv_z = 1.0 / pt.z;
+            let fx_half = tfx * pt.x * inv_z + tcx + 0.5;
+            let fy_half = tfy * pt.y * inv_z + tcy + 0.5;
             let z = pt.z as f32;
-            let rgb = src.rgb.get_pixel(u as u32, v as u32).0;
+            let k = 3 * (v * sw + u);
+            let rgb = [src_rgb[k], src_rgb[k + 1], src_rgb[k + 2]];
+            if rad == 0 {
+                if fx_half >= 0.0 && fy_half >= 0.0 && fx_half < w as f64 && fy_half < h as f64 {
+                    let i = fy_half as usize * w + fx_half as usize;
+                    if z < bufs.zbuf[i] {
+                        bufs.zbuf[i] = z;
+                        bufs.colour[i] = rgb;
+                    }
+                }
+                continue;
+            }
+            let px = fx_half.floor() as i64;
+            let py = fy_half.floor() as i64;
             for oy in -rad..=rad {
                 let yy = py + oy;
-                if yy < 0 || yy >= h as i64 {
+                if yy < 0 || yy >= hi {
                     continue;
                 }
                 for ox in -rad..=rad {
                     let xx = px + ox;
-                    if xx < 0 || xx >= w as i64 {
+                    if xx < 0 || xx >= wi {
                         continue;
                     }
                     let i = yy as usize * w + xx as usize;
@@ -118,11 +142,12 @@ pub fn warp_into(
         }
     }
     let mut newly = 0;
+    let out_raw: &mut [u8] = out_rgb.as_mut();
     for (i, f) in filled.iter_mut().enumerate().take(n) {
         if !*f && bufs.zbuf[i].is_finite() {
             *f = true;
             newly += 1;
-            out_rgb.put_pixel((i % w) as u32, (i / w) as u32, image::Rgb(bufs.colour[i]));
+            out_raw[3 * i..3 * i + 3].copy_from_slice(&bufs.colour[i]);
             out_depth.depth_m[i] = bufs.zbuf[i];
         }
     }

@@ -17,7 +17,7 @@ pub mod train;
 
 pub use config::{SynthMode, TrainConfig};
 pub use predict::{descriptors, predict_relative, GemNetwork, Predictor};
-pub use train::{load_predictor, train, EpochMetrics, TrainOutcome};
+pub use train::{load_predictor, load_predictor_on, train, EpochMetrics, TrainOutcome};
 
 use thiserror::Error;
 
@@ -31,4 +31,41 @@ pub enum TrainError {
     Io { path: String, message: String },
     #[error("invalid training setup: {0}")]
     Invalid(String),
+}
+
+/// The device named on a command line: `cpu` (burn's pure-Rust `flex` backend, always built),
+/// `cuda` or `cuda:N` (with the `cuda` feature), `wgpu` (with the `wgpu` feature; the adapter
+/// `wgpu` prefers, overridable with `CUBECL_WGPU_DEFAULT_DEVICE`).
+pub fn select_device(name: &str) -> Result<burn::tensor::Device, TrainError> {
+    let built = [
+        "cpu",
+        #[cfg(feature = "cuda")]
+        "cuda[:N]",
+        #[cfg(feature = "wgpu")]
+        "wgpu",
+    ];
+    match name {
+        "cpu" | "flex" => return Ok(burn::tensor::Device::flex()),
+        #[cfg(feature = "cuda")]
+        n if n == "cuda" || n.starts_with("cuda:") => {
+            let index: usize = match n.strip_prefix("cuda:") {
+                Some(i) => i
+                    .parse()
+                    .map_err(|_| TrainError::Invalid(format!("device `{n}`: bad CUDA index")))?,
+                None => 0,
+            };
+            return Ok(burn::tensor::Device::cuda(index));
+        }
+        #[cfg(feature = "wgpu")]
+        "wgpu" => {
+            return Ok(burn::tensor::Device::wgpu(
+                burn::tensor::DeviceKind::DefaultDevice,
+            ))
+        }
+        _ => {}
+    }
+    Err(TrainError::Invalid(format!(
+        "device `{name}` is not available in this build (built: {}); GPU backends are cargo features: --features cuda or --features wgpu",
+        built.join(", ")
+    )))
 }

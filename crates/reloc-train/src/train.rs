@@ -85,12 +85,17 @@ fn io(path: &Path, e: impl std::fmt::Display) -> TrainError {
 /// is committed by writing its files first and renaming `state.json` last, so a kill at any
 /// moment leaves a consistent last epoch.
 /// `progress(epoch, step, steps, loss)` is called after every step.
+///
+/// `device` is the plain (non-autodiff) device to train on: `Device::flex()` (CPU) or a GPU
+/// device from [`crate::select_device`].
+#[allow(clippy::too_many_arguments)] // one call site per front end; a struct would only rename them
 pub fn train(
     engine: &SynthEngine,
     cfg: &TrainConfig,
     mode: SynthMode,
     out: &Path,
     resume: bool,
+    device: &Device,
     progress: &(dyn Fn(usize, usize, usize, f64) + Sync),
 ) -> Result<TrainOutcome, TrainError> {
     std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
@@ -111,7 +116,8 @@ pub fn train(
         serde_json::to_string_pretty(&(cfg, mode)).unwrap_or_default(),
     )
     .map_err(|e| io(out, e))?;
-    let device = Device::flex().autodiff();
+    let base_device = device.clone();
+    let device = base_device.clone().autodiff();
     device.seed(cfg.seed);
     let mut model = cfg.model.init(&device)?;
     let mut optim = AdamConfig::new().init();
@@ -230,7 +236,7 @@ pub fn train(
                 model: model.valid(),
                 width: w,
                 height: h,
-                device: Device::flex(),
+                device: base_device.clone(),
             };
             let qs: Vec<&image::RgbImage> = pairs.val.iter().map(|(i, _)| &views[*i].rgb).collect();
             let ns: Vec<&image::RgbImage> = pairs.val.iter().map(|(_, j)| &views[*j].rgb).collect();
@@ -321,13 +327,23 @@ fn write_metrics(out: &Path, metrics: &[EpochMetrics]) -> Result<(), TrainError>
     std::fs::rename(&tmp, &path).map_err(|e| io(&path, e))
 }
 
-/// Load a checkpoint written by [`train`] for inference.
+/// Load a checkpoint written by [`train`] for inference on the CPU.
 pub fn load_predictor(dir: &Path, width: u32, height: u32) -> Result<Predictor, TrainError> {
+    load_predictor_on(dir, width, height, &Device::flex())
+}
+
+/// Load a checkpoint written by [`train`] for inference on `device`.
+pub fn load_predictor_on(
+    dir: &Path,
+    width: u32,
+    height: u32,
+    device: &Device,
+) -> Result<Predictor, TrainError> {
     let st: TrainState = serde_json::from_str(
         &std::fs::read_to_string(dir.join("state.json")).map_err(|e| io(dir, e))?,
     )
     .map_err(|e| io(dir, e))?;
-    let device = Device::flex();
+    let device = device.clone();
     let mut model = st.config.model.init(&device)?;
     load_safetensors(&mut model, dir.join("checkpoint.safetensors"))?;
     Ok(Predictor {

@@ -1,0 +1,184 @@
+//! `reloc bench pipeline`: the training data pipeline timed apart from the network, so that
+//! it can be compared with the training step (issue 5: "the data pipeline must never be the
+//! bottleneck"). Measures, on a dataset with fused depth:
+//!
+//! * loading: decoding and resizing the training images and their fused depth (images/s);
+//! * sample making (`reloc_train::pairs::make_sample`): real pairs with the query's rotation
+//!   augmentation, In-Distribution and Out-of-Distribution pairs synthesised on the fly
+//!   (samples/s on one thread and in parallel over a batch, as training does);
+//! * tensor conversion with colour jitter (`images_to_tensor`, pairs/s).
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, Result};
+use clap::{Args, Subcommand};
+use rand::SeedableRng;
+use rayon::prelude::*;
+use reloc_synth::WarpBuffers;
+use reloc_train::pairs::{make_sample, pair_index, real_pairs, Sample};
+use reloc_train::{SynthMode, TrainConfig};
+use serde_json::json;
+
+#[derive(Subcommand, Debug)]
+pub enum BenchCommand {
+    /// Time loading, pair synthesis and tensor conversion (no network).
+    Pipeline(PipelineArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct PipelineArgs {
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// Fused depth folder from `reloc depth` (fixes the working resolution).
+    #[arg(long)]
+    pub depth: PathBuf,
+    /// Samples per mode.
+    #[arg(long, default_value_t = 256)]
+    pub samples: usize,
+    /// `outdoor` or `indoor` synthesis values (default by scene size).
+    #[arg(long)]
+    pub scene_preset: Option<String>,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Print the JSON line only.
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run(cmd: &BenchCommand) -> Result<()> {
+    match cmd {
+        BenchCommand::Pipeline(a) => pipeline(a),
+    }
+}
+
+fn pipeline(a: &PipelineArgs) -> Result<()> {
+    if a.samples == 0 {
+        bail!("--samples must be positive");
+    }
+    let t0 = Instant::now();
+    let (_scene, views) = crate::synth_cmd::load_training_views(&a.dataset, &a.depth)?;
+    let load_s = t0.elapsed().as_secs_f64();
+    let n_views = views.len();
+    let (w, h) = views
+        .first()
+        .map(|v| v.rgb.dimensions())
+        .ok_or_else(|| anyhow::anyhow!("no training views"))?;
+    let engine = crate::synth_cmd::engine_for(views, "out", a.scene_preset.as_deref())?;
+    let cfg = TrainConfig::cpu();
+    let index = pair_index(&engine.views, &cfg.pair_retrieval);
+    let pairs = real_pairs(&engine.views, &index, &cfg);
+    if pairs.pairs.is_empty() {
+        bail!("no real pairs in this dataset");
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed);
+    let chosen: Vec<((usize, usize), u64)> = (0..a.samples)
+        .map(|_| {
+            (
+                pairs.pairs[rand::Rng::gen_range(&mut rng, 0..pairs.pairs.len())],
+                rand::Rng::gen::<u64>(&mut rng),
+            )
+        })
+        .collect();
+    let make = |mode: SynthMode, p: &((usize, usize), u64), bufs: &mut WarpBuffers| -> Sample {
+        let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(p.1);
+        make_sample(&engine, p.0, mode, 0, cfg.epochs, &mut r, bufs)
+    };
+    let mut rows = Vec::new();
+    for (name, mode) in [
+        ("real", SynthMode::None),
+        ("in", SynthMode::In),
+        ("out", SynthMode::Out),
+    ] {
+        let mut bufs = WarpBuffers::default();
+        let t = Instant::now();
+        let one: Vec<Sample> = chosen.iter().map(|p| make(mode, p, &mut bufs)).collect();
+        let one_s = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let par: Vec<Sample> = chosen
+            .par_chunks(cfg.batch_size.max(1))
+            .flat_map_iter(|batch| {
+                batch
+                    .par_iter()
+                    .map_init(WarpBuffers::default, |b, p| make(mode, p, b))
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+        let par_s = t.elapsed().as_secs_f64();
+        let synthetic = one.iter().filter(|s| s.synthetic).count();
+        let same = one
+            .iter()
+            .zip(&par)
+            .all(|(x, y)| x.query == y.query && x.nn == y.nn && x.weight == y.weight);
+        if !same {
+            bail!("parallel samples differ from sequential ones ({name}): not deterministic");
+        }
+        rows.push(json!({
+            "mode": name,
+            "samples": a.samples,
+            "synthetic": synthetic,
+            "samples_per_s_1_thread": a.samples as f64 / one_s,
+            "samples_per_s_parallel": a.samples as f64 / par_s,
+        }));
+    }
+    // Tensor conversion with jitter, batch by batch, as the training loop does.
+    let mut bufs = WarpBuffers::default();
+    let samples: Vec<Sample> = chosen
+        .iter()
+        .map(|p| make(SynthMode::None, p, &mut bufs))
+        .collect();
+    let device = burn::tensor::Device::flex();
+    let t = Instant::now();
+    for batch in samples.chunks(cfg.batch_size.max(1)) {
+        let q: Vec<&image::RgbImage> = batch.iter().map(|s| &s.query).collect();
+        let n: Vec<&image::RgbImage> = batch.iter().map(|s| &s.nn).collect();
+        let _q = reloc_train::tensor::images_to_tensor(
+            &q,
+            w,
+            h,
+            Some((cfg.colour_jitter, &mut rng)),
+            &device,
+        ); // [B, 3, H, W]
+        let _n = reloc_train::tensor::images_to_tensor(
+            &n,
+            w,
+            h,
+            Some((cfg.colour_jitter, &mut rng)),
+            &device,
+        ); // [B, 3, H, W]
+    }
+    let tensor_s = t.elapsed().as_secs_f64();
+    let out = json!({
+        "dataset": a.dataset,
+        "views": n_views,
+        "size": [w, h],
+        "load_images_per_s": n_views as f64 / load_s,
+        "threads": rayon::current_num_threads(),
+        "sampling": rows,
+        "tensor_pairs_per_s": a.samples as f64 / tensor_s,
+    });
+    if a.json {
+        println!("{out}");
+    } else {
+        eprintln!(
+            "pipeline on {} ({} views, {w}x{h}, {} threads): loading {:.0} images/s; tensors {:.0} pairs/s",
+            a.dataset.display(),
+            n_views,
+            rayon::current_num_threads(),
+            n_views as f64 / load_s,
+            a.samples as f64 / tensor_s
+        );
+        for r in &rows {
+            eprintln!(
+                "  {:>4}: {:.0} samples/s on one thread, {:.0} samples/s in parallel ({} of {} synthetic)",
+                r["mode"].as_str().unwrap_or("?"),
+                r["samples_per_s_1_thread"].as_f64().unwrap_or(f64::NAN),
+                r["samples_per_s_parallel"].as_f64().unwrap_or(f64::NAN),
+                r["synthetic"],
+                r["samples"]
+            );
+        }
+        println!("{out}");
+    }
+    Ok(())
+}
