@@ -156,8 +156,9 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         out: out.join("synth-ood"),
         seed: args.seed,
     };
-    run_stage(out, "synth-ood", &mut timings, |_| {
+    run_stage(out, "synth-ood", &mut timings, |dir| {
         synth_cmd::run(&synth_args)?;
+        trajectory_with_synthetic(&dataset, dir, &dir.join("trajectory.png"))?;
         Ok(json!({}))
     })?;
     run_stage(out, "synth-check", &mut timings, |dir| {
@@ -492,6 +493,44 @@ fn what_the_table_shows(rows: &[serde_json::Value]) -> String {
     out
 }
 
+/// The bird's-eye plot of paper Fig. 1 with the synthetic poses: training, test and
+/// Out-of-Distribution camera centres and headings.
+fn trajectory_with_synthetic(dataset: &Path, synth: &Path, png: &Path) -> Result<()> {
+    use reloc_geometry::stats::yaws_deg;
+    let scene = crate::dataset::open(dataset)?;
+    let syn = crate::dataset::open(synth)?;
+    let poses =
+        |sc: &reloc_data::Scene, split: Option<reloc_data::Split>| -> Vec<reloc_geometry::Pose> {
+            sc.frames
+                .iter()
+                .filter(|f| split.is_none_or(|s| f.split == s))
+                .map(|f| f.pose)
+                .collect()
+        };
+    let train = poses(&scene, Some(reloc_data::Split::Train));
+    let test = poses(&scene, Some(reloc_data::Split::Test));
+    let synthetic = poses(&syn, None);
+    let up = reloc_geometry::estimate_up(&train)?.up_world;
+    let (e1, e2) = reloc_geometry::ground_basis(&up);
+    let set = |label: &'static str, p: &[reloc_geometry::Pose]| crate::plots::CameraSet {
+        label,
+        xy: p
+            .iter()
+            .map(|q| (q.centre_world.dot(&e1), q.centre_world.dot(&e2)))
+            .collect(),
+        yaw_deg: yaws_deg(p, &up),
+    };
+    crate::plots::trajectory_png(
+        png,
+        "training, test and Out-of-Distribution synthetic cameras (bird's-eye)",
+        &[
+            set("train", &train),
+            set("test", &test),
+            set("synthetic (OoD)", &synthetic),
+        ],
+    )
+}
+
 fn read_json(p: &Path) -> serde_json::Value {
     std::fs::read_to_string(p)
         .ok()
@@ -547,7 +586,7 @@ fn write_report(out: &Path, preset: &str, timings: &[(String, f64, bool)]) -> Re
     r.push_str(
         "![trajectory](analysis/trajectory.png)\n\n![yaw histogram](analysis/yaw_hist.png)\n\n",
     );
-    r.push_str("## Synthetic views (paper Fig. 6)\n\nReal training image | Out-of-Distribution synthetic view | mask of projected pixels:\n\n![synthetic views](synth-ood/contact_sheet.png)\n\nFused depth (colour | simulated sparse | fused):\n\n![depth](depth/preview.png)\n\n");
+    r.push_str("## Synthetic views (paper Fig. 6)\n\nWhere they are (paper Fig. 1 with the synthetic poses):\n\n![trajectory with synthetic poses](synth-ood/trajectory.png)\n\nReal training image | Out-of-Distribution synthetic view | mask of projected pixels:\n\n![synthetic views](synth-ood/contact_sheet.png)\n\nFused depth (colour | simulated sparse | fused):\n\n![depth](depth/preview.png)\n\n");
     r.push_str("## Synthesis check: warp frame i into frame i+k vs copying frame i (masked PSNR, dB)\n\n| depth | k | pairs | warp | copy | filled |\n|---|---|---|---|---|---|\n");
     for key in ["exact_depth", "fused_depth"] {
         for row in sc[key]["results"].as_array().cloned().unwrap_or_default() {

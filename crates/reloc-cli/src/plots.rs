@@ -118,10 +118,26 @@ pub fn trajectory_png(path: &Path, title: &str, sets: &[CameraSet]) -> Result<()
         y0 = y0.min(*y);
         y1 = y1.max(*y);
     }
-    // Equal axis scale: pad the shorter side.
-    let span = (x1 - x0).max(y1 - y0).max(1e-3) * 1.08;
+    // Equal axis scale where the picture allows it: a square for compact scenes, a wide
+    // picture for elongated ones (a street); beyond 1400x380 px the second axis is stretched
+    // (and says so) rather than squashing the cameras into a line.
+    let (sx, sy) = ((x1 - x0).max(1e-3) * 1.08, (y1 - y0).max(1e-3) * 1.08);
     let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
-    let (w_px, h_px) = (900u32, 900u32);
+    let (w_px, h_px, span_x, span_y, stretched) = if sy * 1.5 >= sx {
+        let span = sx.max(sy);
+        (900u32, 900u32, span, span, false)
+    } else {
+        let w_px = 1400u32;
+        let plot_w = (w_px - 90) as f64;
+        let h_px = ((plot_w * sy / sx) + 110.0).clamp(380.0, 900.0) as u32;
+        let equal_y = sx * (h_px as f64 - 110.0) / plot_w;
+        if equal_y >= sy {
+            (w_px, h_px, sx, equal_y, false)
+        } else {
+            (w_px, h_px, sx, sy * 1.3, true)
+        }
+    };
+    let span = span_x;
     let root = BitMapBackend::new(path, (w_px, h_px)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
     let mut chart = ChartBuilder::on(&root)
@@ -130,24 +146,33 @@ pub fn trajectory_png(path: &Path, title: &str, sets: &[CameraSet]) -> Result<()
         .x_label_area_size(40)
         .y_label_area_size(60)
         .build_cartesian_2d(
-            (cx - span / 2.0)..(cx + span / 2.0),
-            (cy - span / 2.0)..(cy + span / 2.0),
+            (cx - span_x / 2.0)..(cx + span_x / 2.0),
+            (cy - span_y / 2.0)..(cy + span_y / 2.0),
         )
         .map_err(err)?;
     chart
         .configure_mesh()
         .x_desc("ground axis 1 (m)")
-        .y_desc("ground axis 2 (m)")
+        .y_desc(if stretched {
+            "ground axis 2 (m, stretched)"
+        } else {
+            "ground axis 2 (m)"
+        })
         .label_style(("sans-serif", 14))
         .draw()
         .map_err(err)?;
-    let tick = span / 60.0;
+    // Heading ticks of a fixed length on screen (in metres per axis when stretched).
+    let tick_x = span / 60.0;
+    let tick_y = tick_x * (span_y / span_x) * (w_px as f64 / h_px as f64);
     for (k, s) in sets.iter().enumerate() {
         let c = PALETTE[k % PALETTE.len()];
         chart
             .draw_series(s.xy.iter().zip(&s.yaw_deg).map(|((x, y), yaw)| {
                 let (sn, cs) = yaw.to_radians().sin_cos();
-                PathElement::new(vec![(*x, *y), (x + tick * cs, y + tick * sn)], c.mix(0.6))
+                PathElement::new(
+                    vec![(*x, *y), (x + tick_x * cs, y + tick_y * sn)],
+                    c.mix(0.6),
+                )
             }))
             .map_err(err)?
             .label(s.label)
