@@ -3,14 +3,8 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers may panic
 
-use std::process::Command;
-
-fn reloc(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_reloc"))
-        .args(args)
-        .output()
-        .unwrap()
-}
+mod common;
+use common::reloc_any as reloc;
 
 #[test]
 fn depth_with_an_onnx_prior() {

@@ -5,18 +5,8 @@
 
 use std::process::Command;
 
-fn reloc(args: &[&str]) -> std::process::Output {
-    let out = Command::new(env!("CARGO_BIN_EXE_reloc"))
-        .args(args)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "reloc {args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
+mod common;
+use common::reloc;
 
 #[test]
 fn split_view_of_a_world_and_errors() {

@@ -36,17 +36,10 @@ impl DepthRegistration {
     /// k = 5 / 10 / 20 over using the depth as if it were the colour camera's with f = 585.
     #[allow(clippy::excessive_precision)] // the calibration as published, digit for digit
     pub fn kinect_7scenes() -> Self {
-        let cam = |f: f64| PinholeCamera {
-            width: 640,
-            height: 480,
-            fx: f,
-            fy: f,
-            cx: 320.0,
-            cy: 240.0,
-        };
+        use crate::sevenscenes::SevenScenesIntrinsics;
         Self {
-            depth_camera: cam(585.0),
-            colour_camera: cam(525.0),
+            depth_camera: SevenScenesIntrinsics::Dataset585.camera(),
+            colour_camera: SevenScenesIntrinsics::Rgb525.camera(),
             colour_from_depth: [
                 9.9996518012567637e-01,
                 2.6765126468950343e-03,

@@ -1,0 +1,24 @@
+//! Helpers shared by the CLI integration tests.
+
+#![allow(clippy::unwrap_used, clippy::expect_used, dead_code)] // test helpers may panic
+
+use std::process::{Command, Output};
+
+/// Run `reloc` with `args` and require success (stderr in the failure message).
+pub fn reloc(args: &[&str]) -> Output {
+    let out = reloc_any(args);
+    assert!(
+        out.status.success(),
+        "reloc {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// Run `reloc` with `args`, whatever its exit status.
+pub fn reloc_any(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_reloc"))
+        .args(args)
+        .output()
+        .unwrap()
+}
