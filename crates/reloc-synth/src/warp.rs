@@ -80,38 +80,44 @@ pub fn warp_into(
         target_camera.cy,
     );
     let rad = splat_radius_px as i64;
-    // Per-pixel work, hoisted: the source ray of pixel (u, v) is (x_u, y_v, 1) with
-    // x_u = (u − cx)/fx, y_v = (v − cy)/fy; its target-frame direction is
-    // R (x_u, y_v, 1) = x_u R₀ + (y_v R₁ + R₂), so a point at depth d is d · that + t.
-    let r0 = r.column(0).into_owned();
-    let r1 = r.column(1).into_owned();
-    let r2 = r.column(2).into_owned();
-    let xs: Vec<f64> = (0..sw).map(|u| (u as f64 - c.cx) / c.fx).collect();
+    // Per-pixel work, hoisted. The source ray of pixel (u, v) is (x_u, y_v, 1) with
+    // x_u = (u − cx)/fx, y_v = (v − cy)/fy. With M = K_t R and m = K_t t (K_t the target
+    // intrinsics, whose last row is (0, 0, 1)), the point at depth d projects to
+    // q = d (x_u M₀ + y_v M₁ + M₂) + m: pixel (q_x/q_z, q_y/q_z) at target depth q_z.
+    let kt = Matrix3::new(tfx, 0.0, tcx, 0.0, tfy, tcy, 0.0, 0.0, 1.0);
+    let m = kt * r;
+    let m_t = kt * t;
+    let m1 = m.column(1).into_owned();
+    let m2 = m.column(2).into_owned();
+    let cols: Vec<Vector3<f64>> = (0..sw)
+        .map(|u| m.column(0) * ((u as f64 - c.cx) / c.fx))
+        .collect();
     let src_rgb = src.rgb.as_raw();
     let (wi, hi) = (w as i64, h as i64);
+    let (wf, hf) = (w as f64, h as f64);
     for v in 0..sh {
         let y = (v as f64 - c.cy) / c.fy;
-        let row_dir = r1 * y + r2;
+        let row = m1 * y + m2;
         let depth_row = &src.depth.depth_m[v * sw..(v + 1) * sw];
-        for (u, (&d, &x)) in depth_row.iter().zip(&xs).enumerate() {
+        for (u, (&d, col)) in depth_row.iter().zip(&cols).enumerate() {
             if !(d > 0.0 && d.is_finite()) {
                 continue;
             }
             let d = d as f64;
-            let pt = (r0 * x + row_dir) * d + t;
-            if pt.z <= 1e-6 {
+            let q = (col + row) * d + m_t;
+            if q.z <= 1e-6 {
                 continue;
             }
             // Nearest pixel: ⌊x + 0.5⌋, by truncation once x + 0.5 is known to be ≥ 0 (a plain
             // cast, no libm call; points left of / above the image are dropped first).
-            let inv_z = 1.0 / pt.z;
-            let fx_half = tfx * pt.x * inv_z + tcx + 0.5;
-            let fy_half = tfy * pt.y * inv_z + tcy + 0.5;
-            let z = pt.z as f32;
+            let inv_z = 1.0 / q.z;
+            let fx_half = q.x * inv_z + 0.5;
+            let fy_half = q.y * inv_z + 0.5;
+            let z = q.z as f32;
             let k = 3 * (v * sw + u);
             let rgb = [src_rgb[k], src_rgb[k + 1], src_rgb[k + 2]];
             if rad == 0 {
-                if fx_half >= 0.0 && fy_half >= 0.0 && fx_half < w as f64 && fy_half < h as f64 {
+                if fx_half >= 0.0 && fy_half >= 0.0 && fx_half < wf && fy_half < hf {
                     let i = fy_half as usize * w + fx_half as usize;
                     if z < bufs.zbuf[i] {
                         bufs.zbuf[i] = z;
