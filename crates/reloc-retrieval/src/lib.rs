@@ -98,16 +98,27 @@ impl Default for HistogramConfig {
 }
 
 impl HistogramConfig {
-    /// Descriptor length `bins³ · grid_x · grid_y`.
+    /// Bins per channel actually used: `bins` clamped to 1..=64 (64³ = 262,144 per cell).
+    pub fn bins_used(&self) -> u32 {
+        self.bins.clamp(1, 64)
+    }
+
+    /// Grid actually used: each side clamped to 1..=16.
+    pub fn grid_used(&self) -> (u32, u32) {
+        (self.grid_x.clamp(1, 16), self.grid_y.clamp(1, 16))
+    }
+
+    /// Descriptor length `bins³ · grid_x · grid_y` (of the clamped values).
     pub fn dim(&self) -> usize {
-        let b = self.bins.max(1) as usize;
-        b * b * b * (self.grid_x.max(1) * self.grid_y.max(1)) as usize
+        let b = self.bins_used() as usize;
+        let (gx, gy) = self.grid_used();
+        b * b * b * gx as usize * gy as usize
     }
 }
 
 /// Compute the spatial colour histogram descriptor (`[bins³ · grid_x · grid_y]`, unit norm).
 pub fn histogram_descriptor(img: &RgbImage, cfg: &HistogramConfig) -> Vec<f32> {
-    let (b, gx, gy) = (cfg.bins.max(1), cfg.grid_x.max(1), cfg.grid_y.max(1));
+    let (b, (gx, gy)) = (cfg.bins_used(), cfg.grid_used());
     let cell_len = (b * b * b) as usize;
     let (iw, ih) = img.dimensions();
     let mut out = vec![0f32; cfg.dim()];

@@ -62,6 +62,16 @@ pub fn warp_into(
 ) -> usize {
     let (w, h) = (target_camera.width as usize, target_camera.height as usize);
     let n = w * h;
+    // The colour is read at the depth pixel's index: both must have one size (the engine and
+    // the readers guarantee it; a mismatched source is skipped rather than read wrongly).
+    debug_assert_eq!(
+        src.rgb.dimensions(),
+        (src.depth.width, src.depth.height),
+        "source image and depth sizes differ"
+    );
+    if src.rgb.dimensions() != (src.depth.width, src.depth.height) {
+        return 0;
+    }
     bufs.zbuf.clear();
     bufs.zbuf.resize(n, f32::INFINITY);
     bufs.colour.clear();

@@ -56,7 +56,10 @@ pub struct TrainConfig {
     pub pairs_top_n: usize,
     /// The descriptor that mines those neighbours (the paper uses GeM; reloc uses a weight-free
     /// one so that training needs no pre-trained weights). Default: the spatial colour
-    /// histogram, the same default as `reloc localize --retrieval histogram`.
+    /// histogram, the same default as `reloc localize --retrieval histogram`. A config or
+    /// `state.json` without this field (written before it existed) means the thumbnail, which
+    /// is what such runs mined their pairs with.
+    #[serde(default = "thumbnail_for_old_configs")]
     pub pair_retrieval: WeightFree,
     /// Drop pairs whose camera centres differ by more than this L1 distance, metres (paper: 20 m
     /// for Street).
@@ -66,6 +69,10 @@ pub struct TrainConfig {
     /// Colour jitter: brightness and contrast factors drawn from `[1 − j, 1 + j]`.
     pub colour_jitter: f64,
     pub seed: u64,
+}
+
+fn thumbnail_for_old_configs() -> WeightFree {
+    WeightFree::Thumbnail(Default::default())
 }
 
 impl TrainConfig {
@@ -153,6 +160,18 @@ mod tests {
             let parsed: TrainConfig = toml::from_str(&text).unwrap();
             assert_eq!(parsed, preset, "{file}");
         }
+        // A config from before `pair_retrieval` existed means the thumbnail it was mined with.
+        let old = std::fs::read_to_string(dir.join("cpu.toml"))
+            .unwrap()
+            .split("[pair_retrieval]")
+            .next()
+            .unwrap()
+            .to_string();
+        let parsed: TrainConfig = toml::from_str(&old).unwrap();
+        assert_eq!(
+            parsed.pair_retrieval,
+            WeightFree::Thumbnail(Default::default())
+        );
         assert_eq!(TrainConfig::paper().steps_for(100), 7);
         assert_eq!(TrainConfig::cpu().steps_for(100), 40);
         assert!((TrainConfig::paper().lr_at(500) - 1e-5).abs() < 1e-12);

@@ -20,20 +20,31 @@ use crate::predict::{predict_relative, Predictor};
 use crate::tensor::{images_to_tensor, rows_to_tensor, to_vec};
 use crate::{SynthMode, TrainConfig, TrainError};
 
-/// One epoch's line of `metrics.jsonl`.
+/// One epoch's line of `metrics.jsonl`. Values that are not numbers (no validation pairs, a
+/// diverged loss) are written as JSON `null` and read back as NaN.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct EpochMetrics {
     pub epoch: usize,
     pub lr: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
     pub loss: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
     pub loss_quaternion: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
     pub loss_translation_m: f64,
     pub synthetic_fraction: f64,
     pub usable_fraction: f64,
     pub seconds: f64,
     pub pairs_per_second: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
     pub val_median_translation_m: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
     pub val_median_rotation_deg: f64,
+}
+
+/// serde_json writes NaN as `null`; read `null` back as NaN.
+fn f64_or_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// `state.json` beside the checkpoint.
@@ -125,6 +136,13 @@ pub fn train(
     let state_path = out.join("state.json");
     let mut start_epoch = 0;
     let mut metrics: Vec<EpochMetrics> = Vec::new();
+    if resume && state_path.is_file() && !ckpt.is_file() {
+        return Err(TrainError::Invalid(format!(
+            "--resume: {} exists but {} does not; refusing to start over in a folder that holds a run",
+            state_path.display(),
+            ckpt.display()
+        )));
+    }
     if resume && state_path.is_file() && ckpt.is_file() {
         let st: TrainState = serde_json::from_str(
             &std::fs::read_to_string(&state_path).map_err(|e| io(&state_path, e))?,
@@ -147,11 +165,20 @@ pub fn train(
         }
         // Keep only the committed epochs' lines (a kill may have left one more).
         if let Ok(text) = std::fs::read_to_string(out.join("metrics.jsonl")) {
-            metrics = text
+            let path = out.join("metrics.jsonl");
+            let mut parsed = Vec::new();
+            for (i, l) in text
                 .lines()
-                .filter_map(|l| serde_json::from_str(l).ok())
-                .filter(|m: &EpochMetrics| m.epoch < start_epoch)
-                .collect();
+                .enumerate()
+                .filter(|(_, l)| !l.trim().is_empty())
+            {
+                let m: EpochMetrics = serde_json::from_str(l)
+                    .map_err(|e| io(&path, format!("line {}: {e}", i + 1)))?;
+                if m.epoch < start_epoch {
+                    parsed.push(m);
+                }
+            }
+            metrics = parsed;
         }
         write_metrics(out, &metrics)?;
     } else {
@@ -352,4 +379,34 @@ pub fn load_predictor_on(
         height,
         device,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A run without validation pairs logs NaN medians; serde_json writes them as `null`, and
+    /// they must read back (as NaN) so that `--resume` keeps the history.
+    #[test]
+    fn metrics_with_nan_round_trip() {
+        let m = EpochMetrics {
+            epoch: 3,
+            lr: 1e-3,
+            loss: 2.5,
+            loss_quaternion: 0.1,
+            loss_translation_m: 0.5,
+            synthetic_fraction: 0.75,
+            usable_fraction: 1.0,
+            seconds: 1.0,
+            pairs_per_second: 16.0,
+            val_median_translation_m: f64::NAN,
+            val_median_rotation_deg: f64::NAN,
+        };
+        let line = serde_json::to_string(&m).unwrap();
+        assert!(line.contains("\"val_median_translation_m\":null"), "{line}");
+        let back: EpochMetrics = serde_json::from_str(&line).unwrap();
+        assert_eq!(back.epoch, 3);
+        assert_eq!(back.loss, 2.5);
+        assert!(back.val_median_translation_m.is_nan() && back.val_median_rotation_deg.is_nan());
+    }
 }
