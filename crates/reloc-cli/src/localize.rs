@@ -351,12 +351,13 @@ pub fn run(args: &LocalizeArgs) -> anyhow::Result<()> {
     let network = match &args.gem_weights {
         Some(wpath) => {
             let (mw, mh) = map[0].rgb.dimensions();
-            Some(reloc_train::GemNetwork::load(
+            Some(reloc_train::GemNetwork::load_on(
                 &reloc_model::BackboneConfig::resnet(args.gem_depth),
                 wpath,
                 3.0,
                 mw,
                 mh,
+                &reloc_train::select_device(&args.device)?,
             )?)
         }
         None => None,

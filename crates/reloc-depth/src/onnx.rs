@@ -282,11 +282,25 @@ mod tests {
                 assert!((got - want).abs() < 1e-6, "({x},{y}) {got} vs {want}");
             }
         }
-        // A larger image is resized to the input and the output back to the image size.
-        let big = RgbImage::from_pixel(8, 6, image::Rgb([255, 0, 0]));
+        // A larger image is resized to the network input (bilinear) and the output back to the
+        // image size (bilinear): for the channel-mean model the result must equal the channel
+        // mean of the resized image, resized back, computed here from the pieces.
+        let big = RgbImage::from_fn(8, 6, |x, y| {
+            image::Rgb([(x * 30) as u8, (y * 40) as u8, ((x + y) * 10) as u8])
+        });
         let r = prior.predict("f", &big, &DepthMap::new(8, 6)).unwrap();
-        assert_eq!(r.values.len(), 48);
-        assert!(r.values.iter().all(|v| (v - 1.0 / 3.0).abs() < 1e-6));
+        assert_eq!((r.width, r.height, r.values.len()), (8, 6, 48));
+        let small = image::imageops::resize(&big, 4, 3, image::imageops::FilterType::Triangle);
+        let mean: Vec<f32> = small
+            .pixels()
+            .map(|p| p.0.iter().map(|v| *v as f32).sum::<f32>() / 765.0)
+            .collect();
+        let want = bilinear(&mean, 4, 3, 8, 6);
+        for (i, (a, b)) in r.values.iter().zip(&want).enumerate() {
+            assert!((a - b).abs() < 1e-5, "pixel {i}: {a} vs {b}");
+        }
+        // Not a constant: the gradient survives both resizes.
+        assert!(r.values[47] > r.values[0] + 0.2);
     }
 
     #[test]

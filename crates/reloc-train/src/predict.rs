@@ -93,8 +93,20 @@ impl GemNetwork {
         width: u32,
         height: u32,
     ) -> Result<Self, reloc_model::ModelError> {
+        Self::load_on(config, weights, p, width, height, &Device::flex())
+    }
+
+    /// [`GemNetwork::load`] on `device` (e.g. from [`crate::select_device`]).
+    pub fn load_on(
+        config: &reloc_model::BackboneConfig,
+        weights: &std::path::Path,
+        p: f64,
+        width: u32,
+        height: u32,
+        device: &Device,
+    ) -> Result<Self, reloc_model::ModelError> {
         use burn::module::Module;
-        let device = Device::flex();
+        let device = device.clone();
         let mut backbone = config.init(&device)?;
         reloc_model::load_torchvision(&mut backbone, weights)?;
         Ok(Self {
