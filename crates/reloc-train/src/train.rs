@@ -155,6 +155,20 @@ pub fn train(
                 .try_load_file(&model_path)
                 .map_err(|e| io(&model_path, e))?;
             optim = optim.load(&optim_path).map_err(|e| io(&optim_path, e))?;
+            // A kill between the checkpoint's rename and the state's commit can leave a newer
+            // inference checkpoint beside the committed state, and files of other epochs in
+            // `resume/`: make both agree with the committed epoch again.
+            let tmp = out.join("checkpoint.tmp.safetensors");
+            save_safetensors(&model.valid(), &tmp)?;
+            std::fs::rename(&tmp, &ckpt).map_err(|e| io(&ckpt, e))?;
+            if let Ok(entries) = std::fs::read_dir(out.join("resume")) {
+                for e in entries.flatten() {
+                    let p = e.path();
+                    if p != model_path && p != optim_path {
+                        let _ = std::fs::remove_file(p);
+                    }
+                }
+            }
         } else {
             // A folder from before the resume files existed: weights only, Adam restarts.
             eprintln!(
