@@ -58,6 +58,13 @@ pub fn run(args: &SplitArgs) -> Result<()> {
             (false, true) => Split::Test,
             (false, false) => continue,
         };
+        if let Some(reloc_data::DepthSource::ColmapBin { path }) = &f.depth {
+            bail!(
+                "frame {i} ({}) has COLMAP binary depth ({}), which reloc's layout cannot reference yet (it holds 16-bit PNG depth); split the COLMAP model itself, or write PNG depth first",
+                f.name,
+                path.display()
+            );
+        }
         let mut f = f.clone();
         f.split = split;
         f.image_path = std::path::absolute(&f.image_path)?;
