@@ -16,7 +16,7 @@ use clap::{Args, Subcommand};
 use rand::SeedableRng;
 use rayon::prelude::*;
 use reloc_synth::WarpBuffers;
-use reloc_train::pairs::{make_sample, pair_index, real_pairs, Sample};
+use reloc_train::pairs::{draw_pairs, make_sample, pair_index, real_pairs, Sample};
 use reloc_train::{SynthMode, TrainConfig};
 use serde_json::json;
 
@@ -72,14 +72,7 @@ fn pipeline(a: &PipelineArgs) -> Result<()> {
         bail!("no real pairs in this dataset");
     }
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed);
-    let chosen: Vec<((usize, usize), u64)> = (0..a.samples)
-        .map(|_| {
-            (
-                pairs.pairs[rand::Rng::gen_range(&mut rng, 0..pairs.pairs.len())],
-                rand::Rng::gen::<u64>(&mut rng),
-            )
-        })
-        .collect();
+    let chosen = draw_pairs(&pairs.pairs, a.samples, &mut rng);
     let make = |mode: SynthMode, p: &((usize, usize), u64), bufs: &mut WarpBuffers| -> Sample {
         let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(p.1);
         make_sample(&engine, p.0, mode, 0, cfg.epochs, &mut r, bufs)

@@ -395,34 +395,12 @@ fn localize_and_evaluate(
     let mut loss = Vec::new();
     let mut val = Vec::new();
     for (name, _, label, _) in methods {
-        let text =
-            std::fs::read_to_string(out.join(name).join("metrics.jsonl")).unwrap_or_default();
-        let m: Vec<serde_json::Value> = text
-            .lines()
-            .filter_map(|l| serde_json::from_str(l).ok())
-            .collect();
-        loss.push((
-            (*label).to_string(),
-            m.iter()
-                .map(|e| {
-                    (
-                        e["epoch"].as_f64().unwrap_or(0.0) + 1.0,
-                        e["loss"].as_f64().unwrap_or(f64::NAN),
-                    )
-                })
-                .collect(),
-        ));
-        val.push((
-            (*label).to_string(),
-            m.iter()
-                .map(|e| {
-                    (
-                        e["epoch"].as_f64().unwrap_or(0.0) + 1.0,
-                        e["val_median_translation_m"].as_f64().unwrap_or(f64::NAN),
-                    )
-                })
-                .collect(),
-        ));
+        let m = reloc_train::read_metrics(&out.join(name))?;
+        let series = |f: fn(&reloc_train::EpochMetrics) -> f64| -> Vec<(f64, f64)> {
+            m.iter().map(|e| (e.epoch as f64 + 1.0, f(e))).collect()
+        };
+        loss.push(((*label).to_string(), series(|e| e.loss)));
+        val.push(((*label).to_string(), series(|e| e.val_median_translation_m)));
     }
     crate::plots::lines_png(
         &dir.join("loss_curves.png"),

@@ -109,16 +109,7 @@ impl DescriptorSource {
             }
             Self::GemTrained { model } => {
                 // At the network's training input size, as `reloc localize --retrieval gem`.
-                let state: reloc_train::train::TrainState = serde_json::from_str(
-                    &std::fs::read_to_string(model.join("state.json"))
-                        .with_context(|| format!("{}: no state.json", model.display()))?,
-                )
-                .with_context(|| format!("{}: bad state.json", model.display()))?;
-                let (mw, mh) = match (state.input_width, state.input_height) {
-                    (0, _) | (_, 0) => (w, h),
-                    size => size,
-                };
-                let p = reloc_train::load_predictor(model, mw, mh)
+                let p = reloc_train::load_trained(model, &burn::tensor::Device::flex())
                     .with_context(|| format!("loading the model in {}", model.display()))?;
                 reloc_train::descriptors(&p, images, 32)
             }

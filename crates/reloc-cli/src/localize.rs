@@ -316,21 +316,10 @@ pub fn run(args: &LocalizeArgs) -> anyhow::Result<()> {
         .with_context(|| format!("opening {}", args.dataset.display()))?;
     let (predictor, short) = match &args.model {
         Some(model) => {
-            let state: reloc_train::train::TrainState = serde_json::from_str(
-                &std::fs::read_to_string(model.join("state.json"))
-                    .with_context(|| format!("{}: no state.json", model.display()))?,
-            )?;
-            let (w, h) = (state.input_width, state.input_height);
-            anyhow::ensure!(
-                w > 0 && h > 0,
-                "{}: state.json has no input size (retrain with this version)",
-                model.display()
-            );
             let device = reloc_train::select_device(&args.device)?;
-            (
-                Some(reloc_train::load_predictor_on(model, w, h, &device)?),
-                w.min(h),
-            )
+            let p = reloc_train::load_trained(model, &device)?;
+            let short = p.width.min(p.height);
+            (Some(p), short)
         }
         None => {
             anyhow::ensure!(

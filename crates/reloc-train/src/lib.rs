@@ -17,7 +17,10 @@ pub mod train;
 
 pub use config::{SynthMode, TrainConfig};
 pub use predict::{descriptors, predict_relative, GemNetwork, Predictor};
-pub use train::{load_predictor, load_predictor_on, train, EpochMetrics, TrainOutcome};
+pub use train::{
+    load_predictor, load_predictor_on, load_trained, read_metrics, read_state, train, EpochMetrics,
+    TrainOutcome,
+};
 
 use thiserror::Error;
 

@@ -75,6 +75,21 @@ pub fn real_pairs(views: &[TrainingView], index: &Index, cfg: &TrainConfig) -> P
     PairSet { pairs, val }
 }
 
+/// Draw `n` real pairs with replacement, each with the seed of its own sample RNG (so that
+/// samples can be made in parallel and still be deterministic): what one training batch uses.
+pub fn draw_pairs(
+    pairs: &[(usize, usize)],
+    n: usize,
+    rng: &mut impl Rng,
+) -> Vec<((usize, usize), u64)> {
+    if pairs.is_empty() {
+        return Vec::new();
+    }
+    (0..n)
+        .map(|_| (pairs[rng.gen_range(0..pairs.len())], rng.gen::<u64>()))
+        .collect()
+}
+
 /// One training sample: two images, their poses and the loss weight.
 pub struct Sample {
     pub query: RgbImage,

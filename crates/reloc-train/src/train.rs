@@ -15,7 +15,7 @@ use reloc_synth::{SynthEngine, WarpBuffers};
 use serde::{Deserialize, Serialize};
 
 use crate::loss::pose_loss;
-use crate::pairs::{make_sample, pair_index, real_pairs, Sample};
+use crate::pairs::{draw_pairs, make_sample, pair_index, real_pairs, Sample};
 use crate::predict::{predict_relative, Predictor};
 use crate::tensor::{images_to_tensor, rows_to_tensor, to_vec};
 use crate::{SynthMode, TrainConfig, TrainError};
@@ -144,11 +144,7 @@ pub fn train(
         )));
     }
     if resume && state_path.is_file() && ckpt.is_file() {
-        let st: TrainState = serde_json::from_str(
-            &std::fs::read_to_string(&state_path).map_err(|e| io(&state_path, e))?,
-        )
-        .map_err(|e| io(&state_path, e))?;
-        start_epoch = st.epochs_completed;
+        start_epoch = read_state(out)?.epochs_completed;
         let (model_path, optim_path) = resume_paths(out, start_epoch);
         if model_path.is_file() && optim_path.is_file() {
             model = model
@@ -158,9 +154,7 @@ pub fn train(
             // A kill between the checkpoint's rename and the state's commit can leave a newer
             // inference checkpoint beside the committed state, and files of other epochs in
             // `resume/`: make both agree with the committed epoch again.
-            let tmp = out.join("checkpoint.tmp.safetensors");
-            save_safetensors(&model.valid(), &tmp)?;
-            std::fs::rename(&tmp, &ckpt).map_err(|e| io(&ckpt, e))?;
+            write_checkpoint(&model.valid(), &ckpt)?;
             if let Ok(entries) = std::fs::read_dir(out.join("resume")) {
                 for e in entries.flatten() {
                     let p = e.path();
@@ -178,22 +172,10 @@ pub fn train(
             load_safetensors(&mut model, &ckpt)?;
         }
         // Keep only the committed epochs' lines (a kill may have left one more).
-        if let Ok(text) = std::fs::read_to_string(out.join("metrics.jsonl")) {
-            let path = out.join("metrics.jsonl");
-            let mut parsed = Vec::new();
-            for (i, l) in text
-                .lines()
-                .enumerate()
-                .filter(|(_, l)| !l.trim().is_empty())
-            {
-                let m: EpochMetrics = serde_json::from_str(l)
-                    .map_err(|e| io(&path, format!("line {}: {e}", i + 1)))?;
-                if m.epoch < start_epoch {
-                    parsed.push(m);
-                }
-            }
-            metrics = parsed;
-        }
+        metrics = read_metrics(out)?
+            .into_iter()
+            .filter(|m| m.epoch < start_epoch)
+            .collect();
         write_metrics(out, &metrics)?;
     } else {
         let _ = std::fs::remove_file(out.join("metrics.jsonl"));
@@ -215,14 +197,7 @@ pub fn train(
         let (mut sum_l, mut sum_q, mut sum_t, mut n_syn, mut n_use, mut n_all) =
             (0.0, 0.0, 0.0, 0usize, 0usize, 0usize);
         for step in 0..steps {
-            let chosen: Vec<((usize, usize), u64)> = (0..cfg.batch_size)
-                .map(|_| {
-                    (
-                        pairs.pairs[rand::Rng::gen_range(&mut rng, 0..pairs.pairs.len())],
-                        rand::Rng::gen::<u64>(&mut rng),
-                    )
-                })
-                .collect();
+            let chosen = draw_pairs(&pairs.pairs, cfg.batch_size, &mut rng);
             let samples: Vec<Sample> = chosen
                 .par_iter()
                 .map_init(WarpBuffers::default, |bufs, (pair, s)| {
@@ -316,9 +291,7 @@ pub fn train(
             .save_file(&model_path)
             .map_err(|e| io(&model_path, e))?;
         optim.save(&optim_path).map_err(|e| io(&optim_path, e))?;
-        let tmp = out.join("checkpoint.tmp.safetensors");
-        save_safetensors(&model.valid(), &tmp)?;
-        std::fs::rename(&tmp, &ckpt).map_err(|e| io(&ckpt, e))?;
+        write_checkpoint(&model.valid(), &ckpt)?;
         metrics.push(m);
         write_metrics(out, &metrics)?;
         let st = TrainState {
@@ -344,6 +317,13 @@ pub fn train(
         metrics,
         real_pairs: pairs.pairs.len(),
     })
+}
+
+/// Write the inference checkpoint atomically (temporary sibling, then rename).
+fn write_checkpoint<M: Module>(model: &M, ckpt: &Path) -> Result<(), TrainError> {
+    let tmp = ckpt.with_extension("tmp.safetensors");
+    save_safetensors(model, &tmp)?;
+    std::fs::rename(&tmp, ckpt).map_err(|e| io(ckpt, e))
 }
 
 /// The resume files of the state after `epochs_completed` epochs.
@@ -373,17 +353,37 @@ pub fn load_predictor(dir: &Path, width: u32, height: u32) -> Result<Predictor, 
     load_predictor_on(dir, width, height, &Device::flex())
 }
 
-/// Load a checkpoint written by [`train`] for inference on `device`.
+/// Load a checkpoint written by [`train`] for inference on `device`, fed at `width x height`.
 pub fn load_predictor_on(
     dir: &Path,
     width: u32,
     height: u32,
     device: &Device,
 ) -> Result<Predictor, TrainError> {
-    let st: TrainState = serde_json::from_str(
-        &std::fs::read_to_string(dir.join("state.json")).map_err(|e| io(dir, e))?,
-    )
-    .map_err(|e| io(dir, e))?;
+    predictor_from_state(dir, &read_state(dir)?, width, height, device)
+}
+
+/// Load a checkpoint written by [`train`] for inference on `device`, at the input size it was
+/// trained with (from `state.json`, read once).
+pub fn load_trained(dir: &Path, device: &Device) -> Result<Predictor, TrainError> {
+    let st = read_state(dir)?;
+    let (w, h) = (st.input_width, st.input_height);
+    if w == 0 || h == 0 {
+        return Err(TrainError::Invalid(format!(
+            "{}: state.json has no input size (retrain with this version)",
+            dir.display()
+        )));
+    }
+    predictor_from_state(dir, &st, w, h, device)
+}
+
+fn predictor_from_state(
+    dir: &Path,
+    st: &TrainState,
+    width: u32,
+    height: u32,
+    device: &Device,
+) -> Result<Predictor, TrainError> {
     let device = device.clone();
     let mut model = st.config.model.init(&device)?;
     load_safetensors(&mut model, dir.join("checkpoint.safetensors"))?;
@@ -393,6 +393,29 @@ pub fn load_predictor_on(
         height,
         device,
     })
+}
+
+/// `state.json` of a training folder.
+pub fn read_state(dir: &Path) -> Result<TrainState, TrainError> {
+    let path = dir.join("state.json");
+    serde_json::from_str(&std::fs::read_to_string(&path).map_err(|e| io(&path, e))?)
+        .map_err(|e| io(&path, e))
+}
+
+/// `metrics.jsonl` of a training folder, one entry per epoch (empty when there is none yet);
+/// a line that does not parse is an error naming it.
+pub fn read_metrics(dir: &Path) -> Result<Vec<EpochMetrics>, TrainError> {
+    let path = dir.join("metrics.jsonl");
+    let Ok(text) = std::fs::read_to_string(&path) else {
+        return Ok(Vec::new());
+    };
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| {
+            serde_json::from_str(l).map_err(|e| io(&path, format!("line {}: {e}", i + 1)))
+        })
+        .collect()
 }
 
 #[cfg(test)]
