@@ -156,10 +156,7 @@ pub fn run(cmd: &IndexCommand) -> Result<()> {
             let source = DescriptorSource::from_args(a)?;
             let imgs: Vec<&RgbImage> = map.iter().map(|m| &m.rgb).collect();
             let rows = source.describe(&imgs)?;
-            let mut index = Index::new(rows.first().map(|r| r.len()).unwrap_or(0), source.name());
-            for r in &rows {
-                index.push(r);
-            }
+            let index = Index::from_rows(&rows, source.name());
             let saved = SavedIndex {
                 format: "reloc-index".into(),
                 descriptor: source,

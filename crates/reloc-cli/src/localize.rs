@@ -124,10 +124,7 @@ pub fn localize(
         }
     };
     let from_rows = |map_rows: Vec<Vec<f32>>, query_rows: Vec<Vec<f32>>, source: &str| {
-        let mut index = Index::new(map_rows.first().map(|d| d.len()).unwrap_or(0), source);
-        for d in &map_rows {
-            index.push(d);
-        }
+        let index = Index::from_rows(&map_rows, source);
         query_rows
             .iter()
             .map(|d| ids(&index, d))

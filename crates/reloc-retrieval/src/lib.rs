@@ -196,30 +196,10 @@ impl WeightFree {
     /// An [`Index`] of the descriptors of `images`, in order (computed in parallel).
     pub fn index(&self, images: &[&RgbImage]) -> Index {
         let rows: Vec<Vec<f32>> = images.par_iter().map(|i| self.describe(i)).collect();
-        let mut index = Index::new(self.dim(), self.name());
-        for r in &rows {
-            index.push(r);
-        }
+        let mut index = Index::from_rows(&rows, self.name());
+        index.dim = self.dim(); // also right for an empty image list
         index
     }
-}
-
-/// An [`Index`] of the thumbnail descriptors of `images`, in order.
-pub fn thumbnail_index<'a>(
-    images: impl IntoIterator<Item = &'a RgbImage>,
-    cfg: &ThumbnailConfig,
-) -> Index {
-    let mut index = Index::new(
-        (3 * cfg.width * cfg.height) as usize,
-        format!(
-            "thumbnail {}x{} (weight-free baseline)",
-            cfg.width, cfg.height
-        ),
-    );
-    for img in images {
-        index.push(&thumbnail_descriptor(img, cfg));
-    }
-    index
 }
 
 /// Scale a vector to unit L2 norm (zero vectors are left as they are).
@@ -254,6 +234,15 @@ impl Index {
 
     pub fn is_empty(&self) -> bool {
         self.len() == 0
+    }
+
+    /// An index of `rows` (all of one length, which becomes `dim`), in order.
+    pub fn from_rows(rows: &[Vec<f32>], source: impl Into<String>) -> Self {
+        let mut index = Self::new(rows.first().map(|r| r.len()).unwrap_or(0), source);
+        for r in rows {
+            index.push(r);
+        }
+        index
     }
 
     /// Append one descriptor (must have `dim` entries).

@@ -58,15 +58,28 @@ pub fn predict_relative(
 /// GeM retrieval descriptors (`[C]`, unit norm) of images from the model's backbone, in
 /// batches: the paper's retrieval on the trained relative-pose backbone.
 pub fn descriptors(p: &Predictor, images: &[&RgbImage], batch: usize) -> Vec<Vec<f32>> {
+    batched_rows(images, batch, p.width, p.height, &p.device, |x| {
+        p.model.descriptor(x)
+    })
+}
+
+/// Run `f` (`[B, 3, H, W] -> [B, C]`) over `images` in batches of `batch` at `width x height`
+/// and split the output into one row per image.
+fn batched_rows(
+    images: &[&RgbImage],
+    batch: usize,
+    width: u32,
+    height: u32,
+    device: &Device,
+    f: impl Fn(burn::tensor::Tensor<4>) -> burn::tensor::Tensor<2>,
+) -> Vec<Vec<f32>> {
     let mut out = Vec::with_capacity(images.len());
     for chunk in images.chunks(batch.max(1)) {
-        let x = images_to_tensor(chunk, p.width, p.height, None, &p.device); // [B, 3, H, W]
-        let d = p.model.descriptor(x); // [B, C]
+        let x = images_to_tensor(chunk, width, height, None, device); // [B, 3, H, W]
+        let d = f(x); // [B, C]
         let c = d.dims()[1];
         let v = to_vec(d);
-        for b in 0..chunk.len() {
-            out.push(v[b * c..(b + 1) * c].to_vec());
-        }
+        out.extend(v.chunks(c.max(1)).map(<[f32]>::to_vec));
     }
     out
 }
@@ -126,17 +139,9 @@ impl GemNetwork {
 
     /// Descriptors (`[C]`, unit norm) of images, in batches of `batch`.
     pub fn descriptors(&self, images: &[&RgbImage], batch: usize) -> Vec<Vec<f32>> {
-        let mut out = Vec::with_capacity(images.len());
-        for chunk in images.chunks(batch.max(1)) {
-            let x = images_to_tensor(chunk, self.width, self.height, None, &self.device); // [B, 3, H, W]
-            let d = self.describe_tensor(x); // [B, C]
-            let c = d.dims()[1];
-            let v = to_vec(d);
-            for b in 0..chunk.len() {
-                out.push(v[b * c..(b + 1) * c].to_vec());
-            }
-        }
-        out
+        batched_rows(images, batch, self.width, self.height, &self.device, |x| {
+            self.describe_tensor(x)
+        })
     }
 }
 
