@@ -75,7 +75,16 @@ fn pipeline(a: &PipelineArgs) -> Result<()> {
     let chosen = draw_pairs(&pairs.pairs, a.samples, &mut rng);
     let make = |mode: SynthMode, p: &((usize, usize), u64), bufs: &mut WarpBuffers| -> Sample {
         let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(p.1);
-        make_sample(&engine, p.0, mode, 0, cfg.epochs, &mut r, bufs)
+        make_sample(
+            &engine,
+            p.0,
+            mode,
+            0,
+            cfg.epochs,
+            &mut r,
+            bufs,
+            cfg.fill_holes,
+        )
     };
     let mut rows = Vec::new();
     for (name, mode) in [

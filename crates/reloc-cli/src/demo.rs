@@ -35,6 +35,44 @@ pub struct DemoArgs {
     /// Training device: `cpu` (default), `cuda[:N]` or `wgpu` (needs `--features cuda|wgpu`).
     #[arg(long, default_value = "cpu")]
     pub device: String,
+    /// Never download weights: without torchvision's ImageNet MobileNetV2 on this machine the
+    /// demo runs the weight-free `cpu-scratch` preset and colour-histogram retrieval.
+    #[arg(long)]
+    pub offline: bool,
+    /// Run the weight-free variant (`cpu-scratch` preset, colour-histogram retrieval) even where
+    /// ImageNet weights are present.
+    #[arg(long)]
+    pub weight_free: bool,
+}
+
+/// The ImageNet MobileNetV2 of the demo: found where `reloc train` looks, else fetched into
+/// reloc's cache (unless `offline`); `None` with a printed reason when neither works.
+fn demo_weights(args: &DemoArgs) -> Option<PathBuf> {
+    if args.weight_free {
+        eprintln!("[demo] --weight-free: cpu-scratch preset, colour-histogram retrieval");
+        return None;
+    }
+    let env = |k: &str| std::env::var_os(k);
+    match reloc_model::weights::find("mobilenet_v2", None, &env) {
+        Ok(p) => {
+            eprintln!("[demo] ImageNet MobileNetV2: {}", p.display());
+            Some(p)
+        }
+        Err(e) if args.offline => {
+            eprintln!("[demo] {e}\n[demo] --offline: running the weight-free cpu-scratch preset");
+            None
+        }
+        Err(_) => {
+            eprintln!("[demo] torchvision's mobilenet_v2-b0353104.pth is not on this machine; fetching it (once) into reloc's cache (--offline forbids this)");
+            match crate::weights_cmd::fetch("mobilenet_v2", None) {
+                Ok(p) => Some(p),
+                Err(e) => {
+                    eprintln!("[demo] fetching failed: {e:#}\n[demo] running the weight-free cpu-scratch preset");
+                    None
+                }
+            }
+        }
+    }
 }
 
 struct Stage<'a> {
@@ -188,6 +226,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         )?;
         Ok(v)
     })?;
+    let weights = if args.paper { None } else { demo_weights(args) };
     // Training: real-only, In-Distribution, Out-of-Distribution (the paper's three rows).
     let (epochs, steps) = if args.quick {
         (2, 4)
@@ -216,11 +255,20 @@ pub fn run(args: &DemoArgs) -> Result<()> {
             synth: synth.into(),
             preset: if args.paper {
                 "paper".into()
-            } else {
+            } else if weights.is_some() {
                 "cpu".into()
+            } else {
+                "cpu-scratch".into()
             },
             epochs: Some(epochs),
             steps: Some(steps),
+            backbone: None,
+            backbone_weights: weights.clone(),
+            no_pretrained: false,
+            freeze_backbone: None,
+            lr: None,
+            pool_refresh: None,
+            fill_holes: None,
             mlp,
             scene_preset: None,
             out: out.join(name),
@@ -238,7 +286,15 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         // The oracle NN obeys the synthesis source rule: within 30° outdoor, 15° indoor.
         let oracle_deg = if args.preset == "room" { 15.0 } else { 30.0 };
         let device = reloc_train::select_device(&args.device)?;
-        localize_and_evaluate(&dataset, out, dir, &methods, oracle_deg, &device)
+        localize_and_evaluate(
+            &dataset,
+            out,
+            dir,
+            &methods,
+            oracle_deg,
+            weights.as_deref(),
+            &device,
+        )
     })?;
     write_report(out, &args.preset, &timings)?;
     eprintln!("[demo] report: {}", out.join("report.md").display());
@@ -252,6 +308,7 @@ fn localize_and_evaluate(
     dir: &Path,
     methods: &[(&str, &str, &str, bool)],
     oracle_max_rotation_deg: f64,
+    imagenet_weights: Option<&Path>,
     device: &burn::tensor::Device,
 ) -> Result<serde_json::Value> {
     std::fs::create_dir_all(dir)?;
@@ -279,6 +336,35 @@ fn localize_and_evaluate(
         max_rotation_deg: oracle_max_rotation_deg,
     };
     let histogram = localize::NnChoice::WeightFree(reloc_retrieval::WeightFree::default());
+    // The pipeline's retrieval: GeM on the ImageNet MobileNetV2 at twice the working size when
+    // the weights are here (the paper's retrieval is a pretrained GeM network), else the
+    // weight-free colour histogram.
+    let (gw, gh) = localize::scaled_size(w, h, 2.0);
+    let gem_net = match imagenet_weights {
+        Some(p) => Some(localize::imagenet_gem(Some(p), gw, gh, device)?),
+        None => None,
+    };
+    // The map, built once for all rows.
+    let map: Vec<localize::MapImage> = views
+        .into_iter()
+        .map(|v| localize::MapImage {
+            name: v.name,
+            rgb: v.rgb,
+            pose: v.pose,
+        })
+        .collect();
+    // Retrieved once, used by the retrieval row and every model row.
+    let pipeline_nn = match &gem_net {
+        Some(net) => {
+            eprintln!("[demo] GeM retrieval (ImageNet MobileNetV2, {gw}x{gh}) of {} queries in {} map images ...", queries.len(), map.len());
+            localize::neighbours(&map, &queries, None, localize::NnChoice::Network(net), 1)
+        }
+        None => None,
+    };
+    let (pipeline, nn_label) = match &pipeline_nn {
+        Some(lists) => (localize::NnChoice::Given(lists), "GeM NN"),
+        None => (histogram, "histogram NN"),
+    };
     let mut entries: Vec<(String, Option<PathBuf>, localize::NnChoice, bool)> = vec![
         (
             "retrieval only (colour histogram NN)".into(),
@@ -300,18 +386,29 @@ fn localize_and_evaluate(
             localize::NnChoice::Gem,
             true,
         ),
-        (
-            "retrieval only (oracle NN, diagnostic)".into(),
-            None,
-            oracle,
-            false,
-        ),
     ];
+    if gem_net.is_some() {
+        // A frozen ImageNet backbone: its GeM at the training size is the row below at half
+        // the resolution; the ImageNet row replaces it.
+        entries.pop();
+        entries.push((
+            format!("retrieval only (GeM ImageNet MobileNetV2 {gw}x{gh})"),
+            None,
+            pipeline,
+            false,
+        ));
+    }
+    entries.extend([(
+        "retrieval only (oracle NN, diagnostic)".into(),
+        None,
+        oracle,
+        false,
+    )]);
     for (name, _, label, _) in methods {
         entries.push((
-            format!("{label} (histogram NN)"),
+            format!("{label} ({nn_label})"),
             Some(out.join(name)),
-            histogram,
+            pipeline,
             false,
         ));
     }
@@ -323,21 +420,19 @@ fn localize_and_evaluate(
             false,
         ));
     }
-    // The map, built once for all rows.
-    let map: Vec<localize::MapImage> = views
-        .into_iter()
-        .map(|v| localize::MapImage {
-            name: v.name,
-            rgb: v.rgb,
-            pose: v.pose,
-        })
-        .collect();
     for (label, ckpt, choice, nn_only) in entries {
         let predictor = match &ckpt {
             Some(d) => Some(reloc_train::load_predictor_on(d, w, h, device)?),
             None => None,
         };
-        let (mut loc, speed) = localize::localize(&map, &queries, predictor.as_ref(), choice, 1);
+        let (mut loc, speed) = localize::localize(
+            &map,
+            &queries,
+            predictor.as_ref(),
+            choice,
+            1,
+            reloc_train::Take::Both,
+        );
         if nn_only {
             // The NN's own pose: the retrieval baseline with these descriptors.
             let by_name: std::collections::HashMap<&str, reloc_geometry::Pose> =
@@ -348,35 +443,55 @@ fn localize_and_evaluate(
                 }
             }
         }
-        let preds: Vec<(String, reloc_geometry::Pose)> =
-            loc.iter().map(|l| (l.name.clone(), l.pose)).collect();
-        let errors = reloc_eval::evaluate(&preds, &truth);
-        let summary = reloc_eval::summarize(&errors);
-        let cum = |mut v: Vec<f64>| -> Vec<(f64, f64)> {
-            v.sort_by(f64::total_cmp);
-            let n = v.len().max(1) as f64;
-            v.iter()
-                .enumerate()
-                .map(|(i, e)| (*e, (i + 1) as f64 / n))
-                .collect()
-        };
-        curves_t.push((
-            label.clone(),
-            cum(errors.iter().map(|e| e.translation_m).collect()),
-        ));
-        curves_r.push((
-            label.clone(),
-            cum(errors.iter().map(|e| e.rotation_deg).collect()),
-        ));
-        let slug: String = label
-            .chars()
-            .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
-            .collect();
-        std::fs::write(
-            dir.join(format!("predictions_{slug}.json")),
-            serde_json::to_string_pretty(&loc)?,
-        )?;
-        rows.push(json!({"method": label, "summary": summary, "throughput": speed}));
+        // With a model, the same predictions read as "rotation only" (predicted rotation, NN's
+        // centre): one more row from the same regression, no second pass.
+        let mut variants = vec![(label.clone(), loc.clone())];
+        if ckpt.is_some() && !nn_only {
+            let by_name: std::collections::HashMap<&str, reloc_geometry::Pose> =
+                map.iter().map(|m| (m.name.as_str(), m.pose)).collect();
+            let rot: Vec<localize::Localized> = loc
+                .iter()
+                .map(|l| {
+                    let mut l = l.clone();
+                    if let Some(p) = by_name.get(l.nn.as_str()) {
+                        l.pose.centre_world = p.centre_world;
+                    }
+                    l
+                })
+                .collect();
+            variants.push((format!("{label}, rotation only"), rot));
+        }
+        for (label, loc) in variants {
+            let preds: Vec<(String, reloc_geometry::Pose)> =
+                loc.iter().map(|l| (l.name.clone(), l.pose)).collect();
+            let errors = reloc_eval::evaluate(&preds, &truth);
+            let summary = reloc_eval::summarize(&errors);
+            let cum = |mut v: Vec<f64>| -> Vec<(f64, f64)> {
+                v.sort_by(f64::total_cmp);
+                let n = v.len().max(1) as f64;
+                v.iter()
+                    .enumerate()
+                    .map(|(i, e)| (*e, (i + 1) as f64 / n))
+                    .collect()
+            };
+            curves_t.push((
+                label.clone(),
+                cum(errors.iter().map(|e| e.translation_m).collect()),
+            ));
+            curves_r.push((
+                label.clone(),
+                cum(errors.iter().map(|e| e.rotation_deg).collect()),
+            ));
+            let slug: String = label
+                .chars()
+                .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+                .collect();
+            std::fs::write(
+                dir.join(format!("predictions_{slug}.json")),
+                serde_json::to_string_pretty(&loc)?,
+            )?;
+            rows.push(json!({"method": label, "summary": summary, "throughput": speed}));
+        }
     }
     crate::plots::lines_png(
         &dir.join("error_curve_translation.png"),
@@ -416,15 +531,25 @@ fn localize_and_evaluate(
         "m",
         &val,
     )?;
-    let v = json!({"queries": queries.len(), "rows": rows});
+    let pipeline_retrieval = match &gem_net {
+        Some(_) => format!("retrieval only (GeM ImageNet MobileNetV2 {gw}x{gh})"),
+        None => "retrieval only (colour histogram NN)".to_string(),
+    };
+    let v = json!({
+        "queries": queries.len(),
+        "rows": rows,
+        "pipeline_retrieval": pipeline_retrieval,
+        "nn_label": nn_label,
+    });
     std::fs::write(dir.join("results.json"), serde_json::to_string_pretty(&v)?)?;
     Ok(v)
 }
 
 /// A paragraph computed from the results rows: how much each model moves the median error away
-/// from its NN's own pose, with retrieved and with oracle NNs. It states what the run measured,
-/// whichever way it came out.
-fn what_the_table_shows(rows: &[serde_json::Value]) -> String {
+/// from its NN's own pose, with retrieved and with oracle NNs, and the checks of the method's
+/// claims (pretrained retrieval vs the colour histogram; the Out-of-Distribution model vs its NN
+/// and vs real-only). It states what the run measured, whichever way it came out.
+fn what_the_table_shows(rows: &[serde_json::Value], retrieval: &str, nn_label: &str) -> String {
     let median = |label: &str| -> Option<(f64, f64)> {
         rows.iter()
             .find(|r| r["method"].as_str() == Some(label))
@@ -439,35 +564,95 @@ fn what_the_table_shows(rows: &[serde_json::Value]) -> String {
                 )
             })
     };
-    let (Some(ret), Some(orc)) = (
-        median("retrieval only (colour histogram NN)"),
+    let (Some(ret), Some(orc), Some(hist)) = (
+        median(retrieval),
         median("retrieval only (oracle NN, diagnostic)"),
+        median("retrieval only (colour histogram NN)"),
     ) else {
         return String::new();
     };
     let mut out = format!(
-        "\n**What this run shows.** Retrieval alone (colour histogram) is {:.2} m / {:.1}°; a perfect retrieval (oracle NN) would be {:.2} m / {:.1}°. Each model's change of the median error relative to the pose of the NN it was given (negative = the regressor helped):\n\n| model | with retrieved NN | with oracle NN |\n|---|---|---|\n",
+        "\n**What this run shows.** The pipeline's retrieval ({retrieval}) is {:.2} m / {:.1}°; a perfect retrieval (oracle NN) would be {:.2} m / {:.1}°. Each model's change of the median error relative to the pose of the NN it was given (negative = the regressor helped):\n\n| model | with retrieved NN | rotation only | with oracle NN |\n|---|---|---|---|\n",
         ret.0, ret.1, orc.0, orc.1
     );
     let mut helped = false;
     for label in ["real only", "In-Distribution", "Out-of-Distribution"] {
-        let (Some(h), Some(o)) = (
-            median(&format!("{label} (histogram NN)")),
+        let (Some(h), Some(ro), Some(o)) = (
+            median(&format!("{label} ({nn_label})")),
+            median(&format!("{label} ({nn_label}), rotation only")),
             median(&format!("{label} (oracle NN, diagnostic)")),
         ) else {
             continue;
         };
-        let (dh, dr, oh, or) = (h.0 - ret.0, h.1 - ret.1, o.0 - orc.0, o.1 - orc.1);
-        helped |= dh < -0.1 * ret.0 || dr < -0.1 * ret.1;
+        helped |= h.0 < 0.9 * ret.0 || h.1 < 0.9 * ret.1 || ro.1 < 0.9 * ret.1;
         out.push_str(&format!(
-            "| {label} | {dh:+.2} m / {dr:+.1}° | {oh:+.2} m / {or:+.1}° |\n"
+            "| {label} | {:+.2} m / {:+.1}° | {:+.2} m / {:+.1}° | {:+.2} m / {:+.1}° |\n",
+            h.0 - ret.0,
+            h.1 - ret.1,
+            ro.0 - ret.0,
+            ro.1 - ret.1,
+            o.0 - orc.0,
+            o.1 - orc.1
         ));
     }
     out.push_str(if helped {
         "\nAt least one model improves on its NN's pose by more than 10% in translation or rotation.\n"
     } else {
-        "\nNo model moves the median by more than 10% of its NN's error: in this CPU budget the regressors predict close to the average relative pose of their training pairs, so every row is close to the retrieval it starts from (see the README's *Status* for the measurements behind this).\n"
+        "\nNo model moves the median by more than 10% of its NN's error: the regressors predict close to the average relative pose of their training pairs, so every row is close to the retrieval it starts from.\n"
     });
+    // The claims, checked on this run.
+    let mut checks = String::from("\n| check | measured | |\n|---|---|---|\n");
+    let mut check = |what: &str, measured: String, ok: bool| {
+        checks.push_str(&format!(
+            "| {what} | {measured} | {} |\n",
+            if ok { "yes" } else { "**no**" }
+        ));
+    };
+    if retrieval != "retrieval only (colour histogram NN)" {
+        check(
+            "pretrained retrieval at most 0.75x the colour histogram's median translation",
+            format!("{:.2} m vs {:.2} m ({:.2}x)", ret.0, hist.0, ret.0 / hist.0),
+            ret.0 <= 0.75 * hist.0,
+        );
+    }
+    let best = |label: &str| -> Option<(String, (f64, f64))> {
+        let both = median(&format!("{label} ({nn_label})"))?;
+        let rot = median(&format!("{label} ({nn_label}), rotation only"))?;
+        // The reading of the prediction with the lower median rotation, ties to "both".
+        Some(if rot.1 < both.1 - 1e-9 && rot.0 <= both.0 + 1e-9 {
+            ("rotation only".to_string(), rot)
+        } else {
+            ("both".to_string(), both)
+        })
+    };
+    if let (Some((ood_take, ood)), Some((_, real))) =
+        (best("Out-of-Distribution"), best("real only"))
+    {
+        check(
+            "Out-of-Distribution median rotation at least 20% below its NN's",
+            format!(
+                "{:.1}° vs {:.1}° ({:+.0}%, {ood_take})",
+                ood.1,
+                ret.1,
+                100.0 * (ood.1 / ret.1 - 1.0)
+            ),
+            ood.1 <= 0.8 * ret.1,
+        );
+        check(
+            "Out-of-Distribution median translation no worse than its NN's",
+            format!("{:.2} m vs {:.2} m ({ood_take})", ood.0, ret.0),
+            ood.0 <= ret.0 + 1e-9,
+        );
+        check(
+            "Out-of-Distribution ahead of real-only (median rotation, translation no worse)",
+            format!(
+                "{:.2} m / {:.1}° vs {:.2} m / {:.1}°",
+                ood.0, ood.1, real.0, real.1
+            ),
+            ood.1 < real.1 && ood.0 <= real.0 + 1e-9,
+        );
+    }
+    out.push_str(&checks);
     out
 }
 
@@ -552,7 +737,13 @@ fn write_report(out: &Path, preset: &str, timings: &[(String, f64, bool)]) -> Re
                     .unwrap_or(f64::NAN)
             ));
         }
-        r.push_str(&what_the_table_shows(rows));
+        r.push_str(&what_the_table_shows(
+            rows,
+            res["pipeline_retrieval"]
+                .as_str()
+                .unwrap_or("retrieval only (colour histogram NN)"),
+            res["nn_label"].as_str().unwrap_or("histogram NN"),
+        ));
         r.push_str("\nTraining here is the CPU-sized run (see Timings and the configs in each `train-*/config.json`); the paper's result needs `--paper` on a GPU. Read the table as what this run measured, not as the paper's numbers.\n\n![translation error curves](results/error_curve_translation.png)\n\n![rotation error curves](results/error_curve_rotation.png)\n\n![loss](results/loss_curves.png)\n\n![validation](results/val_curves.png)\n\n");
     }
     r.push_str("## The pose bias (paper Fig. 1 and Fig. 2)\n\n");

@@ -4,9 +4,9 @@
 use std::time::Instant;
 
 use image::RgbImage;
-use reloc_geometry::{compose_relative, Pose};
+use reloc_geometry::Pose;
 use reloc_retrieval::{Index, WeightFree};
-use reloc_train::{predict_relative, Predictor};
+use reloc_train::{predict_relative, Predictor, Take};
 use serde::Serialize;
 
 /// One localised query.
@@ -57,6 +57,9 @@ pub enum NnChoice<'a> {
         query_poses: &'a [Pose],
         max_rotation_deg: f64,
     },
+    /// NN lists computed before (one list of map indices per query, best first), e.g. by
+    /// [`neighbours`] once for several models.
+    Given(&'a [Vec<usize>]),
 }
 
 impl NnChoice<'_> {
@@ -111,74 +114,19 @@ pub fn localize(
     predictor: Option<&Predictor>,
     choice: NnChoice,
     top_k: usize,
+    take: Take,
 ) -> (Vec<Localized>, Throughput) {
-    use rayon::prelude::*;
     let k = top_k.max(1);
     let t0 = Instant::now();
-    let ids = |index: &Index, d: &[f32]| -> Vec<usize> {
-        let top: Vec<usize> = index.top_k(d, k).into_iter().map(|x| x.0).collect();
-        if top.is_empty() {
-            vec![0]
-        } else {
-            top
-        }
-    };
-    let from_rows = |map_rows: Vec<Vec<f32>>, query_rows: Vec<Vec<f32>>, source: &str| {
-        let index = Index::from_rows(&map_rows, source);
-        query_rows
-            .iter()
-            .map(|d| ids(&index, d))
-            .collect::<Vec<_>>()
-    };
-    let map_imgs: Vec<&RgbImage> = views.iter().map(|v| &v.rgb).collect();
-    let q_imgs: Vec<&RgbImage> = queries.iter().map(|(_, i)| i).collect();
-    let nn: Vec<Vec<usize>> = match choice {
-        NnChoice::WeightFree(desc) => {
-            let index = desc.index(&map_imgs);
-            q_imgs
-                .par_iter()
-                .map(|img| ids(&index, &desc.describe(img)))
-                .collect()
-        }
-        NnChoice::Gem => match predictor {
-            Some(p) => from_rows(
-                reloc_train::descriptors(p, &map_imgs, 32),
-                reloc_train::descriptors(p, &q_imgs, 32),
-                "GeM (trained backbone)",
-            ),
-            None => {
-                return localize(
-                    views,
-                    queries,
-                    None,
-                    NnChoice::WeightFree(WeightFree::default()),
-                    top_k,
-                )
-            }
-        },
-        NnChoice::Network(net) => from_rows(
-            net.descriptors(&map_imgs, 16),
-            net.descriptors(&q_imgs, 16),
-            "GeM (user weights)",
-        ),
-        NnChoice::Random(seed) => {
-            use rand::{Rng, SeedableRng};
-            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-            queries
-                .iter()
-                .map(|_| vec![rng.gen_range(0..views.len().max(1))])
-                .collect()
-        }
-        NnChoice::Oracle {
-            query_poses,
-            max_rotation_deg,
-        } => {
-            let map: Vec<Pose> = views.iter().map(|v| v.pose).collect();
-            query_poses
-                .par_iter()
-                .map(|q| vec![oracle_nn(q, &map, max_rotation_deg)])
-                .collect()
-        }
+    let Some(nn) = neighbours(views, queries, predictor, choice, k) else {
+        return localize(
+            views,
+            queries,
+            None,
+            NnChoice::WeightFree(WeightFree::default()),
+            top_k,
+            take,
+        );
     };
     let retrieval_secs = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
@@ -196,7 +144,7 @@ pub fn localize(
             pairs
                 .iter()
                 .zip(&rel)
-                .map(|((_, j), r)| compose_relative(&views[*j].pose, r))
+                .map(|((_, j), r)| p.compose(&views[*j].pose, r, take))
                 .collect()
         }
         None => pairs.iter().map(|(_, j)| views[*j].pose).collect(),
@@ -242,6 +190,79 @@ pub fn localize(
     )
 }
 
+/// The NN lists (up to `k` map indices per query, best first) that `choice` gives; `None` for
+/// [`NnChoice::Gem`] without a predictor.
+pub fn neighbours(
+    views: &[MapImage],
+    queries: &[(String, RgbImage)],
+    predictor: Option<&Predictor>,
+    choice: NnChoice,
+    k: usize,
+) -> Option<Vec<Vec<usize>>> {
+    use rayon::prelude::*;
+    let ids = |index: &Index, d: &[f32]| -> Vec<usize> {
+        let top: Vec<usize> = index.top_k(d, k).into_iter().map(|x| x.0).collect();
+        if top.is_empty() {
+            vec![0]
+        } else {
+            top
+        }
+    };
+    let from_rows = |map_rows: Vec<Vec<f32>>, query_rows: Vec<Vec<f32>>, source: &str| {
+        let index = Index::from_rows(&map_rows, source);
+        query_rows
+            .iter()
+            .map(|d| ids(&index, d))
+            .collect::<Vec<_>>()
+    };
+    let map_imgs: Vec<&RgbImage> = views.iter().map(|v| &v.rgb).collect();
+    let q_imgs: Vec<&RgbImage> = queries.iter().map(|(_, i)| i).collect();
+    Some(match choice {
+        NnChoice::WeightFree(desc) => {
+            let index = desc.index(&map_imgs);
+            q_imgs
+                .par_iter()
+                .map(|img| ids(&index, &desc.describe(img)))
+                .collect()
+        }
+        NnChoice::Gem => match predictor {
+            Some(p) => from_rows(
+                reloc_train::descriptors(p, &map_imgs, 32),
+                reloc_train::descriptors(p, &q_imgs, 32),
+                "GeM (trained backbone)",
+            ),
+            None => return None,
+        },
+        NnChoice::Network(net) => from_rows(
+            net.descriptors(&map_imgs, 16),
+            net.descriptors(&q_imgs, 16),
+            "GeM (user weights)",
+        ),
+        NnChoice::Random(seed) => {
+            use rand::{Rng, SeedableRng};
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            queries
+                .iter()
+                .map(|_| vec![rng.gen_range(0..views.len().max(1))])
+                .collect()
+        }
+        NnChoice::Oracle {
+            query_poses,
+            max_rotation_deg,
+        } => {
+            let map: Vec<Pose> = views.iter().map(|v| v.pose).collect();
+            query_poses
+                .par_iter()
+                .map(|q| vec![oracle_nn(q, &map, max_rotation_deg)])
+                .collect()
+        }
+        NnChoice::Given(lists) => lists
+            .iter()
+            .map(|l| l.iter().take(k).copied().collect())
+            .collect(),
+    })
+}
+
 /// `reloc localize`: localise the test split of a dataset with a trained model.
 #[derive(clap::Args, Debug)]
 pub struct LocalizeArgs {
@@ -261,11 +282,23 @@ pub struct LocalizeArgs {
     /// Use a random map image as NN instead of retrieval (supplementary Table 5).
     #[arg(long)]
     pub random_nn: bool,
-    /// Retrieval: `gem` (GeM on the trained backbone, default), `histogram` or `thumbnail`
-    /// (weight-free), or `oracle` (diagnostic: the NN chosen from the test ground truth, see
-    /// the docs of `NnChoice::Oracle`).
+    /// Retrieval: `gem` (GeM on the trained backbone, default), `imagenet` (GeM on torchvision's
+    /// ImageNet MobileNetV2, found as for `reloc train`, fed at `--gem-scale` times the working
+    /// size), `histogram` or `thumbnail` (weight-free), or `oracle` (diagnostic: the NN chosen
+    /// from the test ground truth, see the docs of `NnChoice::Oracle`).
     #[arg(long, default_value = "gem")]
     pub retrieval: String,
+    /// What of the predicted relative pose the answer takes: `both` (the paper), `rotation`
+    /// (predicted rotation, NN's centre) or `translation` (predicted centre, NN's rotation).
+    #[arg(long, default_value = "both")]
+    pub take: String,
+    /// For `--retrieval imagenet` / `--gem-weights`: the network's input is the working size
+    /// times this (GeM's descriptors of the 160x90 demo views are better at 320x180).
+    #[arg(long, default_value_t = 2.0)]
+    pub gem_scale: f64,
+    /// For `--retrieval imagenet`: the MobileNetV2 weights file (default: searched).
+    #[arg(long)]
+    pub imagenet_weights: Option<std::path::PathBuf>,
     /// Off-the-shelf GeM retrieval (the paper's): torchvision ResNet weights (`.pth` or
     /// `.safetensors`); implies `--retrieval gem-weights`.
     #[arg(long)]
@@ -284,6 +317,31 @@ pub struct LocalizeArgs {
     pub seed: u64,
     #[arg(long)]
     pub out: std::path::PathBuf,
+}
+
+/// `width x height` scaled by `scale` (at least 1 pixel).
+pub fn scaled_size(width: u32, height: u32, scale: f64) -> (u32, u32) {
+    let s = |v: u32| ((v as f64 * scale).round() as u32).max(1);
+    (s(width), s(height))
+}
+
+/// GeM retrieval on torchvision's ImageNet MobileNetV2 (`explicit` weights, else found as
+/// `reloc_model::weights::find` says), fed at `width x height`.
+pub fn imagenet_gem(
+    explicit: Option<&std::path::Path>,
+    width: u32,
+    height: u32,
+    device: &burn::tensor::Device,
+) -> anyhow::Result<reloc_train::GemNetwork> {
+    let path = reloc_model::weights::find("mobilenet_v2", explicit, &|k| std::env::var_os(k))?;
+    Ok(reloc_train::GemNetwork::load_on(
+        &reloc_model::BackboneConfig::mobilenet_v2(),
+        &path,
+        3.0,
+        width,
+        height,
+        device,
+    )?)
 }
 
 /// Load the split of a dataset at a short side.
@@ -334,19 +392,26 @@ pub fn run(args: &LocalizeArgs) -> anyhow::Result<()> {
         !map.is_empty() && !queries.is_empty(),
         "the dataset needs training (map) and test (query) frames"
     );
-    let network = match &args.gem_weights {
-        Some(wpath) => {
-            let (mw, mh) = map[0].rgb.dimensions();
-            Some(reloc_train::GemNetwork::load_on(
-                &reloc_model::BackboneConfig::resnet(args.gem_depth),
-                wpath,
-                3.0,
-                mw,
-                mh,
-                &reloc_train::select_device(&args.device)?,
-            )?)
-        }
-        None => None,
+    let take = Take::parse(&args.take)
+        .ok_or_else(|| anyhow::anyhow!("--take `{}`: both, rotation or translation", args.take))?;
+    let (mw, mh) = map[0].rgb.dimensions();
+    let (gw, gh) = scaled_size(mw, mh, args.gem_scale);
+    let network = match (&args.gem_weights, args.retrieval.as_str()) {
+        (Some(wpath), _) => Some(reloc_train::GemNetwork::load_on(
+            &reloc_model::BackboneConfig::resnet(args.gem_depth),
+            wpath,
+            3.0,
+            gw,
+            gh,
+            &reloc_train::select_device(&args.device)?,
+        )?),
+        (None, "imagenet") => Some(imagenet_gem(
+            args.imagenet_weights.as_deref(),
+            gw,
+            gh,
+            &reloc_train::select_device(&args.device)?,
+        )?),
+        _ => None,
     };
     let choice = if args.random_nn {
         NnChoice::Random(args.seed)
@@ -360,7 +425,7 @@ pub fn run(args: &LocalizeArgs) -> anyhow::Result<()> {
     } else {
         NnChoice::from_name(&args.retrieval)?
     };
-    let (loc, speed) = localize(&map, &queries, predictor.as_ref(), choice, args.top_k);
+    let (loc, speed) = localize(&map, &queries, predictor.as_ref(), choice, args.top_k, take);
     std::fs::create_dir_all(&args.out)?;
     let entries: Vec<reloc_eval::PoseEntry> = loc
         .iter()

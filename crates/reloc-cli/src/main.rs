@@ -15,6 +15,7 @@ mod split_cmd;
 mod synth_check;
 mod synth_cmd;
 mod train_cmd;
+mod weights_cmd;
 mod world_cmd;
 
 use std::path::PathBuf;
@@ -72,6 +73,9 @@ enum Command {
     /// Built-in procedural worlds rendered with exact depth.
     #[command(subcommand)]
     World(world_cmd::WorldCommand),
+    /// torchvision ImageNet weights: where they are found, and fetching them with a checksum.
+    #[command(subcommand)]
+    Weights(weights_cmd::WeightsCommand),
 }
 
 fn main() -> Result<()> {
@@ -92,6 +96,7 @@ fn main() -> Result<()> {
         Command::World(world_cmd::WorldCommand::Generate(args)) => {
             world_cmd::run_generate(&args).map(|_| ())
         }
+        Command::Weights(cmd) => weights_cmd::run(&cmd),
     }
 }
 

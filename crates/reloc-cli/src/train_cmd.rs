@@ -19,9 +19,34 @@ pub struct TrainArgs {
     /// Synthetic pairs: none (real only), in, out, auto.
     #[arg(long, default_value = "out")]
     pub synth: String,
-    /// `cpu`, `paper`, or a TOML/JSON file with a full `TrainConfig`.
+    /// `cpu` (MobileNetV2 ImageNet, frozen, spatial tokens), `cpu-scratch` (no weights needed),
+    /// `paper`, or a TOML/JSON file with a full `TrainConfig`.
     #[arg(long, default_value = "cpu")]
     pub preset: String,
+    /// Backbone: `mobilenet_v2`, `resnet18`, `resnet34`, `resnet50` (torchvision's networks;
+    /// default: the preset's). Changing it keeps the preset's head, resized to the backbone.
+    #[arg(long)]
+    pub backbone: Option<String>,
+    /// torchvision ImageNet weights of the backbone (`.pth` zip or legacy pickle,
+    /// `.safetensors`); default: found in `$RELOC_WEIGHTS`, torch's hub cache, reloc's cache.
+    #[arg(long)]
+    pub backbone_weights: Option<PathBuf>,
+    /// Start from random weights even where the preset loads ImageNet weights.
+    #[arg(long)]
+    pub no_pretrained: bool,
+    /// Backbone layers kept fixed: `all`, `none` or K (the stem and the first K stages).
+    #[arg(long)]
+    pub freeze_backbone: Option<String>,
+    /// Override the learning rate.
+    #[arg(long)]
+    pub lr: Option<f64>,
+    /// With a frozen backbone: redraw the pool of synthetic views every N epochs.
+    #[arg(long)]
+    pub pool_refresh: Option<usize>,
+    /// Fill the holes of synthetic views with the nearest projected pixel (`true`/`false`;
+    /// default: the preset's).
+    #[arg(long)]
+    pub fill_holes: Option<bool>,
     /// Override the number of epochs.
     #[arg(long)]
     pub epochs: Option<usize>,
@@ -73,11 +98,29 @@ pub fn config_for(args: &TrainArgs) -> Result<TrainConfig> {
     if let Some(s) = args.steps {
         cfg.steps_per_epoch = s;
     }
+    if let Some(name) = &args.backbone {
+        cfg.model = with_backbone(cfg.model, name)?;
+    }
+    if let Some(lr) = args.lr {
+        cfg.learning_rate = lr;
+    }
+    if let Some(f) = args.fill_holes {
+        cfg.fill_holes = f;
+    }
+    if let Some(k) = args.pool_refresh {
+        cfg.pool_refresh_epochs = k;
+    }
+    if args.no_pretrained {
+        cfg.pretrained = false;
+    }
+    if let Some(f) = &args.freeze_backbone {
+        cfg.freeze_backbone = reloc_model::Freeze::parse(f)
+            .ok_or_else(|| anyhow!("--freeze-backbone `{f}`: all, none or a stage count"))?;
+    }
     if args.mlp {
-        let embed_dim = cfg.model.embedding_dim()?;
         cfg.model = reloc_model::ModelConfig {
             head: reloc_model::HeadConfig::Mlp(reloc_model::MlpHeadConfig {
-                embed_dim,
+                embed_dim: cfg.model.flat_embedding_dim()?,
                 ..reloc_model::MlpHeadConfig::cpu()
             }),
             ..cfg.model
@@ -85,6 +128,47 @@ pub fn config_for(args: &TrainArgs) -> Result<TrainConfig> {
     }
     cfg.seed = args.seed;
     Ok(cfg)
+}
+
+/// The model with the torchvision backbone `name` in place of the preset's; the head's input
+/// size follows (pooled embeddings: the backbone's channels; spatial tokens: unchanged).
+pub fn with_backbone(
+    mut model: reloc_model::ModelConfig,
+    name: &str,
+) -> Result<reloc_model::ModelConfig> {
+    model.backbone = match name {
+        "mobilenet_v2" => reloc_model::BackboneConfig::mobilenet_v2(),
+        n => match n.strip_prefix("resnet").and_then(|d| d.parse::<u32>().ok()) {
+            Some(d @ (18 | 34 | 50)) => reloc_model::BackboneConfig::resnet(d),
+            _ => {
+                return Err(anyhow!(
+                    "--backbone `{name}`: mobilenet_v2, resnet18, resnet34 or resnet50"
+                ))
+            }
+        },
+    };
+    if model.tokens.is_none() {
+        let e = model.backbone.embedding_dim()? * model.embedding_grid[0] * model.embedding_grid[1];
+        match &mut model.head {
+            reloc_model::HeadConfig::Transformer(r) => r.embed_dim = e,
+            reloc_model::HeadConfig::Mlp(m) => m.embed_dim = e,
+        }
+    }
+    Ok(model)
+}
+
+/// The ImageNet weights file of a config's backbone (`explicit`, else the search of
+/// `reloc_model::weights::find`), or `None` when the config does not start from weights.
+pub fn backbone_weights(
+    cfg: &TrainConfig,
+    explicit: Option<&std::path::Path>,
+) -> Result<Option<PathBuf>> {
+    if !cfg.pretrained {
+        return Ok(None);
+    }
+    let name = cfg.model.backbone.torchvision_name();
+    let path = reloc_model::weights::find(&name, explicit, &|k| std::env::var_os(k))?;
+    Ok(Some(path))
 }
 
 pub fn run(args: &TrainArgs) -> Result<TrainOutcome> {
@@ -128,6 +212,7 @@ pub fn run(args: &TrainArgs) -> Result<TrainOutcome> {
         bar.set_prefix(format!("epoch {} loss {loss:.3}", epoch + 1));
     };
     let device = reloc_train::select_device(&args.device)?;
+    let weights = backbone_weights(&cfg, args.backbone_weights.as_deref())?;
     let outcome = train(
         &engine,
         &cfg,
@@ -135,6 +220,7 @@ pub fn run(args: &TrainArgs) -> Result<TrainOutcome> {
         &args.out,
         args.resume,
         &device,
+        weights.as_deref(),
         &progress,
     )?;
     bar.finish_and_clear();

@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 mod common;
 use common::reloc;
 
-fn train_args<'a>(world: &'a str, depth: &'a str, out: &'a str) -> Vec<&'a str> {
+fn train_args<'a>(world: &'a str, depth: &'a str, out: &'a str, preset: &'a str) -> Vec<&'a str> {
     vec![
         "train",
         "--dataset",
@@ -22,7 +22,7 @@ fn train_args<'a>(world: &'a str, depth: &'a str, out: &'a str) -> Vec<&'a str> 
         "--synth",
         "out",
         "--preset",
-        "cpu",
+        preset,
         "--epochs",
         "4",
         "--steps",
@@ -59,8 +59,33 @@ fn logged(dir: &Path) -> Vec<(u64, f64, f64, f64)> {
         .collect()
 }
 
+/// The weight-free preset: the whole network trains on images (colour jitter, synthesis per
+/// step).
 #[test]
 fn train_writes_its_outputs_and_resume_after_sigkill_is_exact() {
+    train_and_resume("cpu-scratch");
+}
+
+/// The `cpu` preset: torchvision's ImageNet MobileNetV2 frozen, training on cached features and
+/// a pool of synthetic views redrawn every epoch; the same outputs and the same exact resume.
+/// Skips with a message when the weights are not on this machine.
+#[test]
+fn imagenet_frozen_training_resumes_exactly() {
+    let dir = std::env::var_os("RELOC_WEIGHTS")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/weights"));
+    if !dir.join("mobilenet_v2-b0353104.pth").is_file() {
+        println!(
+            "SKIP imagenet_frozen_training_resumes_exactly: no mobilenet_v2-b0353104.pth in {} (set RELOC_WEIGHTS)",
+            dir.display()
+        );
+        return;
+    }
+    std::env::set_var("RELOC_WEIGHTS", &dir);
+    train_and_resume("cpu");
+}
+
+fn train_and_resume(preset: &str) {
     let dir = tempfile::tempdir().unwrap();
     let world = dir.path().join("world");
     let depth = dir.path().join("depth");
@@ -100,7 +125,7 @@ fn train_writes_its_outputs_and_resume_after_sigkill_is_exact() {
 
     // Uninterrupted run.
     let a = dir.path().join("a");
-    reloc(&train_args(w, d, a.to_str().unwrap()));
+    reloc(&train_args(w, d, a.to_str().unwrap(), preset));
     assert_eq!(epochs_completed(&a), 4);
     let log_a = logged(&a);
     assert_eq!(log_a.len(), 4);
@@ -187,7 +212,7 @@ fn train_writes_its_outputs_and_resume_after_sigkill_is_exact() {
     // The same run, killed with SIGKILL after its first committed epoch, then resumed.
     let b = dir.path().join("b");
     let mut child = Command::new(env!("CARGO_BIN_EXE_reloc"))
-        .args(train_args(w, d, b.to_str().unwrap()))
+        .args(train_args(w, d, b.to_str().unwrap(), preset))
         .stderr(std::process::Stdio::null())
         .spawn()
         .unwrap();
@@ -207,7 +232,7 @@ fn train_writes_its_outputs_and_resume_after_sigkill_is_exact() {
         killed_at < 4,
         "the run finished before the kill ({killed_at} epochs): the test proved nothing"
     );
-    let mut resumed = train_args(w, d, b.to_str().unwrap());
+    let mut resumed = train_args(w, d, b.to_str().unwrap(), preset);
     resumed.push("--resume");
     reloc(&resumed);
     assert_eq!(epochs_completed(&b), 4);

@@ -28,7 +28,8 @@ pub use orientation::{
 };
 pub use pose::{
     compose_relative, quaternion_to_wxyz, relative_pose, rotation_error_deg, translation_error_m,
-    unit_quaternion_wxyz, NormalisedQuaternion, Pose, RelativePose,
+    translation_from_nn_frame, translation_to_nn_frame, unit_quaternion_wxyz, NormalisedQuaternion,
+    Pose, RelativePose,
 };
 pub use up::{estimate_up, UpEstimate};
 

@@ -209,6 +209,17 @@ pub fn compose_relative(nn: &Pose, rel: &RelativePose) -> Pose {
     }
 }
 
+/// Beyond the paper: a world-frame relative translation `t* − t_NN` expressed in the NN
+/// camera's frame, `R_NNᵀ (t* − t_NN)` (`R_NN` = `world_from_cam` of the NN).
+pub fn translation_to_nn_frame(nn: &Pose, translation_world: &Vector3<f64>) -> Vector3<f64> {
+    nn.world_from_cam.inverse() * translation_world
+}
+
+/// Inverse of [`translation_to_nn_frame`]: `R_NN t_nn`, the world-frame relative translation.
+pub fn translation_from_nn_frame(nn: &Pose, translation_nn: &Vector3<f64>) -> Vector3<f64> {
+    nn.world_from_cam * translation_nn
+}
+
 /// Translation error in metres: the Euclidean distance between the two camera centres.
 pub fn translation_error_m(estimate: &Pose, truth: &Pose) -> f64 {
     (estimate.centre_world - truth.centre_world).norm()
@@ -327,7 +338,41 @@ mod tests {
         assert!(rel.rotation.angle_to(&expect) < 1e-12);
     }
 
+    /// NN camera looking along world +x (its camera z = world x, camera x = world -y): a query
+    /// 2 m ahead along world x is 2 m along the NN camera's z.
+    #[test]
+    fn translation_in_nn_frame_by_hand() {
+        let r = Rotation3::from_matrix_unchecked(Matrix3::new(
+            0.0, 0.0, 1.0, //
+            -1.0, 0.0, 0.0, //
+            0.0, -1.0, 0.0,
+        ));
+        let nn = Pose {
+            world_from_cam: UnitQuaternion::from_rotation_matrix(&r),
+            centre_world: Vector3::new(5.0, 1.0, 0.0),
+        };
+        let t_world = Vector3::new(2.0, 0.0, 0.0);
+        let t_nn = translation_to_nn_frame(&nn, &t_world);
+        assert!(
+            (t_nn - Vector3::new(0.0, 0.0, 2.0)).norm() < 1e-12,
+            "{t_nn}"
+        );
+        let t_nn = translation_to_nn_frame(&nn, &Vector3::new(0.0, -3.0, 0.0));
+        assert!(
+            (t_nn - Vector3::new(3.0, 0.0, 0.0)).norm() < 1e-12,
+            "{t_nn}"
+        );
+    }
+
     proptest! {
+        #[test]
+        fn nn_frame_translation_roundtrip(nn in arb_pose(), x in -50.0f64..50.0, y in -50.0f64..50.0, z in -50.0f64..50.0) {
+            let t = Vector3::new(x, y, z);
+            let back = translation_from_nn_frame(&nn, &translation_to_nn_frame(&nn, &t));
+            prop_assert!((back - t).norm() < 1e-9);
+            prop_assert!((translation_to_nn_frame(&nn, &t).norm() - t.norm()).abs() < 1e-9);
+        }
+
         #[test]
         fn compose_of_relative_is_identity(q in arb_pose(), nn in arb_pose()) {
             let back = compose_relative(&nn, &relative_pose(&q, &nn));

@@ -65,7 +65,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let (t, q) = model.forward(query.clone(), nn.clone()); // [B, 3], [B, 4]
         let grads = GradientsParams::from_grads(loss_of(t, q).backward(), &model);
         model = optim.step(1e-4, model.clone(), grads);
-        let _ = model.backbone.conv1.weight.val().sum().into_data(); // synchronise
+        if let Some(r) = model.backbone.as_resnet() {
+            let _ = r.conv1.weight.val().sum().into_data(); // synchronise
+        }
     });
     println!(
         "paper model train step (fwd+bwd+Adam), batch {pairs} pairs ({} images) 3x{h}x{w}, flex+autodiff: {step_ms:.1} ms",

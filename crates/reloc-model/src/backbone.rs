@@ -1,4 +1,5 @@
-//! ResNet-18/34/50 backbones in the torchvision layout, with a width multiplier.
+//! ResNet-18/34/50 and MobileNetV2 backbones in the torchvision layout, with a width
+//! multiplier, behind one [`Backbone`] module.
 //!
 //! Module field names follow torchvision exactly (`conv1`, `bn1`, `layer1.0.conv1`, ...), so a
 //! torchvision state dict maps onto this module with a single rename: torchvision's
@@ -24,7 +25,10 @@ use crate::ModelError;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct BackboneConfig {
-    /// 18, 34 or 50.
+    /// The network family (default `resnet`; configs from before MobileNetV2 have no field).
+    #[serde(default)]
+    pub arch: Arch,
+    /// ResNet depth: 18, 34 or 50 (ignored for MobileNetV2).
     pub depth: u32,
     /// Channel multiplier; 1.0 is the torchvision network (and the only width that can load
     /// ImageNet weights).
@@ -52,6 +56,17 @@ fn bn_momentum() -> f64 {
     0.1
 }
 
+/// The network family of a backbone.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Arch {
+    /// torchvision ResNet (`depth` 18, 34, 50).
+    #[default]
+    Resnet,
+    /// torchvision MobileNetV2 (`mobilenet_v2`).
+    MobilenetV2,
+}
+
 /// The residual block type of a ResNet depth.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum BlockKind {
@@ -75,11 +90,30 @@ impl BackboneConfig {
     /// ResNet of the given depth at full torchvision width.
     pub fn resnet(depth: u32) -> Self {
         Self {
+            arch: Arch::Resnet,
             depth,
             width_multiplier: 1.0,
             blocks: None,
             bn_eps: bn_eps(),
             bn_momentum: bn_momentum(),
+        }
+    }
+
+    /// torchvision's MobileNetV2 at full width (1280-d last feature map): the ImageNet network
+    /// of `../shared/weights`.
+    pub fn mobilenet_v2() -> Self {
+        Self {
+            arch: Arch::MobilenetV2,
+            ..Self::resnet(0)
+        }
+    }
+
+    /// The torchvision model name of this backbone (`resnet34`, `mobilenet_v2`), the name of
+    /// its ImageNet weights.
+    pub fn torchvision_name(&self) -> String {
+        match self.arch {
+            Arch::Resnet => format!("resnet{}", self.depth),
+            Arch::MobilenetV2 => "mobilenet_v2".into(),
         }
     }
 
@@ -146,6 +180,9 @@ impl BackboneConfig {
     /// Embedding size after global average pooling (channels of `layer4`): 512 for
     /// ResNet-18/34 and 2048 for ResNet-50 at width 1.
     pub fn embedding_dim(&self) -> Result<usize, ModelError> {
+        if self.arch == Arch::MobilenetV2 {
+            return Ok(crate::mobilenet::last_channels(self.width_multiplier));
+        }
         let (_, kind) = self.layout()?;
         Ok(self.stage_planes()[3] * kind.expansion())
     }
@@ -161,9 +198,29 @@ impl BackboneConfig {
         Ok(())
     }
 
-    /// Builds the backbone on `device` with torchvision's initialisation (Kaiming-normal,
-    /// fan-out, for convolutions; BatchNorm γ = 1, β = 0).
+    /// Builds the backbone of either family on `device` (see [`BackboneConfig::init`] and
+    /// [`crate::mobilenet::init`]).
+    pub fn build(&self, device: &Device) -> Result<Backbone, ModelError> {
+        Ok(match self.arch {
+            Arch::Resnet => Backbone::Resnet(self.init(device)?),
+            Arch::MobilenetV2 => Backbone::MobilenetV2(crate::mobilenet::init(
+                self.width_multiplier,
+                self.bn_eps,
+                self.bn_momentum,
+                device,
+            )?),
+        })
+    }
+
+    /// Builds the ResNet on `device` with torchvision's initialisation (Kaiming-normal,
+    /// fan-out, for convolutions; BatchNorm γ = 1, β = 0). An error for another family.
     pub fn init(&self, device: &Device) -> Result<ResNet, ModelError> {
+        if self.arch != Arch::Resnet {
+            return Err(ModelError::Config(format!(
+                "{} is not a ResNet (use BackboneConfig::build)",
+                self.torchvision_name()
+            )));
+        }
         self.validate()?;
         let (blocks, kind) = self.layout()?;
         let planes = self.stage_planes();
@@ -376,4 +433,125 @@ impl ResNet {
 pub fn global_avg_pool(features: Tensor<4>) -> Tensor<2> {
     let [b, c, _, _] = features.dims();
     features.flatten::<3>(2, 3).mean_dim(2).reshape([b, c]) // [B, C]
+}
+
+/// A backbone of either family: `features` gives the last feature map `[B, C, h, w]`.
+// One per model: the size difference between the variants does not matter.
+#[allow(clippy::large_enum_variant)]
+#[derive(Module, Debug)]
+pub enum Backbone {
+    /// torchvision ResNet.
+    Resnet(ResNet),
+    /// torchvision MobileNetV2.
+    MobilenetV2(crate::mobilenet::MobileNetV2),
+}
+
+impl Backbone {
+    /// Last feature map: `[B, 3, H, W] -> [B, C, ~H/32, ~W/32]`.
+    pub fn features(&self, images: Tensor<4>) -> Tensor<4> {
+        match self {
+            Backbone::Resnet(r) => r.features(images),
+            Backbone::MobilenetV2(m) => m.features(images),
+        }
+    }
+
+    /// Global-average-pooled embedding: `[B, 3, H, W] -> [B, C]`.
+    pub fn forward(&self, images: Tensor<4>) -> Tensor<2> {
+        global_avg_pool(self.features(images))
+    }
+
+    /// The ResNet, if this is one.
+    pub fn as_resnet(&self) -> Option<&ResNet> {
+        match self {
+            Backbone::Resnet(r) => Some(r),
+            Backbone::MobilenetV2(_) => None,
+        }
+    }
+
+    /// The MobileNetV2, if this is one.
+    pub fn as_mobilenet(&self) -> Option<&crate::mobilenet::MobileNetV2> {
+        match self {
+            Backbone::MobilenetV2(m) => Some(m),
+            Backbone::Resnet(_) => None,
+        }
+    }
+
+    /// Channels of the last feature map.
+    pub fn embedding_dim(&self) -> usize {
+        match self {
+            Backbone::Resnet(r) => r.embedding_dim(),
+            Backbone::MobilenetV2(m) => m.embedding_dim(),
+        }
+    }
+
+    /// Freezes (BatchNorm in evaluation mode, no gradients) what `freeze` names; see
+    /// [`Freeze`].
+    pub fn apply_freeze(self, freeze: Freeze) -> Self {
+        match freeze {
+            Freeze::None => self,
+            Freeze::All => self.freeze(),
+            Freeze::Stages(k) => match self {
+                Backbone::Resnet(r) => Backbone::Resnet(r.freeze_stages(k)),
+                Backbone::MobilenetV2(m) => Backbone::MobilenetV2(m.freeze_stages(k)),
+            },
+        }
+    }
+}
+
+/// Which backbone layers stay fixed during training (`--freeze-backbone all|none|K`).
+///
+/// Frozen layers keep their (ImageNet) weights and BatchNorm statistics: they run in evaluation
+/// mode and get no gradients. `Stages(K)` freezes the stem and the first K resolution stages
+/// (ResNet: `layer1`..`layerK`; MobileNetV2: the blocks up to stride 2, 4, 8, 16, 32, the
+/// fifth with the last 1x1 convolution): `Stages(4)` of a ResNet or `Stages(5)` of a
+/// MobileNetV2 is `All`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Freeze {
+    /// Train everything (the paper: fine-tuned end to end).
+    #[default]
+    None,
+    /// The whole backbone fixed.
+    All,
+    /// The stem and the first K stages fixed.
+    Stages(usize),
+}
+
+impl Freeze {
+    /// Parses `all`, `none` or a stage count.
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "all" => Some(Self::All),
+            "none" => Some(Self::None),
+            n => n
+                .parse()
+                .ok()
+                .map(|k: usize| if k == 0 { Self::None } else { Self::Stages(k) }),
+        }
+    }
+}
+
+impl ResNet {
+    /// The network with its stem and `layer1`..`layerK` frozen (K ≥ 4: all of it).
+    pub fn freeze_stages(mut self, stages: usize) -> Self {
+        if stages == 0 {
+            return self;
+        }
+        self.conv1 = self.conv1.freeze();
+        self.bn1 = self.bn1.freeze();
+        let f = |v: Vec<ResBlock>| v.into_iter().map(Module::freeze).collect();
+        if stages >= 1 {
+            self.layer1 = f(self.layer1);
+        }
+        if stages >= 2 {
+            self.layer2 = f(self.layer2);
+        }
+        if stages >= 3 {
+            self.layer3 = f(self.layer3);
+        }
+        if stages >= 4 {
+            self.layer4 = f(self.layer4);
+        }
+        self
+    }
 }

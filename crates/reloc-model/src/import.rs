@@ -1,5 +1,8 @@
-//! Import of torchvision ResNet weights (`.pth` / `.pt` / `.safetensors`) with burn-store, and
-//! saving / loading this crate's own models as safetensors.
+//! Import of torchvision ResNet and MobileNetV2 weights (`.pth` / `.pt` / `.safetensors`: the
+//! zip files of `torch.save`, the legacy non-zip pickle torchvision's older files use, and
+//! safetensors) with burn-store, and saving / loading this crate's own models as safetensors.
+//!
+//! MobileNetV2: see [`crate::mobilenet`] for the key mapping; `classifier.*` is dropped.
 //!
 //! torchvision → this crate:
 //! * `conv1.weight`, `bn1.{weight,bias,running_mean,running_var}`, `layerN.i.convK.weight`,
@@ -20,7 +23,8 @@ use burn::store::{
     KeyRemapper, ModuleSnapshot, PyTorchToBurnAdapter, PytorchStore, SafetensorsStore,
 };
 
-use crate::backbone::ResNet;
+use crate::backbone::{Backbone, ResNet};
+use crate::mobilenet::{MobileNetV2, INVERTED_RESIDUAL_SETTING};
 use crate::ModelError;
 
 /// What an import applied and ignored.
@@ -41,8 +45,54 @@ fn remapper() -> Result<KeyRemapper, ModelError> {
     .map_err(|e| ModelError::Config(format!("bad remap pattern: {e}")))
 }
 
+/// torchvision MobileNetV2 names → [`MobileNetV2`] paths (see [`crate::mobilenet`]).
+pub fn mobilenet_remapper() -> Result<KeyRemapper, ModelError> {
+    let mut patterns: Vec<(String, String)> = vec![
+        (r"^module\.".into(), String::new()),
+        (r"^features\.0\.0\.".into(), "stem.conv.".into()),
+        (r"^features\.0\.1\.".into(), "stem.bn.".into()),
+    ];
+    let blocks: usize = INVERTED_RESIDUAL_SETTING.iter().map(|s| s.2).sum();
+    patterns.push((
+        format!(r"^features\.{}\.0\.", blocks + 1),
+        "last.conv.".into(),
+    ));
+    patterns.push((
+        format!(r"^features\.{}\.1\.", blocks + 1),
+        "last.bn.".into(),
+    ));
+    for k in 0..blocks {
+        let f = k + 1;
+        let parts: &[(&str, &str)] = if k == 0 {
+            &[
+                ("0.0", "dw.conv"),
+                ("0.1", "dw.bn"),
+                ("1", "project.conv"),
+                ("2", "project.bn"),
+            ]
+        } else {
+            &[
+                ("0.0", "expand.conv"),
+                ("0.1", "expand.bn"),
+                ("1.0", "dw.conv"),
+                ("1.1", "dw.bn"),
+                ("2", "project.conv"),
+                ("3", "project.bn"),
+            ]
+        };
+        for (from, to) in parts {
+            patterns.push((
+                format!(r"^features\.{f}\.conv\.{}\.", from.replace('.', r"\.")),
+                format!("blocks.{k}.{to}."),
+            ));
+        }
+    }
+    KeyRemapper::from_patterns(patterns)
+        .map_err(|e| ModelError::Config(format!("bad remap pattern: {e}")))
+}
+
 fn droppable(key: &str) -> bool {
-    key.starts_with("fc.") || key.ends_with("num_batches_tracked")
+    key.starts_with("fc.") || key.starts_with("classifier.") || key.ends_with("num_batches_tracked")
 }
 
 fn import_err(path: &Path, message: impl std::fmt::Display) -> ModelError {
@@ -62,7 +112,37 @@ pub fn load_torchvision(
     backbone: &mut ResNet,
     path: impl AsRef<Path>,
 ) -> Result<ImportReport, ModelError> {
-    let path = path.as_ref();
+    load_with(backbone, path.as_ref(), remapper()?)
+}
+
+/// Loads torchvision MobileNetV2 weights (e.g. `mobilenet_v2-b0353104.pth`, torchvision's
+/// legacy pickle) into `net`; as [`load_torchvision`] otherwise.
+pub fn load_torchvision_mobilenet(
+    net: &mut MobileNetV2,
+    path: impl AsRef<Path>,
+) -> Result<ImportReport, ModelError> {
+    load_with(net, path.as_ref(), mobilenet_remapper()?)
+}
+
+/// Loads torchvision weights of the backbone's family into it.
+pub fn load_torchvision_backbone(
+    backbone: &mut Backbone,
+    path: impl AsRef<Path>,
+) -> Result<ImportReport, ModelError> {
+    match backbone {
+        Backbone::Resnet(r) => load_torchvision(r, path),
+        Backbone::MobilenetV2(m) => load_torchvision_mobilenet(m, path),
+    }
+}
+
+fn load_with<M: Module>(
+    backbone: &mut M,
+    path: &Path,
+    remap: KeyRemapper,
+) -> Result<ImportReport, ModelError> {
+    if !path.is_file() {
+        return Err(import_err(path, "no such file"));
+    }
     let ext = path
         .extension()
         .and_then(|e| e.to_str())
@@ -71,7 +151,7 @@ pub fn load_torchvision(
     let result = match ext.as_str() {
         "pth" | "pt" | "bin" => {
             let mut store = PytorchStore::from_file(path)
-                .remap(remapper()?)
+                .remap(remap)
                 .map_indices_contiguous(false)
                 .allow_partial(false);
             backbone
@@ -80,7 +160,7 @@ pub fn load_torchvision(
         }
         "safetensors" => {
             let mut store = SafetensorsStore::from_file(path)
-                .remap(remapper()?)
+                .remap(remap)
                 .with_from_adapter(PyTorchToBurnAdapter)
                 .map_indices_contiguous(false)
                 .allow_partial(false);

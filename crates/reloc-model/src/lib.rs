@@ -1,4 +1,4 @@
-//! ResNet backbones, GeM pooling, the Relative Pose Regression Transformer and the MLP
+//! ResNet and MobileNetV2 backbones, GeM pooling, the Relative Pose Regression Transformer and the MLP
 //! baseline of Ng et al., "Reassessing the Limitations of CNN Methods for Camera Pose
 //! Regression" (Sec. 3.3 and the supplementary "Detailed architecture").
 //!
@@ -35,15 +35,24 @@
 pub mod backbone;
 pub mod import;
 pub mod mlp;
+pub mod mobilenet;
 pub mod model;
 pub mod normalize;
 pub mod pooling;
 pub mod rpr;
+pub mod weights;
 
-pub use backbone::{global_avg_pool, BackboneConfig, BlockKind, Downsample, ResBlock, ResNet};
+pub use backbone::{
+    global_avg_pool, Arch, Backbone, BackboneConfig, BlockKind, Downsample, Freeze, ResBlock,
+    ResNet,
+};
 pub use import::{load_torchvision, ImportReport};
 pub use mlp::{MlpHead, MlpHeadConfig};
-pub use model::{eval_mode_training, HeadConfig, ModelConfig, PoseHead, RelativePoseModel};
+pub use mobilenet::MobileNetV2;
+pub use model::{
+    eval_mode_training, HeadConfig, ModelConfig, PoseHead, RelativePoseModel, TokenConfig,
+    TokenProjection,
+};
 pub use normalize::{imagenet_denormalize, imagenet_normalize, IMAGENET_MEAN, IMAGENET_STD};
 pub use pooling::{gem, l2_normalize, Gem, GemConfig};
 pub use rpr::{PreProcessing, Regressor, RprConfig, RprTransformer};

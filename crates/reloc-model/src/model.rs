@@ -1,10 +1,11 @@
 //! The Pose Regression Module: backbone + relative-pose head, plus retrieval descriptors.
 
 use burn::module::Module;
+use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
-use crate::backbone::{global_avg_pool, BackboneConfig, ResNet};
+use crate::backbone::{global_avg_pool, Backbone, BackboneConfig};
 use crate::mlp::{MlpHead, MlpHeadConfig};
 use crate::pooling::{l2_normalize, Gem, GemConfig};
 use crate::rpr::{RprConfig, RprTransformer};
@@ -58,10 +59,38 @@ pub struct ModelConfig {
     /// (see BENCHMARKS.md for the measurement behind the `cpu` preset's choice).
     #[serde(default = "gap_grid")]
     pub embedding_grid: [usize; 2],
+    /// Spatial tokens instead of one embedding per image ([`TokenConfig`]); `None` = the
+    /// paper's pooled embedding.
+    #[serde(default)]
+    pub tokens: Option<TokenConfig>,
 }
 
 fn gap_grid() -> [usize; 2] {
     [1, 1]
+}
+
+/// Beyond the paper: the head sees spatial tokens instead of one pooled embedding per image.
+///
+/// The last feature map `[B, C, h, w]` goes through a learnt 1x1 convolution to `channels`,
+/// is average-pooled to a `grid` (rows, columns) and read as `grid[0]·grid[1]` tokens per image
+/// (`[B, T, channels]`); the Transformer's learnt position encoding has one entry per (image,
+/// cell), a 2-D position encoding of query and NN tokens, and the regressors read the mean of
+/// the encoder's outputs. A pooled embedding is nearly invariant to the image shift a relative
+/// rotation causes; tokens keep where things are (BENCHMARKS.md has the measurement).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TokenConfig {
+    /// Channels of each token (the head's `embed_dim`).
+    pub channels: usize,
+    /// Token grid `[rows, columns]`.
+    pub grid: [usize; 2],
+}
+
+impl TokenConfig {
+    /// Tokens per image.
+    pub fn count(&self) -> usize {
+        self.grid[0] * self.grid[1]
+    }
 }
 
 impl ModelConfig {
@@ -72,6 +101,28 @@ impl ModelConfig {
             head: HeadConfig::Transformer(RprConfig::paper()),
             gem: GemConfig::default(),
             embedding_grid: gap_grid(),
+            tokens: None,
+        }
+    }
+
+    /// The CPU model on ImageNet features: torchvision's MobileNetV2 (load its ImageNet
+    /// weights), its 1280-channel last feature map as a 3x5 grid of 128-d spatial tokens
+    /// ([`TokenConfig`]), and the small Transformer of [`RprConfig::cpu`] over the 30 tokens of
+    /// a pair.
+    pub fn cpu_imagenet() -> Self {
+        let tokens = TokenConfig {
+            channels: 128,
+            grid: [3, 5],
+        };
+        Self {
+            backbone: BackboneConfig::mobilenet_v2(),
+            head: HeadConfig::Transformer(RprConfig {
+                tokens_per_image: tokens.count(),
+                ..RprConfig::cpu()
+            }),
+            gem: GemConfig::default(),
+            embedding_grid: gap_grid(),
+            tokens: Some(tokens),
         }
     }
 
@@ -82,6 +133,7 @@ impl ModelConfig {
             head: HeadConfig::Transformer(RprConfig::cpu()),
             gem: GemConfig::default(),
             embedding_grid: gap_grid(),
+            tokens: None,
         }
     }
 
@@ -93,9 +145,22 @@ impl ModelConfig {
         }
     }
 
-    /// The head's input size: backbone channels × grid cells.
+    /// The head's input size per token: backbone channels × grid cells, or the token channels.
     pub fn embedding_dim(&self) -> Result<usize, ModelError> {
+        if let Some(t) = &self.tokens {
+            return Ok(t.channels);
+        }
         Ok(self.backbone.embedding_dim()? * self.embedding_grid[0] * self.embedding_grid[1])
+    }
+
+    /// Tokens per image the head sees (1 for a pooled embedding).
+    pub fn tokens_per_image(&self) -> usize {
+        self.tokens.as_ref().map_or(1, TokenConfig::count)
+    }
+
+    /// The size of an MLP head's per-image input (all tokens flattened).
+    pub fn flat_embedding_dim(&self) -> Result<usize, ModelError> {
+        Ok(self.embedding_dim()? * self.tokens_per_image())
     }
 
     /// Builds the model on `device` (randomly initialised; see [`crate::import`] for weights).
@@ -106,19 +171,48 @@ impl ModelConfig {
                 "embedding_grid must be at least [1, 1], got [{gh}, {gw}]"
             )));
         }
-        let emb = self.embedding_dim()?;
+        let (emb, what) = match &self.head {
+            HeadConfig::Mlp(_) => (self.flat_embedding_dim()?, "flattened embedding"),
+            HeadConfig::Transformer(_) => (self.embedding_dim()?, "embedding"),
+        };
         if emb != self.head.embed_dim() {
             return Err(ModelError::Config(format!(
-                "backbone embedding is {emb}-d but the head expects {}",
+                "the {what} is {emb}-d but the head expects {}",
                 self.head.embed_dim()
             )));
         }
+        if let HeadConfig::Transformer(r) = &self.head {
+            if r.tokens_per_image != self.tokens_per_image() {
+                return Err(ModelError::Config(format!(
+                    "the head expects {} tokens per image but the model makes {}",
+                    r.tokens_per_image,
+                    self.tokens_per_image()
+                )));
+            }
+        }
+        let tokens = match &self.tokens {
+            Some(t) => {
+                if t.channels == 0 || t.grid.contains(&0) {
+                    return Err(ModelError::Config(format!(
+                        "tokens need channels > 0 and a grid of at least [1, 1], got {t:?}"
+                    )));
+                }
+                Some(TokenProjection {
+                    conv: Conv2dConfig::new([self.backbone.embedding_dim()?, t.channels], [1, 1])
+                        .init(device),
+                    grid_h: t.grid[0],
+                    grid_w: t.grid[1],
+                })
+            }
+            None => None,
+        };
         Ok(RelativePoseModel {
-            backbone: self.backbone.init(device)?,
+            backbone: self.backbone.build(device)?,
             head: self.head.init(device)?,
             gem: self.gem.init(device),
             grid_h: gh,
             grid_w: gw,
+            tokens,
         })
     }
 }
@@ -165,12 +259,41 @@ impl PoseHead {
     }
 }
 
-/// The Pose Regression Module (Sec. 3.3): a ResNet embedding both images, then a head that
+/// The learnt 1x1 convolution and grid of [`TokenConfig`].
+#[derive(Module, Debug)]
+pub struct TokenProjection {
+    /// 1x1 convolution from the backbone's channels to the token channels.
+    pub conv: Conv2d,
+    /// Token grid rows.
+    pub grid_h: usize,
+    /// Token grid columns.
+    pub grid_w: usize,
+}
+
+impl TokenProjection {
+    /// `[B, C, h, w] -> [B, T, D]` (T = rows·columns, row-major): average-pooled to the grid,
+    /// then the 1x1 convolution (the two commute: both are linear per pixel, pooling weights
+    /// sum to 1), so a cached pooled map gives the same tokens.
+    pub fn forward(&self, features: Tensor<4>) -> Tensor<3> {
+        let pooled =
+            burn::tensor::module::adaptive_avg_pool2d(features, [self.grid_h, self.grid_w]); // [B, C, gh, gw]
+        self.forward_pooled(pooled)
+    }
+
+    /// Tokens from a feature map already pooled to the grid: `[B, C, gh, gw] -> [B, T, D]`.
+    pub fn forward_pooled(&self, pooled: Tensor<4>) -> Tensor<3> {
+        let x = self.conv.forward(pooled); // [B, D, gh, gw]
+        let [b, d, gh, gw] = x.dims();
+        x.reshape([b, d, gh * gw]).swap_dims(1, 2) // [B, T, D]
+    }
+}
+
+/// The Pose Regression Module (Sec. 3.3): a CNN embedding both images, then a head that
 /// regresses the relative pose of the query w.r.t. its nearest neighbour (NN).
 #[derive(Module, Debug)]
 pub struct RelativePoseModel {
-    /// ResNet backbone (global-average-pooled embeddings).
-    pub backbone: ResNet,
+    /// ResNet or MobileNetV2 backbone.
+    pub backbone: Backbone,
     /// Transformer or MLP head.
     pub head: PoseHead,
     /// GeM pooling for retrieval descriptors.
@@ -178,6 +301,8 @@ pub struct RelativePoseModel {
     /// Embedding grid rows and columns ([`ModelConfig::embedding_grid`]; 1 x 1 = GAP).
     pub grid_h: usize,
     pub grid_w: usize,
+    /// Spatial tokens ([`TokenConfig`]); `None` = pooled embeddings.
+    pub tokens: Option<TokenProjection>,
 }
 
 impl RelativePoseModel {
@@ -189,6 +314,17 @@ impl RelativePoseModel {
     pub fn forward(&self, query_images: Tensor<4>, nn_images: Tensor<4>) -> (Tensor<2>, Tensor<2>) {
         let b = query_images.dims()[0];
         let images = Tensor::cat(vec![query_images, nn_images], 0); // [2B, 3, H, W]
+        if let Some(tp) = &self.tokens {
+            let tokens = tp.forward(self.backbone.features(images)); // [2B, T, D]
+            return match &self.head {
+                PoseHead::Transformer(h) => h.forward_tokens(tokens), // [B, 3], [B, 4]
+                PoseHead::Mlp(h) => {
+                    let [n, t, d] = tokens.dims();
+                    let flat = tokens.reshape([n, t * d]); // [2B, T·D]
+                    h.forward(flat.clone().narrow(0, 0, b), flat.narrow(0, b, b))
+                }
+            };
+        }
         let emb = self.embed(images); // [2B, C·gh·gw]
         match &self.head {
             PoseHead::Transformer(h) => h.forward_stacked(emb), // [B, 3], [B, 4]
@@ -197,6 +333,42 @@ impl RelativePoseModel {
                 let nn = emb.narrow(0, b, b); // [B, C]
                 h.forward(query, nn)
             }
+        }
+    }
+
+    /// The backbone's output reduced to what the head reads, for a cache of frozen-backbone
+    /// features: the last feature map average-pooled to the token grid (spatial tokens) or to
+    /// the embedding grid (`[1, 1]`: global average pooling): `[B, C, h, w] -> [B, C, gh, gw]`.
+    pub fn pool_for_head(&self, features: Tensor<4>) -> Tensor<4> {
+        let grid = match &self.tokens {
+            Some(tp) => [tp.grid_h, tp.grid_w],
+            None => [self.grid_h, self.grid_w],
+        };
+        burn::tensor::module::adaptive_avg_pool2d(features, grid)
+    }
+
+    /// [`RelativePoseModel::forward`] from cached [`pool_for_head`](Self::pool_for_head)
+    /// outputs of both images (`[B, C, gh, gw]` each): what training with a frozen backbone
+    /// runs. Equal to `forward` on the images the features came from.
+    pub fn forward_pooled(&self, query: Tensor<4>, nn: Tensor<4>) -> (Tensor<2>, Tensor<2>) {
+        let b = query.dims()[0];
+        let both = Tensor::cat(vec![query, nn], 0); // [2B, C, gh, gw]
+        if let Some(tp) = &self.tokens {
+            let tokens = tp.forward_pooled(both); // [2B, T, D]
+            return match &self.head {
+                PoseHead::Transformer(h) => h.forward_tokens(tokens),
+                PoseHead::Mlp(h) => {
+                    let [n, t, d] = tokens.dims();
+                    let flat = tokens.reshape([n, t * d]); // [2B, T·D]
+                    h.forward(flat.clone().narrow(0, 0, b), flat.narrow(0, b, b))
+                }
+            };
+        }
+        let [n, c, gh, gw] = both.dims();
+        let emb = both.reshape([n, c * gh * gw]); // [2B, C·gh·gw]
+        match &self.head {
+            PoseHead::Transformer(h) => h.forward_stacked(emb),
+            PoseHead::Mlp(h) => h.forward(emb.clone().narrow(0, 0, b), emb.narrow(0, b, b)),
         }
     }
 
@@ -223,6 +395,11 @@ impl RelativePoseModel {
     }
 
     fn pool_embedding(&self, features: Tensor<4>) -> Tensor<2> {
+        if let Some(tp) = &self.tokens {
+            let tokens = tp.forward(features); // [B, T, D]
+            let [b, t, d] = tokens.dims();
+            return tokens.reshape([b, t * d]); // [B, T·D]
+        }
         if self.grid_h * self.grid_w <= 1 {
             return global_avg_pool(features); // [B, C]
         }

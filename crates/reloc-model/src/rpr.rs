@@ -53,6 +53,14 @@ pub struct RprConfig {
     pub dropout: f64,
     /// Hidden width of the translation / quaternion regressors (640).
     pub head_hidden: usize,
+    /// Tokens per image (1: the paper's pooled embedding; more with
+    /// [`crate::model::TokenConfig`]): the positional encoding has `2·tokens_per_image` entries.
+    #[serde(default = "one_token")]
+    pub tokens_per_image: usize,
+}
+
+fn one_token() -> usize {
+    1
 }
 
 impl RprConfig {
@@ -68,6 +76,7 @@ impl RprConfig {
             ff_dim: 2048,
             dropout: 0.1,
             head_hidden: 640,
+            tokens_per_image: 1,
         }
     }
 
@@ -83,6 +92,7 @@ impl RprConfig {
             ff_dim: 256,
             dropout: 0.1,
             head_hidden: 160,
+            tokens_per_image: 1,
         }
     }
 
@@ -101,6 +111,7 @@ impl RprConfig {
             self.heads,
             self.ff_dim,
             self.head_hidden,
+            self.tokens_per_image,
         ];
         if sizes.contains(&0) {
             return Err(ModelError::Config(format!(
@@ -139,7 +150,8 @@ impl RprConfig {
                 bn: BatchNormConfig::new(self.pre_hidden).init(device),
                 linear2: LinearConfig::new(self.pre_hidden, self.embed_dim).init(device),
             },
-            pos_encoding: EmbeddingConfig::new(2, self.pos_dim).init(device),
+            pos_encoding: EmbeddingConfig::new(2 * self.tokens_per_image, self.pos_dim)
+                .init(device),
             encoder,
             translation: Regressor::new(d, self.head_hidden, 3, device),
             rotation: Regressor::new(d, self.head_hidden, 4, device),
@@ -227,21 +239,41 @@ impl RprTransformer {
     /// If the number of rows is odd.
     pub fn forward_stacked(&self, both: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
         let [n, c] = both.dims();
-        assert!(n % 2 == 0, "forward_stacked needs [2B, C] rows, got {n}");
+        self.forward_tokens(both.reshape([n, 1, c]))
+    }
+
+    /// Relative pose from `T` tokens per image, stacked as in
+    /// [`forward_stacked`](Self::forward_stacked): `[2B, T, C] -> (t [B, 3], q [B, 4])`.
+    /// With one token per image this is the paper's model (the output at the NN position is
+    /// regressed); with more, the mean of all `2T` outputs is.
+    ///
+    /// # Panics
+    ///
+    /// If the number of rows is odd.
+    pub fn forward_tokens(&self, tokens: Tensor<3>) -> (Tensor<2>, Tensor<2>) {
+        let [n, t, c] = tokens.dims();
+        assert!(n % 2 == 0, "forward_tokens needs [2B, T, C] rows, got {n}");
         let b = n / 2;
-        let device = both.device();
-        let x = self.pre.forward(both); // [2B, C]
-        let x = x.reshape([2, b, c]).swap_dims(0, 1); // [B, 2, C]: (query, NN) per pair
-        let ids = Tensor::<1, Int>::arange(0..2, &device)
-            .reshape([1, 2])
-            .repeat_dim(0, b); // [B, 2]: 0 = query, 1 = NN
-        let pos = self.pos_encoding.forward(ids); // [B, 2, P]
-        let tokens = Tensor::cat(vec![x, pos], 2); // [B, 2, C + P]
-        let out = self.encoder.forward(TransformerEncoderInput::new(tokens)); // [B, 2, D]
+        let device = tokens.device();
+        let x = self.pre.forward(tokens.reshape([n * t, c])); // [2B·T, C]
+        let x = x
+            .reshape([2, b, t, c])
+            .swap_dims(0, 1)
+            .reshape([b, 2 * t, c]); // [B, 2T, C]: query tokens, then NN tokens
+        let ids = Tensor::<1, Int>::arange(0..(2 * t) as i64, &device)
+            .reshape([1, 2 * t])
+            .repeat_dim(0, b); // [B, 2T]: 0..T = query cells, T..2T = NN cells
+        let pos = self.pos_encoding.forward(ids); // [B, 2T, P]
+        let tokens = Tensor::cat(vec![x, pos], 2); // [B, 2T, C + P]
+        let out = self.encoder.forward(TransformerEncoderInput::new(tokens)); // [B, 2T, D]
         let d = out.dims()[2];
-        let nn_out = out.narrow(1, 1, 1).reshape([b, d]); // [B, D]: NN position
-        let t = self.translation.forward(nn_out.clone()); // [B, 3]
-        let q = self.rotation.forward(nn_out); // [B, 4]
-        (t, q)
+        let pooled = if t == 1 {
+            out.narrow(1, 1, 1).reshape([b, d]) // [B, D]: NN position
+        } else {
+            out.mean_dim(1).reshape([b, d]) // [B, D]: all positions
+        };
+        let tr = self.translation.forward(pooled.clone()); // [B, 3]
+        let q = self.rotation.forward(pooled); // [B, 4]
+        (tr, q)
     }
 }

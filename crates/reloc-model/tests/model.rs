@@ -40,7 +40,15 @@ fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
 
 /// Reads one f32 tensor of the fixture I/O file: (data, shape).
 fn read_io(name: &str) -> Result<(Vec<f32>, Vec<usize>), Box<dyn std::error::Error>> {
-    let bytes = std::fs::read(fixture("tiny_resnet_io.safetensors"))?;
+    read_io_from("tiny_resnet_io.safetensors", name)
+}
+
+/// Reads one f32 tensor of a fixture file: (data, shape).
+fn read_io_from(
+    file: &str,
+    name: &str,
+) -> Result<(Vec<f32>, Vec<usize>), Box<dyn std::error::Error>> {
+    let bytes = std::fs::read(fixture(file))?;
     let st = safetensors::SafeTensors::deserialize(&bytes)?;
     let view = st.tensor(name)?;
     assert_eq!(view.dtype(), safetensors::Dtype::F32);
@@ -393,17 +401,27 @@ fn eval_mode_training_keeps_gradients() -> TestResult {
     assert!(max_abs_diff(&to_vec(t1), &to_vec(t2)) > 1e-6);
 
     let model = model.into_eval_mode_training();
-    let mean_before = to_vec(model.backbone.bn1.running_mean.value());
+    let mean_before = to_vec(model.backbone.as_resnet().unwrap().bn1.running_mean.value());
     let (t1, q1) = model.forward(q.clone(), n.clone());
     let (t2, _) = model.forward(q.clone(), n.clone());
     assert!(max_abs_diff(&to_vec(t1.clone()), &to_vec(t2)) < 1e-6);
-    assert_eq!(to_vec(model.backbone.bn1.running_mean.value()), mean_before);
+    assert_eq!(
+        to_vec(model.backbone.as_resnet().unwrap().bn1.running_mean.value()),
+        mean_before
+    );
     // Same outputs as the inference snapshot.
     let (t_valid, _) = model.valid().forward(q.clone().inner(), n.clone().inner());
     assert!(max_abs_diff(&to_vec(t1.clone()), &to_vec(t_valid)) < 1e-5);
 
     let grads = (t1.sum() + q1.sum()).backward();
-    assert!(model.backbone.conv1.weight.grad(&grads).is_some());
+    assert!(model
+        .backbone
+        .as_resnet()
+        .unwrap()
+        .conv1
+        .weight
+        .grad(&grads)
+        .is_some());
     assert!(model.gem.p.grad(&grads).is_none());
     Ok(())
 }
@@ -419,4 +437,185 @@ fn imagenet_normalisation() {
     assert!(max_abs_diff(&y, &want) < 1e-6);
     let back = reloc_model::imagenet_denormalize(reloc_model::imagenet_normalize(x.clone()));
     assert!(max_abs_diff(&to_vec(back), &to_vec(x)) < 1e-6);
+}
+
+/// torchvision's MobileNetV2 (width 0.1, random weights and BatchNorm statistics), from the
+/// legacy pickle that torchvision's own ImageNet file uses and from safetensors, gives PyTorch's
+/// last feature map (`tools/make_mobilenet_fixture.py`).
+#[test]
+fn mobilenet_import_matches_pytorch() -> TestResult {
+    let device = Device::flex();
+    let config = BackboneConfig::mobilenet_v2().with_width(0.1);
+    assert_eq!(config.embedding_dim()?, 1280);
+    let (input, in_shape) = read_io_from("mobilenet_io.safetensors", "input")?;
+    let (want, want_shape) = read_io_from("mobilenet_io.safetensors", "tiny.features")?;
+    let x = tensor4(input, &in_shape, &device); // [2, 3, 64, 96]
+    for file in ["tiny_mobilenet_v2.pth", "tiny_mobilenet_v2.safetensors"] {
+        let mut net = config.build(&device)?;
+        let before = to_vec(net.features(x.clone()));
+        assert!(
+            max_abs_diff(&before, &want) > 1e-2,
+            "{file}: random init already matches"
+        );
+        let report = import::load_torchvision_backbone(&mut net, fixture(file))?;
+        assert!(
+            report.ignored.iter().any(|k| k == "classifier.1.weight"),
+            "{file}"
+        );
+        assert!(
+            report
+                .ignored
+                .iter()
+                .any(|k| k.ends_with("num_batches_tracked")),
+            "{file}"
+        );
+        assert!(report
+            .applied
+            .iter()
+            .any(|k| k.contains("blocks.16.project.bn.running_var")));
+        let got = net.features(x.clone()); // [2, 1280, 2, 3]
+        assert_eq!(got.dims().to_vec(), want_shape, "{file}");
+        assert_close(&to_vec(got), &want, file);
+    }
+    // A ResNet file into a MobileNetV2 is an error naming the keys.
+    let mut net = config.build(&device)?;
+    let err = import::load_torchvision_backbone(&mut net, fixture("tiny_resnet.pth"))
+        .err()
+        .ok_or("a ResNet file loaded into a MobileNetV2")?;
+    assert!(err.to_string().contains("tiny_resnet.pth"), "{err}");
+    Ok(())
+}
+
+/// The input `tools/make_mobilenet_fixture.py` calls `pattern`: `[2, 3, 96, 128]`,
+/// `x[b,c,h,w] = sin(0.05·h·(c+1) + 0.07·w + b)`.
+fn pattern(device: &Device) -> Tensor<4> {
+    let mut v = Vec::with_capacity(2 * 3 * 96 * 128);
+    for b in 0..2 {
+        for c in 0..3 {
+            for h in 0..96 {
+                for w in 0..128 {
+                    v.push(
+                        (0.05 * h as f64 * (c + 1) as f64 + 0.07 * w as f64 + b as f64).sin()
+                            as f32,
+                    );
+                }
+            }
+        }
+    }
+    Tensor::from_data(TensorData::new(v, [2, 3, 96, 128]), device)
+}
+
+/// torchvision's ImageNet MobileNetV2 file itself (`$RELOC_WEIGHTS`, default
+/// `../shared/weights`): loaded here, its pooled features of a fixed input equal PyTorch's
+/// within 1e-4 + 1e-3·|torch| (17 blocks of f32 vs a float64 reference). Skips with a message
+/// when the file is absent.
+#[test]
+fn mobilenet_imagenet_file_matches_pytorch() -> TestResult {
+    let dir = std::env::var_os("RELOC_WEIGHTS")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/weights")
+        });
+    let path = dir.join("mobilenet_v2-b0353104.pth");
+    if !path.is_file() {
+        println!(
+            "SKIP mobilenet_imagenet_file_matches_pytorch: {} not found (set RELOC_WEIGHTS)",
+            path.display()
+        );
+        return Ok(());
+    }
+    assert_eq!(
+        reloc_model::weights::verify("mobilenet_v2", &path)?,
+        "b03531047ffacf1e2488318dcd2aba1126cde36e3bfe1aa5cb07700aeeee9889"
+    );
+    let device = Device::flex();
+    let mut net = BackboneConfig::mobilenet_v2().build(&device)?;
+    let report = import::load_torchvision_backbone(&mut net, &path)?;
+    assert_eq!(report.applied.len(), 312 - 52); // 314 tensors - classifier (2) - 52 num_batches_tracked
+    let net = net.valid();
+    let got = to_vec(net.forward(pattern(&device))); // [2, 1280]
+    let (want, shape) = read_io_from("mobilenet_io.safetensors", "imagenet.pooled")?;
+    assert_eq!(shape, vec![2, 1280]);
+    let mut worst = 0.0f32;
+    for (i, (&b, &t)) in got.iter().zip(&want).enumerate() {
+        let err = (b - t).abs();
+        assert!(
+            err <= 1e-4 + 1e-3 * t.abs(),
+            "pooled[{i}]: burn {b} vs torch {t}"
+        );
+        worst = worst.max(err);
+    }
+    println!(
+        "ImageNet MobileNetV2: max |burn - torch| = {worst:e} over {} values",
+        got.len()
+    );
+    Ok(())
+}
+
+/// The CPU ImageNet model: spatial tokens (3x5 grid of 128-d tokens per image) into the
+/// Transformer; the output depends on which image is the query.
+#[test]
+fn spatial_token_model_shapes_and_order() -> TestResult {
+    let device = Device::flex();
+    let config = ModelConfig::cpu_imagenet();
+    assert_eq!(config.tokens_per_image(), 15);
+    let model = config.init(&device)?;
+    let q = Tensor::<4>::random([2, 3, 90, 160], Distribution::Default, &device);
+    let n = Tensor::<4>::random([2, 3, 90, 160], Distribution::Default, &device);
+    let (t, r) = model.forward(q.clone(), n.clone());
+    assert_eq!((t.dims(), r.dims()), ([2, 3], [2, 4]));
+    let (t2, _) = model.forward(n, q.clone());
+    assert!(max_abs_diff(&to_vec(t), &to_vec(t2)) > 1e-6);
+    assert_eq!(model.embed(q).dims(), [2, 15 * 128]);
+    // A head sized for another token count is refused.
+    let mut bad = ModelConfig::cpu_imagenet();
+    bad.tokens = Some(reloc_model::TokenConfig {
+        channels: 128,
+        grid: [2, 2],
+    });
+    assert!(bad.init(&device).is_err());
+    Ok(())
+}
+
+/// `Freeze::All` on an autodiff device: the backbone gets no gradients and keeps its BatchNorm
+/// statistics through a training forward, while the head trains.
+#[test]
+fn frozen_backbone_gets_no_gradients() -> TestResult {
+    use reloc_model::Freeze;
+    let device = Device::flex().autodiff();
+    let mut config = ModelConfig::cpu_imagenet();
+    config.backbone = config.backbone.with_width(0.1);
+    let mut model = config.init(&device)?;
+    model.backbone = model.backbone.apply_freeze(Freeze::All);
+    let stats_before = to_vec(
+        model
+            .backbone
+            .as_mobilenet()
+            .unwrap()
+            .stem
+            .bn
+            .running_mean
+            .value(),
+    );
+    let q = Tensor::<4>::random([2, 3, 64, 96], Distribution::Default, &device);
+    let n = Tensor::<4>::random([2, 3, 64, 96], Distribution::Default, &device);
+    let (t, r) = model.forward(q, n);
+    let loss = t.abs().sum() + r.abs().sum();
+    let grads = GradientsParams::from_grads(loss.backward(), &model);
+    let m = model.backbone.as_mobilenet().unwrap();
+    assert!(grads.get::<4>(m.stem.conv.weight.id).is_none());
+    assert!(grads
+        .get::<4>(m.blocks[16].project.conv.weight.id)
+        .is_none());
+    let reloc_model::PoseHead::Transformer(h) = &model.head else {
+        panic!("the cpu_imagenet head is a Transformer");
+    };
+    let head_w = h.translation.linear2.weight.id;
+    assert!(grads.get::<2>(head_w).is_some());
+    assert_eq!(to_vec(m.stem.bn.running_mean.value()), stats_before);
+    assert_eq!(Freeze::parse("all"), Some(Freeze::All));
+    assert_eq!(Freeze::parse("3"), Some(Freeze::Stages(3)));
+    assert_eq!(Freeze::parse("0"), Some(Freeze::None));
+    assert_eq!(Freeze::parse("x"), None);
+    Ok(())
 }

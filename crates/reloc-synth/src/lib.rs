@@ -20,4 +20,4 @@ pub use config::{InDistConfig, OodConfig, SynthConfig};
 pub use engine::{SynthEngine, SyntheticView, TrainingView};
 pub use sampler::{estimate_ood_config, sample_in_distribution, sample_query_rotation, OodSampler};
 pub use select::select_sources;
-pub use warp::{synthesize, warp_into, SourceView, WarpBuffers, WarpedView};
+pub use warp::{fill_holes_nearest, synthesize, warp_into, SourceView, WarpBuffers, WarpedView};

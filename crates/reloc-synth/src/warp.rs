@@ -346,3 +346,102 @@ mod tests {
         assert_eq!(out.sources_used, vec![0]);
     }
 }
+
+/// Beyond the paper: the holes of a synthesised view (`mask` false) filled with the nearest
+/// projected pixel of the same row (the nearer of left and right; rows with none take the
+/// nearest filled row's pixel in the same column; a view with no filled pixel stays as it is).
+/// A regressor trained on white holes can read the relative pose off the hole pattern, which
+/// real query–NN pairs do not have; filled holes look like stretched image content instead.
+pub fn fill_holes_nearest(rgb: &mut RgbImage, mask: &[bool]) {
+    let (w, h) = (rgb.width() as usize, rgb.height() as usize);
+    if mask.len() != w * h || !mask.iter().any(|&m| m) {
+        return;
+    }
+    let mut row_has = vec![false; h];
+    for y in 0..h {
+        let row = &mask[y * w..(y + 1) * w];
+        row_has[y] = row.iter().any(|&m| m);
+        if !row_has[y] {
+            continue;
+        }
+        // Nearest filled column to the left and to the right of every pixel.
+        let mut left = vec![usize::MAX; w];
+        let mut last = usize::MAX;
+        for x in 0..w {
+            if row[x] {
+                last = x;
+            }
+            left[x] = last;
+        }
+        let mut next = usize::MAX;
+        for x in (0..w).rev() {
+            if row[x] {
+                next = x;
+                continue;
+            }
+            let l = left[x];
+            let src = match (l, next) {
+                (usize::MAX, r) => r,
+                (l, usize::MAX) => l,
+                (l, r) => {
+                    if x - l <= r - x {
+                        l
+                    } else {
+                        r
+                    }
+                }
+            };
+            let p = *rgb.get_pixel(src as u32, y as u32);
+            rgb.put_pixel(x as u32, y as u32, p);
+        }
+    }
+    // Rows without any projected pixel: copy the nearest row that had one.
+    for y in 0..h {
+        if row_has[y] {
+            continue;
+        }
+        let src = (0..h)
+            .filter(|&r| row_has[r])
+            .min_by_key(|&r| r.abs_diff(y))
+            .unwrap_or(y);
+        for x in 0..w {
+            let p = *rgb.get_pixel(x as u32, src as u32);
+            rgb.put_pixel(x as u32, y as u32, p);
+        }
+    }
+}
+
+#[cfg(test)]
+mod fill_tests {
+    use super::*;
+
+    /// Row 0: filled at x = 0 (red) and x = 4 (blue); x = 1, 2 take red (ties go left), x = 3
+    /// blue. Row 1 has nothing projected and copies row 0.
+    #[test]
+    fn holes_take_the_nearest_pixel_of_their_row() {
+        let mut img = RgbImage::from_pixel(5, 2, image::Rgb([255, 255, 255]));
+        img.put_pixel(0, 0, image::Rgb([200, 0, 0]));
+        img.put_pixel(4, 0, image::Rgb([0, 0, 200]));
+        let mut mask = vec![false; 10];
+        mask[0] = true;
+        mask[4] = true;
+        fill_holes_nearest(&mut img, &mask);
+        let row: Vec<[u8; 3]> = (0..5).map(|x| img.get_pixel(x, 0).0).collect();
+        assert_eq!(
+            row,
+            vec![
+                [200, 0, 0],
+                [200, 0, 0],
+                [200, 0, 0],
+                [0, 0, 200],
+                [0, 0, 200]
+            ]
+        );
+        let row1: Vec<[u8; 3]> = (0..5).map(|x| img.get_pixel(x, 1).0).collect();
+        assert_eq!(row, row1);
+        // Nothing projected: unchanged.
+        let mut blank = RgbImage::from_pixel(2, 2, image::Rgb([255, 255, 255]));
+        fill_holes_nearest(&mut blank, &[false; 4]);
+        assert_eq!(blank.get_pixel(1, 1).0, [255, 255, 255]);
+    }
+}

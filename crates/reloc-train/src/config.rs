@@ -1,6 +1,6 @@
 //! Training configuration.
 
-use reloc_model::ModelConfig;
+use reloc_model::{Freeze, ModelConfig};
 use reloc_retrieval::WeightFree;
 use serde::{Deserialize, Serialize};
 
@@ -28,6 +28,19 @@ impl SynthMode {
             _ => None,
         }
     }
+}
+
+/// The frame the regressed relative translation is expressed in.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TranslationFrame {
+    /// The paper's: `t*_rel = t* − t_NN` in world coordinates (Sec. 3.3).
+    #[default]
+    World,
+    /// Beyond the paper: the same vector in the NN camera's frame, `R_NNᵀ (t* − t_NN)`
+    /// ([`reloc_geometry::translation_to_nn_frame`]); what the images show does not depend on
+    /// where the world's axes point, so this generalises across viewing directions.
+    NnCamera,
 }
 
 /// Everything that defines a training run. Saved next to every checkpoint.
@@ -69,6 +82,31 @@ pub struct TrainConfig {
     /// Colour jitter: brightness and contrast factors drawn from `[1 − j, 1 + j]`.
     pub colour_jitter: f64,
     pub seed: u64,
+    /// Start the backbone from torchvision's ImageNet weights of
+    /// `model.backbone.torchvision_name()` (the paper: "a ResNet-34 pretrained in ImageNet").
+    /// The file is found by `reloc train` (`--backbone-weights`, `$RELOC_WEIGHTS`, torch's hub
+    /// cache); its name and sha256 are recorded in `state.json`.
+    #[serde(default)]
+    pub pretrained: bool,
+    /// Backbone layers kept fixed ([`Freeze`]; the paper fine-tunes everything).
+    #[serde(default)]
+    pub freeze_backbone: Freeze,
+    /// Frame of the regressed translation ([`TranslationFrame`]).
+    #[serde(default)]
+    pub translation_frame: TranslationFrame,
+    /// With the whole backbone frozen, real views are embedded once and synthetic views once
+    /// when made, into a pool redrawn every this many epochs (`crate::cached`); steps then run
+    /// the head alone.
+    #[serde(default = "one_epoch")]
+    pub pool_refresh_epochs: usize,
+    /// Beyond the paper: fill the holes of synthetic views with the nearest projected pixel of
+    /// their row ([`reloc_synth::fill_holes_nearest`]) instead of leaving them white.
+    #[serde(default)]
+    pub fill_holes: bool,
+}
+
+fn one_epoch() -> usize {
+    1
 }
 
 fn thumbnail_for_old_configs() -> WeightFree {
@@ -76,8 +114,9 @@ fn thumbnail_for_old_configs() -> WeightFree {
 }
 
 impl TrainConfig {
-    /// The paper's setup (Sec. 4.1, supplementary): ResNet-34 + 6-layer Transformer, 180 px,
-    /// 1200 epochs, batch 16, Adam 1e-4 ×0.1 every 500 epochs, BatchNorm to eval after 500.
+    /// The paper's setup (Sec. 4.1, supplementary): ResNet-34 ImageNet-initialised and
+    /// fine-tuned end to end + 6-layer Transformer, 180 px, 1200 epochs, batch 16, Adam 1e-4
+    /// ×0.1 every 500 epochs, BatchNorm to eval after 500.
     pub fn paper() -> Self {
         Self {
             model: ModelConfig::paper(),
@@ -97,13 +136,32 @@ impl TrainConfig {
             val_fraction: 0.05,
             colour_jitter: 0.2,
             seed: 0,
+            pretrained: true,
+            freeze_backbone: Freeze::None,
+            translation_frame: TranslationFrame::World,
+            pool_refresh_epochs: 1,
+            fill_holes: false,
         }
     }
 
-    /// Sized to train to a useful model on 2 CPU cores in minutes: the small CPU model
-    /// (ResNet-18 at width 0.25, 2-layer Transformer), 72 px short side, 12 epochs of 40 steps
-    /// at batch 16, a higher learning rate (1e-3, ×0.1 at epoch 8).
+    /// Sized for 2 CPU cores: torchvision's MobileNetV2 with its ImageNet weights, frozen (its
+    /// BatchNorm statistics kept), spatial tokens into the small 2-layer Transformer
+    /// ([`ModelConfig::cpu_imagenet`]), translation in the NN camera's frame, 12 epochs of 40
+    /// steps at batch 16, Adam 1e-3 ×0.1 at epoch 8. Chosen by measurement (BENCHMARKS.md).
     pub fn cpu() -> Self {
+        Self {
+            model: ModelConfig::cpu_imagenet(),
+            pretrained: true,
+            freeze_backbone: Freeze::All,
+            translation_frame: TranslationFrame::NnCamera,
+            ..Self::cpu_scratch()
+        }
+    }
+
+    /// The earlier CPU preset, needing no weights: ResNet-18 at width 0.25 from random weights,
+    /// pooled embeddings, the small Transformer, world-frame translation, 72 px short side, 12
+    /// epochs of 40 steps at batch 16, Adam 1e-3 ×0.1 at epoch 8.
+    pub fn cpu_scratch() -> Self {
         Self {
             model: ModelConfig::cpu(),
             short_side: 72,
@@ -112,14 +170,19 @@ impl TrainConfig {
             steps_per_epoch: 40,
             learning_rate: 1e-3,
             lr_step_epochs: 8,
+            pretrained: false,
             ..Self::paper()
         }
     }
+
+    /// The named presets.
+    pub const PRESETS: [&'static str; 3] = ["cpu", "cpu-scratch", "paper"];
 
     pub fn preset(name: &str) -> Option<Self> {
         match name {
             "paper" => Some(Self::paper()),
             "cpu" => Some(Self::cpu()),
+            "cpu-scratch" => Some(Self::cpu_scratch()),
             _ => None,
         }
     }
@@ -154,6 +217,7 @@ mod tests {
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
         for (file, preset) in [
             ("cpu.toml", TrainConfig::cpu()),
+            ("cpu-scratch.toml", TrainConfig::cpu_scratch()),
             ("paper.toml", TrainConfig::paper()),
         ] {
             let text = std::fs::read_to_string(dir.join(file)).unwrap();
@@ -161,7 +225,7 @@ mod tests {
             assert_eq!(parsed, preset, "{file}");
         }
         // A config from before `pair_retrieval` existed means the thumbnail it was mined with.
-        let old = std::fs::read_to_string(dir.join("cpu.toml"))
+        let old = std::fs::read_to_string(dir.join("cpu-scratch.toml"))
             .unwrap()
             .split("[pair_retrieval]")
             .next()

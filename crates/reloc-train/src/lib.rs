@@ -8,6 +8,7 @@
 //!   validation, metrics log, checkpoints written atomically from the eval-mode model.
 //! * [`predict`]: relative poses for (query, NN) image pairs with a trained model.
 
+pub mod cached;
 pub mod config;
 pub mod loss;
 pub mod pairs;
@@ -15,11 +16,11 @@ pub mod predict;
 pub mod tensor;
 pub mod train;
 
-pub use config::{SynthMode, TrainConfig};
-pub use predict::{descriptors, predict_relative, GemNetwork, Predictor};
+pub use config::{SynthMode, TrainConfig, TranslationFrame};
+pub use predict::{compose_prediction, descriptors, predict_relative, GemNetwork, Predictor, Take};
 pub use train::{
     load_predictor, load_predictor_on, load_trained, read_metrics, read_state, train, EpochMetrics,
-    TrainOutcome,
+    TrainOutcome, TrainState, WeightsUsed,
 };
 
 use thiserror::Error;

@@ -4,13 +4,13 @@
 
 use image::RgbImage;
 use rand::Rng;
-use reloc_geometry::{quaternion_to_wxyz, relative_pose, Pose};
+use reloc_geometry::{quaternion_to_wxyz, relative_pose, translation_to_nn_frame, Pose};
 use reloc_retrieval::{Index, WeightFree};
 use reloc_synth::homography::rotate_view;
 use reloc_synth::sampler::bernoulli;
 use reloc_synth::{sample_query_rotation, SynthEngine, TrainingView, WarpBuffers};
 
-use crate::{SynthMode, TrainConfig};
+use crate::{SynthMode, TrainConfig, TranslationFrame};
 
 /// Real pairs and the validation split.
 #[derive(Clone, Debug, PartialEq)]
@@ -102,16 +102,25 @@ pub struct Sample {
 }
 
 impl Sample {
-    /// Targets `(t*, q*)`: Sec. 3.3, `R*_rel = R*ᵀ R_NN`, `t*_rel = t* − t_NN`.
-    pub fn targets(&self) -> ([f32; 3], [f32; 4]) {
-        let rel = relative_pose(&self.query_pose, &self.nn_pose);
-        let q = quaternion_to_wxyz(&rel.rotation);
-        let t = rel.translation_world;
-        (
-            [t.x as f32, t.y as f32, t.z as f32],
-            [q[0] as f32, q[1] as f32, q[2] as f32, q[3] as f32],
-        )
+    /// Targets `(t*, q*)` of this sample ([`pair_targets`]).
+    pub fn targets(&self, frame: TranslationFrame) -> ([f32; 3], [f32; 4]) {
+        pair_targets(&self.query_pose, &self.nn_pose, frame)
     }
+}
+
+/// Targets `(t*, q*)` of a pair: Sec. 3.3, `R*_rel = R*ᵀ R_NN` (w, x, y, z), `t*_rel = t* −
+/// t_NN` (in `frame`).
+pub fn pair_targets(query: &Pose, nn: &Pose, frame: TranslationFrame) -> ([f32; 3], [f32; 4]) {
+    let rel = relative_pose(query, nn);
+    let q = quaternion_to_wxyz(&rel.rotation);
+    let t = match frame {
+        TranslationFrame::World => rel.translation_world,
+        TranslationFrame::NnCamera => translation_to_nn_frame(nn, &rel.translation_world),
+    };
+    (
+        [t.x as f32, t.y as f32, t.z as f32],
+        [q[0] as f32, q[1] as f32, q[2] as f32, q[3] as f32],
+    )
 }
 
 /// Build one sample from a real pair following the supplementary's mixing rules:
@@ -120,6 +129,7 @@ impl Sample {
 /// * `Out`/`Auto`: with 25% the real NN is kept; otherwise the NN is an Out-of-Distribution view
 ///   around the query, and until `swap_until_epoch` (scaled to the run's length: the paper's
 ///   700 of 1200 epochs) the synthetic view is the query instead with 50%.
+#[allow(clippy::too_many_arguments)] // the mixing rules need all of them
 pub fn make_sample(
     engine: &SynthEngine,
     pair: (usize, usize),
@@ -128,6 +138,7 @@ pub fn make_sample(
     epochs: usize,
     rng: &mut impl Rng,
     bufs: &mut WarpBuffers,
+    fill_holes: bool,
 ) -> Sample {
     let (i, j) = pair;
     let vq = &engine.views[i];
@@ -150,7 +161,10 @@ pub fn make_sample(
         SynthMode::None => real(query, query_pose),
         SynthMode::In => {
             if bernoulli(rng, engine.in_dist.nn_probability) {
-                let s = engine.in_distribution(j, rng, bufs);
+                let mut s = engine.in_distribution(j, rng, bufs);
+                if fill_holes {
+                    reloc_synth::fill_holes_nearest(&mut s.view.rgb, &s.view.mask);
+                }
                 Sample {
                     query,
                     nn: s.view.rgb,
@@ -168,7 +182,10 @@ pub fn make_sample(
             if bernoulli(rng, ood.real_nn_probability) {
                 return real(query, query_pose);
             }
-            let s = engine.out_of_distribution(i, false, rng, bufs);
+            let mut s = engine.out_of_distribution(i, false, rng, bufs);
+            if fill_holes {
+                reloc_synth::fill_holes_nearest(&mut s.view.rgb, &s.view.mask);
+            }
             let weight = if s.usable { 1.0 } else { 0.0 };
             let swap_until = ood.swap_until_epoch * epochs / 1200;
             if epoch < swap_until && bernoulli(rng, 0.5) {

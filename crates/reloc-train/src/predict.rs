@@ -3,10 +3,12 @@
 use burn::tensor::Device;
 use image::RgbImage;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
-use reloc_geometry::RelativePose;
+use reloc_geometry::{compose_relative, translation_from_nn_frame, Pose, RelativePose};
 use reloc_model::RelativePoseModel;
+use serde::{Deserialize, Serialize};
 
 use crate::tensor::{images_to_tensor, to_vec};
+use crate::TranslationFrame;
 
 /// A trained model ready for inference (eval mode, plain device) and its input size.
 pub struct Predictor {
@@ -14,10 +16,79 @@ pub struct Predictor {
     pub width: u32,
     pub height: u32,
     pub device: Device,
+    /// The frame the model regresses translations in (from its training config).
+    pub translation_frame: TranslationFrame,
+}
+
+/// What of a predicted relative pose the absolute answer takes (`reloc localize --take`).
+///
+/// The paper composes both (`R = R_NN R_relᵀ`, `t = t_NN + t_rel`); a model whose rotation
+/// generalises but whose translation does not is better used for its rotation alone, with the
+/// NN's camera centre (measured per model in the demo's results table).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Take {
+    /// Rotation and translation (the paper).
+    #[default]
+    Both,
+    /// The predicted rotation with the NN's centre.
+    Rotation,
+    /// The predicted centre with the NN's rotation.
+    Translation,
+}
+
+impl Take {
+    /// Parses `both`, `rotation`, `translation`.
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "both" => Some(Self::Both),
+            "rotation" => Some(Self::Rotation),
+            "translation" => Some(Self::Translation),
+            _ => None,
+        }
+    }
+}
+
+/// The absolute pose of a query from its NN's pose and the model's raw relative pose (its
+/// translation in `frame`), taking what `take` says (paper Sec. 3.3 for [`Take::Both`] and the
+/// world frame).
+pub fn compose_prediction(
+    nn: &Pose,
+    rel: &RelativePose,
+    frame: TranslationFrame,
+    take: Take,
+) -> Pose {
+    let world = RelativePose {
+        rotation: rel.rotation,
+        translation_world: match frame {
+            TranslationFrame::World => rel.translation_world,
+            TranslationFrame::NnCamera => translation_from_nn_frame(nn, &rel.translation_world),
+        },
+    };
+    let full = compose_relative(nn, &world);
+    match take {
+        Take::Both => full,
+        Take::Rotation => Pose {
+            world_from_cam: full.world_from_cam,
+            centre_world: nn.centre_world,
+        },
+        Take::Translation => Pose {
+            world_from_cam: nn.world_from_cam,
+            centre_world: full.centre_world,
+        },
+    }
+}
+
+impl Predictor {
+    /// [`compose_prediction`] in this model's translation frame.
+    pub fn compose(&self, nn: &Pose, rel: &RelativePose, take: Take) -> Pose {
+        compose_prediction(nn, rel, self.translation_frame, take)
+    }
 }
 
 /// Relative poses of each query w.r.t. its NN, in batches of `batch`: `(t [B,3], q [B,4])` from
-/// the model; `q` normalised; `RelativePose { rotation: q, translation_world: t }`.
+/// the model; `q` normalised; `RelativePose { rotation: q, translation_world: t }` with `t` in
+/// the model's [`TranslationFrame`] (compose with [`Predictor::compose`]).
 pub fn predict_relative(
     p: &Predictor,
     queries: &[&RgbImage],
@@ -85,10 +156,10 @@ fn batched_rows(
 }
 
 /// An off-the-shelf retrieval network: a torchvision ResNet (ResNet-50 in the paper's GeM
-/// retrieval) loaded from user weights, GeM-pooled with a fixed exponent and L2-normalised.
-/// The classification layer of the file is ignored.
+/// retrieval) or MobileNetV2 loaded from ImageNet weights, GeM-pooled with a fixed exponent and
+/// L2-normalised. The classification layer of the file is ignored.
 pub struct GemNetwork {
-    pub backbone: reloc_model::ResNet,
+    pub backbone: reloc_model::Backbone,
     /// GeM exponent (3 in GeM).
     pub p: f64,
     pub width: u32,
@@ -98,7 +169,8 @@ pub struct GemNetwork {
 
 impl GemNetwork {
     /// Load `weights` (`.pth`/`.pt`/`.safetensors`, torchvision names) into a backbone of
-    /// `config` (e.g. `BackboneConfig::resnet(50)`); images are fed at `width x height`.
+    /// `config` (e.g. `BackboneConfig::resnet(50)`, `BackboneConfig::mobilenet_v2()`); images are
+    /// fed at `width x height`.
     pub fn load(
         config: &reloc_model::BackboneConfig,
         weights: &std::path::Path,
@@ -120,8 +192,8 @@ impl GemNetwork {
     ) -> Result<Self, reloc_model::ModelError> {
         use burn::module::Module;
         let device = device.clone();
-        let mut backbone = config.init(&device)?;
-        reloc_model::load_torchvision(&mut backbone, weights)?;
+        let mut backbone = config.build(&device)?;
+        reloc_model::import::load_torchvision_backbone(&mut backbone, weights)?;
         Ok(Self {
             backbone: backbone.valid(),
             p,

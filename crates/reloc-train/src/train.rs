@@ -9,14 +9,14 @@ use burn::tensor::Device;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
-use reloc_geometry::{compose_relative, rotation_error_deg, translation_error_m};
+use reloc_geometry::{rotation_error_deg, translation_error_m};
 use reloc_model::import::{load_safetensors, save_safetensors};
 use reloc_synth::{SynthEngine, WarpBuffers};
 use serde::{Deserialize, Serialize};
 
 use crate::loss::pose_loss;
-use crate::pairs::{draw_pairs, make_sample, pair_index, real_pairs, Sample};
-use crate::predict::{predict_relative, Predictor};
+use crate::pairs::{draw_pairs, make_sample, pair_index, pair_targets, real_pairs, Sample};
+use crate::predict::{predict_relative, Predictor, Take};
 use crate::tensor::{images_to_tensor, rows_to_tensor, to_vec};
 use crate::{SynthMode, TrainConfig, TrainError};
 
@@ -58,6 +58,16 @@ pub struct TrainState {
     pub input_height: u32,
     pub mode: SynthMode,
     pub config: TrainConfig,
+    /// The ImageNet weights the backbone started from (when `config.pretrained`).
+    #[serde(default)]
+    pub backbone_weights: Option<WeightsUsed>,
+}
+
+/// A weights file a run started from.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct WeightsUsed {
+    pub path: String,
+    pub sha256: String,
 }
 
 /// What a run produced.
@@ -98,7 +108,8 @@ fn io(path: &Path, e: impl std::fmt::Display) -> TrainError {
 /// `progress(epoch, step, steps, loss)` is called after every step.
 ///
 /// `device` is the plain (non-autodiff) device to train on: `Device::flex()` (CPU) or a GPU
-/// device from [`crate::select_device`].
+/// device from [`crate::select_device`]. `backbone_weights`: torchvision's ImageNet file for
+/// the backbone, required when `cfg.pretrained` (see `reloc_model::weights::find`).
 #[allow(clippy::too_many_arguments)] // one call site per front end; a struct would only rename them
 pub fn train(
     engine: &SynthEngine,
@@ -107,6 +118,7 @@ pub fn train(
     out: &Path,
     resume: bool,
     device: &Device,
+    backbone_weights: Option<&Path>,
     progress: &(dyn Fn(usize, usize, usize, f64) + Sync),
 ) -> Result<TrainOutcome, TrainError> {
     std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
@@ -131,6 +143,30 @@ pub fn train(
     let device = base_device.clone().autodiff();
     device.seed(cfg.seed);
     let mut model = cfg.model.init(&device)?;
+    let weights_used = match (cfg.pretrained, backbone_weights) {
+        (false, _) => None,
+        (true, None) => {
+            return Err(TrainError::Invalid(format!(
+                "the config starts {} from ImageNet weights (pretrained = true) but no weights file was given",
+                cfg.model.backbone.torchvision_name()
+            )))
+        }
+        (true, Some(p)) => {
+            reloc_model::import::load_torchvision_backbone(&mut model.backbone, p)?;
+            let sha256 = reloc_model::weights::sha256_file(p)
+                .map_err(|e| TrainError::Invalid(e.to_string()))?;
+            Some(WeightsUsed {
+                path: p.display().to_string(),
+                sha256,
+            })
+        }
+    };
+    let freeze = cfg.freeze_backbone;
+    let refreeze = |mut m: reloc_model::RelativePoseModel| {
+        m.backbone = m.backbone.apply_freeze(freeze);
+        m
+    };
+    model = refreeze(model);
     let mut optim = AdamConfig::new().init();
     let ckpt = out.join("checkpoint.safetensors");
     let state_path = out.join("state.json");
@@ -147,9 +183,11 @@ pub fn train(
         start_epoch = read_state(out)?.epochs_completed;
         let (model_path, optim_path) = resume_paths(out, start_epoch);
         if model_path.is_file() && optim_path.is_file() {
-            model = model
-                .try_load_file(&model_path)
-                .map_err(|e| io(&model_path, e))?;
+            model = refreeze(
+                model
+                    .try_load_file(&model_path)
+                    .map_err(|e| io(&model_path, e))?,
+            );
             optim = optim.load(&optim_path).map_err(|e| io(&optim_path, e))?;
             // A kill between the checkpoint's rename and the state's commit can leave a newer
             // inference checkpoint beside the committed state, and files of other epochs in
@@ -182,12 +220,22 @@ pub fn train(
         let _ = std::fs::remove_dir_all(out.join("resume"));
     }
     if cfg.bn_eval_after_first_drop && start_epoch >= cfg.lr_step_epochs {
-        model = model.into_eval_mode_training();
+        model = refreeze(model.into_eval_mode_training());
     }
     let steps = cfg.steps_for(pairs.pairs.len());
+    // A frozen backbone runs once per image: real views now, synthetic views per pool.
+    let cached = cfg.freeze_backbone == reloc_model::Freeze::All;
+    let real_features = if cached {
+        let imgs: Vec<&image::RgbImage> = views.iter().map(|v| &v.rgb).collect();
+        crate::cached::pooled_features(&model.valid(), &imgs, w, h, &base_device)
+    } else {
+        crate::cached::FeatureStore::default()
+    };
+    let refresh = cfg.pool_refresh_epochs.max(1);
+    let mut pool: Option<(usize, crate::cached::SynthPool)> = None;
     for epoch in start_epoch..cfg.epochs {
         if cfg.bn_eval_after_first_drop && epoch == cfg.lr_step_epochs && epoch > 0 {
-            model = model.into_eval_mode_training();
+            model = refreeze(model.into_eval_mode_training());
         }
         let lr = cfg.lr_at(epoch);
         let t0 = Instant::now();
@@ -196,48 +244,103 @@ pub fn train(
         device.seed(epoch_seed.rotate_left(17)); // dropout masks of this epoch
         let (mut sum_l, mut sum_q, mut sum_t, mut n_syn, mut n_use, mut n_all) =
             (0.0, 0.0, 0.0, 0usize, 0usize, 0usize);
+        if cached && pool.as_ref().map(|p| p.0) != Some(epoch / refresh) {
+            let round = epoch / refresh;
+            let pool_seed = cfg.seed ^ (round as u64 + 1).wrapping_mul(0xD1B5_4A32_D192_ED03);
+            pool = Some((
+                round,
+                crate::cached::build_pool(
+                    engine,
+                    &model.valid(),
+                    mode,
+                    pool_seed,
+                    cfg.fill_holes,
+                    &base_device,
+                ),
+            ));
+        }
         for step in 0..steps {
             let chosen = draw_pairs(&pairs.pairs, cfg.batch_size, &mut rng);
+            if let Some((_, pool)) = &pool {
+                let samples: Vec<crate::cached::CachedSample> = chosen
+                    .iter()
+                    .map(|(pair, s)| {
+                        let mut r = ChaCha8Rng::seed_from_u64(*s);
+                        crate::cached::make_cached_sample(
+                            engine, pool, *pair, mode, epoch, cfg.epochs, &mut r,
+                        )
+                    })
+                    .collect();
+                let qs: Vec<_> = samples.iter().map(|s| s.query).collect();
+                let ns: Vec<_> = samples.iter().map(|s| s.nn).collect();
+                let q = crate::cached::gather(&real_features, pool, &qs, &device); // [B, C, gh, gw]
+                let n = crate::cached::gather(&real_features, pool, &ns, &device); // [B, C, gh, gw]
+                let targets: Vec<([f32; 3], [f32; 4])> = samples
+                    .iter()
+                    .map(|s| pair_targets(&s.query_pose, &s.nn_pose, cfg.translation_frame))
+                    .collect();
+                let weights: Vec<[f32; 1]> = samples.iter().map(|s| [s.weight]).collect();
+                let (t_pred, q_pred) = model.forward_pooled(q, n);
+                let (m, lv, mq, mt) = step_on(
+                    model,
+                    &mut optim,
+                    lr,
+                    (t_pred, q_pred),
+                    &targets,
+                    &weights,
+                    cfg,
+                    &device,
+                );
+                model = m;
+                sum_l += lv;
+                sum_q += mq;
+                sum_t += mt;
+                n_syn += samples.iter().filter(|s| s.synthetic).count();
+                n_use += samples.iter().filter(|s| s.weight > 0.0).count();
+                n_all += samples.len();
+                progress(epoch, step + 1, steps, lv);
+                continue;
+            }
             let samples: Vec<Sample> = chosen
                 .par_iter()
                 .map_init(WarpBuffers::default, |bufs, (pair, s)| {
                     let mut r = ChaCha8Rng::seed_from_u64(*s);
-                    make_sample(engine, *pair, mode, epoch, cfg.epochs, &mut r, bufs)
+                    make_sample(
+                        engine,
+                        *pair,
+                        mode,
+                        epoch,
+                        cfg.epochs,
+                        &mut r,
+                        bufs,
+                        cfg.fill_holes,
+                    )
                 })
                 .collect();
             let qi: Vec<&image::RgbImage> = samples.iter().map(|s| &s.query).collect();
             let ni: Vec<&image::RgbImage> = samples.iter().map(|s| &s.nn).collect();
             let q = images_to_tensor(&qi, w, h, Some((cfg.colour_jitter, &mut rng)), &device); // [B, 3, H, W]
             let n = images_to_tensor(&ni, w, h, Some((cfg.colour_jitter, &mut rng)), &device); // [B, 3, H, W]
-            let targets: Vec<([f32; 3], [f32; 4])> = samples.iter().map(Sample::targets).collect();
-            let t_star = rows_to_tensor(&targets.iter().map(|t| t.0).collect::<Vec<_>>(), &device); // [B, 3]
-            let q_star = rows_to_tensor(&targets.iter().map(|t| t.1).collect::<Vec<_>>(), &device); // [B, 4]
-            let wts = rows_to_tensor(
-                &samples.iter().map(|s| [s.weight]).collect::<Vec<_>>(),
-                &device,
-            ); // [B, 1]
+            let targets: Vec<([f32; 3], [f32; 4])> = samples
+                .iter()
+                .map(|s| s.targets(cfg.translation_frame))
+                .collect();
+            let weights: Vec<[f32; 1]> = samples.iter().map(|s| [s.weight]).collect();
             let (t_pred, q_pred) = model.forward(q, n);
-            let (loss, lq, lt) = pose_loss(
-                t_pred,
-                q_pred,
-                t_star,
-                q_star,
-                wts.clone(),
-                cfg.beta,
-                cfg.gamma,
+            let (m, lv, mq, mt) = step_on(
+                model,
+                &mut optim,
+                lr,
+                (t_pred, q_pred),
+                &targets,
+                &weights,
+                cfg,
+                &device,
             );
-            let lv = to_vec(loss.clone())[0] as f64;
-            let wv = to_vec(wts);
-            let wsum: f32 = wv.iter().sum::<f32>().max(1e-6);
-            let mq: f32 = to_vec(lq).iter().zip(&wv).map(|(a, b)| a * b).sum::<f32>() / wsum;
-            let mt: f32 = to_vec(lt).iter().zip(&wv).map(|(a, b)| a * b).sum::<f32>() / wsum;
-            if wv.iter().any(|x| *x > 0.0) {
-                let grads = GradientsParams::from_grads(loss.backward(), &model);
-                model = optim.step(lr, model, grads);
-            }
+            model = m;
             sum_l += lv;
-            sum_q += mq as f64;
-            sum_t += mt as f64;
+            sum_q += mq;
+            sum_t += mt;
             n_syn += samples.iter().filter(|s| s.synthetic).count();
             n_use += samples.iter().filter(|s| s.weight > 0.0).count();
             n_all += samples.len();
@@ -253,6 +356,7 @@ pub fn train(
                 width: w,
                 height: h,
                 device: base_device.clone(),
+                translation_frame: cfg.translation_frame,
             };
             let qs: Vec<&image::RgbImage> = pairs.val.iter().map(|(i, _)| &views[*i].rgb).collect();
             let ns: Vec<&image::RgbImage> = pairs.val.iter().map(|(_, j)| &views[*j].rgb).collect();
@@ -260,7 +364,7 @@ pub fn train(
             let mut et = Vec::new();
             let mut er = Vec::new();
             for ((i, j), r) in pairs.val.iter().zip(&rel) {
-                let est = compose_relative(&views[*j].pose, r);
+                let est = pred.compose(&views[*j].pose, r, Take::Both);
                 et.push(translation_error_m(&est, &views[*i].pose));
                 er.push(rotation_error_deg(&est, &views[*i].pose));
             }
@@ -300,6 +404,7 @@ pub fn train(
             input_height: h,
             mode,
             config: cfg.clone(),
+            backbone_weights: weights_used.clone(),
         };
         let tmp_state = out.join("state.tmp.json");
         std::fs::write(
@@ -317,6 +422,37 @@ pub fn train(
         metrics,
         real_pairs: pairs.pairs.len(),
     })
+}
+
+/// Loss (Eq. 3) of one batch's predictions, backward pass and Adam step (skipped when every
+/// sample has weight 0); returns the loss and the weighted mean quaternion and translation L1.
+#[allow(clippy::too_many_arguments)]
+fn step_on(
+    model: reloc_model::RelativePoseModel,
+    optim: &mut burn::optim::ModuleOptimizer,
+    lr: f64,
+    (t_pred, q_pred): (burn::tensor::Tensor<2>, burn::tensor::Tensor<2>),
+    targets: &[([f32; 3], [f32; 4])],
+    weights: &[[f32; 1]],
+    cfg: &TrainConfig,
+    device: &Device,
+) -> (reloc_model::RelativePoseModel, f64, f64, f64) {
+    let t_star = rows_to_tensor(&targets.iter().map(|t| t.0).collect::<Vec<_>>(), device); // [B, 3]
+    let q_star = rows_to_tensor(&targets.iter().map(|t| t.1).collect::<Vec<_>>(), device); // [B, 4]
+    let wts = rows_to_tensor(weights, device); // [B, 1]
+    let (loss, lq, lt) = pose_loss(t_pred, q_pred, t_star, q_star, wts, cfg.beta, cfg.gamma);
+    let lv = to_vec(loss.clone())[0] as f64;
+    let wv: Vec<f32> = weights.iter().map(|w| w[0]).collect();
+    let wsum: f32 = wv.iter().sum::<f32>().max(1e-6);
+    let mq: f32 = to_vec(lq).iter().zip(&wv).map(|(a, b)| a * b).sum::<f32>() / wsum;
+    let mt: f32 = to_vec(lt).iter().zip(&wv).map(|(a, b)| a * b).sum::<f32>() / wsum;
+    let model = if wv.iter().any(|x| *x > 0.0) {
+        let grads = GradientsParams::from_grads(loss.backward(), &model);
+        optim.step(lr, model, grads)
+    } else {
+        model
+    };
+    (model, lv, mq as f64, mt as f64)
 }
 
 /// Write the inference checkpoint atomically (temporary sibling, then rename).
@@ -392,6 +528,7 @@ fn predictor_from_state(
         width,
         height,
         device,
+        translation_frame: st.config.translation_frame,
     })
 }
 

@@ -1,0 +1,283 @@
+//! Training with a frozen backbone at the head's speed: the backbone's output for every real
+//! training view is computed once, and synthetic views (Out-of-Distribution views, In-Distribution
+//! perturbations, rotated queries) once when they are made, into a pool redrawn every
+//! `pool_refresh_epochs` epochs. A step then runs only the trainable part (token projection and
+//! head) on cached features.
+//!
+//! What is cached is [`RelativePoseModel::pool_for_head`]: the last feature map pooled to the
+//! token (or embedding) grid, `[C, gh, gw]` per image, which is all the head reads. The samples
+//! follow [`crate::pairs::make_sample`]'s mixing rules with pool entries in place of freshly
+//! synthesised views. Colour jitter is not applied to cached images (it would need a backbone
+//! pass per step).
+
+use burn::tensor::{Device, Tensor, TensorData};
+use image::RgbImage;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use reloc_geometry::Pose;
+use reloc_model::RelativePoseModel;
+use reloc_synth::homography::rotate_view;
+use reloc_synth::sampler::bernoulli;
+use reloc_synth::{sample_query_rotation, SynthEngine, WarpBuffers};
+
+use crate::tensor::{images_to_tensor, to_vec};
+use crate::SynthMode;
+
+/// Pooled features of many images, one `[C, gh, gw]` row each.
+#[derive(Clone, Debug, Default)]
+pub struct FeatureStore {
+    data: Vec<f32>,
+    /// `[C, gh, gw]` of a row (zeros while empty).
+    pub dims: [usize; 3],
+}
+
+impl FeatureStore {
+    /// Number of rows.
+    pub fn len(&self) -> usize {
+        let row = self.dims.iter().product::<usize>();
+        if row == 0 {
+            0
+        } else {
+            self.data.len() / row
+        }
+    }
+
+    /// Whether there is no row.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    fn push(&mut self, t: Tensor<4>) {
+        let [_, c, gh, gw] = t.dims();
+        self.dims = [c, gh, gw];
+        self.data.extend(to_vec(t));
+    }
+
+    fn row(&self, i: usize) -> &[f32] {
+        let n = self.dims.iter().product::<usize>();
+        &self.data[i * n..(i + 1) * n]
+    }
+}
+
+/// Computes [`RelativePoseModel::pool_for_head`] of `images` (resized to `width x height`,
+/// ImageNet-normalised, no jitter) with `model` (an inference snapshot on `device`), in batches.
+pub fn pooled_features(
+    model: &RelativePoseModel,
+    images: &[&RgbImage],
+    width: u32,
+    height: u32,
+    device: &Device,
+) -> FeatureStore {
+    let mut store = FeatureStore::default();
+    for chunk in images.chunks(32) {
+        let x = images_to_tensor(chunk, width, height, None, device); // [B, 3, H, W]
+        store.push(model.pool_for_head(model.backbone.features(x))); // [B, C, gh, gw]
+    }
+    store
+}
+
+/// One synthetic view per training view (per kind the mode needs): poses, usability and
+/// features.
+#[derive(Clone, Debug, Default)]
+pub struct SynthPool {
+    /// Rotated query `i` (the rotation-only augmentation): pose and features.
+    pub query_rotation: Vec<Pose>,
+    pub query_rotation_features: FeatureStore,
+    /// An Out-of-Distribution view around view `i`: pose, usable.
+    pub ood: Vec<(Pose, bool)>,
+    pub ood_features: FeatureStore,
+    /// An In-Distribution perturbation of view `j`: pose, usable.
+    pub in_dist: Vec<(Pose, bool)>,
+    pub in_dist_features: FeatureStore,
+}
+
+/// Draws a pool: for every training view a rotated copy, and where `mode` needs them one
+/// Out-of-Distribution view around it and/or one In-Distribution perturbation of it, each from
+/// its own RNG seeded by `(seed, view)`; synthesised in parallel, embedded by `model`.
+pub fn build_pool(
+    engine: &SynthEngine,
+    model: &RelativePoseModel,
+    mode: SynthMode,
+    seed: u64,
+    fill_holes: bool,
+    device: &Device,
+) -> SynthPool {
+    let views = &engine.views;
+    let (w, h) = views.first().map_or((1, 1), |v| v.rgb.dimensions());
+    let n = views.len();
+    let view_seed = |kind: u64, i: usize| {
+        seed ^ (kind << 56) ^ (i as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+    };
+    let mut pool = SynthPool::default();
+    let chunk = 64;
+    for start in (0..n).step_by(chunk) {
+        let ids: Vec<usize> = (start..(start + chunk).min(n)).collect();
+        let rot: Vec<(RgbImage, Pose)> = ids
+            .par_iter()
+            .map(|&i| {
+                let v = &views[i];
+                let mut rng = ChaCha8Rng::seed_from_u64(view_seed(1, i));
+                let p = sample_query_rotation(&v.pose, &engine.in_dist, &mut rng);
+                (rotate_view(&v.rgb, &v.camera, &v.pose, &p).0, p)
+            })
+            .collect();
+        let imgs: Vec<&RgbImage> = rot.iter().map(|r| &r.0).collect();
+        let f = pooled_features(model, &imgs, w, h, device);
+        pool.query_rotation.extend(rot.iter().map(|r| r.1));
+        pool.query_rotation_features.data.extend(f.data);
+        pool.query_rotation_features.dims = f.dims;
+        if matches!(mode, SynthMode::Out | SynthMode::Auto) {
+            let s: Vec<(RgbImage, Pose, bool)> = ids
+                .par_iter()
+                .map_init(WarpBuffers::default, |bufs, &i| {
+                    let mut rng = ChaCha8Rng::seed_from_u64(view_seed(2, i));
+                    let mut s = engine.out_of_distribution(i, false, &mut rng, bufs);
+                    if fill_holes {
+                        reloc_synth::fill_holes_nearest(&mut s.view.rgb, &s.view.mask);
+                    }
+                    (s.view.rgb, s.pose, s.usable)
+                })
+                .collect();
+            let imgs: Vec<&RgbImage> = s.iter().map(|r| &r.0).collect();
+            let f = pooled_features(model, &imgs, w, h, device);
+            pool.ood.extend(s.iter().map(|r| (r.1, r.2)));
+            pool.ood_features.data.extend(f.data);
+            pool.ood_features.dims = f.dims;
+        }
+        if mode == SynthMode::In {
+            let s: Vec<(RgbImage, Pose, bool)> = ids
+                .par_iter()
+                .map_init(WarpBuffers::default, |bufs, &j| {
+                    let mut rng = ChaCha8Rng::seed_from_u64(view_seed(3, j));
+                    let mut s = engine.in_distribution(j, &mut rng, bufs);
+                    if fill_holes {
+                        reloc_synth::fill_holes_nearest(&mut s.view.rgb, &s.view.mask);
+                    }
+                    (s.view.rgb, s.pose, s.usable)
+                })
+                .collect();
+            let imgs: Vec<&RgbImage> = s.iter().map(|r| &r.0).collect();
+            let f = pooled_features(model, &imgs, w, h, device);
+            pool.in_dist.extend(s.iter().map(|r| (r.1, r.2)));
+            pool.in_dist_features.data.extend(f.data);
+            pool.in_dist_features.dims = f.dims;
+        }
+    }
+    pool
+}
+
+/// Where a sample's image features come from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Source {
+    /// The real training view.
+    Real(usize),
+    /// The pool's rotated copy of view `i`.
+    QueryRotation(usize),
+    /// The pool's Out-of-Distribution view around view `i`.
+    Ood(usize),
+    /// The pool's In-Distribution perturbation of view `j`.
+    InDist(usize),
+}
+
+/// A training sample on cached features.
+#[derive(Clone, Debug)]
+pub struct CachedSample {
+    pub query: Source,
+    pub nn: Source,
+    pub query_pose: Pose,
+    pub nn_pose: Pose,
+    pub weight: f32,
+    pub synthetic: bool,
+}
+
+/// [`crate::pairs::make_sample`] on the pool: the same mixing rules and probabilities.
+pub fn make_cached_sample(
+    engine: &SynthEngine,
+    pool: &SynthPool,
+    pair: (usize, usize),
+    mode: SynthMode,
+    epoch: usize,
+    epochs: usize,
+    rng: &mut impl Rng,
+) -> CachedSample {
+    let (i, j) = pair;
+    let (mut query, mut query_pose) = (Source::Real(i), engine.views[i].pose);
+    if bernoulli(rng, engine.in_dist.query_probability) {
+        query = Source::QueryRotation(i);
+        query_pose = pool.query_rotation[i];
+    }
+    let real = CachedSample {
+        query,
+        nn: Source::Real(j),
+        query_pose,
+        nn_pose: engine.views[j].pose,
+        weight: 1.0,
+        synthetic: false,
+    };
+    match mode {
+        SynthMode::None => real,
+        SynthMode::In => {
+            if bernoulli(rng, engine.in_dist.nn_probability) {
+                let (pose, usable) = pool.in_dist[j];
+                CachedSample {
+                    nn: Source::InDist(j),
+                    nn_pose: pose,
+                    weight: if usable { 1.0 } else { 0.0 },
+                    synthetic: true,
+                    ..real
+                }
+            } else {
+                real
+            }
+        }
+        SynthMode::Out | SynthMode::Auto => {
+            let ood = engine.ood_config();
+            if bernoulli(rng, ood.real_nn_probability) {
+                return real;
+            }
+            let (pose, usable) = pool.ood[i];
+            let weight = if usable { 1.0 } else { 0.0 };
+            let swap_until = ood.swap_until_epoch * epochs / 1200;
+            if epoch < swap_until && bernoulli(rng, 0.5) {
+                CachedSample {
+                    query: Source::Ood(i),
+                    nn: query,
+                    query_pose: pose,
+                    nn_pose: query_pose,
+                    weight,
+                    synthetic: true,
+                }
+            } else {
+                CachedSample {
+                    query,
+                    nn: Source::Ood(i),
+                    query_pose,
+                    nn_pose: pose,
+                    weight,
+                    synthetic: true,
+                }
+            }
+        }
+    }
+}
+
+/// The features of `sources` as one `[B, C, gh, gw]` tensor on `device`.
+pub fn gather(
+    real: &FeatureStore,
+    pool: &SynthPool,
+    sources: &[Source],
+    device: &Device,
+) -> Tensor<4> {
+    let [c, gh, gw] = real.dims;
+    let mut data = Vec::with_capacity(sources.len() * c * gh * gw);
+    for s in sources {
+        data.extend_from_slice(match *s {
+            Source::Real(i) => real.row(i),
+            Source::QueryRotation(i) => pool.query_rotation_features.row(i),
+            Source::Ood(i) => pool.ood_features.row(i),
+            Source::InDist(j) => pool.in_dist_features.row(j),
+        });
+    }
+    Tensor::from_data(TensorData::new(data, [sources.len(), c, gh, gw]), device)
+}

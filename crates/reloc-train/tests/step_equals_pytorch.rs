@@ -1,0 +1,172 @@
+//! One whole training step (backbone, head, paper Eq. 3, Adam) equals PyTorch's: from identical
+//! weights and one identical batch, the loss and every updated tensor (parameters and BatchNorm
+//! running statistics) match `tools/make_step_fixture.py`'s float64 PyTorch reference.
+
+use std::collections::HashMap;
+
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::tensor::{Device, Tensor, TensorData};
+use reloc_model::{BackboneConfig, GemConfig, HeadConfig, ModelConfig, RprConfig};
+use reloc_train::loss::pose_loss;
+
+type TestResult = Result<(), Box<dyn std::error::Error>>;
+
+/// The tiny model of the fixture script (its docstring has the architecture).
+fn step_model_config() -> ModelConfig {
+    ModelConfig {
+        backbone: BackboneConfig::resnet(18)
+            .with_width(1.0 / 16.0)
+            .with_blocks([1, 1, 1, 1]),
+        head: HeadConfig::Transformer(RprConfig {
+            embed_dim: 32,
+            pre_hidden: 64,
+            pos_dim: 8,
+            layers: 1,
+            heads: 2,
+            ff_dim: 48,
+            dropout: 0.0,
+            head_hidden: 24,
+            tokens_per_image: 1,
+        }),
+        gem: GemConfig::default(),
+        embedding_grid: [1, 1],
+        tokens: None,
+    }
+}
+
+fn read_fixture() -> Result<HashMap<String, (Vec<f32>, Vec<usize>)>, Box<dyn std::error::Error>> {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/step.safetensors");
+    let bytes = std::fs::read(path)?;
+    let st = safetensors::SafeTensors::deserialize(&bytes)?;
+    let mut out = HashMap::new();
+    for (name, view) in st.tensors() {
+        let v: Vec<f32> = view
+            .data()
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
+        out.insert(name, (v, view.shape().to_vec()));
+    }
+    Ok(out)
+}
+
+fn tensor<const D: usize>(t: &(Vec<f32>, Vec<usize>), device: &Device) -> Tensor<D> {
+    let shape: [usize; D] = std::array::from_fn(|i| t.1[i]);
+    Tensor::from_data(TensorData::new(t.0.clone(), shape), device)
+}
+
+/// Writes the fixture's `prefix.*` tensors (prefix stripped) as a safetensors file.
+fn write_prefixed(
+    fx: &HashMap<String, (Vec<f32>, Vec<usize>)>,
+    prefix: &str,
+    path: &std::path::Path,
+) -> TestResult {
+    let bytes: Vec<(String, Vec<u8>, Vec<usize>)> = fx
+        .iter()
+        .filter_map(|(k, (v, s))| {
+            k.strip_prefix(prefix).map(|name| {
+                (
+                    name.to_string(),
+                    v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+                    s.clone(),
+                )
+            })
+        })
+        .collect();
+    let views: Vec<(String, safetensors::tensor::TensorView)> = bytes
+        .iter()
+        .map(|(n, b, s)| {
+            safetensors::tensor::TensorView::new(safetensors::Dtype::F32, s.clone(), b)
+                .map(|v| (n.clone(), v))
+        })
+        .collect::<Result<_, _>>()?;
+    safetensors::serialize_to_file(views, None, path)?;
+    Ok(())
+}
+
+/// Tolerances: loss within 1e-5 relative (f32 vs a float64 reference); each updated tensor within
+/// 1e-6 + 1e-4·|value| plus 2% of the learning rate (Adam's first step is lr·g/(|g| + ε): a
+/// gradient near ε = 1e-5 turns float32 rounding of g into a visible part of the step).
+#[test]
+fn one_training_step_equals_pytorch() -> TestResult {
+    let fx = read_fixture()?;
+    let dir = tempfile::tempdir()?;
+    let before = dir.path().join("before.safetensors");
+    write_prefixed(&fx, "before.", &before)?;
+    let device = Device::flex().autodiff();
+    let mut model = step_model_config().init(&device)?;
+    reloc_model::import::load_safetensors(&mut model, &before)?;
+    let get = |k: &str| fx.get(k).ok_or_else(|| format!("fixture has no {k}"));
+    let (t, q) = model.forward(
+        tensor::<4>(get("query")?, &device),
+        tensor::<4>(get("nn")?, &device),
+    );
+    let (loss, _, _) = pose_loss(
+        t,
+        q,
+        tensor::<2>(get("t_star")?, &device),
+        tensor::<2>(get("q_star")?, &device),
+        tensor::<2>(get("weights")?, &device),
+        3.0,
+        0.0,
+    );
+    let got_loss = loss
+        .clone()
+        .into_data()
+        .convert::<f32>()
+        .try_to_vec::<f32>()
+        .map_err(|e| format!("{e:?}"))?[0];
+    let want_loss = get("loss")?.0[0];
+    println!("loss: burn {got_loss} vs torch {want_loss}");
+    assert!(
+        (got_loss - want_loss).abs() <= 1e-5 * want_loss.abs(),
+        "loss {got_loss} vs {want_loss}"
+    );
+    let grads = GradientsParams::from_grads(loss.backward(), &model);
+    let mut optim = AdamConfig::new().init();
+    let lr = 1e-3;
+    let model = optim.step(lr, model, grads);
+    let after = dir.path().join("after.safetensors");
+    reloc_model::import::save_safetensors(&model.valid(), &after)?;
+    let bytes = std::fs::read(&after)?;
+    let st = safetensors::SafeTensors::deserialize(&bytes)?;
+    let mut checked = 0;
+    let mut worst = (0.0f32, String::new());
+    for (name, view) in st.tensors() {
+        let got: Vec<f32> = view
+            .data()
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
+        let (want, shape) = get(&format!("after.{name}"))?;
+        assert_eq!(view.shape(), shape.as_slice(), "{name}");
+        let (before_v, _) = get(&format!("before.{name}"))?;
+        let moved = want.iter().zip(before_v).any(|(a, b)| a != b);
+        for (i, (g, w)) in got.iter().zip(want).enumerate() {
+            let err = (g - w).abs();
+            let tol = 1e-6 + 1e-4 * w.abs() + 0.02 * lr as f32;
+            assert!(
+                err <= tol,
+                "{name}[{i}]: burn {g} vs torch {w} (|diff| {err}, tolerance {tol})"
+            );
+            if err > worst.0 {
+                worst = (err, name.clone());
+            }
+        }
+        if name != "gem.p" {
+            assert!(moved, "{name}: the reference step did not change it");
+        }
+        checked += 1;
+    }
+    println!(
+        "{checked} tensors after one Adam step: max |burn - torch| = {:e} ({})",
+        worst.0, worst.1
+    );
+    assert_eq!(
+        checked,
+        fx.keys().filter(|k| k.starts_with("after.")).count()
+    );
+    Ok(())
+}
