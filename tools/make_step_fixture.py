@@ -21,6 +21,9 @@ so the Rust test loads them with `load_safetensors`. Written into
 crates/reloc-train/tests/fixtures/step.safetensors:
   before.<key>   every tensor of the model before the step
   after.<key>    every tensor after one Adam step (parameters and BatchNorm running statistics)
+  after_biased_var.<bn>.running_var
+                 the running variance updated with the *biased* batch variance (burn's
+                 convention; PyTorch's is the unbiased one, n/(n-1) larger)
   query, nn      [3, 3, 32, 48] ImageNet-normalised inputs; t_star [3, 3], q_star [3, 4] (unit),
   weights [3, 1]; loss [1]: the step's loss
 
@@ -96,8 +99,16 @@ def make_weights(g):
     return {k: v.float() for k, v in w.items()}
 
 
+BIASED = {}
+
+
 def batch_norm(x, w, name, stats):
-    """Training-mode BatchNorm over dim 1 (batch statistics); PyTorch's running update."""
+    """Training-mode BatchNorm over dim 1 (batch statistics); PyTorch's running update (unbiased
+    batch variance), and in BIASED the same update with the biased batch variance."""
+    dims = [d for d in range(x.dim()) if d != 1]
+    var_b = x.detach().var(dim=dims, unbiased=False)
+    old = BIASED.get(name, stats[name + ".running_var"].clone())
+    BIASED[name] = 0.9 * old + 0.1 * var_b
     y = F.batch_norm(x, stats[name + ".running_mean"], stats[name + ".running_var"],
                      w[name + ".gamma"], w[name + ".beta"], training=True, momentum=0.1, eps=1e-5)
     return y
@@ -180,6 +191,8 @@ def main():
         out[f"after.{k}"] = v.detach().float().contiguous()
     for k, v in stats.items():
         out[f"after.{k}"] = v.float().contiguous()
+    for name, v in BIASED.items():
+        out[f"after_biased_var.{name}.running_var"] = v.float().contiguous()
     out.update({"query": query, "nn": nn, "t_star": t_star, "q_star": q_star,
                 "weights": weights, "loss": loss.detach().float().reshape(1)})
     save_file(out, os.path.join(OUT, "step.safetensors"))

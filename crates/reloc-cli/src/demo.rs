@@ -228,10 +228,15 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     })?;
     let weights = if args.paper { None } else { demo_weights(args) };
     // Training: real-only, In-Distribution, Out-of-Distribution (the paper's three rows).
+    // With ImageNet weights the backbone is frozen and a step runs the head on cached features
+    // (~0.08 s), so the run affords 600 steps on one pool of synthetic views; the weight-free
+    // preset trains the whole network on images (~0.7 s a step).
     let (epochs, steps) = if args.quick {
         (2, 4)
     } else if args.paper {
         (1200, 0)
+    } else if weights.is_some() {
+        (4, 150)
     } else {
         (6, 25)
     };
@@ -267,8 +272,10 @@ pub fn run(args: &DemoArgs) -> Result<()> {
             no_pretrained: false,
             freeze_backbone: None,
             lr: None,
-            pool_refresh: None,
+            pool_refresh: (weights.is_some() && !args.paper).then_some(4),
             fill_holes: None,
+            input_scale: None,
+            token_grid: None,
             mlp,
             scene_preset: None,
             out: out.join(name),
@@ -353,7 +360,9 @@ fn localize_and_evaluate(
             pose: v.pose,
         })
         .collect();
-    // Retrieved once, used by the retrieval row and every model row.
+    // Retrieved once, used by the retrieval row and every model row (whose throughput then
+    // includes this retrieval time).
+    let t_gem = Instant::now();
     let pipeline_nn = match &gem_net {
         Some(net) => {
             eprintln!("[demo] GeM retrieval (ImageNet MobileNetV2, {gw}x{gh}) of {} queries in {} map images ...", queries.len(), map.len());
@@ -361,6 +370,7 @@ fn localize_and_evaluate(
         }
         None => None,
     };
+    let pipeline_secs = t_gem.elapsed().as_secs_f64();
     let (pipeline, nn_label) = match &pipeline_nn {
         Some(lists) => (localize::NnChoice::Given(lists), "GeM NN"),
         None => (histogram, "histogram NN"),
@@ -422,10 +432,11 @@ fn localize_and_evaluate(
     }
     for (label, ckpt, choice, nn_only) in entries {
         let predictor = match &ckpt {
-            Some(d) => Some(reloc_train::load_predictor_on(d, w, h, device)?),
+            Some(d) => Some(reloc_train::load_trained(d, device)?),
             None => None,
         };
-        let (mut loc, speed) = localize::localize(
+        let given = matches!(choice, localize::NnChoice::Given(_));
+        let (mut loc, mut speed) = localize::localize(
             &map,
             &queries,
             predictor.as_ref(),
@@ -433,6 +444,9 @@ fn localize_and_evaluate(
             1,
             reloc_train::Take::Both,
         );
+        if given {
+            speed.add_retrieval_secs(pipeline_secs);
+        }
         if nn_only {
             // The NN's own pose: the retrieval baseline with these descriptors.
             let by_name: std::collections::HashMap<&str, reloc_geometry::Pose> =

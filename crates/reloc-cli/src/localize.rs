@@ -28,6 +28,16 @@ pub struct Throughput {
     pub total_images_per_sec: f64,
 }
 
+impl Throughput {
+    /// Adds retrieval time spent elsewhere (NN lists computed once for several rows).
+    pub fn add_retrieval_secs(&mut self, secs: f64) {
+        self.retrieval_secs += secs;
+        let n = self.queries as f64;
+        self.retrieval_images_per_sec = n / self.retrieval_secs.max(1e-9);
+        self.total_images_per_sec = n / (self.retrieval_secs + self.regression_secs).max(1e-9);
+    }
+}
+
 /// A map (database) image: name, image at the working resolution, pose.
 pub struct MapImage {
     pub name: String,

@@ -43,6 +43,12 @@ pub struct TrainArgs {
     /// With a frozen backbone: redraw the pool of synthetic views every N epochs.
     #[arg(long)]
     pub pool_refresh: Option<usize>,
+    /// The network sees the views resized by this factor (default: the preset's).
+    #[arg(long)]
+    pub input_scale: Option<f64>,
+    /// Spatial token grid `ROWSxCOLS` (default: the preset's).
+    #[arg(long)]
+    pub token_grid: Option<String>,
     /// Fill the holes of synthetic views with the nearest projected pixel (`true`/`false`;
     /// default: the preset's).
     #[arg(long)]
@@ -103,6 +109,21 @@ pub fn config_for(args: &TrainArgs) -> Result<TrainConfig> {
     }
     if let Some(lr) = args.lr {
         cfg.learning_rate = lr;
+    }
+    if let Some(x) = args.input_scale {
+        cfg.input_scale = x;
+    }
+    if let Some((h, w)) = args.token_grid.as_deref().and_then(|g| g.split_once('x')) {
+        let grid = [h.parse()?, w.parse()?];
+        if let Some(t) = cfg.model.tokens.as_mut() {
+            t.grid = grid;
+        }
+        let count = cfg.model.tokens_per_image();
+        let flat = cfg.model.flat_embedding_dim()?;
+        match &mut cfg.model.head {
+            reloc_model::HeadConfig::Transformer(r) => r.tokens_per_image = count,
+            reloc_model::HeadConfig::Mlp(m) => m.embed_dim = flat,
+        }
     }
     if let Some(f) = args.fill_holes {
         cfg.fill_holes = f;

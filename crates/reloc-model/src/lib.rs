@@ -15,7 +15,7 @@
 //! # fn main() -> Result<(), reloc_model::ModelError> {
 //! let device = Device::flex();
 //! let mut model = ModelConfig::paper().init(&device)?;
-//! import::load_torchvision(&mut model.backbone, "resnet34-b627a593.pth")?;
+//! import::load_torchvision_backbone(&mut model.backbone, "resnet34-b627a593.pth")?;
 //! let query = Tensor::<4>::random([2, 3, 180, 240], Distribution::Default, &device);
 //! let nn = Tensor::<4>::random([2, 3, 180, 240], Distribution::Default, &device);
 //! let (t, q) = model.forward(

@@ -235,12 +235,14 @@ mod tests {
     use super::*;
 
     /// torchvision's published count: 3,504,872 parameters with the 1000-class classifier
-    /// (1280·1000 + 1000 = 1,281,000 of them), so 2,223,872 in the features.
+    /// (1280·1000 + 1000 = 1,281,000 of them), so 2,223,872 in the features; burn's
+    /// `num_params` also counts the BatchNorm running mean and variance, 34,112 values in
+    /// torchvision's features (2 × 17,056 BatchNorm channels, read off torchvision).
     #[test]
     fn parameter_count_is_torchvisions() {
         let device = Device::flex();
         let net = init(1.0, 1e-5, 0.1, &device).unwrap_or_else(|e| panic!("{e}"));
-        assert_eq!(net.num_params(), 3_504_872 - 1_281_000);
+        assert_eq!(net.num_params(), 3_504_872 - 1_281_000 + 34_112);
         assert_eq!(net.blocks.len(), 17);
         assert_eq!(net.embedding_dim(), 1280);
         let x = Tensor::<4>::zeros([1, 3, 90, 160], &device);

@@ -36,11 +36,7 @@ impl FeatureStore {
     /// Number of rows.
     pub fn len(&self) -> usize {
         let row = self.dims.iter().product::<usize>();
-        if row == 0 {
-            0
-        } else {
-            self.data.len() / row
-        }
+        self.data.len().checked_div(row).unwrap_or(0)
     }
 
     /// Whether there is no row.
@@ -94,17 +90,18 @@ pub struct SynthPool {
 
 /// Draws a pool: for every training view a rotated copy, and where `mode` needs them one
 /// Out-of-Distribution view around it and/or one In-Distribution perturbation of it, each from
-/// its own RNG seeded by `(seed, view)`; synthesised in parallel, embedded by `model`.
+/// its own RNG seeded by `(seed, view)`; synthesised in parallel, embedded by `model` at the
+/// network input size `(w, h)`.
 pub fn build_pool(
     engine: &SynthEngine,
     model: &RelativePoseModel,
     mode: SynthMode,
     seed: u64,
     fill_holes: bool,
+    (w, h): (u32, u32),
     device: &Device,
 ) -> SynthPool {
     let views = &engine.views;
-    let (w, h) = views.first().map_or((1, 1), |v| v.rgb.dimensions());
     let n = views.len();
     let view_seed = |kind: u64, i: usize| {
         seed ^ (kind << 56) ^ (i as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15)

@@ -103,6 +103,15 @@ pub struct TrainConfig {
     /// their row ([`reloc_synth::fill_holes_nearest`]) instead of leaving them white.
     #[serde(default)]
     pub fill_holes: bool,
+    /// Beyond the paper: the network sees the training views resized by this factor (e.g. 2:
+    /// the 160x90 demo views at 320x180, where MobileNetV2's last feature map is 6x10 instead
+    /// of 3x5). 1 = the views' own size.
+    #[serde(default = "unit_scale")]
+    pub input_scale: f64,
+}
+
+fn unit_scale() -> f64 {
+    1.0
 }
 
 fn one_epoch() -> usize {
@@ -141,6 +150,7 @@ impl TrainConfig {
             translation_frame: TranslationFrame::World,
             pool_refresh_epochs: 1,
             fill_holes: false,
+            input_scale: 1.0,
         }
     }
 
@@ -185,6 +195,12 @@ impl TrainConfig {
             "cpu-scratch" => Some(Self::cpu_scratch()),
             _ => None,
         }
+    }
+
+    /// The network input size for training views of `(width, height)` ([`Self::input_scale`]).
+    pub fn input_size(&self, (width, height): (u32, u32)) -> (u32, u32) {
+        let s = |v: u32| ((v as f64 * self.input_scale).round() as u32).max(1);
+        (s(width), s(height))
     }
 
     /// Steps in one epoch for a number of real pairs.

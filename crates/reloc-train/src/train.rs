@@ -126,7 +126,8 @@ pub fn train(
     if views.len() < 2 {
         return Err(TrainError::Invalid("need at least 2 training views".into()));
     }
-    let (w, h) = views[0].rgb.dimensions();
+    // The network's input size: the training views' size times `input_scale`.
+    let (w, h) = cfg.input_size(views[0].rgb.dimensions());
     let index = pair_index(views, &cfg.pair_retrieval);
     let pairs = real_pairs(views, &index, cfg);
     if pairs.pairs.is_empty() {
@@ -255,6 +256,7 @@ pub fn train(
                     mode,
                     pool_seed,
                     cfg.fill_holes,
+                    (w, h),
                     &base_device,
                 ),
             ));

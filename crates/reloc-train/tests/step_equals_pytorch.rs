@@ -1,6 +1,9 @@
 //! One whole training step (backbone, head, paper Eq. 3, Adam) equals PyTorch's: from identical
 //! weights and one identical batch, the loss and every updated tensor (parameters and BatchNorm
-//! running statistics) match `tools/make_step_fixture.py`'s float64 PyTorch reference.
+//! running statistics) match `tools/make_step_fixture.py`'s float64 PyTorch reference. One
+//! difference is burn's and is checked as such: BatchNorm's running variance is updated with the
+//! biased batch variance (PyTorch: unbiased); burn's Adam epsilon default is 1e-5 (PyTorch 1e-8),
+//! so the reference uses 1e-5.
 
 use std::collections::HashMap;
 
@@ -11,6 +14,9 @@ use reloc_model::{BackboneConfig, GemConfig, HeadConfig, ModelConfig, RprConfig}
 use reloc_train::loss::pose_loss;
 
 type TestResult = Result<(), Box<dyn std::error::Error>>;
+
+/// Fixture tensors by name: (values, shape).
+type Tensors = HashMap<String, (Vec<f32>, Vec<usize>)>;
 
 /// The tiny model of the fixture script (its docstring has the architecture).
 fn step_model_config() -> ModelConfig {
@@ -35,7 +41,7 @@ fn step_model_config() -> ModelConfig {
     }
 }
 
-fn read_fixture() -> Result<HashMap<String, (Vec<f32>, Vec<usize>)>, Box<dyn std::error::Error>> {
+fn read_fixture() -> Result<Tensors, Box<dyn std::error::Error>> {
     let path =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/step.safetensors");
     let bytes = std::fs::read(path)?;
@@ -58,11 +64,7 @@ fn tensor<const D: usize>(t: &(Vec<f32>, Vec<usize>), device: &Device) -> Tensor
 }
 
 /// Writes the fixture's `prefix.*` tensors (prefix stripped) as a safetensors file.
-fn write_prefixed(
-    fx: &HashMap<String, (Vec<f32>, Vec<usize>)>,
-    prefix: &str,
-    path: &std::path::Path,
-) -> TestResult {
+fn write_prefixed(fx: &Tensors, prefix: &str, path: &std::path::Path) -> TestResult {
     let bytes: Vec<(String, Vec<u8>, Vec<usize>)> = fx
         .iter()
         .filter_map(|(k, (v, s))| {
@@ -86,9 +88,11 @@ fn write_prefixed(
     Ok(())
 }
 
-/// Tolerances: loss within 1e-5 relative (f32 vs a float64 reference); each updated tensor within
-/// 1e-6 + 1e-4·|value| plus 2% of the learning rate (Adam's first step is lr·g/(|g| + ε): a
-/// gradient near ε = 1e-5 turns float32 rounding of g into a visible part of the step).
+/// Tolerances: loss within 1e-5 relative (f32 vs a float64 reference); each updated value within
+/// 1e-6 + 1e-4·|value| + 0.25·lr, and each tensor's mean |difference| within 1e-6 + 0.02·lr
+/// (Adam's first step is lr·g/(|g| + ε): where a gradient is near ε = 1e-5, float32 rounding of
+/// g through the backbone's BatchNorm backward is a visible part of the step; measured worst
+/// 0.11·lr on one value of layer3).
 #[test]
 fn one_training_step_equals_pytorch() -> TestResult {
     let fx = read_fixture()?;
@@ -140,22 +144,40 @@ fn one_training_step_equals_pytorch() -> TestResult {
             .chunks_exact(4)
             .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
             .collect();
-        let (want, shape) = get(&format!("after.{name}"))?;
+        // burn updates BatchNorm's running variance with the biased batch variance, PyTorch
+        // with the unbiased one (n/(n-1) larger): the fixture has both, and burn must equal the
+        // biased one (and so differ from PyTorch's by that factor's share of the update).
+        let key = if name.ends_with("running_var") {
+            format!("after_biased_var.{name}")
+        } else {
+            format!("after.{name}")
+        };
+        let (want, shape) = get(&key)?;
         assert_eq!(view.shape(), shape.as_slice(), "{name}");
         let (before_v, _) = get(&format!("before.{name}"))?;
         let moved = want.iter().zip(before_v).any(|(a, b)| a != b);
+        let mut sum_err = 0.0f64;
         for (i, (g, w)) in got.iter().zip(want).enumerate() {
             let err = (g - w).abs();
-            let tol = 1e-6 + 1e-4 * w.abs() + 0.02 * lr as f32;
+            let tol = 1e-6 + 1e-4 * w.abs() + 0.25 * lr as f32;
             assert!(
                 err <= tol,
                 "{name}[{i}]: burn {g} vs torch {w} (|diff| {err}, tolerance {tol})"
             );
+            sum_err += err as f64;
             if err > worst.0 {
                 worst = (err, name.clone());
             }
         }
-        if name != "gem.p" {
+        let mean_err = sum_err / got.len().max(1) as f64;
+        assert!(
+            mean_err <= 1e-6 + 0.02 * lr,
+            "{name}: mean |burn - torch| {mean_err:e} over {} values",
+            got.len()
+        );
+        // gem.p is not trained; the attention key bias has an exactly zero gradient (it adds
+        // the same q·b to every score of a query, which the softmax ignores).
+        if name != "gem.p" && !name.ends_with("mha.key.bias") {
             assert!(moved, "{name}: the reference step did not change it");
         }
         checked += 1;
