@@ -52,8 +52,7 @@ fn demo_weights(args: &DemoArgs) -> Option<PathBuf> {
         eprintln!("[demo] --weight-free: cpu-scratch preset, colour-histogram retrieval");
         return None;
     }
-    let env = |k: &str| std::env::var_os(k);
-    match reloc_model::weights::find("mobilenet_v2", None, &env) {
+    match reloc_model::weights::find("mobilenet_v2", None, &reloc_model::weights::process_env) {
         Ok(p) => {
             eprintln!("[demo] ImageNet MobileNetV2: {}", p.display());
             Some(p)
@@ -346,7 +345,7 @@ fn localize_and_evaluate(
     // The pipeline's retrieval: GeM on the ImageNet MobileNetV2 at twice the working size when
     // the weights are here (the paper's retrieval is a pretrained GeM network), else the
     // weight-free colour histogram.
-    let (gw, gh) = localize::scaled_size(w, h, 2.0);
+    let (gw, gh) = reloc_train::config::scale_size((w, h), 2.0);
     let gem_net = match imagenet_weights {
         Some(p) => Some(localize::imagenet_gem(Some(p), gw, gh, device)?),
         None => None,
@@ -371,6 +370,13 @@ fn localize_and_evaluate(
         None => None,
     };
     let pipeline_secs = t_gem.elapsed().as_secs_f64();
+    let pipeline_label = match &gem_net {
+        Some(_) => format!("retrieval only (GeM ImageNet MobileNetV2 {gw}x{gh})"),
+        None => "retrieval only (colour histogram NN)".to_string(),
+    };
+    // Map image poses by name: the NN's own pose for the retrieval-only and rotation-only rows.
+    let map_pose: std::collections::HashMap<&str, reloc_geometry::Pose> =
+        map.iter().map(|m| (m.name.as_str(), m.pose)).collect();
     let (pipeline, nn_label) = match &pipeline_nn {
         Some(lists) => (localize::NnChoice::Given(lists), "GeM NN"),
         None => (histogram, "histogram NN"),
@@ -390,30 +396,24 @@ fn localize_and_evaluate(
             )),
             false,
         ),
+        // With ImageNet weights the backbone is frozen: GeM of the trained backbone would be
+        // the ImageNet GeM at half the resolution, so the ImageNet row stands in its place.
+        match &gem_net {
+            Some(_) => (pipeline_label.clone(), None, pipeline, false),
+            None => (
+                "retrieval only (GeM, OoD backbone)".into(),
+                Some(ood_dir),
+                localize::NnChoice::Gem,
+                true,
+            ),
+        },
         (
-            "retrieval only (GeM, OoD backbone)".into(),
-            Some(ood_dir),
-            localize::NnChoice::Gem,
-            true,
+            "retrieval only (oracle NN, diagnostic)".into(),
+            None,
+            oracle,
+            false,
         ),
     ];
-    if gem_net.is_some() {
-        // A frozen ImageNet backbone: its GeM at the training size is the row below at half
-        // the resolution; the ImageNet row replaces it.
-        entries.pop();
-        entries.push((
-            format!("retrieval only (GeM ImageNet MobileNetV2 {gw}x{gh})"),
-            None,
-            pipeline,
-            false,
-        ));
-    }
-    entries.extend([(
-        "retrieval only (oracle NN, diagnostic)".into(),
-        None,
-        oracle,
-        false,
-    )]);
     for (name, _, label, _) in methods {
         entries.push((
             format!("{label} ({nn_label})"),
@@ -449,10 +449,8 @@ fn localize_and_evaluate(
         }
         if nn_only {
             // The NN's own pose: the retrieval baseline with these descriptors.
-            let by_name: std::collections::HashMap<&str, reloc_geometry::Pose> =
-                map.iter().map(|m| (m.name.as_str(), m.pose)).collect();
             for l in loc.iter_mut() {
-                if let Some(p) = by_name.get(l.nn.as_str()) {
+                if let Some(p) = map_pose.get(l.nn.as_str()) {
                     l.pose = *p;
                 }
             }
@@ -461,13 +459,11 @@ fn localize_and_evaluate(
         // centre): one more row from the same regression, no second pass.
         let mut variants = vec![(label.clone(), loc.clone())];
         if ckpt.is_some() && !nn_only {
-            let by_name: std::collections::HashMap<&str, reloc_geometry::Pose> =
-                map.iter().map(|m| (m.name.as_str(), m.pose)).collect();
             let rot: Vec<localize::Localized> = loc
                 .iter()
                 .map(|l| {
                     let mut l = l.clone();
-                    if let Some(p) = by_name.get(l.nn.as_str()) {
+                    if let Some(p) = map_pose.get(l.nn.as_str()) {
                         l.pose.centre_world = p.centre_world;
                     }
                     l
@@ -545,14 +541,10 @@ fn localize_and_evaluate(
         "m",
         &val,
     )?;
-    let pipeline_retrieval = match &gem_net {
-        Some(_) => format!("retrieval only (GeM ImageNet MobileNetV2 {gw}x{gh})"),
-        None => "retrieval only (colour histogram NN)".to_string(),
-    };
     let v = json!({
         "queries": queries.len(),
         "rows": rows,
-        "pipeline_retrieval": pipeline_retrieval,
+        "pipeline_retrieval": pipeline_label,
         "nn_label": nn_label,
     });
     std::fs::write(dir.join("results.json"), serde_json::to_string_pretty(&v)?)?;

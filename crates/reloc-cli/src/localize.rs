@@ -329,12 +329,6 @@ pub struct LocalizeArgs {
     pub out: std::path::PathBuf,
 }
 
-/// `width x height` scaled by `scale` (at least 1 pixel).
-pub fn scaled_size(width: u32, height: u32, scale: f64) -> (u32, u32) {
-    let s = |v: u32| ((v as f64 * scale).round() as u32).max(1);
-    (s(width), s(height))
-}
-
 /// GeM retrieval on torchvision's ImageNet MobileNetV2 (`explicit` weights, else found as
 /// `reloc_model::weights::find` says), fed at `width x height`.
 pub fn imagenet_gem(
@@ -343,7 +337,8 @@ pub fn imagenet_gem(
     height: u32,
     device: &burn::tensor::Device,
 ) -> anyhow::Result<reloc_train::GemNetwork> {
-    let path = reloc_model::weights::find("mobilenet_v2", explicit, &|k| std::env::var_os(k))?;
+    let path =
+        reloc_model::weights::find("mobilenet_v2", explicit, &reloc_model::weights::process_env)?;
     Ok(reloc_train::GemNetwork::load_on(
         &reloc_model::BackboneConfig::mobilenet_v2(),
         &path,
@@ -377,6 +372,9 @@ pub fn load_split(
 
 pub fn run(args: &LocalizeArgs) -> anyhow::Result<()> {
     use anyhow::Context;
+    // Flags first, before any image is read.
+    let take = Take::parse(&args.take)
+        .ok_or_else(|| anyhow::anyhow!("--take `{}`: both, rotation or translation", args.take))?;
     let scene = crate::dataset::open(&args.dataset)
         .with_context(|| format!("opening {}", args.dataset.display()))?;
     let (predictor, short) = match &args.model {
@@ -402,10 +400,8 @@ pub fn run(args: &LocalizeArgs) -> anyhow::Result<()> {
         !map.is_empty() && !queries.is_empty(),
         "the dataset needs training (map) and test (query) frames"
     );
-    let take = Take::parse(&args.take)
-        .ok_or_else(|| anyhow::anyhow!("--take `{}`: both, rotation or translation", args.take))?;
     let (mw, mh) = map[0].rgb.dimensions();
-    let (gw, gh) = scaled_size(mw, mh, args.gem_scale);
+    let (gw, gh) = reloc_train::config::scale_size((mw, mh), args.gem_scale);
     let network = match (&args.gem_weights, args.retrieval.as_str()) {
         (Some(wpath), _) => Some(reloc_train::GemNetwork::load_on(
             &reloc_model::BackboneConfig::resnet(args.gem_depth),

@@ -113,8 +113,12 @@ pub fn config_for(args: &TrainArgs) -> Result<TrainConfig> {
     if let Some(x) = args.input_scale {
         cfg.input_scale = x;
     }
-    if let Some((h, w)) = args.token_grid.as_deref().and_then(|g| g.split_once('x')) {
-        let grid = [h.parse()?, w.parse()?];
+    if let Some(g) = args.token_grid.as_deref() {
+        let grid = g
+            .split_once('x')
+            .and_then(|(h, w)| Some([h.parse().ok()?, w.parse().ok()?]))
+            .filter(|grid: &[usize; 2]| grid[0] > 0 && grid[1] > 0)
+            .ok_or_else(|| anyhow!("--token-grid `{g}`: ROWSxCOLS, e.g. 3x5"))?;
         if let Some(t) = cfg.model.tokens.as_mut() {
             t.grid = grid;
         }
@@ -188,7 +192,7 @@ pub fn backbone_weights(
         return Ok(None);
     }
     let name = cfg.model.backbone.torchvision_name();
-    let path = reloc_model::weights::find(&name, explicit, &|k| std::env::var_os(k))?;
+    let path = reloc_model::weights::find(&name, explicit, &reloc_model::weights::process_env)?;
     Ok(Some(path))
 }
 

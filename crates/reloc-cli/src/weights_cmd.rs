@@ -41,7 +41,7 @@ pub fn run(cmd: &WeightsCommand) -> Result<()> {
             Ok(())
         }
         WeightsCommand::Find { model } => {
-            let p = weights::find(model, None, &|k| std::env::var_os(k))?;
+            let p = weights::find(model, None, &weights::process_env)?;
             println!("{}", p.display());
             Ok(())
         }
@@ -66,7 +66,7 @@ fn fetch_from(model: &str, to: Option<&Path>, from: &str) -> Result<PathBuf> {
     })?;
     let dir = to
         .map(Path::to_path_buf)
-        .unwrap_or_else(|| weights::cache_dir(&|k| std::env::var_os(k)));
+        .unwrap_or_else(|| weights::cache_dir(&weights::process_env));
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let dest = dir.join(known.file);
     if dest.is_file() && weights::verify(model, &dest).is_ok() {

@@ -540,9 +540,7 @@ impl ResNet {
         self.conv1 = self.conv1.freeze();
         self.bn1 = self.bn1.freeze();
         let f = |v: Vec<ResBlock>| v.into_iter().map(Module::freeze).collect();
-        if stages >= 1 {
-            self.layer1 = f(self.layer1);
-        }
+        self.layer1 = f(self.layer1);
         if stages >= 2 {
             self.layer2 = f(self.layer2);
         }

@@ -153,7 +153,7 @@ fn load_with<M: Module>(
             let mut store = PytorchStore::from_file(path)
                 .remap(remap)
                 .map_indices_contiguous(false)
-                .allow_partial(false);
+                .allow_partial(true);
             backbone
                 .load_from(&mut store)
                 .map_err(|e| import_err(path, e))?
@@ -163,7 +163,7 @@ fn load_with<M: Module>(
                 .remap(remap)
                 .with_from_adapter(PyTorchToBurnAdapter)
                 .map_indices_contiguous(false)
-                .allow_partial(false);
+                .allow_partial(true);
             backbone
                 .load_from(&mut store)
                 .map_err(|e| import_err(path, e))?
@@ -175,8 +175,25 @@ fn load_with<M: Module>(
             ))
         }
     };
+    // Missing tensors and shape errors are checked here (the store loads partially) so that
+    // the message says what the file is, not which store option to change.
     if !result.errors.is_empty() || !result.missing.is_empty() {
-        return Err(import_err(path, &result));
+        let first = |v: &[String]| v.iter().take(3).cloned().collect::<Vec<_>>().join(", ");
+        let missing: Vec<String> = result.missing.iter().map(|m| m.0.clone()).collect();
+        let errors: Vec<String> = result.errors.iter().map(|e| e.to_string()).collect();
+        return Err(import_err(
+            path,
+            format!(
+                "not a checkpoint of this network: {} of its tensors missing (first: {}), {} shape errors{}{}; {} keys of the file unused (first: {})",
+                missing.len(),
+                first(&missing),
+                errors.len(),
+                if errors.is_empty() { "" } else { ": " },
+                first(&errors),
+                result.unused.len(),
+                first(&result.unused)
+            ),
+        ));
     }
     let (ignored, unexpected): (Vec<String>, Vec<String>) =
         result.unused.iter().cloned().partition(|k| droppable(k));

@@ -194,6 +194,11 @@ pub fn find(
     })
 }
 
+/// The process environment, as [`find`], [`search_dirs`] and [`cache_dir`] read it.
+pub fn process_env(key: &str) -> Option<std::ffi::OsString> {
+    std::env::var_os(key)
+}
+
 /// sha256 of a file, lower-case hex.
 pub fn sha256_file(path: &Path) -> Result<String, WeightsError> {
     let io = |e: std::io::Error| WeightsError::Io {

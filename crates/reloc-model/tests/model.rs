@@ -483,6 +483,10 @@ fn mobilenet_import_matches_pytorch() -> TestResult {
         .err()
         .ok_or("a ResNet file loaded into a MobileNetV2")?;
     assert!(err.to_string().contains("tiny_resnet.pth"), "{err}");
+    assert!(
+        err.to_string().contains("not a checkpoint of this network"),
+        "{err}"
+    );
     Ok(())
 }
 

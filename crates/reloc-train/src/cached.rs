@@ -19,7 +19,7 @@ use reloc_geometry::Pose;
 use reloc_model::RelativePoseModel;
 use reloc_synth::homography::rotate_view;
 use reloc_synth::sampler::bernoulli;
-use reloc_synth::{sample_query_rotation, SynthEngine, WarpBuffers};
+use reloc_synth::{sample_query_rotation, SynthEngine, SyntheticView, WarpBuffers};
 
 use crate::tensor::{images_to_tensor, to_vec};
 use crate::SynthMode;
@@ -42,6 +42,12 @@ impl FeatureStore {
     /// Whether there is no row.
     pub fn is_empty(&self) -> bool {
         self.len() == 0
+    }
+
+    /// Appends the rows of `other` (of the same row shape).
+    pub fn append(&mut self, other: FeatureStore) {
+        self.dims = other.dims;
+        self.data.extend(other.data);
     }
 
     fn push(&mut self, t: Tensor<4>) {
@@ -122,43 +128,37 @@ pub fn build_pool(
         let imgs: Vec<&RgbImage> = rot.iter().map(|r| &r.0).collect();
         let f = pooled_features(model, &imgs, w, h, device);
         pool.query_rotation.extend(rot.iter().map(|r| r.1));
-        pool.query_rotation_features.data.extend(f.data);
-        pool.query_rotation_features.dims = f.dims;
-        if matches!(mode, SynthMode::Out | SynthMode::Auto) {
-            let s: Vec<(RgbImage, Pose, bool)> = ids
+        pool.query_rotation_features.append(f);
+        // One synthetic view per id from `make`, holes filled if asked, embedded.
+        let synthetic = |kind: u64,
+                         make: &(dyn Fn(usize, &mut ChaCha8Rng, &mut WarpBuffers) -> SyntheticView
+                               + Sync)| {
+            let s: Vec<SyntheticView> = ids
                 .par_iter()
                 .map_init(WarpBuffers::default, |bufs, &i| {
-                    let mut rng = ChaCha8Rng::seed_from_u64(view_seed(2, i));
-                    let mut s = engine.out_of_distribution(i, false, &mut rng, bufs);
+                    let mut rng = ChaCha8Rng::seed_from_u64(view_seed(kind, i));
+                    let mut s = make(i, &mut rng, bufs);
                     if fill_holes {
                         reloc_synth::fill_holes_nearest(&mut s.view.rgb, &s.view.mask);
                     }
-                    (s.view.rgb, s.pose, s.usable)
+                    s
                 })
                 .collect();
-            let imgs: Vec<&RgbImage> = s.iter().map(|r| &r.0).collect();
+            let imgs: Vec<&RgbImage> = s.iter().map(|v| &v.view.rgb).collect();
             let f = pooled_features(model, &imgs, w, h, device);
-            pool.ood.extend(s.iter().map(|r| (r.1, r.2)));
-            pool.ood_features.data.extend(f.data);
-            pool.ood_features.dims = f.dims;
+            (s.iter().map(|v| (v.pose, v.usable)).collect::<Vec<_>>(), f)
+        };
+        if matches!(mode, SynthMode::Out | SynthMode::Auto) {
+            let (poses, f) = synthetic(2, &|i, rng, bufs| {
+                engine.out_of_distribution(i, false, rng, bufs)
+            });
+            pool.ood.extend(poses);
+            pool.ood_features.append(f);
         }
         if mode == SynthMode::In {
-            let s: Vec<(RgbImage, Pose, bool)> = ids
-                .par_iter()
-                .map_init(WarpBuffers::default, |bufs, &j| {
-                    let mut rng = ChaCha8Rng::seed_from_u64(view_seed(3, j));
-                    let mut s = engine.in_distribution(j, &mut rng, bufs);
-                    if fill_holes {
-                        reloc_synth::fill_holes_nearest(&mut s.view.rgb, &s.view.mask);
-                    }
-                    (s.view.rgb, s.pose, s.usable)
-                })
-                .collect();
-            let imgs: Vec<&RgbImage> = s.iter().map(|r| &r.0).collect();
-            let f = pooled_features(model, &imgs, w, h, device);
-            pool.in_dist.extend(s.iter().map(|r| (r.1, r.2)));
-            pool.in_dist_features.data.extend(f.data);
-            pool.in_dist_features.dims = f.dims;
+            let (poses, f) = synthetic(3, &|j, rng, bufs| engine.in_distribution(j, rng, bufs));
+            pool.in_dist.extend(poses);
+            pool.in_dist_features.append(f);
         }
     }
     pool

@@ -43,6 +43,12 @@ pub enum TranslationFrame {
     NnCamera,
 }
 
+/// `(width, height)` scaled by `scale`, rounded, at least 1 pixel.
+pub fn scale_size((width, height): (u32, u32), scale: f64) -> (u32, u32) {
+    let s = |v: u32| ((v as f64 * scale).round() as u32).max(1);
+    (s(width), s(height))
+}
+
 /// Everything that defines a training run. Saved next to every checkpoint.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrainConfig {
@@ -198,9 +204,8 @@ impl TrainConfig {
     }
 
     /// The network input size for training views of `(width, height)` ([`Self::input_scale`]).
-    pub fn input_size(&self, (width, height): (u32, u32)) -> (u32, u32) {
-        let s = |v: u32| ((v as f64 * self.input_scale).round() as u32).max(1);
-        (s(width), s(height))
+    pub fn input_size(&self, size: (u32, u32)) -> (u32, u32) {
+        scale_size(size, self.input_scale)
     }
 
     /// Steps in one epoch for a number of real pairs.

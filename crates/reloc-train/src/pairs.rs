@@ -101,13 +101,6 @@ pub struct Sample {
     pub synthetic: bool,
 }
 
-impl Sample {
-    /// Targets `(t*, q*)` of this sample ([`pair_targets`]).
-    pub fn targets(&self, frame: TranslationFrame) -> ([f32; 3], [f32; 4]) {
-        pair_targets(&self.query_pose, &self.nn_pose, frame)
-    }
-}
-
 /// Targets `(t*, q*)` of a pair: Sec. 3.3, `R*_rel = R*ᵀ R_NN` (w, x, y, z), `t*_rel = t* −
 /// t_NN` (in `frame`).
 pub fn pair_targets(query: &Pose, nn: &Pose, frame: TranslationFrame) -> ([f32; 3], [f32; 4]) {

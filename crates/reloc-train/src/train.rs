@@ -263,7 +263,9 @@ pub fn train(
         }
         for step in 0..steps {
             let chosen = draw_pairs(&pairs.pairs, cfg.batch_size, &mut rng);
-            if let Some((_, pool)) = &pool {
+            // Predictions of the batch and, per sample, (query pose, NN pose, weight, synthetic):
+            // on cached features with a frozen backbone, else on images.
+            let (preds, labels) = if let Some((_, pool)) = &pool {
                 let samples: Vec<crate::cached::CachedSample> = chosen
                     .iter()
                     .map(|(pair, s)| {
@@ -277,75 +279,53 @@ pub fn train(
                 let ns: Vec<_> = samples.iter().map(|s| s.nn).collect();
                 let q = crate::cached::gather(&real_features, pool, &qs, &device); // [B, C, gh, gw]
                 let n = crate::cached::gather(&real_features, pool, &ns, &device); // [B, C, gh, gw]
-                let targets: Vec<([f32; 3], [f32; 4])> = samples
+                let labels: Vec<Label> = samples
                     .iter()
-                    .map(|s| pair_targets(&s.query_pose, &s.nn_pose, cfg.translation_frame))
+                    .map(|s| (s.query_pose, s.nn_pose, s.weight, s.synthetic))
                     .collect();
-                let weights: Vec<[f32; 1]> = samples.iter().map(|s| [s.weight]).collect();
-                let (t_pred, q_pred) = model.forward_pooled(q, n);
-                let (m, lv, mq, mt) = step_on(
-                    model,
-                    &mut optim,
-                    lr,
-                    (t_pred, q_pred),
-                    &targets,
-                    &weights,
-                    cfg,
-                    &device,
-                );
-                model = m;
-                sum_l += lv;
-                sum_q += mq;
-                sum_t += mt;
-                n_syn += samples.iter().filter(|s| s.synthetic).count();
-                n_use += samples.iter().filter(|s| s.weight > 0.0).count();
-                n_all += samples.len();
-                progress(epoch, step + 1, steps, lv);
-                continue;
-            }
-            let samples: Vec<Sample> = chosen
-                .par_iter()
-                .map_init(WarpBuffers::default, |bufs, (pair, s)| {
-                    let mut r = ChaCha8Rng::seed_from_u64(*s);
-                    make_sample(
-                        engine,
-                        *pair,
-                        mode,
-                        epoch,
-                        cfg.epochs,
-                        &mut r,
-                        bufs,
-                        cfg.fill_holes,
-                    )
-                })
-                .collect();
-            let qi: Vec<&image::RgbImage> = samples.iter().map(|s| &s.query).collect();
-            let ni: Vec<&image::RgbImage> = samples.iter().map(|s| &s.nn).collect();
-            let q = images_to_tensor(&qi, w, h, Some((cfg.colour_jitter, &mut rng)), &device); // [B, 3, H, W]
-            let n = images_to_tensor(&ni, w, h, Some((cfg.colour_jitter, &mut rng)), &device); // [B, 3, H, W]
-            let targets: Vec<([f32; 3], [f32; 4])> = samples
+                (model.forward_pooled(q, n), labels)
+            } else {
+                let samples: Vec<Sample> = chosen
+                    .par_iter()
+                    .map_init(WarpBuffers::default, |bufs, (pair, s)| {
+                        let mut r = ChaCha8Rng::seed_from_u64(*s);
+                        make_sample(
+                            engine,
+                            *pair,
+                            mode,
+                            epoch,
+                            cfg.epochs,
+                            &mut r,
+                            bufs,
+                            cfg.fill_holes,
+                        )
+                    })
+                    .collect();
+                let qi: Vec<&image::RgbImage> = samples.iter().map(|s| &s.query).collect();
+                let ni: Vec<&image::RgbImage> = samples.iter().map(|s| &s.nn).collect();
+                let q = images_to_tensor(&qi, w, h, Some((cfg.colour_jitter, &mut rng)), &device); // [B, 3, H, W]
+                let n = images_to_tensor(&ni, w, h, Some((cfg.colour_jitter, &mut rng)), &device); // [B, 3, H, W]
+                let labels: Vec<Label> = samples
+                    .iter()
+                    .map(|s| (s.query_pose, s.nn_pose, s.weight, s.synthetic))
+                    .collect();
+                (model.forward(q, n), labels)
+            };
+            let targets: Vec<([f32; 3], [f32; 4])> = labels
                 .iter()
-                .map(|s| s.targets(cfg.translation_frame))
+                .map(|(qp, np, _, _)| pair_targets(qp, np, cfg.translation_frame))
                 .collect();
-            let weights: Vec<[f32; 1]> = samples.iter().map(|s| [s.weight]).collect();
-            let (t_pred, q_pred) = model.forward(q, n);
+            let weights: Vec<[f32; 1]> = labels.iter().map(|l| [l.2]).collect();
             let (m, lv, mq, mt) = step_on(
-                model,
-                &mut optim,
-                lr,
-                (t_pred, q_pred),
-                &targets,
-                &weights,
-                cfg,
-                &device,
+                model, &mut optim, lr, preds, &targets, &weights, cfg, &device,
             );
             model = m;
             sum_l += lv;
             sum_q += mq;
             sum_t += mt;
-            n_syn += samples.iter().filter(|s| s.synthetic).count();
-            n_use += samples.iter().filter(|s| s.weight > 0.0).count();
-            n_all += samples.len();
+            n_syn += labels.iter().filter(|l| l.3).count();
+            n_use += labels.iter().filter(|l| l.2 > 0.0).count();
+            n_all += labels.len();
             progress(epoch, step + 1, steps, lv);
         }
         let secs = t0.elapsed().as_secs_f64();
@@ -425,6 +405,9 @@ pub fn train(
         real_pairs: pairs.pairs.len(),
     })
 }
+
+/// A training sample's labels: query pose, NN pose, loss weight, synthetic.
+type Label = (reloc_geometry::Pose, reloc_geometry::Pose, f32, bool);
 
 /// Loss (Eq. 3) of one batch's predictions, backward pass and Adam step (skipped when every
 /// sample has weight 0); returns the loss and the weighted mean quaternion and translation L1.
