@@ -276,6 +276,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
             input_scale: None,
             token_grid: None,
             mlp,
+            head: None,
             scene_preset: None,
             out: out.join(name),
             resume: true,

@@ -59,9 +59,14 @@ pub struct TrainArgs {
     /// Override the steps per epoch.
     #[arg(long)]
     pub steps: Option<usize>,
-    /// Use the MLP head of the ablation instead of the Transformer.
+    /// Use the MLP head of the ablation instead of the Transformer (= `--head mlp`).
     #[arg(long)]
     pub mlp: bool,
+    /// The head: `transformer` (the paper's), `mlp` (the ablation's) or `correlation` (beyond
+    /// the paper: an MLP on the correlation volume of the two feature maps). Default: the
+    /// preset's.
+    #[arg(long)]
+    pub head: Option<String>,
     /// `outdoor` or `indoor` synthesis values (default by scene size).
     #[arg(long)]
     pub scene_preset: Option<String>,
@@ -113,6 +118,14 @@ pub fn config_for(args: &TrainArgs) -> Result<TrainConfig> {
     if let Some(x) = args.input_scale {
         cfg.input_scale = x;
     }
+    let head = if args.mlp {
+        Some("mlp")
+    } else {
+        args.head.as_deref()
+    };
+    if let Some(h) = head {
+        cfg.model = with_head(cfg.model, h)?;
+    }
     if let Some(g) = args.token_grid.as_deref() {
         let grid = g
             .split_once('x')
@@ -127,6 +140,7 @@ pub fn config_for(args: &TrainArgs) -> Result<TrainConfig> {
         match &mut cfg.model.head {
             reloc_model::HeadConfig::Transformer(r) => r.tokens_per_image = count,
             reloc_model::HeadConfig::Mlp(m) => m.embed_dim = flat,
+            reloc_model::HeadConfig::Correlation(c) => c.grid = grid,
         }
     }
     if let Some(f) = args.fill_holes {
@@ -142,17 +156,51 @@ pub fn config_for(args: &TrainArgs) -> Result<TrainConfig> {
         cfg.freeze_backbone = reloc_model::Freeze::parse(f)
             .ok_or_else(|| anyhow!("--freeze-backbone `{f}`: all, none or a stage count"))?;
     }
-    if args.mlp {
-        cfg.model = reloc_model::ModelConfig {
-            head: reloc_model::HeadConfig::Mlp(reloc_model::MlpHeadConfig {
-                embed_dim: cfg.model.flat_embedding_dim()?,
-                ..reloc_model::MlpHeadConfig::cpu()
-            }),
-            ..cfg.model
-        };
-    }
     cfg.seed = args.seed;
     Ok(cfg)
+}
+
+/// The model with the head `name` (`transformer`, `mlp`, `correlation`) in place of the
+/// preset's; a preset's head of that kind is kept as it is. A new Transformer or MLP takes the
+/// CPU sizes on the model's embedding; a correlation head replaces spatial tokens (it reads the
+/// feature map itself) and takes their grid when there were tokens.
+pub fn with_head(
+    mut model: reloc_model::ModelConfig,
+    name: &str,
+) -> Result<reloc_model::ModelConfig> {
+    use reloc_model::HeadConfig;
+    let (embedding, tokens, flat) = (
+        model.embedding_dim()?,
+        model.tokens_per_image(),
+        model.flat_embedding_dim()?,
+    );
+    let channels = model.backbone.embedding_dim()?;
+    let head = model.head.clone();
+    model.head = match (name, head) {
+        ("transformer", h @ HeadConfig::Transformer(_))
+        | ("mlp", h @ HeadConfig::Mlp(_))
+        | ("correlation", h @ HeadConfig::Correlation(_)) => h,
+        ("transformer", _) => HeadConfig::Transformer(reloc_model::RprConfig {
+            embed_dim: embedding,
+            tokens_per_image: tokens,
+            ..reloc_model::RprConfig::cpu()
+        }),
+        ("mlp", _) => HeadConfig::Mlp(reloc_model::MlpHeadConfig {
+            embed_dim: flat,
+            ..reloc_model::MlpHeadConfig::cpu()
+        }),
+        ("correlation", _) => {
+            let defaults = reloc_model::CorrelationConfig::cpu();
+            let grid = model.tokens.take().map_or(defaults.grid, |t| t.grid);
+            HeadConfig::Correlation(reloc_model::CorrelationConfig {
+                embed_dim: channels,
+                grid,
+                ..defaults
+            })
+        }
+        (other, _) => return Err(anyhow!("--head `{other}`: transformer, mlp or correlation")),
+    };
+    Ok(model)
 }
 
 /// The model with the torchvision backbone `name` in place of the preset's; the head's input
@@ -172,11 +220,15 @@ pub fn with_backbone(
             }
         },
     };
-    if model.tokens.is_none() {
-        let e = model.backbone.embedding_dim()? * model.embedding_grid[0] * model.embedding_grid[1];
+    let channels = model.backbone.embedding_dim()?;
+    if let reloc_model::HeadConfig::Correlation(c) = &mut model.head {
+        c.embed_dim = channels;
+    } else if model.tokens.is_none() {
+        let e = channels * model.embedding_grid[0] * model.embedding_grid[1];
         match &mut model.head {
             reloc_model::HeadConfig::Transformer(r) => r.embed_dim = e,
             reloc_model::HeadConfig::Mlp(m) => m.embed_dim = e,
+            reloc_model::HeadConfig::Correlation(_) => {}
         }
     }
     Ok(model)

@@ -33,6 +33,7 @@
 //! paper's "evaluation mode" while still training.
 
 pub mod backbone;
+pub mod correlation;
 pub mod import;
 pub mod mlp;
 pub mod mobilenet;
@@ -46,6 +47,7 @@ pub use backbone::{
     global_avg_pool, Arch, Backbone, BackboneConfig, BlockKind, Downsample, Freeze, ResBlock,
     ResNet,
 };
+pub use correlation::{CorrelationConfig, CorrelationHead};
 pub use import::{load_torchvision, ImportReport};
 pub use mlp::{MlpHead, MlpHeadConfig};
 pub use mobilenet::MobileNetV2;

@@ -45,9 +45,16 @@ impl MlpHeadConfig {
         }
     }
 
-    /// Builds the head on `device`.
+    /// Builds the head on `device` (input `[q ‖ nn]`, `2·embed_dim`).
     pub fn init(&self, device: &Device) -> Result<MlpHead, ModelError> {
-        if self.embed_dim == 0 || self.hidden.is_empty() || self.hidden.contains(&0) {
+        self.init_with_input(2 * self.embed_dim, device)
+    }
+
+    /// Builds the layers on `device` for an input of `d_in` features (`embed_dim` unused): the
+    /// MLP of heads whose input is not two concatenated embeddings
+    /// ([`crate::CorrelationHead`]).
+    pub fn init_with_input(&self, d_in: usize, device: &Device) -> Result<MlpHead, ModelError> {
+        if d_in == 0 || self.hidden.is_empty() || self.hidden.contains(&0) {
             return Err(ModelError::Config(format!(
                 "MlpHeadConfig needs embed_dim > 0 and non-empty non-zero hidden: {self:?}"
             )));
@@ -58,7 +65,7 @@ impl MlpHeadConfig {
                 self.dropout
             )));
         }
-        let mut d_in = 2 * self.embed_dim;
+        let mut d_in = d_in;
         let layers = self
             .hidden
             .iter()
@@ -96,7 +103,12 @@ pub struct MlpHead {
 impl MlpHead {
     /// `query [B, C]`, `nn [B, C]` → `(t [B, 3], q [B, 4])`.
     pub fn forward(&self, query: Tensor<2>, nn: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
-        let mut x = Tensor::cat(vec![query, nn], 1); // [B, 2C]
+        self.forward_flat(Tensor::cat(vec![query, nn], 1)) // [B, 2C]
+    }
+
+    /// `x [B, D_in]` → `(t [B, 3], q [B, 4])`.
+    pub fn forward_flat(&self, x: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        let mut x = x;
         for layer in &self.layers {
             x = self.dropout.forward(self.relu.forward(layer.forward(x))); // [B, H]
         }

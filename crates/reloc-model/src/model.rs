@@ -6,6 +6,7 @@ use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
 use crate::backbone::{global_avg_pool, Backbone, BackboneConfig};
+use crate::correlation::{CorrelationConfig, CorrelationHead};
 use crate::mlp::{MlpHead, MlpHeadConfig};
 use crate::pooling::{l2_normalize, Gem, GemConfig};
 use crate::rpr::{RprConfig, RprTransformer};
@@ -19,6 +20,9 @@ pub enum HeadConfig {
     Transformer(RprConfig),
     /// The MLP baseline of the ablation.
     Mlp(MlpHeadConfig),
+    /// Beyond the paper: an MLP on the correlation volume of the two feature maps
+    /// ([`CorrelationConfig`]); reads the backbone's map pooled to its own grid.
+    Correlation(CorrelationConfig),
 }
 
 impl HeadConfig {
@@ -27,6 +31,7 @@ impl HeadConfig {
         match self {
             HeadConfig::Transformer(c) => c.embed_dim,
             HeadConfig::Mlp(c) => c.embed_dim,
+            HeadConfig::Correlation(c) => c.embed_dim,
         }
     }
 
@@ -35,6 +40,7 @@ impl HeadConfig {
         Ok(match self {
             HeadConfig::Transformer(c) => PoseHead::Transformer(c.init(device)?),
             HeadConfig::Mlp(c) => PoseHead::Mlp(c.init(device)?),
+            HeadConfig::Correlation(c) => PoseHead::Correlation(c.init(device)?),
         })
     }
 }
@@ -126,6 +132,19 @@ impl ModelConfig {
         }
     }
 
+    /// The CPU model on ImageNet features with the correlation head: torchvision's
+    /// MobileNetV2 (load its ImageNet weights) and [`CorrelationConfig::cpu`] on its
+    /// 1280-channel last feature map (pooled to 3x5, the whole map of a 160x90 image).
+    pub fn cpu_correlation() -> Self {
+        Self {
+            backbone: BackboneConfig::mobilenet_v2(),
+            head: HeadConfig::Correlation(CorrelationConfig::cpu()),
+            gem: GemConfig::default(),
+            embedding_grid: gap_grid(),
+            tokens: None,
+        }
+    }
+
     /// Small CPU model: ResNet-18 at width 0.25 (128-d) + [`RprConfig::cpu`].
     pub fn cpu() -> Self {
         Self {
@@ -174,6 +193,15 @@ impl ModelConfig {
         let (emb, what) = match &self.head {
             HeadConfig::Mlp(_) => (self.flat_embedding_dim()?, "flattened embedding"),
             HeadConfig::Transformer(_) => (self.embedding_dim()?, "embedding"),
+            HeadConfig::Correlation(_) => {
+                if self.tokens.is_some() {
+                    return Err(ModelError::Config(
+                        "a correlation head reads the feature map itself: set tokens to none"
+                            .into(),
+                    ));
+                }
+                (self.backbone.embedding_dim()?, "backbone's feature map")
+            }
         };
         if emb != self.head.embed_dim() {
             return Err(ModelError::Config(format!(
@@ -247,14 +275,18 @@ pub enum PoseHead {
     Transformer(RprTransformer),
     /// The MLP baseline.
     Mlp(MlpHead),
+    /// The correlation-volume head.
+    Correlation(CorrelationHead),
 }
 
 impl PoseHead {
-    /// `query [B, C]`, `nn [B, C]` → `(t [B, 3], q [B, 4])`.
+    /// `query [B, C]`, `nn [B, C]` → `(t [B, 3], q [B, 4])` (correlation head: `C` is the
+    /// flattened pooled map, `channels·gh·gw`).
     pub fn forward(&self, query: Tensor<2>, nn: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
         match self {
             PoseHead::Transformer(h) => h.forward(query, nn),
             PoseHead::Mlp(h) => h.forward(query, nn),
+            PoseHead::Correlation(h) => h.forward(query, nn),
         }
     }
 }
@@ -314,35 +346,18 @@ impl RelativePoseModel {
     pub fn forward(&self, query_images: Tensor<4>, nn_images: Tensor<4>) -> (Tensor<2>, Tensor<2>) {
         let b = query_images.dims()[0];
         let images = Tensor::cat(vec![query_images, nn_images], 0); // [2B, 3, H, W]
-        if let Some(tp) = &self.tokens {
-            let tokens = tp.forward(self.backbone.features(images)); // [2B, T, D]
-            return match &self.head {
-                PoseHead::Transformer(h) => h.forward_tokens(tokens), // [B, 3], [B, 4]
-                PoseHead::Mlp(h) => {
-                    let [n, t, d] = tokens.dims();
-                    let flat = tokens.reshape([n, t * d]); // [2B, T·D]
-                    h.forward(flat.clone().narrow(0, 0, b), flat.narrow(0, b, b))
-                }
-            };
-        }
-        let emb = self.embed(images); // [2B, C·gh·gw]
-        match &self.head {
-            PoseHead::Transformer(h) => h.forward_stacked(emb), // [B, 3], [B, 4]
-            PoseHead::Mlp(h) => {
-                let query = emb.clone().narrow(0, 0, b); // [B, C]
-                let nn = emb.narrow(0, b, b); // [B, C]
-                h.forward(query, nn)
-            }
-        }
+        let pooled = self.pool_for_head(self.backbone.features(images)); // [2B, C, gh, gw]
+        self.forward_pooled(pooled.clone().narrow(0, 0, b), pooled.narrow(0, b, b))
     }
 
     /// The backbone's output reduced to what the head reads, for a cache of frozen-backbone
     /// features: the last feature map average-pooled to the token grid (spatial tokens) or to
     /// the embedding grid (`[1, 1]`: global average pooling): `[B, C, h, w] -> [B, C, gh, gw]`.
     pub fn pool_for_head(&self, features: Tensor<4>) -> Tensor<4> {
-        let grid = match &self.tokens {
-            Some(tp) => [tp.grid_h, tp.grid_w],
-            None => [self.grid_h, self.grid_w],
+        let grid = match (&self.head, &self.tokens) {
+            (PoseHead::Correlation(h), _) => h.grid(),
+            (_, Some(tp)) => [tp.grid_h, tp.grid_w],
+            (_, None) => [self.grid_h, self.grid_w],
         };
         burn::tensor::module::adaptive_avg_pool2d(features, grid)
     }
@@ -352,23 +367,26 @@ impl RelativePoseModel {
     /// runs. Equal to `forward` on the images the features came from.
     pub fn forward_pooled(&self, query: Tensor<4>, nn: Tensor<4>) -> (Tensor<2>, Tensor<2>) {
         let b = query.dims()[0];
-        let both = Tensor::cat(vec![query, nn], 0); // [2B, C, gh, gw]
-        if let Some(tp) = &self.tokens {
-            let tokens = tp.forward_pooled(both); // [2B, T, D]
-            return match &self.head {
-                PoseHead::Transformer(h) => h.forward_tokens(tokens),
-                PoseHead::Mlp(h) => {
-                    let [n, t, d] = tokens.dims();
-                    let flat = tokens.reshape([n, t * d]); // [2B, T·D]
-                    h.forward(flat.clone().narrow(0, 0, b), flat.narrow(0, b, b))
-                }
-            };
-        }
-        let [n, c, gh, gw] = both.dims();
-        let emb = both.reshape([n, c * gh * gw]); // [2B, C·gh·gw]
-        match &self.head {
-            PoseHead::Transformer(h) => h.forward_stacked(emb),
-            PoseHead::Mlp(h) => h.forward(emb.clone().narrow(0, 0, b), emb.narrow(0, b, b)),
+        let flat = |x: Tensor<4>| -> Tensor<2> {
+            let [n, c, gh, gw] = x.dims();
+            x.reshape([n, c * gh * gw]) // [N, C·gh·gw]
+        };
+        match (&self.head, &self.tokens) {
+            (PoseHead::Correlation(h), _) => h.forward_maps(query, nn), // [B, 3], [B, 4]
+            (PoseHead::Transformer(h), Some(tp)) => {
+                h.forward_tokens(tp.forward_pooled(Tensor::cat(vec![query, nn], 0)))
+                // [2B, T, D] in
+            }
+            (PoseHead::Mlp(h), Some(tp)) => {
+                let tokens = tp.forward_pooled(Tensor::cat(vec![query, nn], 0)); // [2B, T, D]
+                let [n, t, d] = tokens.dims();
+                let all = tokens.reshape([n, t * d]); // [2B, T·D]
+                h.forward(all.clone().narrow(0, 0, b), all.narrow(0, b, b))
+            }
+            (PoseHead::Transformer(h), None) => {
+                h.forward_stacked(flat(Tensor::cat(vec![query, nn], 0))) // [2B, C·gh·gw] in
+            }
+            (PoseHead::Mlp(h), None) => h.forward(flat(query), flat(nn)),
         }
     }
 

@@ -581,6 +581,54 @@ fn spatial_token_model_shapes_and_order() -> TestResult {
     Ok(())
 }
 
+/// The correlation head: the image path equals the cached-feature path (`pool_for_head` then
+/// `forward_pooled`) within 1e-5, the output depends on which image is the query, gradients
+/// reach the projection, and tokens beside a correlation head are refused.
+#[test]
+fn correlation_model_paths_agree_and_train() -> TestResult {
+    let device = Device::flex().autodiff();
+    let mut config = ModelConfig::cpu_correlation();
+    config.backbone = config.backbone.with_width(0.1);
+    if let reloc_model::HeadConfig::Correlation(c) = &mut config.head {
+        c.embed_dim = config.backbone.embedding_dim()?;
+        c.grid = [2, 3];
+        c.dropout = 0.0;
+    }
+    let model = config.init(&device)?;
+    let q = Tensor::<4>::random([2, 3, 64, 96], Distribution::Default, &device);
+    let n = Tensor::<4>::random([2, 3, 64, 96], Distribution::Default, &device);
+    let (t, r) = model.forward(q.clone(), n.clone());
+    assert_eq!((t.dims(), r.dims()), ([2, 3], [2, 4]));
+    // One backbone pass over both, as `forward` does (training-mode BatchNorm sees the batch).
+    let both = Tensor::cat(vec![q.clone(), n.clone()], 0); // [4, 3, 64, 96]
+    let pooled = model.pool_for_head(model.backbone.features(both)); // [4, C, 2, 3]
+    assert_eq!(pooled.dims()[2..], [2, 3]);
+    let (pooled_q, pooled_n) = (pooled.clone().narrow(0, 0, 2), pooled.narrow(0, 2, 2));
+    let (t2, r2) = model.forward_pooled(pooled_q, pooled_n);
+    assert!(max_abs_diff(&to_vec(t.clone()), &to_vec(t2)) < 1e-5);
+    assert!(max_abs_diff(&to_vec(r.clone()), &to_vec(r2)) < 1e-5);
+    let (t3, _) = model.forward(n, q);
+    assert!(max_abs_diff(&to_vec(t.clone()), &to_vec(t3)) > 1e-6);
+    let loss = t.abs().sum() + r.abs().sum();
+    let grads = GradientsParams::from_grads(loss.backward(), &model);
+    let reloc_model::PoseHead::Correlation(h) = &model.head else {
+        panic!("cpu_correlation has a correlation head");
+    };
+    assert!(grads.get::<4>(h.projection.weight.id).is_some());
+    let mut bad = ModelConfig::cpu_correlation();
+    bad.tokens = Some(reloc_model::TokenConfig {
+        channels: 128,
+        grid: [3, 5],
+    });
+    assert!(bad.init(&Device::flex()).is_err());
+    let mut bad = ModelConfig::cpu_correlation();
+    if let reloc_model::HeadConfig::Correlation(c) = &mut bad.head {
+        c.embed_dim = 512;
+    }
+    assert!(bad.init(&Device::flex()).is_err());
+    Ok(())
+}
+
 /// `Freeze::All` on an autodiff device: the backbone gets no gradients and keeps its BatchNorm
 /// statistics through a training forward, while the head trains.
 #[test]
