@@ -227,15 +227,16 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     })?;
     let weights = if args.paper { None } else { demo_weights(args) };
     // Training: real-only, In-Distribution, Out-of-Distribution (the paper's three rows).
-    // With ImageNet weights the backbone is frozen and a step runs the head on cached features
-    // (~0.08 s), so the run affords 600 steps on one pool of synthetic views; the weight-free
-    // preset trains the whole network on images (~0.7 s a step).
+    // With ImageNet weights the backbone is frozen and a step runs the correlation head on
+    // cached features (~0.03 s), so the run affords 1,600 steps on one pool of synthetic views
+    // (rotation keeps improving with steps: BENCHMARKS.md); the weight-free preset trains the
+    // whole network on images (~0.7 s a step).
     let (epochs, steps) = if args.quick {
         (2, 4)
     } else if args.paper {
         (1200, 0)
     } else if weights.is_some() {
-        (4, 150)
+        (4, 400)
     } else {
         (6, 25)
     };
@@ -431,19 +432,22 @@ fn localize_and_evaluate(
             false,
         ));
     }
+    // The models share the frozen ImageNet backbone: each image's features once for all rows.
+    let mut memo = localize::FeatureMemo::default();
     for (label, ckpt, choice, nn_only) in entries {
         let predictor = match &ckpt {
             Some(d) => Some(reloc_train::load_trained(d, device)?),
             None => None,
         };
         let given = matches!(choice, localize::NnChoice::Given(_));
-        let (mut loc, mut speed) = localize::localize(
+        let (mut loc, mut speed) = localize::localize_with(
             &map,
             &queries,
             predictor.as_ref(),
             choice,
             1,
             reloc_train::Take::Both,
+            &mut memo,
         );
         if given {
             speed.add_retrieval_secs(pipeline_secs);

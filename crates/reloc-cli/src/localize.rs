@@ -6,7 +6,7 @@ use std::time::Instant;
 use image::RgbImage;
 use reloc_geometry::Pose;
 use reloc_retrieval::{Index, WeightFree};
-use reloc_train::{predict_relative, Predictor, Take};
+use reloc_train::{predict_relative, predict_relative_pooled, Predictor, Take};
 use serde::Serialize;
 
 /// One localised query.
@@ -110,6 +110,75 @@ pub fn oracle_nn(query: &Pose, map: &[Pose], max_rotation_deg: f64) -> usize {
         .unwrap_or(0)
 }
 
+/// Frozen-backbone features of queries and map images, kept across the models that share the
+/// backbone ([`Predictor::frozen_key`]): the demo localises the same queries with several heads
+/// on one ImageNet backbone, and each image's features are computed once. Valid for one
+/// `(map, queries)` pair (indices are the key; the sizes are checked).
+#[derive(Default)]
+pub struct FeatureMemo {
+    key: Option<String>,
+    dims: [usize; 3],
+    queries: std::collections::HashMap<usize, Vec<f32>>,
+    map: std::collections::HashMap<usize, Vec<f32>>,
+}
+
+impl FeatureMemo {
+    /// Makes sure the features of `q_idx` queries and `m_idx` map images are here (computed by
+    /// `p`'s model, which has the frozen key `key`).
+    fn fill(
+        &mut self,
+        p: &Predictor,
+        key: &str,
+        queries: &[(String, RgbImage)],
+        q_idx: &[usize],
+        views: &[MapImage],
+        m_idx: &[usize],
+    ) {
+        let key = format!("{key}|{}|{}", queries.len(), views.len());
+        if self.key.as_deref() != Some(key.as_str()) {
+            *self = Self {
+                key: Some(key),
+                ..Self::default()
+            };
+        }
+        memo_missing(
+            p,
+            q_idx,
+            |i| &queries[i].1,
+            &mut self.queries,
+            &mut self.dims,
+        );
+        memo_missing(p, m_idx, |j| &views[j].rgb, &mut self.map, &mut self.dims);
+    }
+}
+
+/// Computes the features of the images in `idx` that `memo` lacks.
+fn memo_missing<'a>(
+    p: &Predictor,
+    idx: &[usize],
+    image: impl Fn(usize) -> &'a RgbImage,
+    memo: &mut std::collections::HashMap<usize, Vec<f32>>,
+    dims: &mut [usize; 3],
+) {
+    let mut missing: Vec<usize> = idx
+        .iter()
+        .copied()
+        .filter(|i| !memo.contains_key(i))
+        .collect();
+    missing.sort_unstable();
+    missing.dedup();
+    if missing.is_empty() {
+        return;
+    }
+    let images: Vec<&RgbImage> = missing.iter().map(|&i| image(i)).collect();
+    let store =
+        reloc_train::cached::pooled_features(&p.model, &images, p.width, p.height, &p.device);
+    *dims = store.dims;
+    for (k, &i) in missing.iter().enumerate() {
+        memo.insert(i, store.row(k).to_vec());
+    }
+}
+
 /// Localise `queries` (images at the map's working resolution) against the map `views`.
 /// Without a predictor the answer is the NN's pose (the retrieval-only baseline).
 ///
@@ -126,16 +195,39 @@ pub fn localize(
     top_k: usize,
     take: Take,
 ) -> (Vec<Localized>, Throughput) {
+    localize_with(
+        views,
+        queries,
+        predictor,
+        choice,
+        top_k,
+        take,
+        &mut FeatureMemo::default(),
+    )
+}
+
+/// [`localize`] keeping frozen-backbone features in `memo` for the next model with the same
+/// backbone (pass the same memo, map and queries).
+pub fn localize_with(
+    views: &[MapImage],
+    queries: &[(String, RgbImage)],
+    predictor: Option<&Predictor>,
+    choice: NnChoice,
+    top_k: usize,
+    take: Take,
+    memo: &mut FeatureMemo,
+) -> (Vec<Localized>, Throughput) {
     let k = top_k.max(1);
     let t0 = Instant::now();
     let Some(nn) = neighbours(views, queries, predictor, choice, k) else {
-        return localize(
+        return localize_with(
             views,
             queries,
             None,
             NnChoice::WeightFree(WeightFree::default()),
             top_k,
             take,
+            memo,
         );
     };
     let retrieval_secs = t0.elapsed().as_secs_f64();
@@ -148,9 +240,22 @@ pub fn localize(
         .collect();
     let estimates: Vec<Pose> = match predictor {
         Some(p) => {
-            let qs: Vec<&RgbImage> = pairs.iter().map(|(qi, _)| &queries[*qi].1).collect();
-            let ns: Vec<&RgbImage> = pairs.iter().map(|(_, j)| &views[*j].rgb).collect();
-            let rel = predict_relative(p, &qs, &ns, 16);
+            let rel = match &p.frozen_key {
+                Some(key) => {
+                    let q_idx: Vec<usize> = pairs.iter().map(|(qi, _)| *qi).collect();
+                    let m_idx: Vec<usize> = pairs.iter().map(|(_, j)| *j).collect();
+                    memo.fill(p, key, queries, &q_idx, views, &m_idx);
+                    let qs: Vec<&[f32]> =
+                        q_idx.iter().map(|i| memo.queries[i].as_slice()).collect();
+                    let ns: Vec<&[f32]> = m_idx.iter().map(|j| memo.map[j].as_slice()).collect();
+                    predict_relative_pooled(p, &qs, &ns, memo.dims, 16)
+                }
+                None => {
+                    let qs: Vec<&RgbImage> = pairs.iter().map(|(qi, _)| &queries[*qi].1).collect();
+                    let ns: Vec<&RgbImage> = pairs.iter().map(|(_, j)| &views[*j].rgb).collect();
+                    predict_relative(p, &qs, &ns, 16)
+                }
+            };
             pairs
                 .iter()
                 .zip(&rel)

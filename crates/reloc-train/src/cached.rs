@@ -56,7 +56,8 @@ impl FeatureStore {
         self.data.extend(to_vec(t));
     }
 
-    fn row(&self, i: usize) -> &[f32] {
+    /// Row `i` (`C·gh·gw` values, channel-major).
+    pub fn row(&self, i: usize) -> &[f32] {
         let n = self.dims.iter().product::<usize>();
         &self.data[i * n..(i + 1) * n]
     }
@@ -259,6 +260,16 @@ pub fn make_cached_sample(
     }
 }
 
+/// Rows stacked into one `[B, C, gh, gw]` tensor on `device` (`dims` = `[C, gh, gw]`).
+pub fn stack_rows(rows: &[&[f32]], dims: [usize; 3], device: &Device) -> Tensor<4> {
+    let [c, gh, gw] = dims;
+    let mut data = Vec::with_capacity(rows.len() * c * gh * gw);
+    for r in rows {
+        data.extend_from_slice(r);
+    }
+    Tensor::from_data(TensorData::new(data, [rows.len(), c, gh, gw]), device)
+}
+
 /// The features of `sources` as one `[B, C, gh, gw]` tensor on `device`.
 pub fn gather(
     real: &FeatureStore,
@@ -266,15 +277,14 @@ pub fn gather(
     sources: &[Source],
     device: &Device,
 ) -> Tensor<4> {
-    let [c, gh, gw] = real.dims;
-    let mut data = Vec::with_capacity(sources.len() * c * gh * gw);
-    for s in sources {
-        data.extend_from_slice(match *s {
+    let rows: Vec<&[f32]> = sources
+        .iter()
+        .map(|s| match *s {
             Source::Real(i) => real.row(i),
             Source::QueryRotation(i) => pool.query_rotation_features.row(i),
             Source::Ood(i) => pool.ood_features.row(i),
             Source::InDist(j) => pool.in_dist_features.row(j),
-        });
-    }
-    Tensor::from_data(TensorData::new(data, [sources.len(), c, gh, gw]), device)
+        })
+        .collect();
+    stack_rows(&rows, real.dims, device)
 }

@@ -161,12 +161,19 @@ impl TrainConfig {
     }
 
     /// Sized for 2 CPU cores: torchvision's MobileNetV2 with its ImageNet weights, frozen (its
-    /// BatchNorm statistics kept), spatial tokens into the small 2-layer Transformer
-    /// ([`ModelConfig::cpu_imagenet`]), translation in the NN camera's frame, 12 epochs of 40
-    /// steps at batch 16, Adam 1e-3 ×0.1 at epoch 8. Chosen by measurement (BENCHMARKS.md).
+    /// BatchNorm statistics kept), the correlation-volume head on its 3x5 feature map
+    /// ([`ModelConfig::cpu_correlation`]), translation in the NN camera's frame, 8 epochs of 250
+    /// steps at batch 16 (a step on cached features takes ~0.03 s), Adam 1e-3 ×0.1 at epoch 6,
+    /// synthetic views made anew every 4 epochs. Chosen by measurement (BENCHMARKS.md: the
+    /// spatial-token Transformer of [`ModelConfig::cpu_imagenet`] did not move the rotation off
+    /// its NN's; the correlation head does).
     pub fn cpu() -> Self {
         Self {
-            model: ModelConfig::cpu_imagenet(),
+            model: ModelConfig::cpu_correlation(),
+            epochs: 8,
+            steps_per_epoch: 250,
+            lr_step_epochs: 6,
+            pool_refresh_epochs: 4,
             pretrained: true,
             freeze_backbone: Freeze::All,
             translation_frame: TranslationFrame::NnCamera,

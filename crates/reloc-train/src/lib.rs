@@ -17,7 +17,10 @@ pub mod tensor;
 pub mod train;
 
 pub use config::{SynthMode, TrainConfig, TranslationFrame};
-pub use predict::{compose_prediction, descriptors, predict_relative, GemNetwork, Predictor, Take};
+pub use predict::{
+    compose_prediction, descriptors, frozen_features_key, predict_relative,
+    predict_relative_pooled, GemNetwork, Predictor, Take,
+};
 pub use train::{
     load_predictor, load_predictor_on, load_trained, read_metrics, read_state, train, EpochMetrics,
     TrainOutcome, TrainState, WeightsUsed,

@@ -18,6 +18,32 @@ pub struct Predictor {
     pub device: Device,
     /// The frame the model regresses translations in (from its training config).
     pub translation_frame: TranslationFrame,
+    /// Set when the backbone was frozen at known weights: models with the same key compute the
+    /// same [`RelativePoseModel::pool_for_head`] features for an image, so those features can
+    /// be computed once for all of them ([`frozen_features_key`], [`predict_relative_pooled`]).
+    pub frozen_key: Option<String>,
+}
+
+/// The key under which a model's frozen-backbone features can be shared: the weights' sha256,
+/// the backbone and the head's pooling grid, and the input size; `None` when any of the backbone
+/// trains (or no weights file is known).
+pub fn frozen_features_key(
+    cfg: &crate::TrainConfig,
+    weights_sha256: Option<&str>,
+    width: u32,
+    height: u32,
+) -> Option<String> {
+    if cfg.freeze_backbone != reloc_model::Freeze::All {
+        return None;
+    }
+    let sha = weights_sha256?;
+    let grid = match (&cfg.model.head, &cfg.model.tokens) {
+        (reloc_model::HeadConfig::Correlation(c), _) => c.grid,
+        (_, Some(t)) => t.grid,
+        (_, None) => cfg.model.embedding_grid,
+    };
+    let backbone = serde_json::to_string(&cfg.model.backbone).ok()?;
+    Some(format!("{sha}|{backbone}|{grid:?}|{width}x{height}"))
 }
 
 /// What of a predicted relative pose the absolute answer takes (`reloc localize --take`).
@@ -100,30 +126,49 @@ pub fn predict_relative(
         let q = images_to_tensor(qc, p.width, p.height, None, &p.device);
         let n = images_to_tensor(nc, p.width, p.height, None, &p.device);
         let (t, r) = p.model.forward(q, n);
-        let (t, r) = (to_vec(t), to_vec(r));
-        for b in 0..qc.len() {
-            let quat = Quaternion::new(
-                r[4 * b] as f64,
-                r[4 * b + 1] as f64,
-                r[4 * b + 2] as f64,
-                r[4 * b + 3] as f64,
-            );
+        out.extend(relative_poses(&to_vec(t), &to_vec(r)));
+    }
+    out
+}
+
+/// [`predict_relative`] from features the predictor's model would compute itself
+/// ([`RelativePoseModel::pool_for_head`] rows of `dims = [C, gh, gw]`, e.g. from
+/// [`crate::cached::pooled_features`] of a model with the same [`Predictor::frozen_key`]):
+/// only the head runs. Equal to `predict_relative` on the images the rows came from.
+pub fn predict_relative_pooled(
+    p: &Predictor,
+    queries: &[&[f32]],
+    nns: &[&[f32]],
+    dims: [usize; 3],
+    batch: usize,
+) -> Vec<RelativePose> {
+    let mut out = Vec::with_capacity(queries.len());
+    for (qc, nc) in queries.chunks(batch.max(1)).zip(nns.chunks(batch.max(1))) {
+        let q = crate::cached::stack_rows(qc, dims, &p.device); // [B, C, gh, gw]
+        let n = crate::cached::stack_rows(nc, dims, &p.device); // [B, C, gh, gw]
+        let (t, r) = p.model.forward_pooled(q, n);
+        out.extend(relative_poses(&to_vec(t), &to_vec(r)));
+    }
+    out
+}
+
+/// `t [B·3]`, `r [B·4]` (w, x, y, z; normalised here, identity when ~0) as relative poses.
+fn relative_poses(t: &[f32], r: &[f32]) -> Vec<RelativePose> {
+    t.chunks_exact(3)
+        .zip(r.chunks_exact(4))
+        .map(|(t, r)| {
+            let quat = Quaternion::new(r[0] as f64, r[1] as f64, r[2] as f64, r[3] as f64);
             let rotation = if quat.norm() > 1e-9 {
                 UnitQuaternion::new_normalize(quat)
             } else {
                 UnitQuaternion::identity()
             };
-            out.push(RelativePose {
+            RelativePose {
                 rotation,
-                translation_world: Vector3::new(
-                    t[3 * b] as f64,
-                    t[3 * b + 1] as f64,
-                    t[3 * b + 2] as f64,
-                ),
-            });
-        }
-    }
-    out
+                translation_world: Vector3::new(t[0] as f64, t[1] as f64, t[2] as f64),
+            }
+        })
+        .collect()
 }
 
 /// GeM retrieval descriptors (`[C]`, unit norm) of images from the model's backbone, in

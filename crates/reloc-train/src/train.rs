@@ -339,10 +339,28 @@ pub fn train(
                 height: h,
                 device: base_device.clone(),
                 translation_frame: cfg.translation_frame,
+                frozen_key: None,
             };
-            let qs: Vec<&image::RgbImage> = pairs.val.iter().map(|(i, _)| &views[*i].rgb).collect();
-            let ns: Vec<&image::RgbImage> = pairs.val.iter().map(|(_, j)| &views[*j].rgb).collect();
-            let rel = predict_relative(&pred, &qs, &ns, 16);
+            // A frozen backbone's features of the real views are already here.
+            let rel = if cached {
+                let qs: Vec<&[f32]> = pairs
+                    .val
+                    .iter()
+                    .map(|(i, _)| real_features.row(*i))
+                    .collect();
+                let ns: Vec<&[f32]> = pairs
+                    .val
+                    .iter()
+                    .map(|(_, j)| real_features.row(*j))
+                    .collect();
+                crate::predict::predict_relative_pooled(&pred, &qs, &ns, real_features.dims, 16)
+            } else {
+                let qs: Vec<&image::RgbImage> =
+                    pairs.val.iter().map(|(i, _)| &views[*i].rgb).collect();
+                let ns: Vec<&image::RgbImage> =
+                    pairs.val.iter().map(|(_, j)| &views[*j].rgb).collect();
+                predict_relative(&pred, &qs, &ns, 16)
+            };
             let mut et = Vec::new();
             let mut er = Vec::new();
             for ((i, j), r) in pairs.val.iter().zip(&rel) {
@@ -514,6 +532,12 @@ fn predictor_from_state(
         height,
         device,
         translation_frame: st.config.translation_frame,
+        frozen_key: crate::predict::frozen_features_key(
+            &st.config,
+            st.backbone_weights.as_ref().map(|w| w.sha256.as_str()),
+            width,
+            height,
+        ),
     })
 }
 
