@@ -2,8 +2,9 @@
 # The real-data run of BENCHMARKS.md (issues 6 and 10): 7-Scenes redkitchen seq-01, frames 0-599
 # as the map/training part and 700-999 as the test part (the 100-frame gap keeps the test
 # trajectory away from the last training poses), the RGB-D depth filled by the built-in densifier
-# at 120x90, the `cpu` preset (torchvision's ImageNet MobileNetV2, frozen, spatial tokens; 6 epochs
-# x 25 steps, indoor values) real-only and Out-of-Distribution, localised with GeM retrieval on the
+# at 120x90, the `cpu` preset (torchvision's ImageNet MobileNetV2, frozen, the correlation head on
+# its whole 3x4 feature map; 8 epochs x 250 steps, indoor values) real-only and
+# Out-of-Distribution, localised with GeM retrieval on the
 # ImageNet MobileNetV2 (and the weight-free colour histogram and the oracle NN as diagnostics),
 # the prediction read whole and rotation-only, evaluated.
 #
@@ -21,7 +22,7 @@ mkdir -p "$out"
 "$reloc" depth --dataset "$out/dataset" --sparse dataset --dense densify --short-side 90 --out "$out/depth"
 for synth in none out; do
   "$reloc" train --dataset "$out/dataset" --depth "$out/depth" --synth "$synth" --preset cpu \
-    --epochs 6 --steps 25 --scene-preset indoor --out "$out/train-$synth"
+    --token-grid 3x4 --scene-preset indoor --out "$out/train-$synth"
 done
 preds=()
 for r in imagenet histogram thumbnail oracle; do

@@ -46,7 +46,8 @@ pub struct TrainArgs {
     /// The network sees the views resized by this factor (default: the preset's).
     #[arg(long)]
     pub input_scale: Option<f64>,
-    /// Spatial token grid `ROWSxCOLS` (default: the preset's).
+    /// Grid `ROWSxCOLS` of the spatial tokens or of the correlation head (default: the
+    /// preset's; the correlation grid is best the whole feature map, 1/32 of the image).
     #[arg(long)]
     pub token_grid: Option<String>,
     /// Fill the holes of synthetic views with the nearest projected pixel (`true`/`false`;

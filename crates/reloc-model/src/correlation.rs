@@ -187,7 +187,7 @@ mod tests {
             .reshape([1, 4, 1, 2]);
         let n = Tensor::<1>::from_floats([0.0, 3.0, 2.0, 3.0, 0.0, 0.0, -7.0, 5.0], &device)
             .reshape([1, 4, 1, 2]);
-        let v: Vec<f32> = head.volume(q, n).into_data().to_vec().unwrap();
+        let v: Vec<f32> = head.volume(q, n).into_data().try_to_vec().unwrap();
         let r = std::f32::consts::FRAC_1_SQRT_2;
         let want = [0.0, 2.0 * r, 2.0, 2.0 * r];
         for (a, b) in v.iter().zip(want) {
@@ -209,7 +209,7 @@ mod tests {
         let (t2, q2) = head.forward(q.reshape([1, 8]), n.reshape([1, 8]));
         assert_eq!(t1.dims(), [1, 3]);
         assert_eq!(q1.dims(), [1, 4]);
-        let v = |x: Tensor<2>| -> Vec<f32> { x.into_data().to_vec().unwrap() };
+        let v = |x: Tensor<2>| -> Vec<f32> { x.into_data().try_to_vec().unwrap() };
         let (a, b) = ([v(t1), v(q1)].concat(), [v(t2), v(q2)].concat());
         assert!(
             a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-6),

@@ -265,7 +265,8 @@ mod tests {
             WeightFree::Thumbnail(Default::default())
         );
         assert_eq!(TrainConfig::paper().steps_for(100), 7);
-        assert_eq!(TrainConfig::cpu().steps_for(100), 40);
+        assert_eq!(TrainConfig::cpu().steps_for(100), 250);
+        assert_eq!(TrainConfig::cpu_scratch().steps_for(100), 40);
         assert!((TrainConfig::paper().lr_at(500) - 1e-5).abs() < 1e-12);
     }
 }
