@@ -276,6 +276,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
             fill_holes: None,
             input_scale: None,
             token_grid: None,
+            feature_cache: Some(out.join("feature-cache")),
             mlp,
             head: None,
             scene_preset: None,

@@ -46,6 +46,11 @@ pub struct TrainArgs {
     /// The network sees the views resized by this factor (default: the preset's).
     #[arg(long)]
     pub input_scale: Option<f64>,
+    /// With a frozen backbone: keep the real views' features in this folder and reuse them when
+    /// the same images, weights, backbone, grid and input size come again (e.g. the same
+    /// dataset trained with another `--synth`).
+    #[arg(long)]
+    pub feature_cache: Option<PathBuf>,
     /// Grid `ROWSxCOLS` of the spatial tokens or of the correlation head (default: the
     /// preset's; the correlation grid is best the whole feature map, 1/32 of the image).
     #[arg(long)]
@@ -299,6 +304,7 @@ pub fn run(args: &TrainArgs) -> Result<TrainOutcome> {
         args.resume,
         &device,
         weights.as_deref(),
+        args.feature_cache.as_deref(),
         &progress,
     )?;
     bar.finish_and_clear();

@@ -80,6 +80,93 @@ pub fn pooled_features(
     store
 }
 
+/// [`pooled_features`] through a disk cache in `dir`: the file for `key` (a
+/// [`crate::frozen_features_key`]: weights, backbone, grid, input size) and the images' content
+/// (sha256 of their sizes and pixels) is read when it is there, else the features are computed
+/// and written (atomically: a temporary file, then a rename). Real training views are the same
+/// for every model on one dataset and backbone (the demo's three), so they run through the
+/// backbone once. Returns the store and whether it came from disk; an unreadable or foreign
+/// cache file is an error naming it.
+pub fn pooled_features_cached(
+    dir: &std::path::Path,
+    key: &str,
+    model: &RelativePoseModel,
+    images: &[&RgbImage],
+    width: u32,
+    height: u32,
+    device: &Device,
+) -> Result<(FeatureStore, bool), crate::TrainError> {
+    use sha2::{Digest, Sha256};
+    let io = |p: &std::path::Path, e: &dyn std::fmt::Display| crate::TrainError::Io {
+        path: p.display().to_string(),
+        message: e.to_string(),
+    };
+    let mut hash = Sha256::new();
+    hash.update(key.as_bytes());
+    for im in images {
+        hash.update(im.width().to_le_bytes());
+        hash.update(im.height().to_le_bytes());
+        hash.update(im.as_raw());
+    }
+    let digest: String = hash.finalize().iter().map(|b| format!("{b:02x}")).collect();
+    let path = dir.join(format!("features-{}.safetensors", &digest[..32]));
+    if path.is_file() {
+        let bytes = std::fs::read(&path).map_err(|e| io(&path, &e))?;
+        let (_, meta) =
+            safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| io(&path, &e))?;
+        let found = meta.metadata().as_ref().and_then(|m| m.get("content"));
+        if found.map(String::as_str) != Some(digest.as_str()) {
+            return Err(io(
+                &path,
+                &"not the feature cache of these images (content digest differs); delete it",
+            ));
+        }
+        let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| io(&path, &e))?;
+        let t = st.tensor("features").map_err(|e| io(&path, &e))?;
+        let shape = t.shape().to_vec();
+        if t.dtype() != safetensors::Dtype::F32 || shape.len() != 4 || shape[0] != images.len() {
+            return Err(io(
+                &path,
+                &format!(
+                    "`features` is {:?} {shape:?}, expected F32 [{}, C, gh, gw]",
+                    t.dtype(),
+                    images.len()
+                ),
+            ));
+        }
+        let data: Vec<f32> = t
+            .data()
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect();
+        return Ok((
+            FeatureStore {
+                data,
+                dims: [shape[1], shape[2], shape[3]],
+            },
+            true,
+        ));
+    }
+    let store = pooled_features(model, images, width, height, device);
+    std::fs::create_dir_all(dir).map_err(|e| io(dir, &e))?;
+    let [c, gh, gw] = store.dims;
+    let bytes: Vec<u8> = store.data.iter().flat_map(|v| v.to_le_bytes()).collect();
+    let view = safetensors::tensor::TensorView::new(
+        safetensors::Dtype::F32,
+        vec![store.len(), c, gh, gw],
+        &bytes,
+    )
+    .map_err(|e| io(&path, &e))?;
+    let meta = std::collections::HashMap::from([
+        ("content".to_string(), digest.clone()),
+        ("key".to_string(), key.to_string()),
+    ]);
+    let out =
+        safetensors::serialize([("features", view)], Some(meta)).map_err(|e| io(&path, &e))?;
+    reloc_data::reloc_layout::write_atomic(&path, &out)?;
+    Ok((store, false))
+}
+
 /// One synthetic view per training view (per kind the mode needs): poses, usability and
 /// features.
 #[derive(Clone, Debug, Default)]
@@ -287,4 +374,62 @@ pub fn gather(
         })
         .collect();
     stack_rows(&rows, real.dims, device)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn model(device: &Device) -> RelativePoseModel {
+        let mut cfg = reloc_model::ModelConfig::cpu_correlation();
+        cfg.backbone = cfg.backbone.with_width(0.1);
+        if let reloc_model::HeadConfig::Correlation(c) = &mut cfg.head {
+            c.embed_dim = cfg.backbone.embedding_dim().unwrap();
+        }
+        cfg.init(device).unwrap()
+    }
+
+    fn image(seed: u8) -> RgbImage {
+        RgbImage::from_fn(64, 32, |x, y| {
+            image::Rgb([(x as u8).wrapping_mul(seed), (y as u8) ^ seed, seed])
+        })
+    }
+
+    /// The disk cache: the first call computes and writes, the second reads the same values
+    /// back (bit for bit), other images get another file, and a damaged file is an error
+    /// naming it.
+    #[test]
+    fn feature_cache_round_trip_and_errors() {
+        let device = Device::flex();
+        let m = model(&device);
+        let dir = tempfile::tempdir().unwrap();
+        let (a, b) = (image(3), image(7));
+        let imgs = [&a, &b];
+        let (first, hit) =
+            pooled_features_cached(dir.path(), "k", &m, &imgs, 64, 32, &device).unwrap();
+        assert!(!hit);
+        assert_eq!(first.len(), 2);
+        assert_eq!(first.dims[1..], [3, 5]);
+        let (again, hit) =
+            pooled_features_cached(dir.path(), "k", &m, &imgs, 64, 32, &device).unwrap();
+        assert!(hit);
+        assert_eq!(again.dims, first.dims);
+        assert_eq!(again.data, first.data);
+        assert_eq!(again.data, pooled_features(&m, &imgs, 64, 32, &device).data);
+        let (_, hit) =
+            pooled_features_cached(dir.path(), "k", &m, &[&b, &a], 64, 32, &device).unwrap();
+        assert!(!hit, "other images (order) are another entry");
+        let (_, hit) =
+            pooled_features_cached(dir.path(), "other key", &m, &imgs, 64, 32, &device).unwrap();
+        assert!(!hit, "another key is another entry");
+        let files: Vec<_> = std::fs::read_dir(dir.path()).unwrap().flatten().collect();
+        assert_eq!(files.len(), 3);
+        for f in &files {
+            std::fs::write(f.path(), b"not a safetensors file").unwrap();
+        }
+        let err = pooled_features_cached(dir.path(), "k", &m, &imgs, 64, 32, &device)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("features-"), "{err}");
+    }
 }

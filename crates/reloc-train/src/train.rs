@@ -119,6 +119,7 @@ pub fn train(
     resume: bool,
     device: &Device,
     backbone_weights: Option<&Path>,
+    feature_cache: Option<&Path>,
     progress: &(dyn Fn(usize, usize, usize, f64) + Sync),
 ) -> Result<TrainOutcome, TrainError> {
     std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
@@ -228,7 +229,34 @@ pub fn train(
     let cached = cfg.freeze_backbone == reloc_model::Freeze::All;
     let real_features = if cached {
         let imgs: Vec<&image::RgbImage> = views.iter().map(|v| &v.rgb).collect();
-        crate::cached::pooled_features(&model.valid(), &imgs, w, h, &base_device)
+        let key = crate::predict::frozen_features_key(
+            cfg,
+            weights_used.as_ref().map(|u| u.sha256.as_str()),
+            w,
+            h,
+        );
+        match (feature_cache, key) {
+            (Some(dir), Some(key)) => {
+                let (store, hit) = crate::cached::pooled_features_cached(
+                    dir,
+                    &key,
+                    &model.valid(),
+                    &imgs,
+                    w,
+                    h,
+                    &base_device,
+                )?;
+                if hit {
+                    eprintln!(
+                        "train: features of the {} real views read from {}",
+                        store.len(),
+                        dir.display()
+                    );
+                }
+                store
+            }
+            _ => crate::cached::pooled_features(&model.valid(), &imgs, w, h, &base_device),
+        }
     } else {
         crate::cached::FeatureStore::default()
     };
