@@ -2,8 +2,8 @@
 # The real-data run of BENCHMARKS.md (issues 6 and 10): 7-Scenes redkitchen seq-01, frames 0-599
 # as the map/training part and 700-999 as the test part (the 100-frame gap keeps the test
 # trajectory away from the last training poses), the RGB-D depth filled by the built-in densifier
-# at 120x90, the `cpu` preset (torchvision's ImageNet MobileNetV2, frozen, the correlation head on
-# its whole 3x4 feature map; 8 epochs x 250 steps, indoor values) real-only and
+# at 120x90, torchvision's ImageNet MobileNetV2 frozen with the `cpu` preset's correlation head
+# and the `cpu-tokens` preset's spatial-token Transformer (indoor values), each real-only and
 # Out-of-Distribution, localised with GeM retrieval on the
 # ImageNet MobileNetV2 (and the weight-free colour histogram and the oracle NN as diagnostics),
 # the prediction read whole and rotation-only, evaluated.
@@ -20,9 +20,18 @@ export RELOC_WEIGHTS="${RELOC_WEIGHTS:-$(dirname "$0")/../../shared/weights}"
 mkdir -p "$out"
 "$reloc" --seven-scenes "$cal" split "$data/7scenes/redkitchen" --train 0-599 --test 700-999 --out "$out/dataset"
 "$reloc" depth --dataset "$out/dataset" --sparse dataset --dense densify --short-side 90 --out "$out/depth"
-for synth in none out; do
-  "$reloc" train --dataset "$out/dataset" --depth "$out/depth" --synth "$synth" --preset cpu \
-    --token-grid 3x4 --scene-preset indoor --out "$out/train-$synth"
+# Two CPU heads on the same frozen backbone: `cpu` (the correlation head on the whole 3x4 map,
+# the preset's 8 x 250 steps) and `cpu-tokens` (3x5 spatial tokens into the Transformer, 6 x 25
+# steps, as in the issue-10 run before the correlation head existed).
+heads=("cpu:--token-grid 3x4" "cpu-tokens:--epochs 6 --steps 25")
+for entry in "${heads[@]}"; do
+  preset="${entry%%:*}"
+  read -r -a extra <<< "${entry#*:}"
+  for synth in none out; do
+    "$reloc" train --dataset "$out/dataset" --depth "$out/depth" --synth "$synth" --preset "$preset" \
+      "${extra[@]}" --scene-preset indoor --feature-cache "$out/feature-cache" \
+      --out "$out/train-$preset-$synth"
+  done
 done
 preds=()
 for r in imagenet histogram thumbnail oracle; do
@@ -30,12 +39,15 @@ for r in imagenet histogram thumbnail oracle; do
     --short-side 90 --out "$out/loc-retrieval-$r"
   preds+=(--pred "retrieval only ($r NN)=$out/loc-retrieval-$r/predictions.json")
 done
-for synth in none out; do
-  for r in imagenet oracle; do
-    for take in both rotation; do
-      "$reloc" localize --dataset "$out/dataset" --model "$out/train-$synth" --retrieval "$r" \
-        --oracle-max-rotation-deg 15 --take "$take" --out "$out/loc-$synth-$r-$take"
-      preds+=(--pred "synth $synth ($r NN, $take)=$out/loc-$synth-$r-$take/predictions.json")
+for entry in "${heads[@]}"; do
+  preset="${entry%%:*}"
+  for synth in none out; do
+    for r in imagenet oracle; do
+      for take in both rotation; do
+        "$reloc" localize --dataset "$out/dataset" --model "$out/train-$preset-$synth" --retrieval "$r" \
+          --oracle-max-rotation-deg 15 --take "$take" --out "$out/loc-$preset-$synth-$r-$take"
+        preds+=(--pred "$preset synth $synth ($r NN, $take)=$out/loc-$preset-$synth-$r-$take/predictions.json")
+      done
     done
   done
 done

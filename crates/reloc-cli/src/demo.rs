@@ -173,7 +173,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         dense: "simulate".into(),
         out: out.join("depth"),
         short_side: None,
-        split: "train".into(),
+        split: depth_cmd::DepthSplit::Train,
         seed: args.seed,
     };
     run_stage(out, "depth", &mut timings, |_| {
@@ -368,7 +368,7 @@ fn localize_and_evaluate(
     let pipeline_nn = match &gem_net {
         Some(net) => {
             eprintln!("[demo] GeM retrieval (ImageNet MobileNetV2, {gw}x{gh}) of {} queries in {} map images ...", queries.len(), map.len());
-            localize::neighbours(&map, &queries, None, localize::NnChoice::Network(net), 1)
+            localize::neighbours(&map, &queries, None, localize::NnChoice::Network(net), 1)?
         }
         None => None,
     };
@@ -449,7 +449,7 @@ fn localize_and_evaluate(
             1,
             reloc_train::Take::Both,
             &mut memo,
-        );
+        )?;
         if given {
             speed.add_retrieval_secs(pipeline_secs);
         }
@@ -502,9 +502,19 @@ fn localize_and_evaluate(
                 .chars()
                 .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
                 .collect();
+            // The documented reloc predictions format (`reloc eval` reads it).
+            let entries: Vec<reloc_eval::PoseEntry> = loc
+                .iter()
+                .map(|l| reloc_eval::PoseEntry {
+                    name: l.name.clone(),
+                    pose: l.pose,
+                    nn: Some(l.nn.clone()),
+                    line: None,
+                })
+                .collect();
             std::fs::write(
                 dir.join(format!("predictions_{slug}.json")),
-                serde_json::to_string_pretty(&loc)?,
+                reloc_eval::formats::format_reloc_json(&entries),
             )?;
             rows.push(json!({"method": label, "summary": summary, "throughput": speed}));
         }

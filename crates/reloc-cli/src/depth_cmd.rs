@@ -42,11 +42,29 @@ pub struct DepthArgs {
     /// Working resolution: short side in pixels (default: the images' own).
     #[arg(long)]
     pub short_side: Option<u32>,
-    /// Which frames: `train` (default) or `all`.
-    #[arg(long, default_value = "train")]
-    pub split: String,
+    /// Which frames: `train` (default: what synthesis and training read), `test` or `all`.
+    #[arg(long, value_enum, default_value_t = DepthSplit::Train)]
+    pub split: DepthSplit,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+}
+
+/// The frames `reloc depth` processes.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DepthSplit {
+    Train,
+    Test,
+    All,
+}
+
+impl DepthSplit {
+    fn admits(self, split: Split) -> bool {
+        match self {
+            DepthSplit::All => true,
+            DepthSplit::Train => split == Split::Train,
+            DepthSplit::Test => split == Split::Test,
+        }
+    }
 }
 
 enum Sparse {
@@ -100,11 +118,11 @@ pub fn run(args: &DepthArgs) -> Result<DepthSet> {
     let frames: Vec<&Frame> = scene
         .frames
         .iter()
-        .filter(|f| args.split == "all" || f.split == Split::Train)
+        .filter(|f| args.split.admits(f.split))
         .collect();
     if frames.is_empty() {
         bail!(
-            "{}: no frames in split {}",
+            "{}: no frames in split {:?}",
             args.dataset.display(),
             args.split
         );

@@ -156,7 +156,7 @@ pub fn run(cmd: &IndexCommand) -> Result<()> {
             let source = DescriptorSource::from_args(a)?;
             let imgs: Vec<&RgbImage> = map.iter().map(|m| &m.rgb).collect();
             let rows = source.describe(&imgs)?;
-            let index = Index::from_rows(&rows, source.name());
+            let index = Index::from_rows(&rows, source.name())?;
             let saved = SavedIndex {
                 format: "reloc-index".into(),
                 descriptor: source,
@@ -179,6 +179,16 @@ pub fn run(cmd: &IndexCommand) -> Result<()> {
                     .with_context(|| format!("reading {}", a.index.display()))?,
             )
             .with_context(|| format!("{}: not a reloc index", a.index.display()))?;
+            // A damaged or hand-edited file: the rows, their size and the names must agree.
+            anyhow::ensure!(
+                saved.index.dim > 0
+                    && saved.index.descriptors.len() == saved.names.len() * saved.index.dim,
+                "{}: {} descriptor values for {} names of dimension {} (field `index.descriptors`)",
+                a.index.display(),
+                saved.index.descriptors.len(),
+                saved.names.len(),
+                saved.index.dim
+            );
             let scene = crate::dataset::open(&a.dataset)?;
             let queries = load_split(&scene, Split::Test, saved.short_side)?;
             let imgs: Vec<&RgbImage> = queries.iter().map(|q| &q.rgb).collect();

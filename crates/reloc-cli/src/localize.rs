@@ -194,7 +194,7 @@ pub fn localize(
     choice: NnChoice,
     top_k: usize,
     take: Take,
-) -> (Vec<Localized>, Throughput) {
+) -> anyhow::Result<(Vec<Localized>, Throughput)> {
     localize_with(
         views,
         queries,
@@ -216,18 +216,12 @@ pub fn localize_with(
     top_k: usize,
     take: Take,
     memo: &mut FeatureMemo,
-) -> (Vec<Localized>, Throughput) {
+) -> anyhow::Result<(Vec<Localized>, Throughput)> {
     let k = top_k.max(1);
     let t0 = Instant::now();
-    let Some(nn) = neighbours(views, queries, predictor, choice, k) else {
-        return localize_with(
-            views,
-            queries,
-            None,
-            NnChoice::WeightFree(WeightFree::default()),
-            top_k,
-            take,
-            memo,
+    let Some(nn) = neighbours(views, queries, predictor, choice, k)? else {
+        anyhow::bail!(
+            "GeM retrieval on the trained backbone needs a model; without one use a weight-free, oracle or network retrieval"
         );
     };
     let retrieval_secs = t0.elapsed().as_secs_f64();
@@ -288,7 +282,7 @@ pub fn localize_with(
     };
     let n = queries.len() as f64;
     let total = retrieval_secs + regression_secs;
-    (
+    Ok((
         out,
         Throughput {
             queries: queries.len(),
@@ -302,18 +296,19 @@ pub fn localize_with(
             },
             total_images_per_sec: n / total.max(1e-9),
         },
-    )
+    ))
 }
 
 /// The NN lists (up to `k` map indices per query, best first) that `choice` gives; `None` for
-/// [`NnChoice::Gem`] without a predictor.
+/// [`NnChoice::Gem`] without a predictor; an error when a network's descriptors do not fit one
+/// index.
 pub fn neighbours(
     views: &[MapImage],
     queries: &[(String, RgbImage)],
     predictor: Option<&Predictor>,
     choice: NnChoice,
     k: usize,
-) -> Option<Vec<Vec<usize>>> {
+) -> anyhow::Result<Option<Vec<Vec<usize>>>> {
     use rayon::prelude::*;
     let ids = |index: &Index, d: &[f32]| -> Vec<usize> {
         let top: Vec<usize> = index.top_k(d, k).into_iter().map(|x| x.0).collect();
@@ -323,16 +318,16 @@ pub fn neighbours(
             top
         }
     };
-    let from_rows = |map_rows: Vec<Vec<f32>>, query_rows: Vec<Vec<f32>>, source: &str| {
-        let index = Index::from_rows(&map_rows, source);
-        query_rows
-            .iter()
-            .map(|d| ids(&index, d))
-            .collect::<Vec<_>>()
+    let from_rows = |map_rows: Vec<Vec<f32>>,
+                     query_rows: Vec<Vec<f32>>,
+                     source: &str|
+     -> anyhow::Result<Vec<Vec<usize>>> {
+        let index = Index::from_rows(&map_rows, source)?;
+        Ok(query_rows.iter().map(|d| ids(&index, d)).collect())
     };
     let map_imgs: Vec<&RgbImage> = views.iter().map(|v| &v.rgb).collect();
     let q_imgs: Vec<&RgbImage> = queries.iter().map(|(_, i)| i).collect();
-    Some(match choice {
+    Ok(Some(match choice {
         NnChoice::WeightFree(desc) => {
             let index = desc.index(&map_imgs);
             q_imgs
@@ -345,14 +340,14 @@ pub fn neighbours(
                 reloc_train::descriptors(p, &map_imgs, 32),
                 reloc_train::descriptors(p, &q_imgs, 32),
                 "GeM (trained backbone)",
-            ),
-            None => return None,
+            )?,
+            None => return Ok(None),
         },
         NnChoice::Network(net) => from_rows(
             net.descriptors(&map_imgs, 16),
             net.descriptors(&q_imgs, 16),
             "GeM (user weights)",
-        ),
+        )?,
         NnChoice::Random(seed) => {
             use rand::{Rng, SeedableRng};
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
@@ -375,7 +370,7 @@ pub fn neighbours(
             .iter()
             .map(|l| l.iter().take(k).copied().collect())
             .collect(),
-    })
+    }))
 }
 
 /// `reloc localize`: localise the test split of a dataset with a trained model.
@@ -536,7 +531,7 @@ pub fn run(args: &LocalizeArgs) -> anyhow::Result<()> {
     } else {
         NnChoice::from_name(&args.retrieval)?
     };
-    let (loc, speed) = localize(&map, &queries, predictor.as_ref(), choice, args.top_k, take);
+    let (loc, speed) = localize(&map, &queries, predictor.as_ref(), choice, args.top_k, take)?;
     std::fs::create_dir_all(&args.out)?;
     let entries: Vec<reloc_eval::PoseEntry> = loc
         .iter()
@@ -568,4 +563,36 @@ pub fn run(args: &LocalizeArgs) -> anyhow::Result<()> {
         speed.queries, speed.retrieval_images_per_sec, speed.regression_images_per_sec, speed.total_images_per_sec, args.out.display()
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// GeM on the trained backbone without a model is an error, not a silent switch to the
+    /// colour histogram; the histogram itself answers with the NN's pose.
+    #[test]
+    fn gem_without_a_model_is_an_error() {
+        let img = |v: u8| RgbImage::from_pixel(16, 12, image::Rgb([v, 255 - v, v / 2]));
+        let map: Vec<MapImage> = (0..3u8)
+            .map(|i| MapImage {
+                name: format!("m{i}"),
+                rgb: img(i * 100),
+                pose: Pose::identity(),
+            })
+            .collect();
+        let queries = vec![("q".to_string(), img(200))];
+        let err = localize(&map, &queries, None, NnChoice::Gem, 1, Take::Both).unwrap_err();
+        assert!(err.to_string().contains("needs a model"), "{err}");
+        let (loc, _) = localize(
+            &map,
+            &queries,
+            None,
+            NnChoice::WeightFree(WeightFree::default()),
+            1,
+            Take::Both,
+        )
+        .unwrap();
+        assert_eq!(loc[0].nn, "m2");
+    }
 }

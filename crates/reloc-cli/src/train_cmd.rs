@@ -19,8 +19,9 @@ pub struct TrainArgs {
     /// Synthetic pairs: none (real only), in, out, auto.
     #[arg(long, default_value = "out")]
     pub synth: String,
-    /// `cpu` (MobileNetV2 ImageNet, frozen, spatial tokens), `cpu-scratch` (no weights needed),
-    /// `paper`, or a TOML/JSON file with a full `TrainConfig`.
+    /// `cpu` (MobileNetV2 ImageNet, frozen, correlation head), `cpu-tokens` (the same backbone,
+    /// spatial tokens into the Transformer), `cpu-scratch` (no weights needed), `paper`, or a
+    /// TOML/JSON file with a full `TrainConfig`.
     #[arg(long, default_value = "cpu")]
     pub preset: String,
     /// Backbone: `mobilenet_v2`, `resnet18`, `resnet34`, `resnet50` (torchvision's networks;
@@ -98,8 +99,9 @@ pub fn config_for(args: &TrainArgs) -> Result<TrainConfig> {
         None => {
             let text = std::fs::read_to_string(&args.preset).with_context(|| {
                 format!(
-                    "--preset `{}`: not cpu/paper and not a readable file",
-                    args.preset
+                    "--preset `{}`: not a preset ({}) and not a readable file",
+                    args.preset,
+                    TrainConfig::PRESETS.join(", ")
                 )
             })?;
             if args.preset.ends_with(".json") {

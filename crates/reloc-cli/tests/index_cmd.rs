@@ -43,6 +43,22 @@ fn index_build_and_query_on_a_tiny_world() {
         // Best first.
         assert!(n[0]["score"].as_f64().unwrap() >= n[2]["score"].as_f64().unwrap());
     }
+    // An index whose names do not match its rows (a hand-edited file) is an error naming the
+    // field, not a panic on the first out-of-range name.
+    let mut saved: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&index).unwrap()).unwrap();
+    saved["names"].as_array_mut().unwrap().truncate(2);
+    std::fs::write(&index, serde_json::to_vec(&saved).unwrap()).unwrap();
+    let bad = Command::new(env!("CARGO_BIN_EXE_reloc"))
+        .args(["index", "query", w, "--index", index.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        err.contains("index.descriptors") && err.contains("2 names"),
+        "{err}"
+    );
     // A corrupt index is a clear error, not a panic.
     std::fs::write(&index, "{not json").unwrap();
     let bad = Command::new(env!("CARGO_BIN_EXE_reloc"))

@@ -196,9 +196,12 @@ impl WeightFree {
     /// An [`Index`] of the descriptors of `images`, in order (computed in parallel).
     pub fn index(&self, images: &[&RgbImage]) -> Index {
         let rows: Vec<Vec<f32>> = images.par_iter().map(|i| self.describe(i)).collect();
-        let mut index = Index::from_rows(&rows, self.name());
-        index.dim = self.dim(); // also right for an empty image list
-        index
+        // Every row is `describe`'s, of `self.dim()` entries (also right for no images).
+        Index {
+            dim: self.dim(),
+            descriptors: rows.concat(),
+            source: self.name(),
+        }
     }
 }
 
@@ -208,6 +211,18 @@ pub fn l2_normalise(v: &mut [f32]) {
     if n > 1e-12 {
         v.iter_mut().for_each(|x| *x /= n);
     }
+}
+
+/// A descriptor that does not fit the index.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum IndexError {
+    #[error("descriptor {row} of `{source_name}` has {got} values; the index's have {dim}")]
+    WrongLength {
+        row: usize,
+        got: usize,
+        dim: usize,
+        source_name: String,
+    },
 }
 
 /// A database of descriptors `[N, dim]`, row-major.
@@ -236,21 +251,29 @@ impl Index {
         self.len() == 0
     }
 
-    /// An index of `rows` (all of one length, which becomes `dim`), in order.
-    pub fn from_rows(rows: &[Vec<f32>], source: impl Into<String>) -> Self {
+    /// An index of `rows` (all of one length, which becomes `dim`), in order; a row of
+    /// another length is an error naming it.
+    pub fn from_rows(rows: &[Vec<f32>], source: impl Into<String>) -> Result<Self, IndexError> {
         let mut index = Self::new(rows.first().map(|r| r.len()).unwrap_or(0), source);
         for r in rows {
-            index.push(r);
+            index.push(r)?;
         }
-        index
+        Ok(index)
     }
 
-    /// Append one descriptor (must have `dim` entries).
-    pub fn push(&mut self, d: &[f32]) {
-        debug_assert_eq!(d.len(), self.dim);
-        self.descriptors
-            .extend_from_slice(&d[..self.dim.min(d.len())]);
-        self.descriptors.resize(self.len().max(1) * self.dim, 0.0);
+    /// Append one descriptor; one that does not have `dim` entries is an error (the index is
+    /// left as it was).
+    pub fn push(&mut self, d: &[f32]) -> Result<(), IndexError> {
+        if d.len() != self.dim {
+            return Err(IndexError::WrongLength {
+                row: self.len(),
+                got: d.len(),
+                dim: self.dim,
+                source_name: self.source.clone(),
+            });
+        }
+        self.descriptors.extend_from_slice(d);
+        Ok(())
     }
 
     pub fn row(&self, i: usize) -> &[f32] {
@@ -298,8 +321,20 @@ mod tests {
     fn top_k_by_hand() {
         let mut idx = Index::new(2, "test");
         for v in [[1.0, 0.0], [0.0, 1.0], [0.6, 0.8], [-1.0, 0.0]] {
-            idx.push(&v);
+            idx.push(&v).unwrap();
         }
+        // A descriptor of the wrong length is refused and leaves the index as it was.
+        assert_eq!(
+            idx.push(&[1.0, 2.0, 3.0]),
+            Err(IndexError::WrongLength {
+                row: 4,
+                got: 3,
+                dim: 2,
+                source_name: "test".into()
+            })
+        );
+        assert_eq!(idx.len(), 4);
+        assert!(Index::from_rows(&[vec![1.0, 0.0], vec![1.0]], "x").is_err());
         let r = idx.top_k(&[0.8, 0.6], 2);
         // Scores: 0.8, 0.6, 0.96, -0.8 -> rows 2 then 0.
         assert_eq!(r.iter().map(|x| x.0).collect::<Vec<_>>(), vec![2, 0]);

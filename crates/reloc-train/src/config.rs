@@ -181,6 +181,21 @@ impl TrainConfig {
         }
     }
 
+    /// The `cpu` preset before the correlation head: the frozen ImageNet MobileNetV2's map as a
+    /// 3x5 grid of 128-d spatial tokens into the small 2-layer Transformer
+    /// ([`ModelConfig::cpu_imagenet`]), 12 epochs of 40 steps, Adam 1e-3 ×0.1 at epoch 8, a new
+    /// pool of synthetic views every epoch. Measured better than the correlation head on real
+    /// redkitchen, worse on the street (BENCHMARKS.md).
+    pub fn cpu_tokens() -> Self {
+        Self {
+            model: ModelConfig::cpu_imagenet(),
+            pretrained: true,
+            freeze_backbone: Freeze::All,
+            translation_frame: TranslationFrame::NnCamera,
+            ..Self::cpu_scratch()
+        }
+    }
+
     /// The earlier CPU preset, needing no weights: ResNet-18 at width 0.25 from random weights,
     /// pooled embeddings, the small Transformer, world-frame translation, 72 px short side, 12
     /// epochs of 40 steps at batch 16, Adam 1e-3 ×0.1 at epoch 8.
@@ -199,12 +214,13 @@ impl TrainConfig {
     }
 
     /// The named presets.
-    pub const PRESETS: [&'static str; 3] = ["cpu", "cpu-scratch", "paper"];
+    pub const PRESETS: [&'static str; 4] = ["cpu", "cpu-tokens", "cpu-scratch", "paper"];
 
     pub fn preset(name: &str) -> Option<Self> {
         match name {
             "paper" => Some(Self::paper()),
             "cpu" => Some(Self::cpu()),
+            "cpu-tokens" => Some(Self::cpu_tokens()),
             "cpu-scratch" => Some(Self::cpu_scratch()),
             _ => None,
         }
@@ -245,6 +261,7 @@ mod tests {
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
         for (file, preset) in [
             ("cpu.toml", TrainConfig::cpu()),
+            ("cpu-tokens.toml", TrainConfig::cpu_tokens()),
             ("cpu-scratch.toml", TrainConfig::cpu_scratch()),
             ("paper.toml", TrainConfig::paper()),
         ] {

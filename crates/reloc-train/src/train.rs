@@ -86,6 +86,12 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
+/// `v` as pretty JSON for the file `path`; a value that cannot be serialised is an error naming
+/// the file (never an empty file committed in its place).
+fn json_for<T: serde::Serialize>(v: &T, path: &Path) -> Result<String, TrainError> {
+    serde_json::to_string_pretty(v).map_err(|e| io(path, format!("cannot serialise: {e}")))
+}
+
 fn io(path: &Path, e: impl std::fmt::Display) -> TrainError {
     TrainError::Io {
         path: path.display().to_string(),
@@ -136,11 +142,11 @@ pub fn train(
             "no real training pairs (check max_pair_distance_l1_m)".into(),
         ));
     }
-    std::fs::write(
-        out.join("config.json"),
-        serde_json::to_string_pretty(&(cfg, mode)).unwrap_or_default(),
-    )
-    .map_err(|e| io(out, e))?;
+    let config_path = out.join("config.json");
+    reloc_data::reloc_layout::write_atomic(
+        &config_path,
+        json_for(&(cfg, mode), &config_path)?.as_bytes(),
+    )?;
     let base_device = device.clone();
     let device = base_device.clone().autodiff();
     device.seed(cfg.seed);
@@ -434,13 +440,10 @@ pub fn train(
             config: cfg.clone(),
             backbone_weights: weights_used.clone(),
         };
-        let tmp_state = out.join("state.tmp.json");
-        std::fs::write(
-            &tmp_state,
-            serde_json::to_string_pretty(&st).unwrap_or_default(),
-        )
-        .map_err(|e| io(&tmp_state, e))?;
-        std::fs::rename(&tmp_state, &state_path).map_err(|e| io(&state_path, e))?;
+        reloc_data::reloc_layout::write_atomic(
+            &state_path,
+            json_for(&st, &state_path)?.as_bytes(),
+        )?;
         let (old_model, old_optim) = resume_paths(out, epoch);
         let _ = std::fs::remove_file(old_model);
         let _ = std::fs::remove_file(old_optim);
@@ -504,15 +507,18 @@ fn resume_paths(out: &Path, epochs_completed: usize) -> (PathBuf, PathBuf) {
 
 /// Rewrite `metrics.jsonl` (one line per epoch) atomically.
 fn write_metrics(out: &Path, metrics: &[EpochMetrics]) -> Result<(), TrainError> {
+    let path = out.join("metrics.jsonl");
     let mut text = String::new();
     for m in metrics {
-        text.push_str(&serde_json::to_string(m).unwrap_or_default());
+        text.push_str(
+            &serde_json::to_string(m).map_err(|e| io(&path, format!("cannot serialise: {e}")))?,
+        );
         text.push('\n');
     }
-    let tmp = out.join("metrics.tmp.jsonl");
-    let path = out.join("metrics.jsonl");
-    std::fs::write(&tmp, text).map_err(|e| io(&tmp, e))?;
-    std::fs::rename(&tmp, &path).map_err(|e| io(&path, e))
+    Ok(reloc_data::reloc_layout::write_atomic(
+        &path,
+        text.as_bytes(),
+    )?)
 }
 
 /// Load a checkpoint written by [`train`] for inference on the CPU.
@@ -595,6 +601,24 @@ pub fn read_metrics(dir: &Path) -> Result<Vec<EpochMetrics>, TrainError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A value serde cannot write (a map with non-string keys) is an error naming the file, so
+    /// no empty `state.json` is ever committed; a good value is written whole.
+    #[test]
+    fn unserialisable_state_is_an_error_naming_the_file() {
+        let bad: std::collections::HashMap<(u8, u8), u8> = [((1, 2), 3)].into_iter().collect();
+        let err = json_for(&bad, Path::new("run/state.json"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("run/state.json") && err.contains("cannot serialise"),
+            "{err}"
+        );
+        assert_eq!(
+            json_for(&[1, 2], Path::new("x")).unwrap(),
+            "[\n  1,\n  2\n]"
+        );
+    }
 
     /// A run without validation pairs logs NaN medians; serde_json writes them as `null`, and
     /// they must read back (as NaN) so that `--resume` keeps the history.
