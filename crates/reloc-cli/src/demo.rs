@@ -364,15 +364,17 @@ fn localize_and_evaluate(
         .collect();
     // Retrieved once, used by the retrieval row and every model row (whose throughput then
     // includes this retrieval time).
-    let t_gem = Instant::now();
+    // (Without weights the pipeline's retrieval is the colour histogram: described once too, not
+    // once per row.)
+    let t_nn = Instant::now();
     let pipeline_nn = match &gem_net {
         Some(net) => {
             eprintln!("[demo] GeM retrieval (ImageNet MobileNetV2, {gw}x{gh}) of {} queries in {} map images ...", queries.len(), map.len());
             localize::neighbours(&map, &queries, None, localize::NnChoice::Network(net), 1)?
         }
-        None => None,
+        None => localize::neighbours(&map, &queries, None, histogram, 1)?,
     };
-    let pipeline_secs = t_gem.elapsed().as_secs_f64();
+    let pipeline_secs = t_nn.elapsed().as_secs_f64();
     let pipeline_label = match &gem_net {
         Some(_) => format!("retrieval only (GeM ImageNet MobileNetV2 {gw}x{gh})"),
         None => "retrieval only (colour histogram NN)".to_string(),
@@ -380,15 +382,24 @@ fn localize_and_evaluate(
     // Map image poses by name: the NN's own pose for the retrieval-only and rotation-only rows.
     let map_pose: std::collections::HashMap<&str, reloc_geometry::Pose> =
         map.iter().map(|m| (m.name.as_str(), m.pose)).collect();
-    let (pipeline, nn_label) = match &pipeline_nn {
-        Some(lists) => (localize::NnChoice::Given(lists), "GeM NN"),
-        None => (histogram, "histogram NN"),
+    let nn_label = if gem_net.is_some() {
+        "GeM NN"
+    } else {
+        "histogram NN"
+    };
+    let pipeline = match &pipeline_nn {
+        Some(lists) => localize::NnChoice::Given(lists),
+        None => histogram,
     };
     let mut entries: Vec<(String, Option<PathBuf>, localize::NnChoice, bool)> = vec![
         (
             "retrieval only (colour histogram NN)".into(),
             None,
-            histogram,
+            if gem_net.is_some() {
+                histogram
+            } else {
+                pipeline
+            },
             false,
         ),
         (
