@@ -78,27 +78,8 @@ pub struct Summary {
     pub within: Vec<(f64, f64, f64)>,
 }
 
-/// Median of `values`: the middle value after sorting (`f64::total_cmp`, so `+inf` sorts last),
-/// or for an even count the mean of the two middle values (infinite if either is). NaN for an
-/// empty slice.
-pub fn median(values: &[f64]) -> f64 {
-    if values.is_empty() {
-        return f64::NAN;
-    }
-    let mut v = values.to_vec();
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        let (a, b) = (v[n / 2 - 1], v[n / 2]);
-        if a.is_infinite() || b.is_infinite() {
-            f64::INFINITY
-        } else {
-            (a + b) / 2.0
-        }
-    }
-}
+/// The project's one median rule ([`reloc_geometry::stats::median`]).
+pub use reloc_geometry::stats::median;
 
 fn mean(values: impl Iterator<Item = f64>) -> f64 {
     let (sum, n) = values.fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));

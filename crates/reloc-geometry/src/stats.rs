@@ -5,6 +5,29 @@ use nalgebra::Vector3;
 
 use crate::{yaw_pitch_roll, Pose};
 
+/// Median of `values`: the middle value after sorting (`f64::total_cmp`, so `+inf` sorts last),
+/// or for an even count the mean of the two middle values (infinite if either is). NaN for an
+/// empty slice. The project's one median: evaluation (`reloc_eval::median`), the validation
+/// medians of training, the up-vector fit.
+pub fn median(values: &[f64]) -> f64 {
+    if values.is_empty() {
+        return f64::NAN;
+    }
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        let (a, b) = (v[n / 2 - 1], v[n / 2]);
+        if a.is_infinite() || b.is_infinite() {
+            f64::INFINITY
+        } else {
+            (a + b) / 2.0
+        }
+    }
+}
+
 /// Wrap an angle difference to `[-180, 180)` degrees.
 pub fn wrap_deg(a: f64) -> f64 {
     (a + 180.0).rem_euclid(360.0) - 180.0
@@ -223,6 +246,18 @@ pub fn fuse_poses(estimates: &[Pose]) -> Option<Pose> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The median rule by hand: odd count → the middle, even → the mean of the two middle
+    /// values, infinities sort last (and make an even median infinite), empty → NaN.
+    #[test]
+    fn median_rules_by_hand() {
+        assert!(median(&[]).is_nan());
+        assert_eq!(median(&[3.0]), 3.0);
+        assert_eq!(median(&[4.0, 1.0, 3.0]), 3.0);
+        assert_eq!(median(&[4.0, 1.0, 3.0, 2.0]), 2.5);
+        assert_eq!(median(&[f64::INFINITY, 1.0, 2.0]), 2.0);
+        assert_eq!(median(&[f64::INFINITY, 1.0]), f64::INFINITY);
+    }
 
     #[test]
     fn histogram_wraps() {

@@ -67,18 +67,10 @@ pub fn estimate_up(poses: &[Pose]) -> Result<UpEstimate, GeometryError> {
     })
 }
 
+/// The median of the finite values ([`crate::stats::median`]).
 fn median_of(values: &[f64]) -> f64 {
-    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
+    let v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
+    crate::stats::median(&v)
 }
 
 #[cfg(test)]

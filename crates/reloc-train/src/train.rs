@@ -78,14 +78,6 @@ pub struct TrainOutcome {
     pub real_pairs: usize,
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
-
 /// `v` as pretty JSON for the file `path`; a value that cannot be serialised is an error naming
 /// the file (never an empty file committed in its place).
 fn json_for<T: serde::Serialize>(v: &T, path: &Path) -> Result<String, TrainError> {
@@ -402,7 +394,11 @@ pub fn train(
                 et.push(translation_error_m(&est, &views[*i].pose));
                 er.push(rotation_error_deg(&est, &views[*i].pose));
             }
-            (median(et), median(er))
+            // The rule `reloc eval` uses, so metrics.jsonl and the evaluation agree.
+            (
+                reloc_geometry::stats::median(&et),
+                reloc_geometry::stats::median(&er),
+            )
         };
         let m = EpochMetrics {
             epoch,
