@@ -85,11 +85,13 @@ impl Stage<'_> {
     }
     fn finish(&self, secs: f64, info: serde_json::Value) -> Result<()> {
         std::fs::create_dir_all(&self.dir)?;
-        std::fs::write(
-            self.dir.join("stage.json"),
+        // Atomic: a kill while writing must not leave a partial marker that skips the stage.
+        reloc_data::reloc_layout::write_atomic(
+            &self.dir.join("stage.json"),
             serde_json::to_string_pretty(
                 &json!({"stage": self.name, "seconds": secs, "info": info}),
-            )?,
+            )?
+            .as_bytes(),
         )?;
         Ok(())
     }

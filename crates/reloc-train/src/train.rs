@@ -485,10 +485,14 @@ fn step_on(
     (model, lv, mq as f64, mt as f64)
 }
 
-/// Write the inference checkpoint atomically (temporary sibling, then rename).
+/// Write the inference checkpoint atomically (temporary sibling, flushed to disk, then
+/// renamed), as [`reloc_data::reloc_layout::write_atomic`] does for the JSON files.
 fn write_checkpoint<M: Module>(model: &M, ckpt: &Path) -> Result<(), TrainError> {
     let tmp = ckpt.with_extension("tmp.safetensors");
     save_safetensors(model, &tmp)?;
+    std::fs::File::open(&tmp)
+        .and_then(|f| f.sync_all())
+        .map_err(|e| io(&tmp, e))?;
     std::fs::rename(&tmp, ckpt).map_err(|e| io(ckpt, e))
 }
 
