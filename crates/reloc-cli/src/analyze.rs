@@ -148,11 +148,8 @@ pub fn analyze_scene(
     let ae = angles(&test, &u);
     let extent = ground_extent_m(if train.is_empty() { &test } else { &train }, &u);
     let radius_m = radius_m.unwrap_or(0.05 * extent);
-    let (ood_preset, ood_cfg) = if extent > 20.0 {
-        ("outdoor", reloc_synth::OodConfig::outdoor())
-    } else {
-        ("indoor", reloc_synth::OodConfig::indoor())
-    };
+    let preset = reloc_synth::ScenePreset::from_extent_m(extent);
+    let (ood_preset, ood_cfg) = (preset.name(), preset.configs().1);
     let mut with_ood = at.yaw.clone();
     if !train.is_empty() {
         use rand::SeedableRng;

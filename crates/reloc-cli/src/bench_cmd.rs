@@ -64,7 +64,7 @@ fn pipeline(a: &PipelineArgs) -> Result<()> {
         .first()
         .map(|v| v.rgb.dimensions())
         .ok_or_else(|| anyhow::anyhow!("no training views"))?;
-    let engine = crate::synth_cmd::engine_for(views, "out", a.scene_preset.as_deref())?;
+    let (engine, _) = crate::synth_cmd::engine_for(views, "out", a.scene_preset.as_deref())?;
     let cfg = TrainConfig::cpu();
     let index = pair_index(&engine.views, &cfg.pair_retrieval);
     let pairs = real_pairs(&engine.views, &index, &cfg);

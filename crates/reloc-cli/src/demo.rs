@@ -294,8 +294,18 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         })?;
     }
     run_stage(out, "results", &mut timings, |dir| {
-        // The oracle NN obeys the synthesis source rule: within 30° outdoor, 15° indoor.
-        let oracle_deg = if args.preset == "room" { 15.0 } else { 30.0 };
+        // The oracle NN obeys the synthesis source rule of the scene's preset (30° outdoor,
+        // 15° indoor), decided as synthesis decides it.
+        let scene = crate::dataset::open(&dataset)?;
+        let poses: Vec<reloc_geometry::Pose> = scene
+            .split(reloc_data::Split::Train)
+            .map(|f| f.pose)
+            .collect();
+        let up = reloc_geometry::estimate_up(&poses)?.up_world;
+        let oracle_deg = reloc_synth::ScenePreset::detect(&poses, &up)
+            .configs()
+            .2
+            .source_max_rotation_deg;
         let device = reloc_train::select_device(&args.device)?;
         localize_and_evaluate(
             &dataset,
@@ -741,7 +751,7 @@ fn write_report(out: &Path, preset: &str, timings: &[(String, f64, bool)]) -> Re
     let sc = read_json(&out.join("synth-check/synth_check.json"));
     let mut r = String::new();
     r.push_str(&format!("# reloc demo: built-in `{preset}` world\n\n"));
-    r.push_str("Stages: world generation, pose-bias analysis, depth fusion (simulated sparse MVS depth + simulated dense prior), Out-of-Distribution view synthesis, synthesis check, training (real only, In-Distribution, Out-of-Distribution; Transformer head, `cpu` preset unless `--paper`), localisation of the test set (weight-free colour-histogram retrieval + relative pose) and evaluation. Rows marked *oracle NN, diagnostic* replace retrieval by the map image a perfect retrieval would return (chosen from the test ground truth: the nearest camera centre within the synthesis source rotation limit); they are not a method, they show how much of the error is retrieval and how much regression.\n\n");
+    r.push_str("Stages: world generation, pose-bias analysis, depth fusion (simulated sparse MVS depth + simulated dense prior), Out-of-Distribution view synthesis, synthesis check, training (real only, In-Distribution, Out-of-Distribution; the `cpu` preset — torchvision's ImageNet MobileNetV2 frozen, the correlation-volume head — when the weights are here, `cpu-scratch` without them, `paper` with `--paper`; each model's config is in its `train-*/config.json`), localisation of the test set (the pipeline's retrieval — GeM on the ImageNet MobileNetV2, or the weight-free colour histogram without weights — + relative pose) and evaluation. Rows marked *oracle NN, diagnostic* replace retrieval by the map image a perfect retrieval would return (chosen from the test ground truth: the nearest camera centre within the synthesis source rotation limit); they are not a method, they show how much of the error is retrieval and how much regression.\n\n");
     let res = read_json(&out.join("results/results.json"));
     if let Some(rows) = res["rows"].as_array() {
         r.push_str(&format!("## Results on the {} test images (median translation / rotation error; recall at thresholds)\n\n", res["queries"]));

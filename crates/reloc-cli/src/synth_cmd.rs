@@ -11,7 +11,7 @@ use rayon::prelude::*;
 use reloc_data::reloc_layout::{pose_row_major, write_manifest, FrameRecord, Manifest};
 use reloc_data::{depth_set, Split};
 use reloc_geometry::estimate_up;
-use reloc_synth::{InDistConfig, OodConfig, SynthConfig, SynthEngine, TrainingView, WarpBuffers};
+use reloc_synth::{ScenePreset, SynthEngine, TrainingView, WarpBuffers};
 use serde::Serialize;
 
 use crate::sheet::{contact_sheet, mask_image};
@@ -97,44 +97,32 @@ pub fn load_training_views(
     Ok((scene, views.into_iter().collect::<Result<Vec<_>>>()?))
 }
 
+/// The synthesis engine for `views` and the scene preset it was built with (`preset`:
+/// `outdoor`/`indoor`, else [`reloc_synth::ScenePreset::detect`] on the views' poses).
 pub fn engine_for(
     views: Vec<TrainingView>,
     mode: &str,
     preset: Option<&str>,
-) -> Result<SynthEngine> {
+) -> Result<(SynthEngine, ScenePreset)> {
     let poses: Vec<_> = views.iter().map(|v| v.pose).collect();
     let up = estimate_up(&poses)?.up_world;
-    let extent = reloc_geometry::stats::ground_extent_m(&poses, &up);
-    let outdoor = match preset {
-        Some("outdoor") => true,
-        Some("indoor") => false,
-        Some(p) => bail!("unknown preset `{p}`: outdoor or indoor"),
-        None => extent > 20.0,
+    let preset = match preset {
+        Some(p) => ScenePreset::parse(p)
+            .ok_or_else(|| anyhow::anyhow!("unknown preset `{p}`: outdoor or indoor"))?,
+        None => ScenePreset::detect(&poses, &up),
     };
-    let (in_dist, mut ood, synth) = if outdoor {
-        (
-            InDistConfig::outdoor(),
-            OodConfig::outdoor(),
-            SynthConfig::outdoor(),
-        )
-    } else {
-        (
-            InDistConfig::indoor(),
-            OodConfig::indoor(),
-            SynthConfig::indoor(),
-        )
-    };
+    let (in_dist, mut ood, synth) = preset.configs();
     match mode {
         "in" | "out" => {}
         "auto" => ood = reloc_synth::estimate_ood_config(&poses, &up).config,
         m => bail!("unknown --mode `{m}`: in, out or auto"),
     }
-    Ok(SynthEngine::new(views, &up, in_dist, ood, synth))
+    Ok((SynthEngine::new(views, &up, in_dist, ood, synth), preset))
 }
 
 pub fn run(args: &SynthArgs) -> Result<()> {
     let (scene, views) = load_training_views(&args.dataset, &args.depth)?;
-    let engine = engine_for(views, &args.mode, args.preset.as_deref())?;
+    let (engine, _) = engine_for(views, &args.mode, args.preset.as_deref())?;
     std::fs::create_dir_all(args.out.join("images"))
         .with_context(|| format!("creating {}", args.out.display()))?;
     std::fs::create_dir_all(args.out.join("masks"))?;

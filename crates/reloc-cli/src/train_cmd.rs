@@ -269,7 +269,7 @@ pub fn run(args: &TrainArgs) -> Result<TrainOutcome> {
         });
     }
     let (_scene, views) = load_training_views(&args.dataset, &args.depth)?;
-    let engine = engine_for(
+    let (engine, scene_preset) = engine_for(
         views,
         if mode == SynthMode::Auto {
             "auto"
@@ -279,9 +279,10 @@ pub fn run(args: &TrainArgs) -> Result<TrainOutcome> {
         args.scene_preset.as_deref(),
     )?;
     let mut cfg = cfg;
-    // Outdoor/indoor loss weights (Eq. 3): (β, γ) = (3, 0) outdoor, (0, 0) indoor.
-    if engine.synth.source_max_rotation_deg < 20.0 {
-        cfg.beta = 0.0;
+    // Outdoor/indoor loss weights (Eq. 3): (β, γ) = (3, 0) outdoor, (0, 0) indoor; outdoors
+    // the config's own β stands.
+    if scene_preset == reloc_synth::ScenePreset::Indoor {
+        (cfg.beta, cfg.gamma) = reloc_synth::ScenePreset::Indoor.loss_weights();
     }
     let total = cfg.epochs.saturating_mul(cfg.steps_per_epoch.max(1)) as u64;
     let bar = ProgressBar::new(total).with_message(format!("training ({})", args.synth));

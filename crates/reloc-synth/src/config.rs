@@ -2,6 +2,75 @@
 
 use serde::{Deserialize, Serialize};
 
+/// Which of the paper's two sets of values a scene gets: the supplementary's outdoor
+/// (Cambridge) or indoor (7-Scenes) samplers, synthesis limits and loss weights.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ScenePreset {
+    Outdoor,
+    Indoor,
+}
+
+impl ScenePreset {
+    /// The one detection rule: a scene whose training cameras spread over more than this
+    /// (ground extent, [`reloc_geometry::stats::ground_extent_m`]) is outdoor.
+    pub const OUTDOOR_MIN_EXTENT_M: f64 = 20.0;
+
+    /// `outdoor` or `indoor`.
+    pub fn parse(name: &str) -> Option<Self> {
+        match name {
+            "outdoor" => Some(Self::Outdoor),
+            "indoor" => Some(Self::Indoor),
+            _ => None,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Outdoor => "outdoor",
+            Self::Indoor => "indoor",
+        }
+    }
+
+    /// The preset of a scene whose training cameras span `ground_extent_m` metres.
+    pub fn from_extent_m(ground_extent_m: f64) -> Self {
+        if ground_extent_m > Self::OUTDOOR_MIN_EXTENT_M {
+            Self::Outdoor
+        } else {
+            Self::Indoor
+        }
+    }
+
+    /// The preset of the training poses `poses` (`up`: the world's up vector).
+    pub fn detect(poses: &[reloc_geometry::Pose], up: &nalgebra::Vector3<f64>) -> Self {
+        Self::from_extent_m(reloc_geometry::stats::ground_extent_m(poses, up))
+    }
+
+    /// The preset's sampler and synthesis values.
+    pub fn configs(self) -> (InDistConfig, OodConfig, SynthConfig) {
+        match self {
+            Self::Outdoor => (
+                InDistConfig::outdoor(),
+                OodConfig::outdoor(),
+                SynthConfig::outdoor(),
+            ),
+            Self::Indoor => (
+                InDistConfig::indoor(),
+                OodConfig::indoor(),
+                SynthConfig::indoor(),
+            ),
+        }
+    }
+
+    /// The loss weights `(β, γ)` of Eq. 3: (3, 0) outdoor, (0, 0) indoor (supplementary).
+    pub fn loss_weights(self) -> (f64, f64) {
+        match self {
+            Self::Outdoor => (3.0, 0.0),
+            Self::Indoor => (0.0, 0.0),
+        }
+    }
+}
+
 /// In-Distribution sampling (paper Sec. 3.2, Eq. 2: `Ĉ = C_NN + N(0, Σ_in)`,
 /// `Σ_in = diag(α_q I₄, α_t I₃)`; supplementary "In-Distribution").
 ///
@@ -166,5 +235,24 @@ impl SynthConfig {
 impl Default for SynthConfig {
     fn default() -> Self {
         Self::outdoor()
+    }
+}
+
+#[cfg(test)]
+mod scene_preset_tests {
+    use super::*;
+
+    #[test]
+    fn preset_rule_names_and_values() {
+        assert_eq!(ScenePreset::from_extent_m(283.5), ScenePreset::Outdoor);
+        assert_eq!(ScenePreset::from_extent_m(20.0), ScenePreset::Indoor);
+        assert_eq!(ScenePreset::from_extent_m(3.1), ScenePreset::Indoor);
+        for p in [ScenePreset::Outdoor, ScenePreset::Indoor] {
+            assert_eq!(ScenePreset::parse(p.name()), Some(p));
+        }
+        assert_eq!(ScenePreset::parse("street"), None);
+        assert_eq!(ScenePreset::Indoor.configs().1, OodConfig::indoor());
+        assert_eq!(ScenePreset::Outdoor.loss_weights(), (3.0, 0.0));
+        assert_eq!(ScenePreset::Indoor.loss_weights(), (0.0, 0.0));
     }
 }

@@ -16,7 +16,7 @@ pub mod sampler;
 pub mod select;
 pub mod warp;
 
-pub use config::{InDistConfig, OodConfig, SynthConfig};
+pub use config::{InDistConfig, OodConfig, ScenePreset, SynthConfig};
 pub use engine::{SynthEngine, SyntheticView, TrainingView};
 pub use sampler::{estimate_ood_config, sample_in_distribution, sample_query_rotation, OodSampler};
 pub use select::select_sources;
