@@ -266,6 +266,7 @@ pub fn run(args: &TrainArgs) -> Result<TrainOutcome> {
             checkpoint: PathBuf::new(),
             metrics: Vec::new(),
             real_pairs: 0,
+            features_from_cache: false,
         });
     }
     let (_scene, views) = load_training_views(&args.dataset, &args.depth)?;
@@ -311,6 +312,9 @@ pub fn run(args: &TrainArgs) -> Result<TrainOutcome> {
         &progress,
     )?;
     bar.finish_and_clear();
+    if let (true, Some(dir)) = (outcome.features_from_cache, &args.feature_cache) {
+        eprintln!("train: real views' features read from {}", dir.display());
+    }
     write_curves(&args.out, &outcome.metrics)?;
     if let (Some(first), Some(last)) = (outcome.metrics.first(), outcome.metrics.last()) {
         eprintln!(

@@ -76,6 +76,8 @@ pub struct TrainOutcome {
     pub checkpoint: PathBuf,
     pub metrics: Vec<EpochMetrics>,
     pub real_pairs: usize,
+    /// With `feature_cache`: whether the real views' features came from it (else computed).
+    pub features_from_cache: bool,
 }
 
 /// `v` as pretty JSON for the file `path`; a value that cannot be serialised is an error naming
@@ -225,6 +227,7 @@ pub fn train(
     let steps = cfg.steps_for(pairs.pairs.len());
     // A frozen backbone runs once per image: real views now, synthetic views per pool.
     let cached = cfg.freeze_backbone == reloc_model::Freeze::All;
+    let mut features_from_cache = false;
     let real_features = if cached {
         let imgs: Vec<&image::RgbImage> = views.iter().map(|v| &v.rgb).collect();
         let key = crate::predict::frozen_features_key(
@@ -244,13 +247,7 @@ pub fn train(
                     h,
                     &base_device,
                 )?;
-                if hit {
-                    eprintln!(
-                        "train: features of the {} real views read from {}",
-                        store.len(),
-                        dir.display()
-                    );
-                }
+                features_from_cache = hit;
                 store
             }
             _ => crate::cached::pooled_features(&model.valid(), &imgs, w, h, &base_device),
@@ -448,6 +445,7 @@ pub fn train(
         checkpoint: ckpt,
         metrics,
         real_pairs: pairs.pairs.len(),
+        features_from_cache,
     })
 }
 
