@@ -525,19 +525,9 @@ fn localize_and_evaluate(
                 .chars()
                 .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
                 .collect();
-            // The documented reloc predictions format (`reloc eval` reads it).
-            let entries: Vec<reloc_eval::PoseEntry> = loc
-                .iter()
-                .map(|l| reloc_eval::PoseEntry {
-                    name: l.name.clone(),
-                    pose: l.pose,
-                    nn: Some(l.nn.clone()),
-                    line: None,
-                })
-                .collect();
             std::fs::write(
                 dir.join(format!("predictions_{slug}.json")),
-                reloc_eval::formats::format_reloc_json(&entries),
+                localize::predictions_json(&loc),
             )?;
             rows.push(json!({"method": label, "summary": summary, "throughput": speed}));
         }

@@ -17,6 +17,22 @@ pub struct Localized {
     pub pose: Pose,
 }
 
+/// Localised queries in the documented reloc predictions format (`reloc eval` reads it).
+pub fn predictions_json(loc: &[Localized]) -> String {
+    reloc_eval::formats::format_reloc_json(&pose_entries(loc))
+}
+
+fn pose_entries(loc: &[Localized]) -> Vec<reloc_eval::PoseEntry> {
+    loc.iter()
+        .map(|l| reloc_eval::PoseEntry {
+            name: l.name.clone(),
+            pose: l.pose,
+            nn: Some(l.nn.clone()),
+            line: None,
+        })
+        .collect()
+}
+
 /// Throughput split as in the supplementary's speed analysis.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct Throughput {
@@ -533,15 +549,7 @@ pub fn run(args: &LocalizeArgs) -> anyhow::Result<()> {
     };
     let (loc, speed) = localize(&map, &queries, predictor.as_ref(), choice, args.top_k, take)?;
     std::fs::create_dir_all(&args.out)?;
-    let entries: Vec<reloc_eval::PoseEntry> = loc
-        .iter()
-        .map(|l| reloc_eval::PoseEntry {
-            name: l.name.clone(),
-            pose: l.pose,
-            nn: Some(l.nn.clone()),
-            line: None,
-        })
-        .collect();
+    let entries = pose_entries(&loc);
     std::fs::write(
         args.out.join("predictions.json"),
         reloc_eval::formats::format_reloc_json(&entries),

@@ -50,19 +50,7 @@ fn depth_processes_the_split_asked_for() {
     assert!(train > 0 && test > 0 && train != test);
     for (split, want) in [("train", train), ("test", test), ("all", train + test)] {
         let out = dir.path().join(format!("depth-{split}"));
-        reloc(&[
-            "depth",
-            "--dataset",
-            w,
-            "--sparse",
-            "simulate",
-            "--dense",
-            "simulate",
-            "--split",
-            split,
-            "--out",
-            out.to_str().unwrap(),
-        ]);
+        common::simulated_depth(w, out.to_str().unwrap(), &["--split", split]);
         assert_eq!(maps(&out), want, "--split {split}");
     }
     let bad = reloc_any(&[

@@ -94,17 +94,7 @@ fn train_and_resume(preset: &str) {
         "world", "generate", "--preset", "street", "--size", "64x36", "--frames", "30,6", "--out",
         w,
     ]);
-    reloc(&[
-        "depth",
-        "--dataset",
-        w,
-        "--sparse",
-        "simulate",
-        "--dense",
-        "simulate",
-        "--out",
-        d,
-    ]);
+    common::simulated_depth(w, d, &[]);
 
     // The data pipeline benchmark runs on the same data and is deterministic in parallel.
     let bench = reloc(&[

@@ -172,6 +172,16 @@ impl ModelConfig {
         Ok(self.backbone.embedding_dim()? * self.embedding_grid[0] * self.embedding_grid[1])
     }
 
+    /// The grid the head reads the last feature map at ([`RelativePoseModel::pool_for_head`]):
+    /// the correlation head's, else the token grid, else the embedding grid.
+    pub fn head_grid(&self) -> [usize; 2] {
+        match (&self.head, &self.tokens) {
+            (HeadConfig::Correlation(c), _) => c.grid,
+            (_, Some(t)) => t.grid,
+            (_, None) => self.embedding_grid,
+        }
+    }
+
     /// Tokens per image the head sees (1 for a pooled embedding).
     pub fn tokens_per_image(&self) -> usize {
         self.tokens.as_ref().map_or(1, TokenConfig::count)

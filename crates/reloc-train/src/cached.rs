@@ -112,8 +112,12 @@ pub fn pooled_features_cached(
     let path = dir.join(format!("features-{}.safetensors", &digest[..32]));
     if path.is_file() {
         let bytes = std::fs::read(&path).map_err(|e| io(&path, &e))?;
-        let (_, meta) =
-            safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| io(&path, &e))?;
+        let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| {
+            io(
+                &path,
+                &format!("not a readable feature cache file ({e}); delete it to rebuild"),
+            )
+        })?;
         let found = meta.metadata().as_ref().and_then(|m| m.get("content"));
         if found.map(String::as_str) != Some(digest.as_str()) {
             return Err(io(

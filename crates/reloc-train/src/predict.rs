@@ -37,11 +37,7 @@ pub fn frozen_features_key(
         return None;
     }
     let sha = weights_sha256?;
-    let grid = match (&cfg.model.head, &cfg.model.tokens) {
-        (reloc_model::HeadConfig::Correlation(c), _) => c.grid,
-        (_, Some(t)) => t.grid,
-        (_, None) => cfg.model.embedding_grid,
-    };
+    let grid = cfg.model.head_grid();
     let backbone = serde_json::to_string(&cfg.model.backbone).ok()?;
     Some(format!("{sha}|{backbone}|{grid:?}|{width}x{height}"))
 }

@@ -22,3 +22,20 @@ pub fn reloc_any(args: &[&str]) -> Output {
         .output()
         .unwrap()
 }
+
+/// `reloc depth` on `world` with the simulated sparse and dense depth into `out`, plus `extra`.
+pub fn simulated_depth(world: &str, out: &str, extra: &[&str]) -> Output {
+    let mut args = vec![
+        "depth",
+        "--dataset",
+        world,
+        "--sparse",
+        "simulate",
+        "--dense",
+        "simulate",
+        "--out",
+        out,
+    ];
+    args.extend_from_slice(extra);
+    reloc(&args)
+}
