@@ -37,8 +37,8 @@ pub struct PipelineArgs {
     #[arg(long, default_value_t = 256)]
     pub samples: usize,
     /// `outdoor` or `indoor` synthesis values (default by scene size).
-    #[arg(long)]
-    pub scene_preset: Option<String>,
+    #[arg(long, value_parser = crate::scene_preset_parser())]
+    pub scene_preset: Option<reloc_synth::ScenePreset>,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Print the JSON line only.
@@ -57,14 +57,23 @@ fn pipeline(a: &PipelineArgs) -> Result<()> {
         bail!("--samples must be positive");
     }
     let t0 = Instant::now();
-    let (_scene, views) = crate::synth_cmd::load_training_views(&a.dataset, &a.depth)?;
+    let scene = crate::dataset::open(&a.dataset)?;
+    let views = reloc_pipeline::synth::load_training_views(
+        &scene,
+        &a.depth,
+        &crate::progress::Bars::default(),
+    )?;
     let load_s = t0.elapsed().as_secs_f64();
     let n_views = views.len();
     let (w, h) = views
         .first()
         .map(|v| v.rgb.dimensions())
         .ok_or_else(|| anyhow::anyhow!("no training views"))?;
-    let (engine, _) = crate::synth_cmd::engine_for(views, "out", a.scene_preset.as_deref())?;
+    let (engine, _) = reloc_pipeline::synth::engine_for(
+        views,
+        reloc_pipeline::options::ViewMode::Out,
+        a.scene_preset,
+    )?;
     let cfg = TrainConfig::cpu();
     let index = pair_index(&engine.views, &cfg.pair_retrieval);
     let pairs = real_pairs(&engine.views, &index, &cfg);

@@ -9,8 +9,7 @@ mod depth_cmd;
 mod eval_cmd;
 mod index_cmd;
 mod localize;
-mod plots;
-mod sheet;
+mod progress;
 mod split_cmd;
 mod synth_check;
 mod synth_cmd;
@@ -21,7 +20,9 @@ mod world_cmd;
 use std::path::PathBuf;
 
 use anyhow::Result;
+use clap::builder::{PossibleValuesParser, TypedValueParser};
 use clap::{Parser, Subcommand};
+use reloc_pipeline::options::SevenScenesReading;
 
 #[derive(Parser)]
 #[command(
@@ -34,8 +35,8 @@ struct Cli {
     /// f = 585; raw depth, not registered to colour) or `kinect` (colour f = 525 and the depth
     /// registered into the colour camera with the Kinect calibration; measured better on
     /// redkitchen, see BENCHMARKS.md).
-    #[arg(long, global = true, default_value = "file")]
-    seven_scenes: String,
+    #[arg(long, global = true, value_enum, default_value_t = SevenScenesReading::File)]
+    seven_scenes: SevenScenesReading,
     #[command(subcommand)]
     command: Command,
 }
@@ -80,7 +81,7 @@ enum Command {
 
 fn main() -> Result<()> {
     let cli = Cli::parse();
-    dataset::set_options(dataset::options_from_args(&cli.seven_scenes)?);
+    dataset::set_options(cli.seven_scenes.open_options());
     match cli.command {
         Command::Demo(args) => demo::run(&args),
         Command::Analyze(args) => analyze::run(&args),
@@ -103,4 +104,54 @@ fn main() -> Result<()> {
 /// The default output folder for a command: `reloc-out/<command>/<name>` in the current folder.
 pub fn default_out(command: &str, name: &str) -> PathBuf {
     PathBuf::from("reloc-out").join(command).join(name)
+}
+
+/// Prints a dataset reader's warnings (the first 20, then a count).
+pub fn print_warnings(warnings: &[String]) {
+    for w in warnings.iter().take(20) {
+        eprintln!("warning: {w}");
+    }
+    if warnings.len() > 20 {
+        eprintln!("warning: ... and {} more", warnings.len() - 20);
+    }
+}
+
+/// A flag whose values are `names`, parsed by `parse` when the command line is read (the
+/// possible values show in `--help` and in the error).
+fn choice<T: Clone + Send + Sync + 'static>(
+    names: &'static [&'static str],
+    parse: fn(&str) -> Option<T>,
+) -> impl TypedValueParser<Value = T> {
+    PossibleValuesParser::new(names).try_map(move |s: String| {
+        parse(&s).ok_or_else(|| format!("`{s}`: one of {}", names.join(", ")))
+    })
+}
+
+/// `--synth`: none, in, out, auto.
+pub fn synth_mode_parser() -> impl TypedValueParser<Value = reloc_train::SynthMode> {
+    choice(
+        &["none", "in", "out", "auto"],
+        reloc_train::SynthMode::parse,
+    )
+}
+
+/// `--preset` / `--scene-preset`: outdoor, indoor.
+pub fn scene_preset_parser() -> impl TypedValueParser<Value = reloc_synth::ScenePreset> {
+    choice(&["outdoor", "indoor"], reloc_synth::ScenePreset::parse)
+}
+
+/// `--take`: both, rotation, translation.
+pub fn take_parser() -> impl TypedValueParser<Value = reloc_train::Take> {
+    choice(
+        &["both", "rotation", "translation"],
+        reloc_train::Take::parse,
+    )
+}
+
+/// `--format` of `world generate`: reloc, cambridge, 7scenes.
+pub fn output_format_parser() -> impl TypedValueParser<Value = reloc_world::OutputFormat> {
+    choice(
+        &["reloc", "cambridge", "7scenes"],
+        reloc_world::OutputFormat::parse,
+    )
 }

@@ -1,21 +1,11 @@
-//! `reloc synth-check`: proof on real data that geometry, conventions and intrinsics are right.
-//! Frame `i` is warped with its own depth into the pose of frame `i + k` (paper Eq. 1) and
-//! compared with the real frame `i + k` on the pixels the warp filled; the baseline is simply
-//! copying frame `i`. A wrong pose convention or wrong intrinsics make the warp lose.
+//! `reloc synth-check`: proof on real data that geometry, conventions and intrinsics are right
+//! (frame i warped into frame i+k with its own depth vs copying frame i).
 
 use std::path::PathBuf;
 
-use anyhow::{bail, Context, Result};
+use anyhow::Result;
 use clap::Args;
-use image::RgbImage;
-use indicatif::{ProgressBar, ProgressStyle};
-use rayon::prelude::*;
-use reloc_data::depth_set::{self, DepthSet};
-use reloc_data::{load_depth, load_rgb_resized, DepthMap, Frame};
-use reloc_geometry::PinholeCamera;
-use reloc_synth::metrics::masked_psnr;
-use reloc_synth::{synthesize, SourceView, SynthConfig, WarpBuffers};
-use serde::Serialize;
+use reloc_pipeline::check::{self, CheckOptions};
 
 #[derive(Args, Debug)]
 pub struct SynthCheckArgs {
@@ -42,189 +32,24 @@ pub struct SynthCheckArgs {
     pub depth: Option<PathBuf>,
 }
 
-#[derive(Serialize, serde::Deserialize, Debug, Clone)]
-pub struct KResult {
-    pub k: usize,
-    pub pairs: usize,
-    pub warp_psnr_db: f64,
-    pub copy_psnr_db: f64,
-    pub filled_fraction: f64,
-    /// Pairs where the warp's PSNR beat the copy's.
-    pub warp_wins_fraction: f64,
-}
-
-#[derive(Serialize, serde::Deserialize, Debug, Clone)]
-pub struct SynthCheck {
-    pub dataset: String,
-    pub short_side: u32,
-    pub results: Vec<KResult>,
-}
-
-struct Loaded {
-    rgb: RgbImage,
-    depth: DepthMap,
-    camera: PinholeCamera,
-}
-
-fn load(
-    frame: &Frame,
-    short_side: u32,
-    set: Option<(&std::path::Path, &DepthSet)>,
-) -> Result<Loaded> {
-    let short = if short_side == 0 {
-        frame.camera.width.min(frame.camera.height)
-    } else {
-        short_side
-    };
-    let (rgb, camera) = load_rgb_resized(&frame.image_path, &frame.camera, short)?;
-    let depth = match set {
-        Some((dir, set)) => {
-            let rec = set
-                .frames
-                .iter()
-                .find(|f| f.name == frame.name)
-                .with_context(|| format!("no fused depth for {}", frame.name))?;
-            depth_set::load_map(dir, set, rec)?
-        }
-        None => load_depth(
-            frame
-                .depth
-                .as_ref()
-                .with_context(|| format!("frame {} has no depth", frame.name))?,
-        )?,
-    };
-    let depth = depth.resized_nearest(camera.width, camera.height);
-    Ok(Loaded { rgb, depth, camera })
-}
-
 pub fn run(args: &SynthCheckArgs) -> Result<()> {
-    let out = check(args)?;
+    let scene = crate::dataset::open(&args.dataset)?;
+    let options = CheckOptions {
+        k: args.k.clone(),
+        stride: args.stride,
+        short_side: args.short_side,
+        splat_radius_px: args.splat_radius_px,
+    };
+    let out = check::check(
+        &scene,
+        &options,
+        args.depth.as_deref(),
+        &crate::progress::Bars::default(),
+    )?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
-        println!(
-            "{}: warp of frame i into frame i+k vs copying frame i (masked PSNR, dB)",
-            out.dataset
-        );
-        println!(
-            "{:>4} {:>6} {:>10} {:>10} {:>8} {:>10}",
-            "k", "pairs", "warp", "copy", "filled", "warp wins"
-        );
-        for r in &out.results {
-            println!(
-                "{:>4} {:>6} {:>10.2} {:>10.2} {:>7.1}% {:>9.1}%",
-                r.k,
-                r.pairs,
-                r.warp_psnr_db,
-                r.copy_psnr_db,
-                100.0 * r.filled_fraction,
-                100.0 * r.warp_wins_fraction
-            );
-        }
+        print!("{}", check::table(&out));
     }
     Ok(())
-}
-
-/// Run the check and return its numbers.
-pub fn check(args: &SynthCheckArgs) -> Result<SynthCheck> {
-    let set = match &args.depth {
-        Some(d) => Some(depth_set::read(d)?),
-        None => None,
-    };
-    let set_ref = args.depth.as_deref().zip(set.as_ref());
-    let scene = crate::dataset::open(&args.dataset)
-        .with_context(|| format!("opening {}", args.dataset.display()))?;
-    let in_set: std::collections::HashSet<&str> = set
-        .iter()
-        .flat_map(|s| s.frames.iter().map(|f| f.name.as_str()))
-        .collect();
-    let mut frames: Vec<&Frame> = scene
-        .frames
-        .iter()
-        .filter(|f| {
-            if set.is_some() {
-                f.split == reloc_data::Split::Train
-            } else {
-                f.depth.is_some()
-            }
-        })
-        .collect();
-    if frames.is_empty() {
-        bail!("{}: no frame has depth", args.dataset.display());
-    }
-    frames.sort_by(|a, b| (&a.sequence, &a.name).cmp(&(&b.sequence, &b.name)));
-    let mut pairs: Vec<(usize, usize, usize)> = Vec::new(); // (k, i, j)
-    for &k in &args.k {
-        for i in (0..frames.len().saturating_sub(k)).step_by(args.stride.max(1)) {
-            if frames[i].sequence == frames[i + k].sequence
-                && (set.is_none() || in_set.contains(frames[i].name.as_str()))
-            {
-                pairs.push((k, i, i + k));
-            }
-        }
-    }
-    let bar = ProgressBar::new(pairs.len() as u64).with_message("warping");
-    bar.set_style(
-        ProgressStyle::with_template("{msg} {bar:40} {pos}/{len} [{elapsed} < {eta}]")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
-    let cfg = SynthConfig {
-        splat_radius_px: args.splat_radius_px,
-        ..SynthConfig::indoor()
-    };
-    let per_pair: Vec<Result<(usize, f64, f64, f64)>> = pairs
-        .par_iter()
-        .map_init(WarpBuffers::default, |bufs, &(k, i, j)| {
-            let a = load(frames[i], args.short_side, set_ref)?;
-            let short = if args.short_side == 0 {
-                frames[j].camera.width.min(frames[j].camera.height)
-            } else {
-                args.short_side
-            };
-            let (b_rgb, b_cam) = load_rgb_resized(&frames[j].image_path, &frames[j].camera, short)?;
-            let b = Loaded {
-                rgb: b_rgb,
-                depth: DepthMap::new(1, 1),
-                camera: b_cam,
-            };
-            let src = SourceView {
-                rgb: &a.rgb,
-                depth: &a.depth,
-                camera: a.camera,
-                pose: frames[i].pose,
-            };
-            let view = synthesize(&[src], &b.camera, &frames[j].pose, &cfg, bufs);
-            let warp = masked_psnr(&view.rgb, &b.rgb, &view.mask).unwrap_or(f64::NAN);
-            let copy = masked_psnr(&a.rgb, &b.rgb, &view.mask).unwrap_or(f64::NAN);
-            bar.inc(1);
-            Ok((k, warp, copy, view.filled_fraction))
-        })
-        .collect();
-    bar.finish_and_clear();
-    let mut results = Vec::new();
-    for &k in &args.k {
-        let rows: Vec<(f64, f64, f64)> = per_pair
-            .iter()
-            .filter_map(|r| r.as_ref().ok())
-            .filter(|r| r.0 == k && r.1.is_finite() && r.2.is_finite())
-            .map(|r| (r.1, r.2, r.3))
-            .collect();
-        if let Some(Err(e)) = per_pair.iter().find(|r| r.is_err()) {
-            bail!("{e:#}");
-        }
-        let n = rows.len().max(1) as f64;
-        results.push(KResult {
-            k,
-            pairs: rows.len(),
-            warp_psnr_db: rows.iter().map(|r| r.0).sum::<f64>() / n,
-            copy_psnr_db: rows.iter().map(|r| r.1).sum::<f64>() / n,
-            filled_fraction: rows.iter().map(|r| r.2).sum::<f64>() / n,
-            warp_wins_fraction: rows.iter().filter(|r| r.0 > r.1).count() as f64 / n,
-        });
-    }
-    Ok(SynthCheck {
-        dataset: args.dataset.display().to_string(),
-        short_side: args.short_side,
-        results,
-    })
 }

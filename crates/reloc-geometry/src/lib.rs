@@ -17,6 +17,7 @@ mod camera;
 mod error;
 mod orientation;
 mod pose;
+pub mod seed;
 pub mod stats;
 mod up;
 

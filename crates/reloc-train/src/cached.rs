@@ -201,9 +201,8 @@ pub fn build_pool(
 ) -> SynthPool {
     let views = &engine.views;
     let n = views.len();
-    let view_seed = |kind: u64, i: usize| {
-        seed ^ (kind << 56) ^ (i as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15)
-    };
+    let view_seed =
+        |kind: u64, i: usize| reloc_geometry::seed::mix(seed ^ (kind << 56), i as u64 + 1);
     let mut pool = SynthPool::default();
     let chunk = 64;
     for start in (0..n).step_by(chunk) {

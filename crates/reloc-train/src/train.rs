@@ -263,7 +263,7 @@ pub fn train(
         }
         let lr = cfg.lr_at(epoch);
         let t0 = Instant::now();
-        let epoch_seed = cfg.seed ^ (epoch as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        let epoch_seed = reloc_geometry::seed::mix(cfg.seed, epoch as u64 + 1);
         let mut rng = ChaCha8Rng::seed_from_u64(epoch_seed);
         device.seed(epoch_seed.rotate_left(17)); // dropout masks of this epoch
         let (mut sum_l, mut sum_q, mut sum_t, mut n_syn, mut n_use, mut n_all) =

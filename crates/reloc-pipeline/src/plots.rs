@@ -3,7 +3,7 @@
 use std::path::Path;
 use std::sync::Once;
 
-use anyhow::{anyhow, Result};
+use crate::error::{PipelineError, Result};
 use plotters::prelude::*;
 
 static FONT: Once = Once::new();
@@ -25,8 +25,11 @@ pub const PALETTE: [RGBColor; 5] = [
     RGBColor(148, 103, 189),
 ];
 
-fn err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
-    anyhow!("plotting failed: {e:?}")
+fn err<E: std::fmt::Debug>(path: &Path) -> impl Fn(E) -> PipelineError + '_ {
+    move |e| PipelineError::Plot {
+        path: path.to_path_buf(),
+        message: format!("{e:?}"),
+    }
 }
 
 /// Overlaid histograms (as density, so splits of different sizes compare) of several series
@@ -42,7 +45,7 @@ pub fn histograms_png(
 ) -> Result<()> {
     ensure_font();
     let root = BitMapBackend::new(path, (900, 420)).into_drawing_area();
-    root.fill(&WHITE).map_err(err)?;
+    root.fill(&WHITE).map_err(err(path))?;
     let width = (hi - lo) / bins as f64;
     let hists: Vec<Vec<f64>> = series
         .iter()
@@ -65,14 +68,14 @@ pub fn histograms_png(
         .x_label_area_size(40)
         .y_label_area_size(60)
         .build_cartesian_2d(lo..hi, 0.0..ymax)
-        .map_err(err)?;
+        .map_err(err(path))?;
     chart
         .configure_mesh()
         .x_desc(x_label)
         .y_desc("fraction of frames")
         .label_style(("sans-serif", 14))
         .draw()
-        .map_err(err)?;
+        .map_err(err(path))?;
     for (k, ((name, _), h)) in series.iter().zip(&hists).enumerate() {
         let c = PALETTE[k % PALETTE.len()];
         chart
@@ -80,7 +83,7 @@ pub fn histograms_png(
                 let x0 = lo + i as f64 * width;
                 Rectangle::new([(x0, 0.0), (x0 + width, *v)], c.mix(0.45).filled())
             }))
-            .map_err(err)?
+            .map_err(err(path))?
             .label(*name)
             .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], c.filled()));
     }
@@ -90,8 +93,8 @@ pub fn histograms_png(
         .border_style(BLACK)
         .label_font(("sans-serif", 14))
         .draw()
-        .map_err(err)?;
-    root.present().map_err(err)?;
+        .map_err(err(path))?;
+    root.present().map_err(err(path))?;
     Ok(())
 }
 
@@ -109,7 +112,10 @@ pub fn trajectory_png(path: &Path, title: &str, sets: &[CameraSet]) -> Result<()
     ensure_font();
     let all: Vec<(f64, f64)> = sets.iter().flat_map(|s| s.xy.iter().copied()).collect();
     if all.is_empty() {
-        return Err(anyhow!("no cameras to plot"));
+        return Err(PipelineError::Plot {
+            path: path.to_path_buf(),
+            message: "no cameras to plot".into(),
+        });
     }
     let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
     for (x, y) in &all {
@@ -139,7 +145,7 @@ pub fn trajectory_png(path: &Path, title: &str, sets: &[CameraSet]) -> Result<()
     };
     let span = span_x;
     let root = BitMapBackend::new(path, (w_px, h_px)).into_drawing_area();
-    root.fill(&WHITE).map_err(err)?;
+    root.fill(&WHITE).map_err(err(path))?;
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 22))
         .margin(12)
@@ -149,7 +155,7 @@ pub fn trajectory_png(path: &Path, title: &str, sets: &[CameraSet]) -> Result<()
             (cx - span_x / 2.0)..(cx + span_x / 2.0),
             (cy - span_y / 2.0)..(cy + span_y / 2.0),
         )
-        .map_err(err)?;
+        .map_err(err(path))?;
     chart
         .configure_mesh()
         .x_desc("ground axis 1 (m)")
@@ -160,7 +166,7 @@ pub fn trajectory_png(path: &Path, title: &str, sets: &[CameraSet]) -> Result<()
         })
         .label_style(("sans-serif", 14))
         .draw()
-        .map_err(err)?;
+        .map_err(err(path))?;
     // Heading ticks of a fixed length on screen (in metres per axis when stretched).
     let tick_x = span / 60.0;
     let tick_y = tick_x * (span_y / span_x) * (w_px as f64 / h_px as f64);
@@ -174,7 +180,7 @@ pub fn trajectory_png(path: &Path, title: &str, sets: &[CameraSet]) -> Result<()
                     c.mix(0.6),
                 )
             }))
-            .map_err(err)?
+            .map_err(err(path))?
             .label(s.label)
             .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], c.filled()));
         chart
@@ -182,7 +188,7 @@ pub fn trajectory_png(path: &Path, title: &str, sets: &[CameraSet]) -> Result<()
                 s.xy.iter()
                     .map(|(x, y)| Circle::new((*x, *y), 2, c.filled())),
             )
-            .map_err(err)?;
+            .map_err(err(path))?;
     }
     chart
         .configure_series_labels()
@@ -190,8 +196,8 @@ pub fn trajectory_png(path: &Path, title: &str, sets: &[CameraSet]) -> Result<()
         .border_style(BLACK)
         .label_font(("sans-serif", 14))
         .draw()
-        .map_err(err)?;
-    root.present().map_err(err)?;
+        .map_err(err(path))?;
+    root.present().map_err(err(path))?;
     Ok(())
 }
 
@@ -210,7 +216,10 @@ pub fn lines_png(
         .filter(|p| p.0.is_finite() && p.1.is_finite())
         .collect();
     if pts.is_empty() {
-        return Err(anyhow!("no points to plot"));
+        return Err(PipelineError::Plot {
+            path: path.to_path_buf(),
+            message: "no points to plot".into(),
+        });
     }
     let (x0, x1) = pts
         .iter()
@@ -221,21 +230,21 @@ pub fn lines_png(
     let (y0, y1) = (y0.min(0.0), if y1 > y0 { y1 * 1.05 } else { y0 + 1.0 });
     let x1 = if x1 > x0 { x1 } else { x0 + 1.0 };
     let root = BitMapBackend::new(path, (900, 480)).into_drawing_area();
-    root.fill(&WHITE).map_err(err)?;
+    root.fill(&WHITE).map_err(err(path))?;
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 22))
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(60)
         .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(err)?;
+        .map_err(err(path))?;
     chart
         .configure_mesh()
         .x_desc(x_label)
         .y_desc(y_label)
         .label_style(("sans-serif", 14))
         .draw()
-        .map_err(err)?;
+        .map_err(err(path))?;
     for (k, (name, s)) in series.iter().enumerate() {
         let c = PALETTE[k % PALETTE.len()];
         chart
@@ -245,7 +254,7 @@ pub fn lines_png(
                     .filter(|p| p.0.is_finite() && p.1.is_finite()),
                 c.stroke_width(2),
             ))
-            .map_err(err)?
+            .map_err(err(path))?
             .label(name.as_str())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2)));
     }
@@ -255,7 +264,7 @@ pub fn lines_png(
         .border_style(BLACK)
         .label_font(("sans-serif", 14))
         .draw()
-        .map_err(err)?;
-    root.present().map_err(err)?;
+        .map_err(err(path))?;
+    root.present().map_err(err(path))?;
     Ok(())
 }

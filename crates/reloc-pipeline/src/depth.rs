@@ -1,0 +1,299 @@
+//! Fused depth for every frame of a split (paper Sec. 3.2): sparse metric depth (the dataset's,
+//! simulated, or SfM points) aligned with a dense relative prior by scale and shift, written as
+//! a depth set (`depth.json` + 16-bit PNG maps, docs/formats.md) with a preview sheet.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use nalgebra::Vector3;
+use rand::SeedableRng;
+use rayon::prelude::*;
+use reloc_data::depth_set::{self, DepthSet, DepthSetFrame};
+use reloc_data::{load_depth, load_rgb_resized, Frame, Scene};
+use reloc_depth::dense::FilePrior;
+use reloc_depth::fuse::depth_error;
+use reloc_depth::simulate::{simulate_prior, simulate_sparse, SimulationConfig};
+use reloc_depth::sparse::depth_from_points;
+use reloc_depth::{fuse, AlignConfig, DensePrior, EdgeAwareDensify};
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+
+use crate::error::{bail, fs, Context, Result};
+use crate::options::{DenseSource, FrameSplit, SparseSource};
+use crate::sheet::depth_image;
+use crate::Progress;
+
+/// Options of the depth stage.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct DepthOptions {
+    pub sparse: SparseSource,
+    pub dense: DenseSource,
+    /// Working resolution: short side in pixels (`None`: the images' own).
+    pub short_side: Option<u32>,
+    /// Which frames (`Train`: what synthesis and training read).
+    pub split: FrameSplit,
+    pub seed: u64,
+}
+
+/// What the depth stage made.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct DepthOutcome {
+    /// Maps written.
+    pub maps: usize,
+    /// One message per frame that failed.
+    pub failures: Vec<String>,
+    /// Mean fraction of pixels with sparse depth.
+    #[serde(with = "reloc_eval::json_f64")]
+    pub mean_sparse_fraction: f64,
+    /// Mean over frames of the median relative error against the dataset's own depth (NaN when
+    /// the frames have none).
+    #[serde(with = "reloc_eval::json_f64")]
+    pub mean_median_rel_error: f64,
+}
+
+enum Sparse {
+    Dataset,
+    Simulate,
+    Points(HashMap<String, Vec<Vector3<f64>>>),
+}
+
+fn stem(name: &str) -> String {
+    reloc_data::name_stem(name).to_string()
+}
+
+fn sparse_source(spec: &SparseSource) -> Result<Sparse> {
+    let p = match spec {
+        SparseSource::Dataset => return Ok(Sparse::Dataset),
+        SparseSource::Simulate => return Ok(Sparse::Simulate),
+        SparseSource::Nvm(p) | SparseSource::Colmap(p) => p,
+    };
+    if let SparseSource::Nvm(_) = spec {
+        let m = reloc_data::nvm::read_nvm(p)?;
+        let mut map = HashMap::new();
+        for (i, c) in m.cameras.iter().enumerate() {
+            map.insert(
+                stem(&c.name),
+                reloc_depth::sparse::nvm_points_for_image(&m, i),
+            );
+        }
+        return Ok(Sparse::Points(map));
+    }
+    {
+        let m = reloc_data::colmap::read_model(p)?;
+        let xyz: HashMap<u64, Vector3<f64>> = m.points.iter().map(|p| (p.id, p.xyz)).collect();
+        let mut map = HashMap::new();
+        for im in &m.images {
+            let pts = im
+                .points2d
+                .iter()
+                .filter_map(|q| q.point3d_id.and_then(|id| xyz.get(&id).copied()))
+                .collect();
+            map.insert(stem(&im.name), pts);
+        }
+        Ok(Sparse::Points(map))
+    }
+}
+
+/// Fuses depth for the frames of `scene` that `args.split` admits and writes the depth set into
+/// `out` (`depth.json`, `maps/`, `preview.png`: colour | sparse | fused).
+pub fn run(
+    scene: &Scene,
+    args: &DepthOptions,
+    out: &Path,
+    progress: &dyn Progress,
+) -> Result<DepthOutcome> {
+    let frames: Vec<&Frame> = scene
+        .frames
+        .iter()
+        .filter(|f| args.split.admits(f.split))
+        .collect();
+    if frames.is_empty() {
+        bail!(
+            "{}: no frames in split {:?}",
+            scene.root.display(),
+            args.split
+        );
+    }
+    let sparse = sparse_source(&args.sparse)?;
+    let sim = SimulationConfig::default();
+    let densify = EdgeAwareDensify::default();
+    let external: Option<Box<dyn reloc_depth::DensePrior>> = external_prior(&args.dense)?;
+    fs::create_dir_all(&out.join("maps"))?;
+    // Fused maps are written at 1 mm per unit (65 m range); see docs/formats.md.
+    let scale_m = 0.001;
+    progress.start("fusing depth", frames.len() as u64);
+    let align = AlignConfig::default();
+    let preview_step = (frames.len() / 6).max(1);
+    let results: Vec<Result<(DepthSetFrame, Option<Vec<image::RgbImage>>)>> = frames
+        .par_iter()
+        .enumerate()
+        .map(
+            |(k, f)| -> Result<(DepthSetFrame, Option<Vec<image::RgbImage>>)> {
+                let short = args
+                    .short_side
+                    .unwrap_or(f.camera.width.min(f.camera.height));
+                let (rgb, cam) = load_rgb_resized(&f.image_path, &f.camera, short)?;
+                let own = match &f.depth {
+                    Some(d) => Some(load_depth(d)?.resized_nearest(cam.width, cam.height)),
+                    None => None,
+                };
+                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(reloc_geometry::seed::mix(
+                    args.seed, k as u64,
+                ));
+                let sparse_map = match &sparse {
+                    Sparse::Dataset => own.clone().with_context(|| {
+                        format!(
+                            "{}: frame {} has no depth (--sparse dataset)",
+                            scene.root.display(),
+                            f.name
+                        )
+                    })?,
+                    Sparse::Simulate => {
+                        let exact = own.as_ref().with_context(|| {
+                            format!("frame {} has no exact depth to simulate from", f.name)
+                        })?;
+                        simulate_sparse(exact, &rgb, &sim, &mut rng)
+                    }
+                    Sparse::Points(map) => {
+                        let pts = map
+                            .get(&stem(&f.name))
+                            .with_context(|| format!("frame {} is not in the SfM model", f.name))?;
+                        depth_from_points(pts, &cam, &f.pose)
+                    }
+                };
+                let prior = match (&args.dense, &external) {
+                    (DenseSource::None, _) => None,
+                    (DenseSource::Densify, _) => {
+                        Some(densify.predict(&f.name, &rgb, &sparse_map)?)
+                    }
+                    (DenseSource::Simulate, _) => {
+                        let exact = own.as_ref().with_context(|| {
+                            format!(
+                                "frame {} has no exact depth to simulate a prior from",
+                                f.name
+                            )
+                        })?;
+                        Some(simulate_prior(exact, &sim, &mut rng))
+                    }
+                    (_, Some(ext)) => Some(ext.predict(&f.name, &rgb, &sparse_map)?),
+                    _ => None,
+                };
+                let (fused, mut report) = match prior {
+                    Some(p) => {
+                        let (fused, rep) = fuse(&sparse_map, &p, &align)
+                            .with_context(|| format!("fusing {}", f.name))?;
+                        (fused, serde_json::to_value(&rep).unwrap_or_default())
+                    }
+                    None => (
+                        sparse_map.clone(),
+                        json!({"sparse_fraction": sparse_map.valid_fraction()}),
+                    ),
+                };
+                if let Some(exact) = &own {
+                    if !matches!(sparse, Sparse::Dataset) || args.dense != DenseSource::None {
+                        let (med, mean, cov) = depth_error(&fused, exact);
+                        report["error_vs_dataset_depth"] =
+                            json!({"median_rel": med, "mean_rel": mean, "coverage": cov});
+                    }
+                }
+                let file = DepthSet::file_for(&f.name);
+                fs::save_image(&fused.to_u16(scale_m), &out.join(&file))?;
+                progress.inc();
+                let tiles = (k % preview_step == 0)
+                    .then(|| vec![rgb.clone(), depth_image(&sparse_map), depth_image(&fused)]);
+                Ok((
+                    DepthSetFrame {
+                        name: f.name.clone(),
+                        file,
+                        camera: cam,
+                        report,
+                    },
+                    tiles,
+                ))
+            },
+        )
+        .collect();
+    progress.finish();
+    let mut set = DepthSet::new(scale_m, args.sparse.to_string(), args.dense.to_string());
+    let mut failures = Vec::new();
+    let mut rows = Vec::new();
+    for r in results {
+        match r {
+            Ok((f, tiles)) => {
+                set.frames.push(f);
+                rows.extend(tiles);
+            }
+            Err(e) => failures.push(format!("{e:#}")),
+        }
+    }
+    if set.frames.is_empty() {
+        bail!("no depth map could be made ({} failures)", failures.len());
+    }
+    depth_set::write(out, &set)?;
+    // Preview: colour | sparse depth | fused depth (near = red, far = blue, invalid = black).
+    fs::save_image(
+        &crate::sheet::contact_sheet(&rows),
+        &out.join("preview.png"),
+    )?;
+    let med: Vec<f64> = set
+        .frames
+        .iter()
+        .filter_map(|f| f.report["error_vs_dataset_depth"]["median_rel"].as_f64())
+        .collect();
+    let sparse_frac: Vec<f64> = set
+        .frames
+        .iter()
+        .filter_map(|f| f.report["sparse_fraction"].as_f64())
+        .collect();
+    let mean = |v: &[f64]| {
+        if v.is_empty() {
+            f64::NAN
+        } else {
+            v.iter().sum::<f64>() / v.len() as f64
+        }
+    };
+    Ok(DepthOutcome {
+        maps: set.frames.len(),
+        failures,
+        mean_sparse_fraction: mean(&sparse_frac),
+        mean_median_rel_error: mean(&med),
+    })
+}
+
+/// The `files:` and `onnx:` priors of `--dense` (`None` for the built-in ones).
+fn external_prior(spec: &DenseSource) -> Result<Option<Box<dyn reloc_depth::DensePrior>>> {
+    Ok(match spec {
+        DenseSource::Files { dir, kind } => Some(Box::new(FilePrior {
+            dir: dir.clone(),
+            kind: *kind,
+        })),
+        DenseSource::Onnx { model, size, kind } => Some(onnx_prior(model, *size, *kind)?),
+        DenseSource::Densify | DenseSource::Simulate | DenseSource::None => None,
+    })
+}
+
+#[cfg(feature = "onnx")]
+fn onnx_prior(
+    model: &Path,
+    size: Option<(u32, u32)>,
+    kind: reloc_depth::dense::DenseKind,
+) -> Result<Box<dyn reloc_depth::DensePrior>> {
+    use reloc_depth::onnx::{OnnxPrior, OnnxPriorConfig};
+    let mut cfg = OnnxPriorConfig {
+        kind,
+        ..OnnxPriorConfig::default()
+    };
+    if let Some(size) = size {
+        (cfg.input_width, cfg.input_height) = size;
+    }
+    Ok(Box::new(OnnxPrior::load(model, cfg)?))
+}
+
+#[cfg(not(feature = "onnx"))]
+fn onnx_prior(
+    _model: &Path,
+    _size: Option<(u32, u32)>,
+    _kind: reloc_depth::dense::DenseKind,
+) -> Result<Box<dyn reloc_depth::DensePrior>> {
+    bail!("--dense onnx:… needs reloc built with the `onnx` feature: cargo build --release -p reloc-cli --features onnx")
+}

@@ -1,0 +1,603 @@
+//! Localisation of query images (paper Sec. 3.3): top-1 retrieval neighbour among the map
+//! images, relative pose from the model, absolute pose `R = R_NN R_relᵀ, t = t_NN + t_rel`.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use image::RgbImage;
+use reloc_geometry::Pose;
+use reloc_retrieval::{Index, WeightFree};
+use reloc_train::{predict_relative, predict_relative_pooled, Predictor, Take};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{bail, ensure, fs, Context, Result};
+use crate::options::Retrieval;
+
+/// One localised query.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Localized {
+    pub name: String,
+    pub nn: String,
+    pub pose: Pose,
+}
+
+/// Localised queries in the documented reloc predictions format (`reloc eval` reads it).
+pub fn predictions_json(loc: &[Localized]) -> String {
+    reloc_eval::formats::format_reloc_json(&pose_entries(loc))
+}
+
+fn pose_entries(loc: &[Localized]) -> Vec<reloc_eval::PoseEntry> {
+    loc.iter()
+        .map(|l| reloc_eval::PoseEntry {
+            name: l.name.clone(),
+            pose: l.pose,
+            nn: Some(l.nn.clone()),
+            line: None,
+        })
+        .collect()
+}
+
+/// Throughput split as in the supplementary's speed analysis.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct Throughput {
+    pub queries: usize,
+    #[serde(with = "reloc_eval::json_f64")]
+    pub retrieval_secs: f64,
+    #[serde(with = "reloc_eval::json_f64")]
+    pub regression_secs: f64,
+    #[serde(with = "reloc_eval::json_f64")]
+    pub retrieval_images_per_sec: f64,
+    #[serde(with = "reloc_eval::json_f64")]
+    pub regression_images_per_sec: f64,
+    #[serde(with = "reloc_eval::json_f64")]
+    pub total_images_per_sec: f64,
+}
+
+impl Throughput {
+    /// Adds retrieval time spent elsewhere (NN lists computed once for several rows).
+    pub fn add_retrieval_secs(&mut self, secs: f64) {
+        self.retrieval_secs += secs;
+        let n = self.queries as f64;
+        self.retrieval_images_per_sec = n / self.retrieval_secs.max(1e-9);
+        self.total_images_per_sec = n / (self.retrieval_secs + self.regression_secs).max(1e-9);
+    }
+}
+
+/// A map (database) image: name, image at the working resolution, pose.
+pub struct MapImage {
+    pub name: String,
+    pub rgb: RgbImage,
+    pub pose: Pose,
+}
+
+/// How the NN of each query is chosen.
+#[derive(Clone, Copy)]
+pub enum NnChoice<'a> {
+    /// Top-1 retrieval by a weight-free descriptor (colour histogram or thumbnail).
+    WeightFree(WeightFree),
+    /// A random map image (supplementary Table 5), seeded.
+    Random(u64),
+    /// Top-1 by GeM descriptors of the predictor's trained backbone (the default when a model
+    /// is given and no other retrieval weights are).
+    Gem,
+    /// Top-1 by GeM descriptors of an off-the-shelf network (the paper's retrieval: GeM on a
+    /// ResNet-50 from user weights).
+    Network(&'a reloc_train::GemNetwork),
+    /// Diagnostic, not a method: the map image a perfect retrieval would return, chosen from the
+    /// queries' ground-truth poses by the rule that picks synthesis sources (the nearest camera
+    /// centre among map images within `max_rotation_deg` of the query's rotation; the map image
+    /// of least rotation error when none is). It separates retrieval errors from regression
+    /// errors.
+    Oracle {
+        query_poses: &'a [Pose],
+        max_rotation_deg: f64,
+    },
+    /// NN lists computed before (one list of map indices per query, best first), e.g. by
+    /// [`neighbours`] once for several models.
+    Given(&'a [Vec<usize>]),
+}
+
+/// The oracle NN of one query (see [`NnChoice::Oracle`]): the first synthesis source of the
+/// query's pose ([`reloc_synth::select_sources`] with `max_rotation_deg`), else the map image of
+/// least rotation error.
+pub fn oracle_nn(query: &Pose, map: &[Pose], max_rotation_deg: f64) -> usize {
+    use reloc_geometry::rotation_error_deg;
+    let rule = reloc_synth::SynthConfig {
+        source_max_rotation_deg: max_rotation_deg,
+        max_sources: 1,
+        ..reloc_synth::SynthConfig::default()
+    };
+    let within = reloc_synth::select_sources(query, map, &rule)
+        .first()
+        .copied();
+    within
+        .or_else(|| {
+            map.iter()
+                .enumerate()
+                .min_by(|a, b| {
+                    rotation_error_deg(a.1, query).total_cmp(&rotation_error_deg(b.1, query))
+                })
+                .map(|x| x.0)
+        })
+        .unwrap_or(0)
+}
+
+/// Frozen-backbone features of queries and map images, kept across the models that share the
+/// backbone ([`Predictor::frozen_key`]): the demo localises the same queries with several heads
+/// on one ImageNet backbone, and each image's features are computed once. Valid for one
+/// `(map, queries)` pair (indices are the key; the sizes are checked).
+#[derive(Default)]
+pub struct FeatureMemo {
+    key: Option<String>,
+    dims: [usize; 3],
+    queries: std::collections::HashMap<usize, Vec<f32>>,
+    map: std::collections::HashMap<usize, Vec<f32>>,
+}
+
+impl FeatureMemo {
+    /// Makes sure the features of `q_idx` queries and `m_idx` map images are here (computed by
+    /// `p`'s model, which has the frozen key `key`).
+    fn fill(
+        &mut self,
+        p: &Predictor,
+        key: &str,
+        queries: &[(String, RgbImage)],
+        q_idx: &[usize],
+        views: &[MapImage],
+        m_idx: &[usize],
+    ) {
+        let key = format!("{key}|{}|{}", queries.len(), views.len());
+        if self.key.as_deref() != Some(key.as_str()) {
+            *self = Self {
+                key: Some(key),
+                ..Self::default()
+            };
+        }
+        memo_missing(
+            p,
+            q_idx,
+            |i| &queries[i].1,
+            &mut self.queries,
+            &mut self.dims,
+        );
+        memo_missing(p, m_idx, |j| &views[j].rgb, &mut self.map, &mut self.dims);
+    }
+}
+
+/// Computes the features of the images in `idx` that `memo` lacks.
+fn memo_missing<'a>(
+    p: &Predictor,
+    idx: &[usize],
+    image: impl Fn(usize) -> &'a RgbImage,
+    memo: &mut std::collections::HashMap<usize, Vec<f32>>,
+    dims: &mut [usize; 3],
+) {
+    let mut missing: Vec<usize> = idx
+        .iter()
+        .copied()
+        .filter(|i| !memo.contains_key(i))
+        .collect();
+    missing.sort_unstable();
+    missing.dedup();
+    if missing.is_empty() {
+        return;
+    }
+    let images: Vec<&RgbImage> = missing.iter().map(|&i| image(i)).collect();
+    let store =
+        reloc_train::cached::pooled_features(&p.model, &images, p.width, p.height, &p.device);
+    *dims = store.dims;
+    for (k, &i) in missing.iter().enumerate() {
+        memo.insert(i, store.row(k).to_vec());
+    }
+}
+
+/// Localise `queries` (images at the map's working resolution) against the map `views`.
+/// Without a predictor the answer is the NN's pose (the retrieval-only baseline).
+///
+/// `top_k` (beyond the paper; 1 = the paper): the relative pose is predicted against each of the
+/// query's `top_k` retrieved map images and the `top_k` absolute estimates are fused by
+/// [`reloc_geometry::stats::fuse_poses`] (translation medoid → inliers within twice the median
+/// distance → their mean centre and chordal-mean rotation). Random and oracle NNs give one
+/// neighbour.
+pub fn localize(
+    views: &[MapImage],
+    queries: &[(String, RgbImage)],
+    predictor: Option<&Predictor>,
+    choice: NnChoice,
+    top_k: usize,
+    take: Take,
+) -> Result<(Vec<Localized>, Throughput)> {
+    localize_with(
+        views,
+        queries,
+        predictor,
+        choice,
+        top_k,
+        take,
+        &mut FeatureMemo::default(),
+    )
+}
+
+/// [`localize`] keeping frozen-backbone features in `memo` for the next model with the same
+/// backbone (pass the same memo, map and queries).
+pub fn localize_with(
+    views: &[MapImage],
+    queries: &[(String, RgbImage)],
+    predictor: Option<&Predictor>,
+    choice: NnChoice,
+    top_k: usize,
+    take: Take,
+    memo: &mut FeatureMemo,
+) -> Result<(Vec<Localized>, Throughput)> {
+    let k = top_k.max(1);
+    let t0 = Instant::now();
+    let Some(nn) = neighbours(views, queries, predictor, choice, k)? else {
+        bail!(
+            "GeM retrieval on the trained backbone needs a model; without one use a weight-free, oracle or network retrieval"
+        );
+    };
+    let retrieval_secs = t0.elapsed().as_secs_f64();
+    let t1 = Instant::now();
+    // Every (query, neighbour) pair, flattened: the regression runs in batches over all of them.
+    let pairs: Vec<(usize, usize)> = nn
+        .iter()
+        .enumerate()
+        .flat_map(|(qi, list)| list.iter().map(move |&j| (qi, j)))
+        .collect();
+    let estimates: Vec<Pose> = match predictor {
+        Some(p) => {
+            let rel = match &p.frozen_key {
+                Some(key) => {
+                    let q_idx: Vec<usize> = pairs.iter().map(|(qi, _)| *qi).collect();
+                    let m_idx: Vec<usize> = pairs.iter().map(|(_, j)| *j).collect();
+                    memo.fill(p, key, queries, &q_idx, views, &m_idx);
+                    let qs: Vec<&[f32]> =
+                        q_idx.iter().map(|i| memo.queries[i].as_slice()).collect();
+                    let ns: Vec<&[f32]> = m_idx.iter().map(|j| memo.map[j].as_slice()).collect();
+                    predict_relative_pooled(p, &qs, &ns, memo.dims, 16)
+                }
+                None => {
+                    let qs: Vec<&RgbImage> = pairs.iter().map(|(qi, _)| &queries[*qi].1).collect();
+                    let ns: Vec<&RgbImage> = pairs.iter().map(|(_, j)| &views[*j].rgb).collect();
+                    predict_relative(p, &qs, &ns, 16)
+                }
+            };
+            pairs
+                .iter()
+                .zip(&rel)
+                .map(|((_, j), r)| p.compose(&views[*j].pose, r, take))
+                .collect()
+        }
+        None => pairs.iter().map(|(_, j)| views[*j].pose).collect(),
+    };
+    let mut out = Vec::with_capacity(queries.len());
+    let mut at = 0;
+    for ((name, _), list) in queries.iter().zip(&nn) {
+        let own = &estimates[at..at + list.len()];
+        at += list.len();
+        let pose = if predictor.is_some() {
+            reloc_geometry::stats::fuse_poses(own).unwrap_or(own[0])
+        } else {
+            // Retrieval only: the top-1 neighbour's pose (fusing NN poses is another method).
+            own[0]
+        };
+        out.push(Localized {
+            name: name.clone(),
+            nn: views[list[0]].name.clone(),
+            pose,
+        });
+    }
+    let regression_secs = if predictor.is_some() {
+        t1.elapsed().as_secs_f64()
+    } else {
+        0.0
+    };
+    let n = queries.len() as f64;
+    let total = retrieval_secs + regression_secs;
+    Ok((
+        out,
+        Throughput {
+            queries: queries.len(),
+            retrieval_secs,
+            regression_secs,
+            retrieval_images_per_sec: n / retrieval_secs.max(1e-9),
+            regression_images_per_sec: if regression_secs > 0.0 {
+                n / regression_secs
+            } else {
+                f64::NAN
+            },
+            total_images_per_sec: n / total.max(1e-9),
+        },
+    ))
+}
+
+/// The NN lists (up to `k` map indices per query, best first) that `choice` gives; `None` for
+/// [`NnChoice::Gem`] without a predictor; an error when a network's descriptors do not fit one
+/// index.
+pub fn neighbours(
+    views: &[MapImage],
+    queries: &[(String, RgbImage)],
+    predictor: Option<&Predictor>,
+    choice: NnChoice,
+    k: usize,
+) -> Result<Option<Vec<Vec<usize>>>> {
+    use rayon::prelude::*;
+    let ids = |index: &Index, d: &[f32]| -> Vec<usize> {
+        let top: Vec<usize> = index.top_k(d, k).into_iter().map(|x| x.0).collect();
+        if top.is_empty() {
+            vec![0]
+        } else {
+            top
+        }
+    };
+    let from_rows = |map_rows: Vec<Vec<f32>>,
+                     query_rows: Vec<Vec<f32>>,
+                     source: &str|
+     -> Result<Vec<Vec<usize>>> {
+        let index = Index::from_rows(&map_rows, source)?;
+        Ok(query_rows.iter().map(|d| ids(&index, d)).collect())
+    };
+    let map_imgs: Vec<&RgbImage> = views.iter().map(|v| &v.rgb).collect();
+    let q_imgs: Vec<&RgbImage> = queries.iter().map(|(_, i)| i).collect();
+    Ok(Some(match choice {
+        NnChoice::WeightFree(desc) => {
+            let index = desc.index(&map_imgs);
+            q_imgs
+                .par_iter()
+                .map(|img| ids(&index, &desc.describe(img)))
+                .collect()
+        }
+        NnChoice::Gem => match predictor {
+            Some(p) => from_rows(
+                reloc_train::descriptors(p, &map_imgs, 32),
+                reloc_train::descriptors(p, &q_imgs, 32),
+                "GeM (trained backbone)",
+            )?,
+            None => return Ok(None),
+        },
+        NnChoice::Network(net) => from_rows(
+            net.descriptors(&map_imgs, 16),
+            net.descriptors(&q_imgs, 16),
+            "GeM (user weights)",
+        )?,
+        NnChoice::Random(seed) => {
+            use rand::{Rng, SeedableRng};
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            queries
+                .iter()
+                .map(|_| vec![rng.gen_range(0..views.len().max(1))])
+                .collect()
+        }
+        NnChoice::Oracle {
+            query_poses,
+            max_rotation_deg,
+        } => {
+            let map: Vec<Pose> = views.iter().map(|v| v.pose).collect();
+            query_poses
+                .par_iter()
+                .map(|q| vec![oracle_nn(q, &map, max_rotation_deg)])
+                .collect()
+        }
+        NnChoice::Given(lists) => lists
+            .iter()
+            .map(|l| l.iter().take(k).copied().collect())
+            .collect(),
+    }))
+}
+
+/// Options of `reloc localize` (the map is the dataset's training split, the queries its test
+/// split).
+#[derive(Clone, Debug)]
+pub struct LocalizeOptions {
+    /// A training output folder; without it the answer is the retrieved map image's pose (the
+    /// retrieval-only baseline).
+    pub model: Option<PathBuf>,
+    /// Without a model: images are resized to this short side for retrieval.
+    pub short_side: u32,
+    /// A random map image as NN instead of retrieval (supplementary Table 5).
+    pub random_nn: bool,
+    pub retrieval: Retrieval,
+    pub take: Take,
+    /// For ImageNet / user-weights GeM: the network's input is the working size times this.
+    pub gem_scale: f64,
+    /// For [`Retrieval::Imagenet`]: the MobileNetV2 weights (default: searched).
+    pub imagenet_weights: Option<PathBuf>,
+    /// Off-the-shelf GeM retrieval (the paper's): torchvision ResNet weights of `gem_depth`.
+    pub gem_weights: Option<PathBuf>,
+    pub gem_depth: u32,
+    /// Fuse the relative-pose estimates against the top K retrieved map images.
+    pub top_k: usize,
+    /// For [`Retrieval::Oracle`]: the largest rotation (°) between query and oracle NN.
+    pub oracle_max_rotation_deg: f64,
+    pub seed: u64,
+}
+
+impl Default for LocalizeOptions {
+    fn default() -> Self {
+        Self {
+            model: None,
+            short_side: 90,
+            random_nn: false,
+            retrieval: Retrieval::Gem,
+            take: Take::Both,
+            gem_scale: 2.0,
+            imagenet_weights: None,
+            gem_weights: None,
+            gem_depth: 50,
+            top_k: 1,
+            oracle_max_rotation_deg: 30.0,
+            seed: 0,
+        }
+    }
+}
+
+/// GeM retrieval on torchvision's ImageNet MobileNetV2 (`explicit` weights, else found as
+/// `reloc_model::weights::find` says), fed at `width x height`.
+pub fn imagenet_gem(
+    explicit: Option<&Path>,
+    width: u32,
+    height: u32,
+    device: &burn::tensor::Device,
+) -> Result<reloc_train::GemNetwork> {
+    let path =
+        reloc_model::weights::find("mobilenet_v2", explicit, &reloc_model::weights::process_env)?;
+    Ok(reloc_train::GemNetwork::load_on(
+        &reloc_model::BackboneConfig::mobilenet_v2(),
+        &path,
+        3.0,
+        width,
+        height,
+        device,
+    )?)
+}
+
+/// Load the split of a dataset at a short side.
+pub fn load_split(
+    scene: &reloc_data::Scene,
+    split: reloc_data::Split,
+    short_side: u32,
+) -> Result<Vec<MapImage>> {
+    use rayon::prelude::*;
+    let frames: Vec<_> = scene.split(split).collect();
+    frames
+        .par_iter()
+        .map(|f| {
+            let (rgb, _) = reloc_data::load_rgb_resized(&f.image_path, &f.camera, short_side)?;
+            Ok(MapImage {
+                name: f.name.clone(),
+                rgb,
+                pose: f.pose,
+            })
+        })
+        .collect()
+}
+
+/// Localises the test split of `scene` against its training split and writes the predictions
+/// into `out`: `predictions.json` (reloc format), `predictions_hloc.txt`,
+/// `predictions_cambridge.txt` and `throughput.json`.
+pub fn run(
+    scene: &reloc_data::Scene,
+    args: &LocalizeOptions,
+    out: &Path,
+    device: &burn::tensor::Device,
+) -> Result<(Vec<Localized>, Throughput)> {
+    let (predictor, short) = match &args.model {
+        Some(model) => {
+            let p = reloc_train::load_trained(model, device)
+                .with_context(|| format!("loading the model in {}", model.display()))?;
+            let short = p.width.min(p.height);
+            (Some(p), short)
+        }
+        None => {
+            ensure!(
+                args.retrieval != Retrieval::Gem || args.gem_weights.is_some() || args.random_nn,
+                "--retrieval gem uses the trained backbone of --model; without a model use histogram, thumbnail, oracle or --gem-weights"
+            );
+            (None, args.short_side)
+        }
+    };
+    let map = load_split(scene, reloc_data::Split::Train, short)?;
+    let test = load_split(scene, reloc_data::Split::Test, short)?;
+    let query_poses: Vec<Pose> = test.iter().map(|m| m.pose).collect();
+    let queries: Vec<(String, RgbImage)> = test.into_iter().map(|m| (m.name, m.rgb)).collect();
+    ensure!(
+        !map.is_empty() && !queries.is_empty(),
+        "the dataset needs training (map) and test (query) frames"
+    );
+    let (mw, mh) = map[0].rgb.dimensions();
+    let (gw, gh) = reloc_train::config::scale_size((mw, mh), args.gem_scale);
+    let network = match (&args.gem_weights, args.retrieval) {
+        (Some(wpath), _) => Some(reloc_train::GemNetwork::load_on(
+            &reloc_model::BackboneConfig::resnet(args.gem_depth),
+            wpath,
+            3.0,
+            gw,
+            gh,
+            device,
+        )?),
+        (None, Retrieval::Imagenet) => Some(imagenet_gem(
+            args.imagenet_weights.as_deref(),
+            gw,
+            gh,
+            device,
+        )?),
+        _ => None,
+    };
+    let choice = if args.random_nn {
+        NnChoice::Random(args.seed)
+    } else if let Some(net) = &network {
+        NnChoice::Network(net)
+    } else {
+        match args.retrieval {
+            Retrieval::Oracle => NnChoice::Oracle {
+                query_poses: &query_poses,
+                max_rotation_deg: args.oracle_max_rotation_deg,
+            },
+            Retrieval::Histogram => NnChoice::WeightFree(WeightFree::default()),
+            Retrieval::Thumbnail => NnChoice::WeightFree(WeightFree::Thumbnail(Default::default())),
+            Retrieval::Gem | Retrieval::Imagenet => NnChoice::Gem,
+        }
+    };
+    let (loc, speed) = localize(
+        &map,
+        &queries,
+        predictor.as_ref(),
+        choice,
+        args.top_k,
+        args.take,
+    )?;
+    write_predictions(out, &loc, &speed)?;
+    Ok((loc, speed))
+}
+
+/// Writes localised queries into `out` as `predictions.json` (reloc format),
+/// `predictions_hloc.txt`, `predictions_cambridge.txt`, and the throughput as `throughput.json`.
+pub fn write_predictions(out: &Path, loc: &[Localized], speed: &Throughput) -> Result<()> {
+    fs::create_dir_all(out)?;
+    let entries = pose_entries(loc);
+    fs::write(
+        &out.join("predictions.json"),
+        reloc_eval::formats::format_reloc_json(&entries),
+    )?;
+    fs::write(
+        &out.join("predictions_hloc.txt"),
+        reloc_eval::formats::format_hloc(&entries),
+    )?;
+    fs::write(
+        &out.join("predictions_cambridge.txt"),
+        reloc_eval::formats::format_cambridge(&entries),
+    )?;
+    fs::write_json(&out.join("throughput.json"), speed)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// GeM on the trained backbone without a model is an error, not a silent switch to the
+    /// colour histogram; the histogram itself answers with the NN's pose.
+    #[test]
+    fn gem_without_a_model_is_an_error() {
+        let img = |v: u8| RgbImage::from_pixel(16, 12, image::Rgb([v, 255 - v, v / 2]));
+        let map: Vec<MapImage> = (0..3u8)
+            .map(|i| MapImage {
+                name: format!("m{i}"),
+                rgb: img(i * 100),
+                pose: Pose::identity(),
+            })
+            .collect();
+        let queries = vec![("q".to_string(), img(200))];
+        let err = localize(&map, &queries, None, NnChoice::Gem, 1, Take::Both).unwrap_err();
+        assert!(err.to_string().contains("needs a model"), "{err}");
+        let (loc, _) = localize(
+            &map,
+            &queries,
+            None,
+            NnChoice::WeightFree(WeightFree::default()),
+            1,
+            Take::Both,
+        )
+        .unwrap();
+        assert_eq!(loc[0].nn, "m2");
+    }
+}
