@@ -11,6 +11,10 @@
 //! writes a dataset via `reloc-data`. World up is `+z`. Camera axes follow `reloc-geometry`
 //! (x right, y down, z forward); depth is metric along the optical axis and exact by
 //! construction (the ray parameter of a hit is its depth). See `docs/world.md`.
+//!
+//! Modules depend one way: `worlds` (the one dispatch on [`WorldKind`]) → `street`, `room` (each
+//! implements the `World` trait) → `scene`, `plan` (shared types, no world named) → `bvh`,
+//! `material`, `tex`, `config`; `render` needs only `scene`, and `write` sits on top.
 
 pub mod bvh;
 pub mod config;
@@ -21,6 +25,7 @@ mod room;
 pub mod scene;
 mod street;
 pub mod tex;
+mod worlds;
 pub mod write;
 
 use std::path::PathBuf;
@@ -31,10 +36,11 @@ pub use config::{
     LightingConfig, RenderConfig, RoomConfig, StreetConfig, StreetTestSequence,
     StreetTrainSequence, WorldConfig, WorldKind,
 };
-pub use plan::{plan_frames, PlannedFrame};
+pub use plan::PlannedFrame;
 pub use render::{depth_at, render, render_ray_cast, render_with_light};
 pub use scene::{Light, Scene};
 pub use street::END_EXTENSION_M;
+pub use worlds::plan_frames;
 pub use write::{generate, GenerateSummary, OutputFormat, WriteOptions};
 
 /// World up of both worlds.

@@ -1,4 +1,6 @@
-//! Camera trajectories: the posed frames a world is rendered from.
+//! Camera trajectories, the shared part: the posed frame type a world is rendered from, the
+//! seeded random streams, smooth noise and per-sequence light the worlds plan with. Knows no
+//! particular world: [`crate::plan_frames`] (the dispatch on the config's world) is in `worlds`.
 
 use rand::Rng;
 use rand_chacha::rand_core::SeedableRng;
@@ -7,7 +9,7 @@ use reloc_data::Split;
 use reloc_geometry::Pose;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{LightingConfig, WorldConfig, WorldKind};
+use crate::config::LightingConfig;
 use crate::scene::Light;
 
 /// One frame to render: its name (`seq1/frame00001`), sequence, split, pose and light.
@@ -22,14 +24,6 @@ pub struct PlannedFrame {
     pub split: Split,
     pub pose: Pose,
     pub light: Light,
-}
-
-/// All frames of a world, training sequences first, in a fixed order.
-pub fn plan_frames(config: &WorldConfig) -> Vec<PlannedFrame> {
-    match &config.world {
-        WorldKind::Street(s) => crate::street::plan(config, s),
-        WorldKind::Room(r) => crate::room::plan(config, r),
-    }
 }
 
 /// A deterministic random stream for one purpose of one world.

@@ -17,6 +17,7 @@ use crate::material::{Face, Material, PosterStyle, WallPattern};
 use crate::plan::{gauss, rng, sequence_light, PlannedFrame, SmoothNoise};
 use crate::scene::{Scene, SceneBuilder};
 use crate::tex::hsv;
+use crate::worlds::World;
 
 fn plain(b: &mut SceneBuilder, colour: [f32; 3], noise: f32, r: &mut ChaCha8Rng) -> u32 {
     b.material(Material::Plain {
@@ -117,7 +118,7 @@ fn bookshelf(b: &mut SceneBuilder, r: &mut ChaCha8Rng, outer: Aabb, along_x: boo
     }
 }
 
-pub fn build(config: &WorldConfig, cfg: &RoomConfig) -> Scene {
+fn build(config: &WorldConfig, cfg: &RoomConfig) -> Scene {
     let mut r = rng(config.seed, 1);
     let mut b = SceneBuilder::default();
     let [sx, sy, sz] = cfg.size_m;
@@ -597,7 +598,7 @@ pub fn build(config: &WorldConfig, cfg: &RoomConfig) -> Scene {
     b.finish(None, None, light, config.render.clone(), [0.8, 0.8, 0.8])
 }
 
-pub fn plan(config: &WorldConfig, cfg: &RoomConfig) -> Vec<PlannedFrame> {
+fn plan(config: &WorldConfig, cfg: &RoomConfig) -> Vec<PlannedFrame> {
     let [sx, sy, _] = cfg.size_m;
     let m = cfg.wall_margin_m;
     let (cx, cy) = (sx / 2.0, sy / 2.0);
@@ -670,4 +671,14 @@ pub fn plan(config: &WorldConfig, cfg: &RoomConfig) -> Vec<PlannedFrame> {
         }
     }
     frames
+}
+
+impl World for RoomConfig {
+    fn build(&self, config: &WorldConfig) -> Scene {
+        build(config, self)
+    }
+
+    fn plan(&self, config: &WorldConfig) -> Vec<PlannedFrame> {
+        plan(config, self)
+    }
 }

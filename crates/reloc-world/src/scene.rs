@@ -1,11 +1,12 @@
 //! The scene description: boxes with materials, an optional ground plane and sky, the default
-//! light, and the acceleration structure. Built purely from a [`WorldConfig`].
+//! light, and the acceleration structure; [`SceneBuilder`] for the worlds that fill it. Knows no
+//! particular world: [`Scene::build`] (the dispatch on the config's world) is in `worlds`.
 
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use crate::bvh::{Aabb, Bvh, Ray};
-use crate::config::{RenderConfig, WorldConfig, WorldKind};
+use crate::config::RenderConfig;
 use crate::material::{Face, Material};
 use crate::tex::Rgb;
 
@@ -122,14 +123,6 @@ impl SceneBuilder {
 }
 
 impl Scene {
-    /// Build the world a config describes (pure, deterministic from the seed).
-    pub fn build(config: &WorldConfig) -> Scene {
-        match &config.world {
-            WorldKind::Street(s) => crate::street::build(config, s),
-            WorldKind::Room(r) => crate::room::build(config, r),
-        }
-    }
-
     /// Nearest hit at `t > t_min` of the ray `origin + t dir`.
     pub fn intersect(&self, origin: &Vector3<f64>, dir: &Vector3<f64>, t_min: f64) -> Option<Hit> {
         let mut t_max = f64::INFINITY;

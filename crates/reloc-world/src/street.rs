@@ -17,6 +17,7 @@ use crate::material::{FacadeStyle, Face, Material, SignStyle, WallPattern};
 use crate::plan::{gauss, rng, sequence_light, PlannedFrame, SmoothNoise};
 use crate::scene::{Ground, Scene, SceneBuilder, Sky};
 use crate::tex::{hsv, Rgb};
+use crate::worlds::World;
 
 /// How far the built-up street extends beyond `[0, length]` at each end.
 pub const END_EXTENSION_M: f64 = 25.0;
@@ -535,7 +536,7 @@ fn build_side(b: &mut SceneBuilder, r: &mut ChaCha8Rng, cfg: &StreetConfig, side
     }
 }
 
-pub fn build(config: &WorldConfig, cfg: &StreetConfig) -> Scene {
+fn build(config: &WorldConfig, cfg: &StreetConfig) -> Scene {
     let mut r = rng(config.seed, 1);
     let mut b = SceneBuilder::default();
     build_side(&mut b, &mut r, cfg, 1.0);
@@ -600,7 +601,7 @@ fn yaw_pose(centre: Vector3<f64>, yaw: f64, pitch: f64, roll: f64) -> Pose {
     Pose::new(q, centre)
 }
 
-pub fn plan(config: &WorldConfig, cfg: &StreetConfig) -> Vec<PlannedFrame> {
+fn plan(config: &WorldConfig, cfg: &StreetConfig) -> Vec<PlannedFrame> {
     let mut frames = Vec::new();
     let x0 = cfg.walk_margin_m;
     let x1 = cfg.length_m - cfg.walk_margin_m;
@@ -671,4 +672,14 @@ pub fn plan(config: &WorldConfig, cfg: &StreetConfig) -> Vec<PlannedFrame> {
         );
     }
     frames
+}
+
+impl World for StreetConfig {
+    fn build(&self, config: &WorldConfig) -> Scene {
+        build(config, self)
+    }
+
+    fn plan(&self, config: &WorldConfig) -> Vec<PlannedFrame> {
+        plan(config, self)
+    }
 }

@@ -31,9 +31,10 @@ use reloc_data::{DataError, Split};
 use reloc_geometry::quaternion_to_wxyz;
 use serde::{Deserialize, Serialize};
 
-use crate::plan::{plan_frames, PlannedFrame};
+use crate::plan::PlannedFrame;
 use crate::render::render_with_light;
 use crate::scene::Scene;
+use crate::worlds::plan_frames;
 use crate::{WorldConfig, WorldError};
 
 /// Where the files go (the reloc manifest is written in every case).
