@@ -19,6 +19,9 @@ use crate::scene::{Scene, SceneBuilder};
 use crate::tex::hsv;
 use crate::worlds::World;
 
+/// Thickness of the walls, floor and ceiling (boxes outside the room).
+const WALL_THICKNESS_M: f64 = 0.2;
+
 fn plain(b: &mut SceneBuilder, colour: [f32; 3], noise: f32, r: &mut ChaCha8Rng) -> u32 {
     b.material(Material::Plain {
         colour,
@@ -118,12 +121,50 @@ fn bookshelf(b: &mut SceneBuilder, r: &mut ChaCha8Rng, outer: Aabb, along_x: boo
     }
 }
 
+/// Where the window, the door and the desk ended up (posters and boxes keep clear of them).
+struct Openings {
+    /// x of the window's left edge (south wall).
+    window_x: f64,
+    /// y of the door's north edge (east wall).
+    door_y: f64,
+    /// x of the desk's west edge (north wall).
+    desk_x: f64,
+}
+
+/// The room, step by step. The steps draw from one random stream in a fixed order: reordering
+/// them changes every world.
 fn build(config: &WorldConfig, cfg: &RoomConfig) -> Scene {
     let mut r = rng(config.seed, 1);
     let mut b = SceneBuilder::default();
+    walls(&mut b, &mut r, cfg);
+    floor_and_ceiling(&mut b, &mut r, cfg);
+    bookshelves(&mut b, &mut r, cfg);
+    let (tx, ty) = central_table(&mut b, &mut r, cfg);
+    rug(&mut b, &mut r, tx, ty);
+    chairs(&mut b, &mut r, cfg, tx, ty);
+    let (desk_x, black) = desk(&mut b, &mut r, cfg);
+    cabinet_with_plant(&mut b, &mut r, cfg);
+    sofa(&mut b, &mut r, cfg);
+    let window_x = window_and_radiator(&mut b, &mut r);
+    let door_y = door(&mut b, &mut r, cfg, black);
+    let openings = Openings {
+        window_x,
+        door_y,
+        desk_x,
+    };
+    floor_boxes(&mut b, &mut r, cfg, openings.window_x);
+    corner_plants(&mut b, &mut r, cfg);
+    posters(&mut b, &mut r, cfg, &openings);
+
+    let light = sequence_light(&config.lighting, config.seed, 0);
+    b.finish(None, None, light, config.render.clone(), [0.8, 0.8, 0.8])
+}
+
+/// The four walls, each its own style (plaster with stripes, plaster with wainscot, brick,
+/// tiles), shuffled over the walls.
+fn walls(b: &mut SceneBuilder, r: &mut ChaCha8Rng, cfg: &RoomConfig) {
     let [sx, sy, sz] = cfg.size_m;
-    let th = 0.2;
-    // Walls, each its own style.
+    let th = WALL_THICKNESS_M;
     let mut wall_styles = [
         (WallPattern::Plaster, true, false),
         (WallPattern::Plaster, false, true),
@@ -173,6 +214,12 @@ fn build(config: &WorldConfig, cfg: &RoomConfig) -> Scene {
         });
         b.add(*w, m);
     }
+}
+
+/// Plank floor and tiled ceiling.
+fn floor_and_ceiling(b: &mut SceneBuilder, r: &mut ChaCha8Rng, cfg: &RoomConfig) {
+    let [sx, sy, sz] = cfg.size_m;
+    let th = WALL_THICKNESS_M;
     let floor = b.material(Material::Planks {
         seed: r.gen(),
         colour: hsv(
@@ -192,13 +239,16 @@ fn build(config: &WorldConfig, cfg: &RoomConfig) -> Scene {
         Aabb::new([-th, -th, sz], [sx + th, sy + th, sz + th]),
         ceiling,
     );
+}
 
-    // Bookshelves: west wall and south wall.
+/// Bookshelves: west wall, south wall, then smaller ones along the east wall.
+fn bookshelves(b: &mut SceneBuilder, r: &mut ChaCha8Rng, cfg: &RoomConfig) {
+    let [sx, sy, _] = cfg.size_m;
     if cfg.shelves >= 1 {
         let y0 = r.gen_range(0.4..1.0);
         bookshelf(
-            &mut b,
-            &mut r,
+            b,
+            r,
             Aabb::new([0.0, y0, 0.0], [0.38, y0 + 1.3, 2.0]),
             false,
             5,
@@ -207,8 +257,8 @@ fn build(config: &WorldConfig, cfg: &RoomConfig) -> Scene {
     if cfg.shelves >= 2 {
         let x0 = sx - r.gen_range(2.0..2.6);
         bookshelf(
-            &mut b,
-            &mut r,
+            b,
+            r,
             Aabb::new([x0, 0.0, 0.0], [x0 + 1.2, 0.36, 1.7]),
             true,
             4,
@@ -217,15 +267,18 @@ fn build(config: &WorldConfig, cfg: &RoomConfig) -> Scene {
     for k in 2..cfg.shelves {
         let y0 = (sy - 1.0 - k as f64 * 1.1).max(0.2);
         bookshelf(
-            &mut b,
-            &mut r,
+            b,
+            r,
             Aabb::new([sx - 0.36, y0, 0.0], [sx, y0 + 0.9, 1.2]),
             false,
             3,
         );
     }
+}
 
-    // Central table with a chess board, a book stack and a mug.
+/// Central table with a chess board (and pieces), a book stack and a mug; returns its centre.
+fn central_table(b: &mut SceneBuilder, r: &mut ChaCha8Rng, cfg: &RoomConfig) -> (f64, f64) {
+    let [sx, sy, _] = cfg.size_m;
     let wood = b.material(Material::Wood {
         seed: r.gen(),
         colour: hsv(
@@ -239,7 +292,7 @@ fn build(config: &WorldConfig, cfg: &RoomConfig) -> Scene {
         sy / 2.0 + r.gen_range(-0.3..0.3),
     );
     let top = Aabb::footprint(tx, ty, 0.72, 1.5, 0.9, 0.04);
-    table(&mut b, top, 0.06, wood);
+    table(b, top, 0.06, wood);
     let chess = b.material(Material::Checker {
         a: [0.9, 0.88, 0.8],
         b: [0.15, 0.12, 0.1],
@@ -254,7 +307,7 @@ fn build(config: &WorldConfig, cfg: &RoomConfig) -> Scene {
         } else {
             [0.1, 0.08, 0.07]
         };
-        let m = plain(&mut b, c, 0.05, &mut r);
+        let m = plain(b, c, 0.05, r);
         let px = tx - 0.3 + (r.gen_range(0..8) as f64 - 3.5) * 0.048;
         let py = ty + (r.gen_range(0..8) as f64 - 3.5) * 0.048;
         b.add(
@@ -265,7 +318,7 @@ fn build(config: &WorldConfig, cfg: &RoomConfig) -> Scene {
     let mut z = 0.76;
     for _ in 0..r.gen_range(2..5) {
         let c = hsv(r.gen_range(0.0..1.0), 0.6, r.gen_range(0.3..0.8));
-        let m = plain(&mut b, c, 0.05, &mut r);
+        let m = plain(b, c, 0.05, r);
         let h = r.gen_range(0.02..0.05);
         b.add(
             Aabb::footprint(
@@ -280,12 +333,16 @@ fn build(config: &WorldConfig, cfg: &RoomConfig) -> Scene {
         );
         z += h;
     }
-    let mug = plain(&mut b, hsv(r.gen_range(0.0..1.0), 0.5, 0.8), 0.02, &mut r);
+    let mug = plain(b, hsv(r.gen_range(0.0..1.0), 0.5, 0.8), 0.02, r);
     b.add(
         Aabb::footprint(tx + 0.4, ty - 0.2, 0.76, 0.08, 0.08, 0.1),
         mug,
     );
-    // Rug under the table.
+    (tx, ty)
+}
+
+/// Rug under the table centred at `(tx, ty)`.
+fn rug(b: &mut SceneBuilder, r: &mut ChaCha8Rng, tx: f64, ty: f64) {
     let rug = b.material(Material::Rug {
         seed: r.gen(),
         a: hsv(r.gen_range(0.0..1.0), 0.5, 0.5),
@@ -293,8 +350,11 @@ fn build(config: &WorldConfig, cfg: &RoomConfig) -> Scene {
         c: hsv(r.gen_range(0.0..1.0), 0.6, 0.35),
     });
     b.add(Aabb::footprint(tx, ty, 0.0, 2.6, 1.9, 0.01), rug);
-    // Chairs.
-    let chair_m = plain(&mut b, hsv(r.gen_range(0.0..1.0), 0.4, 0.45), 0.1, &mut r);
+}
+
+/// Up to four chairs (`cfg.chairs`) around the table centred at `(tx, ty)`.
+fn chairs(b: &mut SceneBuilder, r: &mut ChaCha8Rng, cfg: &RoomConfig, tx: f64, ty: f64) {
+    let chair_m = plain(b, hsv(r.gen_range(0.0..1.0), 0.4, 0.45), 0.1, r);
     let seats = [
         (0.0, -0.75, 1.0),
         (0.0, 0.75, -1.0),
@@ -305,7 +365,7 @@ fn build(config: &WorldConfig, cfg: &RoomConfig) -> Scene {
         let cx = tx + dx * 1.05 + r.gen_range(-0.1..0.1);
         let cy = ty + dy + if i >= 2 { r.gen_range(-0.2..0.2) } else { 0.0 };
         table(
-            &mut b,
+            b,
             Aabb::footprint(cx, cy, 0.45, 0.44, 0.44, 0.04),
             0.04,
             chair_m,
@@ -317,15 +377,19 @@ fn build(config: &WorldConfig, cfg: &RoomConfig) -> Scene {
         };
         b.add(Aabb::footprint(bx, by, 0.49, bsx, bsy, 0.45), chair_m);
     }
+}
 
-    // Desk with a screen and keyboard against the north wall.
+/// Desk with a screen, its stand and a keyboard against the north wall; returns the desk's x and
+/// the black plastic material (the door handle reuses it).
+fn desk(b: &mut SceneBuilder, r: &mut ChaCha8Rng, cfg: &RoomConfig) -> (f64, u32) {
+    let [_, sy, _] = cfg.size_m;
     let dx0 = r.gen_range(0.9..1.4);
     let desk = b.material(Material::Wood {
         seed: r.gen(),
         colour: hsv(0.1, 0.15, r.gen_range(0.6..0.85)),
     });
     table(
-        &mut b,
+        b,
         Aabb::new([dx0, sy - 0.75, 0.72], [dx0 + 1.5, sy - 0.02, 0.76]),
         0.05,
         desk,
@@ -337,7 +401,7 @@ fn build(config: &WorldConfig, cfg: &RoomConfig) -> Scene {
             positive: false,
         },
     });
-    let black = plain(&mut b, [0.08, 0.08, 0.09], 0.05, &mut r);
+    let black = plain(b, [0.08, 0.08, 0.09], 0.05, r);
     b.add(
         Aabb::new([dx0 + 0.45, sy - 0.35, 0.9], [dx0 + 1.05, sy - 0.31, 1.26]),
         screen,
@@ -354,7 +418,12 @@ fn build(config: &WorldConfig, cfg: &RoomConfig) -> Scene {
         Aabb::footprint(dx0 + 0.75, sy - 0.55, 0.76, 0.45, 0.15, 0.02),
         black,
     );
-    // Cabinet with drawers.
+    (dx0, black)
+}
+
+/// Cabinet with drawers against the north wall, a potted plant on it.
+fn cabinet_with_plant(b: &mut SceneBuilder, r: &mut ChaCha8Rng, cfg: &RoomConfig) {
+    let [sx, sy, _] = cfg.size_m;
     let cab_x = r.gen_range(3.0..(sx - 1.8).max(3.1));
     let cab = b.material(Material::Drawers {
         colour: hsv(
@@ -370,7 +439,7 @@ fn build(config: &WorldConfig, cfg: &RoomConfig) -> Scene {
         cab,
     );
     // A plant on the cabinet.
-    let pot = plain(&mut b, [0.6, 0.3, 0.2], 0.1, &mut r);
+    let pot = plain(b, [0.6, 0.3, 0.2], 0.1, r);
     let leaves = b.material(Material::Leaves {
         seed: r.gen(),
         colour: hsv(0.3, 0.6, 0.4),
@@ -383,19 +452,22 @@ fn build(config: &WorldConfig, cfg: &RoomConfig) -> Scene {
         Aabb::footprint(cab_x + 0.75, sy - 0.25, 1.24, 0.3, 0.3, 0.25),
         leaves,
     );
+}
 
-    // Sofa along the east wall.
+/// Sofa along the east wall: seat, back, arms and two cushions.
+fn sofa(b: &mut SceneBuilder, r: &mut ChaCha8Rng, cfg: &RoomConfig) {
+    let [sx, _, _] = cfg.size_m;
     let sofa_c = hsv(
         r.gen_range(0.0..1.0),
         r.gen_range(0.3..0.7),
         r.gen_range(0.3..0.6),
     );
-    let sofa = plain(&mut b, sofa_c, 0.15, &mut r);
+    let sofa = plain(b, sofa_c, 0.15, r);
     let cushion = plain(
-        &mut b,
+        b,
         [sofa_c[0] * 1.2, sofa_c[1] * 1.2, sofa_c[2] * 1.2],
         0.15,
-        &mut r,
+        r,
     );
     let sy0 = r.gen_range(0.8..1.3);
     b.add(Aabb::new([sx - 0.9, sy0, 0.0], [sx, sy0 + 2.1, 0.42]), sofa);
@@ -416,13 +488,16 @@ fn build(config: &WorldConfig, cfg: &RoomConfig) -> Scene {
         Aabb::new([sx - 0.85, sy0 + 1.1, 0.42], [sx - 0.3, sy0 + 1.85, 0.52]),
         cushion,
     );
+}
 
-    // Window on the south wall with a radiator below, a door on the east wall.
+/// Window (bright sky, frame, mullion, transom) on the south wall with a radiator below; returns
+/// the window's x.
+fn window_and_radiator(b: &mut SceneBuilder, r: &mut ChaCha8Rng) -> f64 {
     let wx = r.gen_range(0.9..1.6);
     let sky = b.material(Material::Emissive {
         colour: [0.85, 0.92, 1.0],
     });
-    let frame_m = plain(&mut b, [0.93, 0.93, 0.92], 0.02, &mut r);
+    let frame_m = plain(b, [0.93, 0.93, 0.92], 0.02, r);
     b.add(Aabb::new([wx, 0.0, 1.0], [wx + 1.4, 0.02, 2.2]), sky);
     b.add(
         Aabb::new([wx - 0.05, 0.0, 0.95], [wx + 1.45, 0.06, 1.0]),
@@ -446,6 +521,12 @@ fn build(config: &WorldConfig, cfg: &RoomConfig) -> Scene {
         Aabb::new([wx + 0.1, 0.0, 0.15], [wx + 1.3, 0.1, 0.75]),
         radiator,
     );
+    wx
+}
+
+/// Door on the east wall with a handle of material `handle`; returns the door's north edge y.
+fn door(b: &mut SceneBuilder, r: &mut ChaCha8Rng, cfg: &RoomConfig, handle: u32) -> f64 {
+    let [sx, sy, _] = cfg.size_m;
     let door = b.material(Material::Wood {
         seed: r.gen(),
         colour: hsv(0.08, 0.5, r.gen_range(0.35..0.6)),
@@ -460,10 +541,15 @@ fn build(config: &WorldConfig, cfg: &RoomConfig) -> Scene {
             [sx - 0.1, door_y - 0.2, 1.0],
             [sx - 0.04, door_y - 0.08, 1.04],
         ),
-        black,
+        handle,
     );
+    door_y
+}
 
-    // Cardboard boxes in free corners and along walls.
+/// Cardboard boxes (`cfg.floor_boxes`, some stacked) in free corners and along walls; `wx` is
+/// the window's x.
+fn floor_boxes(b: &mut SceneBuilder, r: &mut ChaCha8Rng, cfg: &RoomConfig, wx: f64) {
+    let [sx, sy, _] = cfg.size_m;
     let spots = [
         (0.5, sy - 0.5),
         (sx - 0.5, 0.5),
@@ -474,10 +560,10 @@ fn build(config: &WorldConfig, cfg: &RoomConfig) -> Scene {
     ];
     for &(x, y) in spots.iter().take(cfg.floor_boxes) {
         let m = plain(
-            &mut b,
+            b,
             hsv(0.08, r.gen_range(0.35..0.5), r.gen_range(0.45..0.65)),
             0.15,
-            &mut r,
+            r,
         );
         let (w, d, h) = (
             r.gen_range(0.3..0.6),
@@ -489,7 +575,11 @@ fn build(config: &WorldConfig, cfg: &RoomConfig) -> Scene {
             b.add(Aabb::footprint(x, y, h, w * 0.7, d * 0.8, h * 0.7), m);
         }
     }
-    // Potted plants in corners.
+}
+
+/// Potted plants (`cfg.plants`) in the corners: a pot and three tiers of leaves.
+fn corner_plants(b: &mut SceneBuilder, r: &mut ChaCha8Rng, cfg: &RoomConfig) {
+    let [sx, sy, _] = cfg.size_m;
     let corners = [
         (sx - 0.35, sy - 0.35),
         (0.35, 0.3),
@@ -497,7 +587,7 @@ fn build(config: &WorldConfig, cfg: &RoomConfig) -> Scene {
         (0.35, sy - 0.35),
     ];
     for &(x, y) in corners.iter().take(cfg.plants) {
-        let pot = plain(&mut b, hsv(r.gen_range(0.0..0.1), 0.5, 0.5), 0.1, &mut r);
+        let pot = plain(b, hsv(r.gen_range(0.0..0.1), 0.5, 0.5), 0.1, r);
         let leaves = b.material(Material::Leaves {
             seed: r.gen(),
             colour: hsv(r.gen_range(0.22..0.36), 0.6, r.gen_range(0.3..0.5)),
@@ -521,8 +611,17 @@ fn build(config: &WorldConfig, cfg: &RoomConfig) -> Scene {
             z += h * 0.8;
         }
     }
+}
 
-    // Posters on the walls at eye height, avoiding each other, the window and the door.
+/// Posters (`cfg.posters`, at most 200 tries) on the walls at eye height, avoiding each other,
+/// the window, the door, the desk's screen and the tall bookshelves.
+fn posters(b: &mut SceneBuilder, r: &mut ChaCha8Rng, cfg: &RoomConfig, openings: &Openings) {
+    let [sx, sy, sz] = cfg.size_m;
+    let Openings {
+        window_x: wx,
+        door_y,
+        desk_x: dx0,
+    } = *openings;
     let mut placed: Vec<(usize, f64, f64, f64, f64)> = vec![
         (2, wx - 0.1, wx + 1.5, 0.9, 2.3),
         (1, door_y - 1.0, door_y + 0.1, 0.0, 2.2),
@@ -549,53 +648,62 @@ fn build(config: &WorldConfig, cfg: &RoomConfig) -> Scene {
         }
         placed.push((wall, a0, a0 + pw, z0, z0 + ph));
         count += 1;
-        let (bx, face) = match wall {
-            0 => (
-                Aabb::new([0.0, a0, z0], [0.012, a0 + pw, z0 + ph]),
-                Face {
-                    axis: 0,
-                    positive: true,
-                },
-            ),
-            1 => (
-                Aabb::new([sx - 0.012, a0, z0], [sx, a0 + pw, z0 + ph]),
-                Face {
-                    axis: 0,
-                    positive: false,
-                },
-            ),
-            2 => (
-                Aabb::new([a0, 0.0, z0], [a0 + pw, 0.012, z0 + ph]),
-                Face {
-                    axis: 1,
-                    positive: true,
-                },
-            ),
-            _ => (
-                Aabb::new([a0, sy - 0.012, z0], [a0 + pw, sy, z0 + ph]),
-                Face {
-                    axis: 1,
-                    positive: false,
-                },
-            ),
-        };
-        let h0 = r.gen_range(0.0..1.0f32);
-        let m = b.material(Material::Poster(Box::new(PosterStyle {
-            seed: r.gen(),
-            kind: r.gen_range(0..4),
-            palette: [
-                hsv(h0, r.gen_range(0.3..0.8), r.gen_range(0.6..0.95)),
-                hsv(h0 + 0.33, r.gen_range(0.4..0.9), r.gen_range(0.4..0.9)),
-                hsv(h0 + 0.6, r.gen_range(0.3..0.8), r.gen_range(0.3..0.7)),
-                hsv(h0 + 0.15, r.gen_range(0.5..0.9), r.gen_range(0.2..0.6)),
-            ],
-            face,
-        })));
-        b.add(bx, m);
+        let (bx, face) = poster_box(cfg, wall, a0, pw, z0, ph);
+        poster(b, r, bx, face);
     }
+}
 
-    let light = sequence_light(&config.lighting, config.seed, 0);
-    b.finish(None, None, light, config.render.clone(), [0.8, 0.8, 0.8])
+/// The thin box of a poster on wall `wall` (0 west, 1 east, 2 south, 3 north) spanning
+/// `a0..a0 + pw` along the wall and `z0..z0 + ph` up, and the face it shows to the room.
+fn poster_box(cfg: &RoomConfig, wall: usize, a0: f64, pw: f64, z0: f64, ph: f64) -> (Aabb, Face) {
+    let [sx, sy, _] = cfg.size_m;
+    match wall {
+        0 => (
+            Aabb::new([0.0, a0, z0], [0.012, a0 + pw, z0 + ph]),
+            Face {
+                axis: 0,
+                positive: true,
+            },
+        ),
+        1 => (
+            Aabb::new([sx - 0.012, a0, z0], [sx, a0 + pw, z0 + ph]),
+            Face {
+                axis: 0,
+                positive: false,
+            },
+        ),
+        2 => (
+            Aabb::new([a0, 0.0, z0], [a0 + pw, 0.012, z0 + ph]),
+            Face {
+                axis: 1,
+                positive: true,
+            },
+        ),
+        _ => (
+            Aabb::new([a0, sy - 0.012, z0], [a0 + pw, sy, z0 + ph]),
+            Face {
+                axis: 1,
+                positive: false,
+            },
+        ),
+    }
+}
+
+/// One poster of a random style and palette in box `bx`, showing `face`.
+fn poster(b: &mut SceneBuilder, r: &mut ChaCha8Rng, bx: Aabb, face: Face) {
+    let h0 = r.gen_range(0.0..1.0f32);
+    let m = b.material(Material::Poster(Box::new(PosterStyle {
+        seed: r.gen(),
+        kind: r.gen_range(0..4),
+        palette: [
+            hsv(h0, r.gen_range(0.3..0.8), r.gen_range(0.6..0.95)),
+            hsv(h0 + 0.33, r.gen_range(0.4..0.9), r.gen_range(0.4..0.9)),
+            hsv(h0 + 0.6, r.gen_range(0.3..0.8), r.gen_range(0.3..0.7)),
+            hsv(h0 + 0.15, r.gen_range(0.5..0.9), r.gen_range(0.2..0.6)),
+        ],
+        face,
+    })));
+    b.add(bx, m);
 }
 
 fn plan(config: &WorldConfig, cfg: &RoomConfig) -> Vec<PlannedFrame> {
