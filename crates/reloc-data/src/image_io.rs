@@ -3,80 +3,20 @@
 use std::path::Path;
 
 use image::{imageops::FilterType, ImageBuffer, Luma, RgbImage};
-use reloc_geometry::PinholeCamera;
+use reloc_geometry::{DepthMap, PinholeCamera};
 
 use crate::DataError;
 
-/// A metric depth map, row-major; `0.0` marks an invalid pixel. Depth is along the optical axis.
-#[derive(Clone, Debug, PartialEq)]
-pub struct DepthMap {
-    pub width: u32,
-    pub height: u32,
-    /// `[height * width]`, metres.
-    pub depth_m: Vec<f32>,
+/// reloc's 16-bit depth PNG encoding of a [`DepthMap`].
+pub trait DepthPng {
+    /// 16-bit image of `round(depth / scale_m)`; invalid or out-of-range depths become 0.
+    fn to_u16(&self, scale_m: f64) -> ImageBuffer<Luma<u16>, Vec<u16>>;
 }
 
-impl DepthMap {
-    pub fn new(width: u32, height: u32) -> Self {
-        Self {
-            width,
-            height,
-            depth_m: vec![0.0; width as usize * height as usize],
-        }
-    }
-
-    pub fn get(&self, x: u32, y: u32) -> f32 {
-        self.depth_m[y as usize * self.width as usize + x as usize]
-    }
-
-    pub fn is_valid(&self, x: u32, y: u32) -> bool {
-        let d = self.get(x, y);
-        d.is_finite() && d > 0.0
-    }
-
-    /// Fraction of valid pixels.
-    pub fn valid_fraction(&self) -> f64 {
-        if self.depth_m.is_empty() {
-            return 0.0;
-        }
-        self.depth_m
-            .iter()
-            .filter(|d| d.is_finite() && **d > 0.0)
-            .count() as f64
-            / self.depth_m.len() as f64
-    }
-
-    /// Encode as 16-bit values `round(depth / scale_m)`; invalid or out-of-range depths become 0.
-    pub fn to_u16(&self, scale_m: f64) -> ImageBuffer<Luma<u16>, Vec<u16>> {
-        let data = self
-            .depth_m
-            .iter()
-            .map(|d| {
-                let v = (*d as f64 / scale_m).round();
-                if d.is_finite() && *d > 0.0 && (1.0..65535.0).contains(&v) {
-                    v as u16
-                } else {
-                    0
-                }
-            })
-            .collect();
-        ImageBuffer::from_raw(self.width, self.height, data)
+impl DepthPng for DepthMap {
+    fn to_u16(&self, scale_m: f64) -> ImageBuffer<Luma<u16>, Vec<u16>> {
+        ImageBuffer::from_raw(self.width, self.height, self.to_u16_values(scale_m))
             .unwrap_or_else(|| ImageBuffer::new(self.width, self.height))
-    }
-
-    /// Nearest-neighbour resize (depth must not be interpolated across edges).
-    pub fn resized_nearest(&self, width: u32, height: u32) -> Self {
-        let mut out = Self::new(width, height);
-        for y in 0..height {
-            let sy = (((y as f64 + 0.5) * self.height as f64 / height as f64) as u32)
-                .min(self.height - 1);
-            for x in 0..width {
-                let sx = (((x as f64 + 0.5) * self.width as f64 / width as f64) as u32)
-                    .min(self.width - 1);
-                out.depth_m[y as usize * width as usize + x as usize] = self.get(sx, sy);
-            }
-        }
-        out
     }
 }
 

@@ -14,6 +14,7 @@
 //! * **Angles** in public APIs carry their unit in the name (`_deg`, `_rad`).
 
 mod camera;
+mod depth_map;
 mod error;
 mod orientation;
 mod pose;
@@ -22,6 +23,7 @@ pub mod stats;
 mod up;
 
 pub use camera::PinholeCamera;
+pub use depth_map::DepthMap;
 pub use error::GeometryError;
 pub use orientation::{
     ground_basis, perturb_yaw_pitch_roll, world_from_cam_from_yaw_pitch_roll, yaw_pitch_roll,

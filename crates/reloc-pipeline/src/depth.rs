@@ -9,6 +9,7 @@ use nalgebra::Vector3;
 use rand::SeedableRng;
 use rayon::prelude::*;
 use reloc_data::depth_set::{self, DepthSet, DepthSetFrame};
+use reloc_data::DepthPng;
 use reloc_data::{load_depth, load_rgb_resized, Frame, Scene};
 use reloc_depth::dense::FilePrior;
 use reloc_depth::fuse::depth_error;

@@ -32,6 +32,7 @@ pub mod options;
 pub mod plots;
 pub mod progress;
 pub mod sheet;
+pub mod split;
 pub mod synth;
 pub mod train;
 pub mod world;

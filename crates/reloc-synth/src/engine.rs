@@ -4,7 +4,7 @@
 use image::RgbImage;
 use nalgebra::Vector3;
 use rand::Rng;
-use reloc_data::DepthMap;
+use reloc_geometry::DepthMap;
 use reloc_geometry::{PinholeCamera, Pose};
 
 use crate::sampler::OodSampler;

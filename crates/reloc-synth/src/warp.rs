@@ -11,7 +11,7 @@
 
 use image::RgbImage;
 use nalgebra::{Matrix3, Vector3};
-use reloc_data::DepthMap;
+use reloc_geometry::DepthMap;
 use reloc_geometry::{PinholeCamera, Pose};
 
 use crate::SynthConfig;

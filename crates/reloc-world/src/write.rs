@@ -27,6 +27,7 @@ use rayon::prelude::*;
 use reloc_data::reloc_layout::{
     pose_row_major, write_atomic, write_manifest, FrameRecord, Manifest,
 };
+use reloc_data::DepthPng;
 use reloc_data::{DataError, Split};
 use reloc_geometry::quaternion_to_wxyz;
 use serde::{Deserialize, Serialize};

@@ -5,7 +5,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use reloc_data::{DepthMap, Split};
+use reloc_data::{DepthMap, DepthPng, Split};
 use reloc_geometry::{yaw_pitch_roll, PinholeCamera, Pose, Vector3};
 use reloc_world::{
     generate, plan_frames, render_with_light, OutputFormat, PlannedFrame, Scene, WorldConfig,
