@@ -819,3 +819,44 @@ fn report_markdown(
     r.push_str("\n## Configs\n\n`world/world_config.json`, `depth/depth.json`, `synth-ood/synth_config.json`, `analysis/analysis.json`.\n");
     r
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A stage runs once; a rerun reads its typed result back without running it; a record of
+    /// another shape (an older format, a hand edit) is an error naming the file, not NaN.
+    #[test]
+    fn stages_resume_typed_and_refuse_foreign_records() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut timings = Vec::new();
+        let first = run_stage(dir.path(), "s", &mut timings, &crate::Silent, |_| {
+            Ok(TrainStage {
+                real_pairs: 7,
+                metrics: Vec::new(),
+            })
+        })
+        .unwrap();
+        assert_eq!(first.real_pairs, 7);
+        let again: TrainStage = run_stage(dir.path(), "s", &mut timings, &crate::Silent, |_| {
+            panic!("a finished stage must not run again")
+        })
+        .unwrap();
+        assert_eq!(again.real_pairs, 7);
+        assert!(timings[1].2, "the rerun is marked as from an earlier run");
+        fs::write(
+            &dir.path().join("s/stage.json"),
+            r#"{"stage": "s", "seconds": 1.0, "info": {"pairs": 7}}"#,
+        )
+        .unwrap();
+        let err = run_stage::<TrainStage>(dir.path(), "s", &mut timings, &crate::Silent, |_| {
+            panic!("not run")
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(
+            err.contains("stage.json") && err.contains("real_pairs"),
+            "{err}"
+        );
+    }
+}

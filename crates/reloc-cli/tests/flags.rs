@@ -1,0 +1,194 @@
+//! Enum-like flags and source specs are checked when the command line is read, before any
+//! dataset is opened: the datasets named here do not exist, so an error about the flag (exit
+//! status 2, clap's usage error, with the accepted values) shows that no work started.
+
+use std::process::Command;
+
+fn reloc(args: &[&str]) -> (i32, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_reloc"))
+        .args(args)
+        .output()
+        .expect("run reloc");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn bad_flags_fail_before_any_work() {
+    let cases: &[(&[&str], &str)] = &[
+        (
+            &[
+                "synth",
+                "--dataset",
+                "/no/such",
+                "--depth",
+                "/no/d",
+                "--out",
+                "/no/o",
+                "--mode",
+                "bogus",
+            ],
+            "in, out, auto",
+        ),
+        (
+            &[
+                "synth",
+                "--dataset",
+                "/no/such",
+                "--depth",
+                "/no/d",
+                "--out",
+                "/no/o",
+                "--preset",
+                "city",
+            ],
+            "outdoor, indoor",
+        ),
+        (
+            &[
+                "depth",
+                "--dataset",
+                "/no/such",
+                "--out",
+                "/no/o",
+                "--sparse",
+                "mvs",
+            ],
+            "nvm:PATH or colmap:DIR",
+        ),
+        (
+            &[
+                "depth",
+                "--dataset",
+                "/no/such",
+                "--out",
+                "/no/o",
+                "--dense",
+                "midas",
+            ],
+            "onnx:MODEL",
+        ),
+        (
+            &[
+                "localize",
+                "--dataset",
+                "/no/such",
+                "--out",
+                "/no/o",
+                "--take",
+                "all",
+            ],
+            "both, rotation, translation",
+        ),
+        (
+            &[
+                "localize",
+                "--dataset",
+                "/no/such",
+                "--out",
+                "/no/o",
+                "--retrieval",
+                "netvlad",
+            ],
+            "gem, imagenet, histogram, thumbnail, oracle",
+        ),
+        (
+            &[
+                "train",
+                "--dataset",
+                "/no/such",
+                "--depth",
+                "/no/d",
+                "--out",
+                "/no/o",
+                "--head",
+                "cnn",
+            ],
+            "transformer, mlp, correlation",
+        ),
+        (
+            &[
+                "train",
+                "--dataset",
+                "/no/such",
+                "--depth",
+                "/no/d",
+                "--out",
+                "/no/o",
+                "--token-grid",
+                "3",
+            ],
+            "ROWSxCOLS",
+        ),
+        (
+            &[
+                "train",
+                "--dataset",
+                "/no/such",
+                "--depth",
+                "/no/d",
+                "--out",
+                "/no/o",
+                "--preset",
+                "gpu-huge",
+            ],
+            "not a preset",
+        ),
+        (
+            &[
+                "train",
+                "--dataset",
+                "/no/such",
+                "--depth",
+                "/no/d",
+                "--out",
+                "/no/o",
+                "--freeze-backbone",
+                "some",
+            ],
+            "all, none or a stage count",
+        ),
+        (
+            &[
+                "index",
+                "build",
+                "/no/such",
+                "--out",
+                "/no/o",
+                "--descriptor",
+                "sift",
+            ],
+            "histogram, thumbnail, gem, gem-weights",
+        ),
+        (
+            &["world", "generate", "--out", "/no/o", "--size", "4x4"],
+            "at least 8x8",
+        ),
+        (
+            &["world", "generate", "--out", "/no/o", "--format", "kapture"],
+            "reloc, cambridge, 7scenes",
+        ),
+        (
+            &[
+                "split", "/no/such", "--train", "5-1", "--test", "6", "--out", "/no/o",
+            ],
+            "ends before it starts",
+        ),
+        (
+            &["demo", "--preset", "city", "--out", "/no/o"],
+            "street, room",
+        ),
+        (
+            &["--seven-scenes", "sensor", "analyze", "/no/such"],
+            "file, kinect",
+        ),
+    ];
+    for (args, accepted) in cases {
+        let (code, err) = reloc(args);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert!(err.contains(accepted), "{args:?}: {err}");
+        assert!(!err.contains("opening"), "{args:?} opened a dataset: {err}");
+    }
+}
