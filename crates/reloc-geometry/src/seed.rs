@@ -11,6 +11,15 @@ pub fn mix(seed: u64, stream: u64) -> u64 {
     seed ^ stream.wrapping_mul(GOLDEN_GAMMA)
 }
 
+/// A second odd constant, for a family of streams that must not coincide with [`mix`]'s for
+/// the same index (the pools of synthetic views of a frozen-backbone run).
+pub const SECOND_GAMMA: u64 = 0xD1B5_4A32_D192_ED03;
+
+/// [`mix`] with [`SECOND_GAMMA`]: `seed ^ stream · 0xD1B54A32D192ED03` (wrapping).
+pub fn mix_second(seed: u64, stream: u64) -> u64 {
+    seed ^ stream.wrapping_mul(SECOND_GAMMA)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -22,6 +31,8 @@ mod tests {
         assert_eq!(mix(1, 1), 0x9E37_79B9_7F4A_7C14);
         // 2 · γ wraps: 0x13C6EF372FE94F82A → low 64 bits.
         assert_eq!(mix(0, 2), 0x3C6E_F372_FE94_F82A);
+        assert_eq!(mix_second(0, 1), 0xD1B5_4A32_D192_ED03);
+        assert_ne!(mix(5, 3), mix_second(5, 3));
     }
 
     #[test]

@@ -163,15 +163,197 @@ pub fn train(
             })
         }
     };
-    let freeze = cfg.freeze_backbone;
-    let refreeze = |mut m: reloc_model::RelativePoseModel| {
-        m.backbone = m.backbone.apply_freeze(freeze);
-        m
-    };
+    let refreeze = |m: reloc_model::RelativePoseModel| refrozen(m, cfg.freeze_backbone);
     model = refreeze(model);
-    let mut optim = AdamConfig::new().init();
     let ckpt = out.join("checkpoint.safetensors");
     let state_path = out.join("state.json");
+    let (start_epoch, mut metrics, mut model, mut optim) = recover(
+        out,
+        resume,
+        model,
+        AdamConfig::new().init(),
+        cfg.freeze_backbone,
+    )?;
+    if cfg.bn_eval_after_first_drop && start_epoch >= cfg.lr_step_epochs {
+        model = refreeze(model.into_eval_mode_training());
+    }
+    let steps = cfg.steps_for(pairs.pairs.len());
+    // A frozen backbone runs once per image: real views now, synthetic views per pool.
+    let cached = cfg.freeze_backbone == reloc_model::Freeze::All;
+    let (real_features, features_from_cache) = if cached {
+        real_view_features(
+            cfg,
+            views,
+            &model.valid(),
+            weights_used.as_ref(),
+            (w, h),
+            feature_cache,
+            &base_device,
+        )?
+    } else {
+        (crate::cached::FeatureStore::default(), false)
+    };
+    let ctx = Run {
+        engine,
+        cfg,
+        mode,
+        out,
+        device: &device,
+        base_device: &base_device,
+        size: (w, h),
+        pairs: &pairs,
+        ckpt: &ckpt,
+        state_path: &state_path,
+    };
+    let refresh = cfg.pool_refresh_epochs.max(1);
+    let mut pool: Option<(usize, crate::cached::SynthPool)> = None;
+    for epoch in start_epoch..cfg.epochs {
+        if cfg.bn_eval_after_first_drop && epoch == cfg.lr_step_epochs && epoch > 0 {
+            model = refreeze(model.into_eval_mode_training());
+        }
+        let lr = cfg.lr_at(epoch);
+        let t0 = Instant::now();
+        let epoch_seed = reloc_geometry::seed::mix(cfg.seed, epoch as u64 + 1);
+        let mut rng = ChaCha8Rng::seed_from_u64(epoch_seed);
+        device.seed(epoch_seed.rotate_left(17)); // dropout masks of this epoch
+        if cached && pool.as_ref().map(|p| p.0) != Some(epoch / refresh) {
+            let round = epoch / refresh;
+            let pool_seed = reloc_geometry::seed::mix_second(cfg.seed, round as u64 + 1);
+            pool = Some((
+                round,
+                crate::cached::build_pool(
+                    engine,
+                    &model.valid(),
+                    mode,
+                    pool_seed,
+                    cfg.fill_holes,
+                    (w, h),
+                    &base_device,
+                ),
+            ));
+        }
+        let (m, sums) = run_epoch(
+            &ctx,
+            model,
+            &mut optim,
+            epoch,
+            steps,
+            lr,
+            &mut rng,
+            pool.as_ref().map(|p| &p.1),
+            &real_features,
+            progress,
+        );
+        model = m;
+        let secs = t0.elapsed().as_secs_f64();
+        // Validation on held-out real pairs: relative pose → absolute pose → errors.
+        let (vt, vr) = validate(&ctx, &model, cached.then_some(&real_features));
+        let m = EpochMetrics {
+            epoch,
+            lr,
+            loss: sums.loss / steps as f64,
+            loss_quaternion: sums.quaternion / steps as f64,
+            loss_translation_m: sums.translation_m / steps as f64,
+            synthetic_fraction: sums.synthetic as f64 / sums.samples.max(1) as f64,
+            usable_fraction: sums.usable as f64 / sums.samples.max(1) as f64,
+            seconds: secs,
+            pairs_per_second: sums.samples as f64 / secs.max(1e-9),
+            val_median_translation_m: vt,
+            val_median_rotation_deg: vr,
+        };
+        metrics.push(m);
+        commit(&ctx, &model, &optim, epoch, &metrics, &weights_used)?;
+    }
+    Ok(TrainOutcome {
+        checkpoint: ckpt,
+        metrics,
+        real_pairs: pairs.pairs.len(),
+        features_from_cache,
+    })
+}
+
+/// The frozen backbone's features of the real views, computed once (from the disk cache in
+/// `feature_cache` when it holds them: the second value says so).
+fn real_view_features(
+    cfg: &TrainConfig,
+    views: &[reloc_synth::TrainingView],
+    model: &reloc_model::RelativePoseModel,
+    weights_used: Option<&WeightsUsed>,
+    (w, h): (u32, u32),
+    feature_cache: Option<&Path>,
+    device: &Device,
+) -> Result<(crate::cached::FeatureStore, bool), TrainError> {
+    let imgs: Vec<&image::RgbImage> = views.iter().map(|v| &v.rgb).collect();
+    let key =
+        crate::predict::frozen_features_key(cfg, weights_used.map(|u| u.sha256.as_str()), w, h);
+    Ok(match (feature_cache, key) {
+        (Some(dir), Some(key)) => {
+            crate::cached::pooled_features_cached(dir, &key, model, &imgs, w, h, device)?
+        }
+        _ => (
+            crate::cached::pooled_features(model, &imgs, w, h, device),
+            false,
+        ),
+    })
+}
+
+/// What one training run holds fixed across its epochs.
+struct Run<'a> {
+    engine: &'a SynthEngine,
+    cfg: &'a TrainConfig,
+    mode: SynthMode,
+    out: &'a Path,
+    /// The autodiff device the model trains on, and the plain one it runs inference on.
+    device: &'a Device,
+    base_device: &'a Device,
+    /// The network's input size.
+    size: (u32, u32),
+    pairs: &'a crate::pairs::PairSet,
+    ckpt: &'a Path,
+    state_path: &'a Path,
+}
+
+/// Sums over one epoch's steps.
+#[derive(Default)]
+struct EpochSums {
+    loss: f64,
+    quaternion: f64,
+    translation_m: f64,
+    synthetic: usize,
+    usable: usize,
+    samples: usize,
+}
+
+/// The model with its backbone frozen as `freeze` says.
+fn refrozen(
+    mut m: reloc_model::RelativePoseModel,
+    freeze: reloc_model::Freeze,
+) -> reloc_model::RelativePoseModel {
+    m.backbone = m.backbone.apply_freeze(freeze);
+    m
+}
+
+/// Recover: with `resume` and a committed run in `out`, the model, the optimiser and the
+/// metrics of its last committed epoch (and that epoch count); else a clean start (old metrics
+/// and resume files removed) with `model` and `optim` as given.
+fn recover(
+    out: &Path,
+    resume: bool,
+    mut model: reloc_model::RelativePoseModel,
+    mut optim: burn::optim::ModuleOptimizer,
+    freeze: reloc_model::Freeze,
+) -> Result<
+    (
+        usize,
+        Vec<EpochMetrics>,
+        reloc_model::RelativePoseModel,
+        burn::optim::ModuleOptimizer,
+    ),
+    TrainError,
+> {
+    let ckpt = out.join("checkpoint.safetensors");
+    let state_path = out.join("state.json");
+    let refreeze = |m: reloc_model::RelativePoseModel| refrozen(m, freeze);
     let mut start_epoch = 0;
     let mut metrics: Vec<EpochMetrics> = Vec::new();
     if resume && state_path.is_file() && !ckpt.is_file() {
@@ -221,232 +403,208 @@ pub fn train(
         let _ = std::fs::remove_file(out.join("metrics.jsonl"));
         let _ = std::fs::remove_dir_all(out.join("resume"));
     }
-    if cfg.bn_eval_after_first_drop && start_epoch >= cfg.lr_step_epochs {
-        model = refreeze(model.into_eval_mode_training());
-    }
-    let steps = cfg.steps_for(pairs.pairs.len());
-    // A frozen backbone runs once per image: real views now, synthetic views per pool.
-    let cached = cfg.freeze_backbone == reloc_model::Freeze::All;
-    let mut features_from_cache = false;
-    let real_features = if cached {
-        let imgs: Vec<&image::RgbImage> = views.iter().map(|v| &v.rgb).collect();
-        let key = crate::predict::frozen_features_key(
-            cfg,
-            weights_used.as_ref().map(|u| u.sha256.as_str()),
-            w,
-            h,
-        );
-        match (feature_cache, key) {
-            (Some(dir), Some(key)) => {
-                let (store, hit) = crate::cached::pooled_features_cached(
-                    dir,
-                    &key,
-                    &model.valid(),
-                    &imgs,
-                    w,
-                    h,
-                    &base_device,
-                )?;
-                features_from_cache = hit;
-                store
-            }
-            _ => crate::cached::pooled_features(&model.valid(), &imgs, w, h, &base_device),
-        }
-    } else {
-        crate::cached::FeatureStore::default()
-    };
-    let refresh = cfg.pool_refresh_epochs.max(1);
-    let mut pool: Option<(usize, crate::cached::SynthPool)> = None;
-    for epoch in start_epoch..cfg.epochs {
-        if cfg.bn_eval_after_first_drop && epoch == cfg.lr_step_epochs && epoch > 0 {
-            model = refreeze(model.into_eval_mode_training());
-        }
-        let lr = cfg.lr_at(epoch);
-        let t0 = Instant::now();
-        let epoch_seed = reloc_geometry::seed::mix(cfg.seed, epoch as u64 + 1);
-        let mut rng = ChaCha8Rng::seed_from_u64(epoch_seed);
-        device.seed(epoch_seed.rotate_left(17)); // dropout masks of this epoch
-        let (mut sum_l, mut sum_q, mut sum_t, mut n_syn, mut n_use, mut n_all) =
-            (0.0, 0.0, 0.0, 0usize, 0usize, 0usize);
-        if cached && pool.as_ref().map(|p| p.0) != Some(epoch / refresh) {
-            let round = epoch / refresh;
-            let pool_seed = cfg.seed ^ (round as u64 + 1).wrapping_mul(0xD1B5_4A32_D192_ED03);
-            pool = Some((
-                round,
-                crate::cached::build_pool(
-                    engine,
-                    &model.valid(),
-                    mode,
-                    pool_seed,
-                    cfg.fill_holes,
-                    (w, h),
-                    &base_device,
-                ),
-            ));
-        }
-        for step in 0..steps {
-            let chosen = draw_pairs(&pairs.pairs, cfg.batch_size, &mut rng);
-            // Predictions of the batch and, per sample, (query pose, NN pose, weight, synthetic):
-            // on cached features with a frozen backbone, else on images.
-            let (preds, labels) = if let Some((_, pool)) = &pool {
-                let samples: Vec<crate::cached::CachedSample> = chosen
-                    .iter()
-                    .map(|(pair, s)| {
-                        let mut r = ChaCha8Rng::seed_from_u64(*s);
-                        crate::cached::make_cached_sample(
-                            engine, pool, *pair, mode, epoch, cfg.epochs, &mut r,
-                        )
-                    })
-                    .collect();
-                let qs: Vec<_> = samples.iter().map(|s| s.query).collect();
-                let ns: Vec<_> = samples.iter().map(|s| s.nn).collect();
-                let q = crate::cached::gather(&real_features, pool, &qs, &device); // [B, C, gh, gw]
-                let n = crate::cached::gather(&real_features, pool, &ns, &device); // [B, C, gh, gw]
-                let labels: Vec<Label> = samples
-                    .iter()
-                    .map(|s| (s.query_pose, s.nn_pose, s.weight, s.synthetic))
-                    .collect();
-                (model.forward_pooled(q, n), labels)
-            } else {
-                let samples: Vec<Sample> = chosen
-                    .par_iter()
-                    .map_init(WarpBuffers::default, |bufs, (pair, s)| {
-                        let mut r = ChaCha8Rng::seed_from_u64(*s);
-                        make_sample(
-                            engine,
-                            *pair,
-                            mode,
-                            epoch,
-                            cfg.epochs,
-                            &mut r,
-                            bufs,
-                            cfg.fill_holes,
-                        )
-                    })
-                    .collect();
-                let qi: Vec<&image::RgbImage> = samples.iter().map(|s| &s.query).collect();
-                let ni: Vec<&image::RgbImage> = samples.iter().map(|s| &s.nn).collect();
-                let q = images_to_tensor(&qi, w, h, Some((cfg.colour_jitter, &mut rng)), &device); // [B, 3, H, W]
-                let n = images_to_tensor(&ni, w, h, Some((cfg.colour_jitter, &mut rng)), &device); // [B, 3, H, W]
-                let labels: Vec<Label> = samples
-                    .iter()
-                    .map(|s| (s.query_pose, s.nn_pose, s.weight, s.synthetic))
-                    .collect();
-                (model.forward(q, n), labels)
-            };
-            let targets: Vec<([f32; 3], [f32; 4])> = labels
+    Ok((start_epoch, metrics, model, optim))
+}
+
+/// One epoch's steps: batches drawn from `rng`, on cached features when a pool is given (frozen
+/// backbone), else on synthesised images; `progress` after every step.
+#[allow(clippy::too_many_arguments)]
+fn run_epoch(
+    ctx: &Run,
+    mut model: reloc_model::RelativePoseModel,
+    optim: &mut burn::optim::ModuleOptimizer,
+    epoch: usize,
+    steps: usize,
+    lr: f64,
+    rng: &mut ChaCha8Rng,
+    pool: Option<&crate::cached::SynthPool>,
+    real_features: &crate::cached::FeatureStore,
+    progress: &(dyn Fn(usize, usize, usize, f64) + Sync),
+) -> (reloc_model::RelativePoseModel, EpochSums) {
+    let Run {
+        engine,
+        cfg,
+        mode,
+        device,
+        pairs,
+        size: (w, h),
+        ..
+    } = *ctx;
+    let mut sums = EpochSums::default();
+    for step in 0..steps {
+        let chosen = draw_pairs(&pairs.pairs, cfg.batch_size, rng);
+        // Predictions of the batch and, per sample, (query pose, NN pose, weight, synthetic):
+        // on cached features with a frozen backbone, else on images.
+        let (preds, labels) = if let Some(pool) = pool {
+            let samples: Vec<crate::cached::CachedSample> = chosen
                 .iter()
-                .map(|(qp, np, _, _)| pair_targets(qp, np, cfg.translation_frame))
+                .map(|(pair, s)| {
+                    let mut r = ChaCha8Rng::seed_from_u64(*s);
+                    crate::cached::make_cached_sample(
+                        engine, pool, *pair, mode, epoch, cfg.epochs, &mut r,
+                    )
+                })
                 .collect();
-            let weights: Vec<[f32; 1]> = labels.iter().map(|l| [l.2]).collect();
-            let (m, lv, mq, mt) = step_on(
-                model, &mut optim, lr, preds, &targets, &weights, cfg, &device,
-            );
-            model = m;
-            sum_l += lv;
-            sum_q += mq;
-            sum_t += mt;
-            n_syn += labels.iter().filter(|l| l.3).count();
-            n_use += labels.iter().filter(|l| l.2 > 0.0).count();
-            n_all += labels.len();
-            progress(epoch, step + 1, steps, lv);
-        }
-        let secs = t0.elapsed().as_secs_f64();
-        // Validation on held-out real pairs: relative pose → absolute pose → errors.
-        let (vt, vr) = if pairs.val.is_empty() {
-            (f64::NAN, f64::NAN)
+            let qs: Vec<_> = samples.iter().map(|s| s.query).collect();
+            let ns: Vec<_> = samples.iter().map(|s| s.nn).collect();
+            let q = crate::cached::gather(real_features, pool, &qs, device); // [B, C, gh, gw]
+            let n = crate::cached::gather(real_features, pool, &ns, device); // [B, C, gh, gw]
+            let labels: Vec<Label> = samples
+                .iter()
+                .map(|s| (s.query_pose, s.nn_pose, s.weight, s.synthetic))
+                .collect();
+            (model.forward_pooled(q, n), labels)
         } else {
-            let pred = Predictor {
-                model: model.valid(),
-                width: w,
-                height: h,
-                device: base_device.clone(),
-                translation_frame: cfg.translation_frame,
-                frozen_key: None,
-            };
-            // A frozen backbone's features of the real views are already here.
-            let rel = if cached {
-                let qs: Vec<&[f32]> = pairs
-                    .val
-                    .iter()
-                    .map(|(i, _)| real_features.row(*i))
-                    .collect();
-                let ns: Vec<&[f32]> = pairs
-                    .val
-                    .iter()
-                    .map(|(_, j)| real_features.row(*j))
-                    .collect();
-                crate::predict::predict_relative_pooled(&pred, &qs, &ns, real_features.dims, 16)
-            } else {
-                let qs: Vec<&image::RgbImage> =
-                    pairs.val.iter().map(|(i, _)| &views[*i].rgb).collect();
-                let ns: Vec<&image::RgbImage> =
-                    pairs.val.iter().map(|(_, j)| &views[*j].rgb).collect();
-                predict_relative(&pred, &qs, &ns, 16)
-            };
-            let mut et = Vec::new();
-            let mut er = Vec::new();
-            for ((i, j), r) in pairs.val.iter().zip(&rel) {
-                let est = pred.compose(&views[*j].pose, r, Take::Both);
-                et.push(translation_error_m(&est, &views[*i].pose));
-                er.push(rotation_error_deg(&est, &views[*i].pose));
-            }
-            // The rule `reloc eval` uses, so metrics.jsonl and the evaluation agree.
-            (
-                reloc_geometry::stats::median(&et),
-                reloc_geometry::stats::median(&er),
-            )
+            let samples: Vec<Sample> = chosen
+                .par_iter()
+                .map_init(WarpBuffers::default, |bufs, (pair, s)| {
+                    let mut r = ChaCha8Rng::seed_from_u64(*s);
+                    make_sample(
+                        engine,
+                        *pair,
+                        mode,
+                        epoch,
+                        cfg.epochs,
+                        &mut r,
+                        bufs,
+                        cfg.fill_holes,
+                    )
+                })
+                .collect();
+            let qi: Vec<&image::RgbImage> = samples.iter().map(|s| &s.query).collect();
+            let ni: Vec<&image::RgbImage> = samples.iter().map(|s| &s.nn).collect();
+            let q = images_to_tensor(&qi, w, h, Some((cfg.colour_jitter, &mut *rng)), device); // [B, 3, H, W]
+            let n = images_to_tensor(&ni, w, h, Some((cfg.colour_jitter, &mut *rng)), device); // [B, 3, H, W]
+            let labels: Vec<Label> = samples
+                .iter()
+                .map(|s| (s.query_pose, s.nn_pose, s.weight, s.synthetic))
+                .collect();
+            (model.forward(q, n), labels)
         };
-        let m = EpochMetrics {
-            epoch,
-            lr,
-            loss: sum_l / steps as f64,
-            loss_quaternion: sum_q / steps as f64,
-            loss_translation_m: sum_t / steps as f64,
-            synthetic_fraction: n_syn as f64 / n_all.max(1) as f64,
-            usable_fraction: n_use as f64 / n_all.max(1) as f64,
-            seconds: secs,
-            pairs_per_second: n_all as f64 / secs.max(1e-9),
-            val_median_translation_m: vt,
-            val_median_rotation_deg: vr,
-        };
-        // Commit the epoch: resume files, inference checkpoint (atomically, from the eval-mode
-        // snapshot) and metrics first, `state.json` last (its rename is the commit), then drop
-        // the previous epoch's resume files.
-        let (model_path, optim_path) = resume_paths(out, epoch + 1);
-        if let Some(parent) = model_path.parent() {
-            std::fs::create_dir_all(parent).map_err(|e| io(parent, e))?;
-        }
-        model
-            .valid()
-            .save_file(&model_path)
-            .map_err(|e| io(&model_path, e))?;
-        optim.save(&optim_path).map_err(|e| io(&optim_path, e))?;
-        write_checkpoint(&model.valid(), &ckpt)?;
-        metrics.push(m);
-        write_metrics(out, &metrics)?;
-        let st = TrainState {
-            epochs_completed: epoch + 1,
-            input_width: w,
-            input_height: h,
-            mode,
-            config: cfg.clone(),
-            backbone_weights: weights_used.clone(),
-        };
-        reloc_data::reloc_layout::write_atomic(
-            &state_path,
-            json_for(&st, &state_path)?.as_bytes(),
-        )?;
-        let (old_model, old_optim) = resume_paths(out, epoch);
-        let _ = std::fs::remove_file(old_model);
-        let _ = std::fs::remove_file(old_optim);
+        let targets: Vec<([f32; 3], [f32; 4])> = labels
+            .iter()
+            .map(|(qp, np, _, _)| pair_targets(qp, np, cfg.translation_frame))
+            .collect();
+        let weights: Vec<[f32; 1]> = labels.iter().map(|l| [l.2]).collect();
+        let (m, lv, mq, mt) = step_on(model, optim, lr, preds, &targets, &weights, cfg, device);
+        model = m;
+        sums.loss += lv;
+        sums.quaternion += mq;
+        sums.translation_m += mt;
+        sums.synthetic += labels.iter().filter(|l| l.3).count();
+        sums.usable += labels.iter().filter(|l| l.2 > 0.0).count();
+        sums.samples += labels.len();
+        progress(epoch, step + 1, steps, lv);
     }
-    Ok(TrainOutcome {
-        checkpoint: ckpt,
-        metrics,
-        real_pairs: pairs.pairs.len(),
-        features_from_cache,
-    })
+    (model, sums)
+}
+
+/// Validation on the held-out real pairs: median translation and rotation error of the
+/// absolute poses composed from the predictions (NaN without validation pairs). With a frozen
+/// backbone the real views' features are given.
+fn validate(
+    ctx: &Run,
+    model: &reloc_model::RelativePoseModel,
+    real_features: Option<&crate::cached::FeatureStore>,
+) -> (f64, f64) {
+    let Run {
+        cfg,
+        pairs,
+        base_device,
+        size: (w, h),
+        ..
+    } = *ctx;
+    let views = &ctx.engine.views;
+    if pairs.val.is_empty() {
+        (f64::NAN, f64::NAN)
+    } else {
+        let pred = Predictor {
+            model: model.valid(),
+            width: w,
+            height: h,
+            device: base_device.clone(),
+            translation_frame: cfg.translation_frame,
+            frozen_key: None,
+        };
+        // A frozen backbone's features of the real views are already here.
+        let rel = if let Some(real_features) = real_features {
+            let qs: Vec<&[f32]> = pairs
+                .val
+                .iter()
+                .map(|(i, _)| real_features.row(*i))
+                .collect();
+            let ns: Vec<&[f32]> = pairs
+                .val
+                .iter()
+                .map(|(_, j)| real_features.row(*j))
+                .collect();
+            crate::predict::predict_relative_pooled(&pred, &qs, &ns, real_features.dims, 16)
+        } else {
+            let qs: Vec<&image::RgbImage> = pairs.val.iter().map(|(i, _)| &views[*i].rgb).collect();
+            let ns: Vec<&image::RgbImage> = pairs.val.iter().map(|(_, j)| &views[*j].rgb).collect();
+            predict_relative(&pred, &qs, &ns, 16)
+        };
+        let mut et = Vec::new();
+        let mut er = Vec::new();
+        for ((i, j), r) in pairs.val.iter().zip(&rel) {
+            let est = pred.compose(&views[*j].pose, r, Take::Both);
+            et.push(translation_error_m(&est, &views[*i].pose));
+            er.push(rotation_error_deg(&est, &views[*i].pose));
+        }
+        // The rule `reloc eval` uses, so metrics.jsonl and the evaluation agree.
+        (
+            reloc_geometry::stats::median(&et),
+            reloc_geometry::stats::median(&er),
+        )
+    }
+}
+
+/// Commits an epoch: resume files, inference checkpoint (atomically, from the eval-mode
+/// snapshot) and metrics first, `state.json` last (its rename is the commit), then the previous
+/// epoch's resume files are dropped.
+fn commit(
+    ctx: &Run,
+    model: &reloc_model::RelativePoseModel,
+    optim: &burn::optim::ModuleOptimizer,
+    epoch: usize,
+    metrics: &[EpochMetrics],
+    weights_used: &Option<WeightsUsed>,
+) -> Result<(), TrainError> {
+    let Run {
+        cfg,
+        mode,
+        out,
+        ckpt,
+        state_path,
+        ..
+    } = *ctx;
+    // Commit the epoch: resume files, inference checkpoint (atomically, from the eval-mode
+    // snapshot) and metrics first, `state.json` last (its rename is the commit), then drop
+    // the previous epoch's resume files.
+    let (model_path, optim_path) = resume_paths(out, epoch + 1);
+    if let Some(parent) = model_path.parent() {
+        std::fs::create_dir_all(parent).map_err(|e| io(parent, e))?;
+    }
+    model
+        .valid()
+        .save_file(&model_path)
+        .map_err(|e| io(&model_path, e))?;
+    optim.save(&optim_path).map_err(|e| io(&optim_path, e))?;
+    write_checkpoint(&model.valid(), ckpt)?;
+    write_metrics(out, metrics)?;
+    let st = TrainState {
+        epochs_completed: epoch + 1,
+        input_width: ctx.size.0,
+        input_height: ctx.size.1,
+        mode,
+        config: cfg.clone(),
+        backbone_weights: weights_used.clone(),
+    };
+    reloc_data::reloc_layout::write_atomic(state_path, json_for(&st, state_path)?.as_bytes())?;
+    let (old_model, old_optim) = resume_paths(out, epoch);
+    let _ = std::fs::remove_file(old_model);
+    let _ = std::fs::remove_file(old_optim);
+    Ok(())
 }
 
 /// A training sample's labels: query pose, NN pose, loss weight, synthetic.
