@@ -49,12 +49,18 @@ fn demo_weights(args: &DemoArgs) -> Option<PathBuf> {
         eprintln!("[demo] --weight-free: cpu-scratch preset, colour-histogram retrieval");
         return None;
     }
+    imagenet_mobilenet(args.offline)
+}
+
+/// torchvision's ImageNet MobileNetV2: found where `reloc train` looks, else fetched into
+/// reloc's cache (unless `offline`); `None` with a printed reason when neither works.
+pub fn imagenet_mobilenet(offline: bool) -> Option<PathBuf> {
     match reloc_model::weights::find("mobilenet_v2", None, &reloc_model::weights::process_env) {
         Ok(p) => {
             eprintln!("[demo] ImageNet MobileNetV2: {}", p.display());
             Some(p)
         }
-        Err(e) if args.offline => {
+        Err(e) if offline => {
             eprintln!("[demo] {e}\n[demo] --offline: running the weight-free cpu-scratch preset");
             None
         }

@@ -10,6 +10,7 @@ mod eval_cmd;
 mod index_cmd;
 mod localize;
 mod progress;
+mod run_cmd;
 mod split_cmd;
 mod synth_check;
 mod synth_cmd;
@@ -45,6 +46,9 @@ struct Cli {
 enum Command {
     /// The whole method on a built-in world, resumable stage by stage, with a report.
     Demo(demo::DemoArgs),
+    /// The whole method on your dataset (Cambridge, 7-Scenes, COLMAP, reloc layout), resumable
+    /// stage by stage, with the demo's report and the equivalent single commands.
+    Run(run_cmd::RunArgs),
     /// Pose-bias analysis of a dataset (paper Fig. 1 and 2): up vector, yaw/pitch/roll
     /// histograms, training yaw modes, bird's-eye plot, coverage of the test poses.
     Analyze(analyze::AnalyzeArgs),
@@ -84,6 +88,7 @@ fn main() -> Result<()> {
     dataset::set_options(cli.seven_scenes.open_options());
     match cli.command {
         Command::Demo(args) => demo::run(&args),
+        Command::Run(args) => run_cmd::run(&args, cli.seven_scenes),
         Command::Analyze(args) => analyze::run(&args),
         Command::SynthCheck(args) => synth_check::run(&args),
         Command::Depth(args) => depth_cmd::run(&args).map(|_| ()),

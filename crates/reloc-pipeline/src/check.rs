@@ -18,7 +18,7 @@ use crate::error::{bail, Context, Result};
 use crate::Progress;
 
 /// Options of the check.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Serialize, serde::Deserialize)]
 pub struct CheckOptions {
     /// Frame offsets k to test.
     pub k: Vec<usize>,

@@ -22,6 +22,7 @@
 
 pub mod analyze;
 pub mod check;
+pub mod dataset_run;
 pub mod demo;
 pub mod depth;
 pub mod error;
@@ -31,6 +32,7 @@ pub mod localize;
 pub mod options;
 pub mod plots;
 pub mod progress;
+pub mod runner;
 pub mod sheet;
 pub mod split;
 pub mod synth;

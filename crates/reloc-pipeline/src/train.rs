@@ -8,6 +8,7 @@ use reloc_data::Scene;
 use reloc_model::Freeze;
 use reloc_synth::ScenePreset;
 use reloc_train::{train, SynthMode, TrainConfig, TrainOutcome};
+use serde::{Deserialize, Serialize};
 
 use crate::error::Result;
 use crate::options::{BackboneName, HeadKind, TrainPreset, ViewMode};
@@ -251,6 +252,9 @@ pub fn run(
         &on_step,
     )?;
     progress.finish();
+    for w in &outcome.warnings {
+        progress.message(&format!("warning: {w}"));
+    }
     write_curves(out, &outcome.metrics)?;
     Ok(outcome)
 }
@@ -294,4 +298,115 @@ pub fn write_curves(out: &Path, metrics: &[reloc_train::EpochMetrics]) -> Result
             ),
         ],
     )
+}
+
+/// A training time estimate from a short timed probe ([`estimate`]).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Estimate {
+    /// Optimiser steps of the whole run (epochs × steps per epoch).
+    pub steps: usize,
+    /// Measured time of one step.
+    pub secs_per_step: f64,
+    /// Steps the probe ran.
+    pub probe_steps: usize,
+    /// Time of a model's set-up (loading views, features of a frozen backbone, the first pool).
+    pub overhead_secs: f64,
+    /// The estimate for one model.
+    pub total_secs: f64,
+}
+
+/// Estimates the time of training one model with `args` by training it for a few steps into
+/// `probe_dir` (removed afterwards): set-up time + all steps at the probe's time per step.
+pub fn estimate(
+    scene: &Scene,
+    depth_dir: &Path,
+    args: &TrainOptions,
+    probe_dir: &Path,
+    device: &burn::tensor::Device,
+) -> Result<Estimate> {
+    let cfg = config_for(args)?;
+    let probe_steps = 5;
+    let probe = TrainOptions {
+        epochs: Some(1),
+        steps: Some(probe_steps),
+        resume: false,
+        // A step takes as long from random weights: the probe needs no weights file.
+        no_pretrained: true,
+        // The real views' features of a frozen backbone are found again by the run.
+        ..args.clone()
+    };
+    let clock = StepClock::default();
+    let t = std::time::Instant::now();
+    let outcome = run(scene, depth_dir, &probe, probe_dir, device, &clock)?;
+    let wall = t.elapsed().as_secs_f64();
+    let _ = std::fs::remove_dir_all(probe_dir);
+    let times = clock.times.into_inner().unwrap_or_default();
+    // Time per step between the first and the last step's report; set-up up to the first.
+    let (first, last) = match (times.first(), times.last()) {
+        (Some(f), Some(l)) if times.len() > 1 => (*f, *l),
+        _ => (wall, wall),
+    };
+    let secs_per_step = ((last - first) / (times.len().max(2) - 1) as f64).max(1e-9);
+    let steps = cfg.epochs.saturating_mul(cfg.steps_for(outcome.real_pairs));
+    let overhead_secs = (first - secs_per_step).max(0.0);
+    Ok(Estimate {
+        steps,
+        secs_per_step,
+        probe_steps,
+        overhead_secs,
+        total_secs: overhead_secs + steps as f64 * secs_per_step,
+    })
+}
+
+/// Records when each training step was reported (seconds since it was made).
+struct StepClock {
+    start: std::time::Instant,
+    times: std::sync::Mutex<Vec<f64>>,
+}
+
+impl Default for StepClock {
+    fn default() -> Self {
+        Self {
+            start: std::time::Instant::now(),
+            times: std::sync::Mutex::new(Vec::new()),
+        }
+    }
+}
+
+impl Progress for StepClock {
+    fn start(&self, _what: &str, _total: u64) {}
+    fn set(&self, _done: u64) {
+        if let Ok(mut t) = self.times.lock() {
+            t.push(self.start.elapsed().as_secs_f64());
+        }
+    }
+    fn inc(&self) {}
+    fn finish(&self) {}
+    fn message(&self, _text: &str) {}
+}
+
+/// A duration in words: `40 s`, `12 min`, `3.5 h`, `4.2 days`.
+pub fn human_duration(secs: f64) -> String {
+    if secs < 90.0 {
+        format!("{secs:.0} s")
+    } else if secs < 5400.0 {
+        format!("{:.0} min", secs / 60.0)
+    } else if secs < 2.0 * 86400.0 {
+        format!("{:.1} h", secs / 3600.0)
+    } else {
+        format!("{:.1} days", secs / 86400.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn durations_in_words() {
+        assert_eq!(human_duration(40.0), "40 s");
+        assert_eq!(human_duration(720.0), "12 min");
+        assert_eq!(human_duration(3.5 * 3600.0), "3.5 h");
+        assert_eq!(human_duration(4.2 * 86400.0), "4.2 days");
+    }
 }

@@ -78,6 +78,8 @@ pub struct TrainOutcome {
     pub real_pairs: usize,
     /// With `feature_cache`: whether the real views' features came from it (else computed).
     pub features_from_cache: bool,
+    /// What the caller should tell the user (e.g. a resume without optimiser state).
+    pub warnings: Vec<String>,
 }
 
 /// `v` as pretty JSON for the file `path`; a value that cannot be serialised is an error naming
@@ -167,12 +169,14 @@ pub fn train(
     model = refreeze(model);
     let ckpt = out.join("checkpoint.safetensors");
     let state_path = out.join("state.json");
+    let mut warnings = Vec::new();
     let (start_epoch, mut metrics, mut model, mut optim) = recover(
         out,
         resume,
         model,
         AdamConfig::new().init(),
         cfg.freeze_backbone,
+        &mut warnings,
     )?;
     if cfg.bn_eval_after_first_drop && start_epoch >= cfg.lr_step_epochs {
         model = refreeze(model.into_eval_mode_training());
@@ -269,6 +273,7 @@ pub fn train(
         metrics,
         real_pairs: pairs.pairs.len(),
         features_from_cache,
+        warnings,
     })
 }
 
@@ -342,6 +347,7 @@ fn recover(
     mut model: reloc_model::RelativePoseModel,
     mut optim: burn::optim::ModuleOptimizer,
     freeze: reloc_model::Freeze,
+    warnings: &mut Vec<String>,
 ) -> Result<
     (
         usize,
@@ -387,10 +393,10 @@ fn recover(
             }
         } else {
             // A folder from before the resume files existed: weights only, Adam restarts.
-            eprintln!(
-                "warning: {} has no optimiser state for epoch {start_epoch}; resuming from the weights with fresh Adam moments",
+            warnings.push(format!(
+                "{} has no optimiser state for epoch {start_epoch}; resuming from the weights with fresh Adam moments",
                 out.display()
-            );
+            ));
             load_safetensors(&mut model, &ckpt)?;
         }
         // Keep only the committed epochs' lines (a kill may have left one more).

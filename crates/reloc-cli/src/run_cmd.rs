@@ -1,0 +1,126 @@
+//! `reloc run`: the whole method on the user's own dataset (Cambridge, 7-Scenes, COLMAP, reloc
+//! layout), resumable stage by stage, ending in the demo's report and a `commands.txt`.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::Args;
+use reloc_pipeline::dataset_run::{self, DatasetRunOptions, RunPreset};
+use reloc_pipeline::options::{DenseSource, SparseSource};
+use reloc_synth::ScenePreset;
+
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    /// Dataset folder (any layout reloc reads): its training split is the map and the training
+    /// set, its test split the queries.
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// Training preset: `cpu` (ImageNet MobileNetV2 frozen, correlation head), `cpu-tokens`,
+    /// `cpu-scratch` (no weights), `paper` (ResNet-34 fine-tuned, 1200 epochs: a GPU's work).
+    #[arg(long, value_enum, default_value_t = RunPreset::Cpu)]
+    pub preset: RunPreset,
+    /// `outdoor` or `indoor` synthesis values and loss weights (default: from the scene's
+    /// extent, as the analysis says).
+    #[arg(long, value_parser = crate::scene_preset_parser())]
+    pub scene_preset: Option<ScenePreset>,
+    /// Sparse metric depth (see `reloc depth --help`); default: the frames' own depth, else an
+    /// NVM or COLMAP model in the dataset folder.
+    #[arg(long)]
+    pub sparse: Option<SparseSource>,
+    /// Dense relative prior (see `reloc depth --help`); default `densify`.
+    #[arg(long)]
+    pub dense: Option<DenseSource>,
+    /// Working resolution: short side in pixels (default 90; 180 with `--preset paper`).
+    #[arg(long)]
+    pub short_side: Option<u32>,
+    /// Override the preset's epochs.
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// Override the preset's steps per epoch.
+    #[arg(long)]
+    pub steps: Option<usize>,
+    /// Grid `ROWSxCOLS` of the spatial tokens or of the correlation head.
+    #[arg(long, value_parser = reloc_pipeline::options::parse_grid)]
+    pub token_grid: Option<[usize; 2]>,
+    /// Also train the MLP head of the ablation (paper Table 3).
+    #[arg(long)]
+    pub mlp: bool,
+    /// Smoke-test sizes (2 epochs of 4 steps).
+    #[arg(long)]
+    pub quick: bool,
+    /// Run even when the training estimate is above `--confirm-above-hours`.
+    #[arg(long)]
+    pub yes: bool,
+    /// Ask for `--yes` when training is estimated to take longer than this.
+    #[arg(long, default_value_t = 3.0)]
+    pub confirm_above_hours: f64,
+    /// Never download weights (see `reloc demo --offline`).
+    #[arg(long)]
+    pub offline: bool,
+    /// `cpu` (default), `cuda[:N]` or `wgpu` (needs `--features cuda|wgpu`).
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output folder (default `reloc-out/run/<scene>`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+pub fn run(args: &RunArgs, reader: reloc_pipeline::options::SevenScenesReading) -> Result<()> {
+    let device = reloc_train::select_device(&args.device)?;
+    let scene = crate::dataset::open(&args.dataset)?;
+    crate::print_warnings(&scene.report.warnings);
+    let imagenet_weights = if args.preset.uses_mobilenet() {
+        crate::demo::imagenet_mobilenet(args.offline)
+    } else {
+        None
+    };
+    let options = DatasetRunOptions {
+        preset: args.preset,
+        scene_preset: args.scene_preset,
+        sparse: args.sparse.clone(),
+        dense: args.dense.clone(),
+        short_side: args.short_side,
+        epochs: args.epochs,
+        steps: args.steps,
+        token_grid: args.token_grid,
+        mlp: args.mlp,
+        seed: args.seed,
+        imagenet_weights,
+        quick: args.quick,
+        yes: args.yes,
+        confirm_above_secs: args.confirm_above_hours * 3600.0,
+        reader,
+    };
+    let plan = dataset_run::plan_for(&scene, &options)?;
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| crate::default_out("run", &scene.name));
+    eprintln!(
+        "[run] {}: {} train / {} test frames; depth {} + {} at {} px; preset {}; output {}",
+        scene.name,
+        scene.count(reloc_data::Split::Train),
+        scene.count(reloc_data::Split::Test),
+        plan.depth.sparse,
+        plan.depth.dense,
+        plan.depth.short_side.unwrap_or(0),
+        plan.train_preset,
+        out.display()
+    );
+    let report = reloc_pipeline::runner::run_plan(
+        &scene,
+        &plan,
+        &out,
+        &device,
+        &crate::progress::Bars::default(),
+        Vec::new(),
+    )?;
+    eprintln!(
+        "[run] report: {}; the same as single commands: {}",
+        report.display(),
+        out.join("commands.txt").display()
+    );
+    Ok(())
+}
