@@ -57,19 +57,19 @@ fn demo_weights(args: &DemoArgs) -> Option<PathBuf> {
 pub fn imagenet_mobilenet(offline: bool) -> Option<PathBuf> {
     match reloc_model::weights::find("mobilenet_v2", None, &reloc_model::weights::process_env) {
         Ok(p) => {
-            eprintln!("[demo] ImageNet MobileNetV2: {}", p.display());
+            eprintln!("[weights] ImageNet MobileNetV2: {}", p.display());
             Some(p)
         }
         Err(e) if offline => {
-            eprintln!("[demo] {e}\n[demo] --offline: running the weight-free cpu-scratch preset");
+            eprintln!("[weights] {e}\n[weights] --offline: no ImageNet MobileNetV2 (the weight-free variant runs)");
             None
         }
         Err(_) => {
-            eprintln!("[demo] torchvision's mobilenet_v2-b0353104.pth is not on this machine; fetching it (once) into reloc's cache (--offline forbids this)");
+            eprintln!("[weights] torchvision's mobilenet_v2-b0353104.pth is not on this machine; fetching it (once) into reloc's cache (--offline forbids this)");
             match crate::weights_cmd::fetch("mobilenet_v2", None) {
                 Ok(p) => Some(p),
                 Err(e) => {
-                    eprintln!("[demo] fetching failed: {e:#}\n[demo] running the weight-free cpu-scratch preset");
+                    eprintln!("[weights] fetching failed: {e:#}\n[weights] the weight-free variant runs");
                     None
                 }
             }

@@ -72,7 +72,13 @@ pub fn run(args: &RunArgs, reader: reloc_pipeline::options::SevenScenesReading) 
     let scene = crate::dataset::open(&args.dataset)?;
     crate::print_warnings(&scene.report.warnings);
     let imagenet_weights = if args.preset.uses_mobilenet() {
-        crate::demo::imagenet_mobilenet(args.offline)
+        let w = crate::demo::imagenet_mobilenet(args.offline);
+        anyhow::ensure!(
+            w.is_some(),
+            "--preset {} needs torchvision's ImageNet MobileNetV2 (`reloc weights fetch mobilenet_v2`, or RELOC_WEIGHTS); without it use --preset cpu-scratch",
+            args.preset.name()
+        );
+        w
     } else {
         None
     };

@@ -440,14 +440,19 @@ pub fn run_plan(
                 device,
             )?;
             let total = est.total_secs * methods.len() as f64;
+            let pools = if est.pools > 0 {
+                format!(", {} pools of synthetic views at {:.0} s", est.pools, est.secs_per_pool)
+            } else {
+                String::new()
+            };
             progress.message(&format!(
-                "[run] training {} models: about {} on this device ({} steps a model at {:.3} s a step, from a {}-step probe, + {:.0} s of loading a model)",
+                "[reloc] training {} models: about {} on this device (a model: {:.0} s of set-up{pools}, {} steps at {:.3} s; from a {}-step probe)",
                 methods.len(),
                 crate::train::human_duration(total),
+                est.overhead_secs,
                 est.steps,
                 est.secs_per_step,
                 est.probe_steps,
-                est.overhead_secs
             ));
             crate::error::ensure!(
                 confirm.yes || total <= confirm.above_secs,

@@ -309,8 +309,13 @@ pub struct Estimate {
     pub secs_per_step: f64,
     /// Steps the probe ran.
     pub probe_steps: usize,
-    /// Time of a model's set-up (loading views, features of a frozen backbone, the first pool).
+    /// Time of a model's set-up (loading the views, the real views' features of a frozen
+    /// backbone).
     pub overhead_secs: f64,
+    /// With a frozen backbone: pools of synthetic views the run draws, and the probe's time for
+    /// one (its views synthesised and their features computed).
+    pub pools: usize,
+    pub secs_per_pool: f64,
     /// The estimate for one model.
     pub total_secs: f64,
 }
@@ -341,26 +346,47 @@ pub fn estimate(
     let wall = t.elapsed().as_secs_f64();
     let _ = std::fs::remove_dir_all(probe_dir);
     let times = clock.times.into_inner().unwrap_or_default();
-    // Time per step between the first and the last step's report; set-up up to the first.
+    let train_start = clock.train_start.into_inner().ok().flatten().unwrap_or(0.0);
+    // Time per step between the first and the last step's report; before the first step: the
+    // set-up (views, real features) up to the training's start, then the first pool.
     let (first, last) = match (times.first(), times.last()) {
         (Some(f), Some(l)) if times.len() > 1 => (*f, *l),
         _ => (wall, wall),
     };
     let secs_per_step = ((last - first) / (times.len().max(2) - 1) as f64).max(1e-9);
-    let steps = cfg.epochs.saturating_mul(cfg.steps_for(outcome.real_pairs));
-    let overhead_secs = (first - secs_per_step).max(0.0);
+    let steps = cfg
+        .epochs
+        .saturating_mul(cfg.steps_for(outcome.real_pairs));
+    let frozen = cfg.freeze_backbone == reloc_model::Freeze::All;
+    let (pools, secs_per_pool) = if frozen {
+        (
+            cfg.epochs.div_ceil(cfg.pool_refresh_epochs.max(1)),
+            (first - secs_per_step - train_start).max(0.0),
+        )
+    } else {
+        (0, 0.0)
+    };
+    let overhead_secs = if frozen {
+        train_start
+    } else {
+        (first - secs_per_step).max(0.0)
+    };
     Ok(Estimate {
         steps,
         secs_per_step,
         probe_steps,
         overhead_secs,
-        total_secs: overhead_secs + steps as f64 * secs_per_step,
+        pools,
+        secs_per_pool,
+        total_secs: overhead_secs + pools as f64 * secs_per_pool + steps as f64 * secs_per_step,
     })
 }
 
-/// Records when each training step was reported (seconds since it was made).
+/// Records when the training began and when each step was reported (seconds since it was
+/// made).
 struct StepClock {
     start: std::time::Instant,
+    train_start: std::sync::Mutex<Option<f64>>,
     times: std::sync::Mutex<Vec<f64>>,
 }
 
@@ -368,13 +394,20 @@ impl Default for StepClock {
     fn default() -> Self {
         Self {
             start: std::time::Instant::now(),
+            train_start: std::sync::Mutex::new(None),
             times: std::sync::Mutex::new(Vec::new()),
         }
     }
 }
 
 impl Progress for StepClock {
-    fn start(&self, _what: &str, _total: u64) {}
+    fn start(&self, what: &str, _total: u64) {
+        if what.starts_with("training") {
+            if let Ok(mut t) = self.train_start.lock() {
+                *t = Some(self.start.elapsed().as_secs_f64());
+            }
+        }
+    }
     fn set(&self, _done: u64) {
         if let Ok(mut t) = self.times.lock() {
             t.push(self.start.elapsed().as_secs_f64());
