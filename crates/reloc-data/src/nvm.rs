@@ -1,4 +1,4 @@
-//! NVM_V3 reader (VisualSFM): cameras and points, the format of Cambridge Landmarks'
+//! NVM_V3 reader and writer (VisualSFM): cameras and points, the format of Cambridge Landmarks'
 //! `reconstruction.nvm`.
 //!
 //! # Format
@@ -29,13 +29,25 @@
 //!   whitespace (tabs too), so image names cannot contain whitespace (VisualSFM's own reader has
 //!   the same limit). Counts in the file never size an allocation beyond the number of lines
 //!   (or fields) actually present.
+//!
+//! # Writing
+//! [`format_nvm`] writes the layout above with the same conventions, so that [`parse_nvm`] reads
+//! back the same model: header `NVM_V3` (with `FixedK fx cx fy cy` if
+//! [`NvmModel::fixed_calibration`] is set), one line per camera `<name> <focal> <qw qx qy qz>
+//! <cx cy cz> <radial distortion> 0` with the `cam_from_world` quaternion (w first, `w >= 0`) and
+//! the camera **centre**, one line per point with its measurements (pixels relative to the image
+//! centre, as stored in [`NvmMeasurement`]), then `0` (the empty model that ends the model list;
+//! no PLY section). Numbers are written as the shortest text that reads back to the same `f64`.
+//! [`write_nvm`] first checks that the model can be written and read back (names without
+//! whitespace, finite numbers, positive focal lengths, measurement image indices in range).
 
+use std::fmt::Write as _;
 use std::path::Path;
 
 use nalgebra::{Matrix3, Matrix4, Vector3};
-use reloc_geometry::{unit_quaternion_wxyz, Pose};
+use reloc_geometry::{quaternion_to_wxyz, unit_quaternion_wxyz, Pose};
 
-use crate::text::{parse_f64, parse_int, read_text};
+use crate::text::{fmt_f64, parse_f64, parse_int, read_text};
 use crate::{DataError, LoadReport};
 
 /// A parsed NVM file: the first model's cameras and points.
@@ -433,6 +445,144 @@ fn parse_point(
     })
 }
 
+/// NVM_V3 text of `model` (see the module documentation, *Writing*): the layout and conventions
+/// [`parse_nvm`] reads, so that parsing the text gives back the same cameras (names, focal
+/// lengths, poses, radial distortion) and points (positions, colours, measurements). Only
+/// [`NvmModel::cameras`], [`NvmModel::points`] and [`NvmModel::fixed_calibration`] are written
+/// (`report`, `line` and `input_quaternion_norm` describe a file read, not the model). The text
+/// is not checked: a name with whitespace or a non-finite number gives a file that does not read
+/// back; [`write_nvm`] checks first.
+pub fn format_nvm(model: &NvmModel) -> String {
+    let mut s = String::from("NVM_V3");
+    if let Some(k) = &model.fixed_calibration {
+        let _ = write!(
+            s,
+            " FixedK {} {} {} {}",
+            fmt_f64(k.fx),
+            fmt_f64(k.cx),
+            fmt_f64(k.fy),
+            fmt_f64(k.cy)
+        );
+    }
+    s.push_str("\n\n");
+    let _ = writeln!(s, "{}", model.cameras.len());
+    for c in &model.cameras {
+        // The quaternion is `cam_from_world` (the inverse of `Pose::world_from_cam`), w first;
+        // then the camera centre, not the translation.
+        let q = quaternion_to_wxyz(&c.pose.world_from_cam.inverse());
+        let centre = c.pose.centre_world;
+        let _ = write!(s, "{} {}", c.name, fmt_f64(c.focal_px));
+        for v in q.iter().chain(centre.iter()) {
+            let _ = write!(s, " {}", fmt_f64(*v));
+        }
+        let _ = writeln!(s, " {} 0", fmt_f64(c.radial_distortion));
+    }
+    if model.cameras.is_empty() {
+        // A camera count of 0 is the end-of-models marker: nothing may follow.
+        return s;
+    }
+    let _ = write!(s, "\n{}\n", model.points.len());
+    for p in &model.points {
+        let _ = write!(
+            s,
+            "{} {} {} {} {} {} {}",
+            fmt_f64(p.xyz.x),
+            fmt_f64(p.xyz.y),
+            fmt_f64(p.xyz.z),
+            p.rgb[0],
+            p.rgb[1],
+            p.rgb[2],
+            p.measurements.len()
+        );
+        for m in &p.measurements {
+            let _ = write!(
+                s,
+                " {} {} {} {}",
+                m.image_index,
+                m.feature_index,
+                fmt_f64(m.x),
+                fmt_f64(m.y)
+            );
+        }
+        s.push('\n');
+    }
+    s.push_str("\n0\n");
+    s
+}
+
+/// Check that [`format_nvm`] gives text that [`parse_nvm`] reads back to `model`: image names
+/// non-empty and without whitespace, focal lengths finite and positive, every number finite,
+/// measurement image indices in range, and no points without cameras. `source` names the model
+/// in the error.
+pub fn check_writable(model: &NvmModel, source: &str) -> Result<(), DataError> {
+    let invalid = |message: String| DataError::Invalid {
+        file: source.to_string(),
+        message,
+    };
+    if let Some(k) = &model.fixed_calibration {
+        if ![k.fx, k.cx, k.fy, k.cy].iter().all(|v| v.is_finite()) {
+            return Err(invalid("FixedK calibration: non-finite value".into()));
+        }
+    }
+    for (i, c) in model.cameras.iter().enumerate() {
+        if c.name.is_empty() || c.name.chars().any(char::is_whitespace) {
+            return Err(invalid(format!(
+                "camera {i}: name {:?} cannot be written (NVM names are one whitespace-free field)",
+                truncate(&c.name)
+            )));
+        }
+        if !(c.focal_px.is_finite() && c.focal_px > 0.0) {
+            return Err(invalid(format!(
+                "camera {i} ({}): focal length {} is not finite and positive",
+                truncate(&c.name),
+                c.focal_px
+            )));
+        }
+        let finite = c.radial_distortion.is_finite()
+            && c.pose.centre_world.iter().all(|v| v.is_finite())
+            && c.pose.world_from_cam.coords.iter().all(|v| v.is_finite());
+        if !finite {
+            return Err(invalid(format!(
+                "camera {i} ({}): non-finite pose or radial distortion",
+                truncate(&c.name)
+            )));
+        }
+    }
+    if model.cameras.is_empty() && !model.points.is_empty() {
+        return Err(invalid(format!(
+            "{} points but no cameras: a model without cameras ends the file",
+            model.points.len()
+        )));
+    }
+    let n_cameras = model.cameras.len();
+    for (k, p) in model.points.iter().enumerate() {
+        if !p.xyz.iter().all(|v| v.is_finite()) {
+            return Err(invalid(format!("point {k}: non-finite position")));
+        }
+        for (j, m) in p.measurements.iter().enumerate() {
+            if m.image_index >= n_cameras {
+                return Err(invalid(format!(
+                    "point {k} measurement {j}: image index {} out of range ({n_cameras} cameras)",
+                    m.image_index
+                )));
+            }
+            if !(m.x.is_finite() && m.y.is_finite()) {
+                return Err(invalid(format!(
+                    "point {k} measurement {j}: non-finite coordinates"
+                )));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Write `model` as an NVM_V3 file at `path` ([`format_nvm`]), after [`check_writable`];
+/// atomically (a temporary sibling, then a rename).
+pub fn write_nvm(path: &Path, model: &NvmModel) -> Result<(), DataError> {
+    check_writable(model, &path.display().to_string())?;
+    crate::reloc_layout::write_atomic(path, format_nvm(model).as_bytes())
+}
+
 /// At most 40 characters of `s`, for messages about arbitrary input.
 fn truncate(s: &str) -> String {
     if s.chars().count() <= 40 {
@@ -637,6 +787,182 @@ mod tests {
         let m = parse_nvm("NVM_V3\n1\na 1 1 0 0 0 0 0 0 0\n", "e.nvm").unwrap();
         assert_eq!(m.cameras.len(), 1);
         assert!(m.report.warnings[0].contains("no point count"));
+    }
+
+    /// A model with awkward numbers: rotations about every axis (so `w` of `cam_from_world`
+    /// is sometimes negative before canonicalisation), large and tiny coordinates, negative
+    /// zero, points with zero to three measurements.
+    fn model_for_round_trip() -> NvmModel {
+        use nalgebra::UnitQuaternion;
+        let mut cameras = Vec::new();
+        for i in 0..5 {
+            let t = i as f64;
+            let rot = UnitQuaternion::from_euler_angles(0.3 * t - 0.7, 1.1 * t, -2.9 + 1.7 * t);
+            let centre = Vector3::new(738.038 + t * 1e3, -6.17486e-7 * t, -41.8371 * t - 0.0);
+            cameras.push(NvmCamera {
+                name: format!("seq{}/frame{:05}.png", i % 2 + 1, i + 1),
+                focal_px: 1670.0 + 0.123456789 * t,
+                pose: Pose::new(rot, centre),
+                radial_distortion: if i == 2 { -0.0810989 } else { 0.0 },
+                input_quaternion_norm: 1.0,
+                line: 0,
+            });
+        }
+        let points = (0..7)
+            .map(|k| NvmPoint {
+                xyz: Vector3::new(k as f64 / 3.0, -1e-9 * k as f64, 1e7 + k as f64 * 0.1),
+                rgb: [k as u8 * 30, 255 - k as u8, 7],
+                measurements: (0..k % 4)
+                    .map(|j| NvmMeasurement {
+                        image_index: (k + j) % 5,
+                        feature_index: (k * 100 + j) as u32,
+                        x: -959.5 + k as f64 * 0.25,
+                        y: 539.5 - j as f64 / 7.0,
+                    })
+                    .collect(),
+            })
+            .collect();
+        NvmModel {
+            cameras,
+            points,
+            fixed_calibration: None,
+            report: LoadReport::default(),
+        }
+    }
+
+    fn assert_same_model(a: &NvmModel, b: &NvmModel) {
+        assert_eq!(a.cameras.len(), b.cameras.len());
+        for (x, y) in a.cameras.iter().zip(&b.cameras) {
+            assert_eq!(x.name, y.name);
+            assert_eq!(x.focal_px, y.focal_px);
+            assert_eq!(x.radial_distortion, y.radial_distortion);
+            assert!((x.pose.centre_world - y.pose.centre_world).norm() < 1e-9);
+            assert!(x.pose.world_from_cam.angle_to(&y.pose.world_from_cam) < 1e-9);
+            assert!((y.input_quaternion_norm - 1.0).abs() < 1e-12);
+        }
+        assert_eq!(a.points, b.points);
+        assert_eq!(a.fixed_calibration, b.fixed_calibration);
+    }
+
+    #[test]
+    fn format_then_parse_gives_the_same_model() {
+        let mut model = model_for_round_trip();
+        let text = format_nvm(&model);
+        assert!(text.starts_with("NVM_V3\n\n5\n"), "{text}");
+        assert!(text.ends_with("\n0\n"), "{text}");
+        let back = parse_nvm(&text, "rt.nvm").unwrap();
+        assert!(
+            back.report.warnings.is_empty(),
+            "{:?}",
+            back.report.warnings
+        );
+        assert_same_model(&model, &back);
+        // The camera lines follow the documented convention: the `cam_from_world` quaternion,
+        // w first and w >= 0, then the centre (not the translation).
+        let line: Vec<f64> = text
+            .lines()
+            .nth(3)
+            .unwrap()
+            .split_whitespace()
+            .collect::<Vec<_>>()[1..]
+            .iter()
+            .map(|t| t.parse().unwrap())
+            .collect();
+        let c = &model.cameras[0];
+        let q = quaternion_to_wxyz(&c.pose.cam_from_world().0);
+        assert_eq!(&line[1..5], &q[..]);
+        assert!(line[1] >= 0.0);
+        assert_eq!(
+            &line[5..8],
+            &[
+                c.pose.centre_world.x,
+                c.pose.centre_world.y,
+                c.pose.centre_world.z
+            ]
+        );
+        assert_eq!(line[9], 0.0);
+        // Formatting what was parsed reads back the same again (the text itself may differ in the
+        // last digit of a quaternion component, which the reader normalises); FixedK too.
+        assert_same_model(&back, &parse_nvm(&format_nvm(&back), "rt2.nvm").unwrap());
+        model.fixed_calibration = Some(NvmFixedK {
+            fx: 500.0,
+            cx: 320.0,
+            fy: 501.5,
+            cy: 239.5,
+        });
+        let text = format_nvm(&model);
+        assert!(
+            text.starts_with("NVM_V3 FixedK 500 320 501.5 239.5\n"),
+            "{text}"
+        );
+        assert_same_model(&model, &parse_nvm(&text, "rt.nvm").unwrap());
+    }
+
+    #[test]
+    fn written_measurements_reproject_like_the_tiny_file() {
+        // The same camera and point as `TINY`'s `a.jpg`: the writer's measurement is the
+        // projection relative to the image centre, and writing then reading keeps it.
+        let m = parse_nvm(TINY, "tiny.nvm").unwrap();
+        let back = parse_nvm(&format_nvm(&m), "again.nvm").unwrap();
+        assert_same_model(&m, &back);
+        let a = &back.cameras[0];
+        let p = &back.points[0];
+        let pc = a.pose.cam_from_world_point(&p.xyz);
+        let (u, v) = (a.focal_px * pc.x / pc.z, a.focal_px * pc.y / pc.z);
+        assert!((u - p.measurements[0].x).abs() < 1e-9 && (v - p.measurements[0].y).abs() < 1e-9);
+    }
+
+    #[test]
+    fn write_nvm_checks_and_writes_atomically() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("reconstruction.nvm");
+        let model = model_for_round_trip();
+        write_nvm(&path, &model).unwrap();
+        assert_same_model(&model, &read_nvm(&path).unwrap());
+        assert!(!dir.path().join("reconstruction.tmp-write").exists());
+
+        let bad = |f: &dyn Fn(&mut NvmModel), needle: &str| {
+            let mut m = model_for_round_trip();
+            f(&mut m);
+            let err = write_nvm(&dir.path().join("bad.nvm"), &m).unwrap_err();
+            assert!(matches!(err, DataError::Invalid { .. }), "{err}");
+            assert!(err.to_string().contains(needle), "{err}");
+            assert!(!dir.path().join("bad.nvm").exists());
+        };
+        bad(&|m| m.cameras[1].name = "with space.png".into(), "camera 1");
+        bad(&|m| m.cameras[0].name.clear(), "camera 0");
+        bad(&|m| m.cameras[2].focal_px = 0.0, "focal length");
+        bad(&|m| m.cameras[3].radial_distortion = f64::NAN, "non-finite");
+        bad(
+            &|m| m.cameras[4].pose.centre_world.y = f64::INFINITY,
+            "camera 4",
+        );
+        bad(&|m| m.points[5].xyz.z = f64::NAN, "point 5");
+        bad(
+            &|m| m.points[3].measurements[2].image_index = 5,
+            "out of range",
+        );
+        bad(
+            &|m| m.points[2].measurements[0].y = f64::NEG_INFINITY,
+            "point 2 measurement 0",
+        );
+        bad(&|m| m.cameras.clear(), "no cameras");
+        bad(
+            &|m| {
+                m.fixed_calibration = Some(NvmFixedK {
+                    fx: f64::NAN,
+                    cx: 0.0,
+                    fy: 1.0,
+                    cy: 0.0,
+                })
+            },
+            "FixedK",
+        );
+        // An empty model is the end-of-models marker alone and reads back empty.
+        let empty = NvmModel::default();
+        write_nvm(&path, &empty).unwrap();
+        let back = read_nvm(&path).unwrap();
+        assert!(back.cameras.is_empty() && back.points.is_empty());
     }
 
     #[test]

@@ -2,6 +2,17 @@
 
 use crate::DataError;
 
+/// Shortest text that reads back as the same `f64` (plain decimals for magnitudes in
+/// `[1e-5, 1e16)` and zero, exponent notation otherwise, so tiny values stay short).
+pub(crate) fn fmt_f64(v: f64) -> String {
+    let a = v.abs();
+    if v == 0.0 || (1e-5..1e16).contains(&a) {
+        format!("{v}")
+    } else {
+        format!("{v:e}")
+    }
+}
+
 /// Parse one whitespace-separated field as a finite `f64`.
 pub(crate) fn parse_f64(
     file: &str,

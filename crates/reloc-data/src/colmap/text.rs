@@ -8,7 +8,7 @@ use nalgebra::Vector3;
 use reloc_geometry::unit_quaternion_wxyz;
 
 use super::{CameraModel, ColmapCamera, ColmapImage, ColmapPoint2D, ColmapPoint3D, TrackElement};
-use crate::text::{parse_f64, parse_int};
+use crate::text::{fmt_f64, parse_f64, parse_int};
 use crate::DataError;
 
 /// Data lines of a COLMAP text file: 1-based number and trimmed content, without blank and `#`
@@ -250,16 +250,6 @@ pub fn parse_points3d_txt(text: &str, source: &str) -> Result<Vec<ColmapPoint3D>
         });
     }
     Ok(out)
-}
-
-/// Shortest text that reads back as the same `f64`.
-fn fmt_f64(v: f64) -> String {
-    let a = v.abs();
-    if v == 0.0 || (1e-5..1e16).contains(&a) {
-        format!("{v}")
-    } else {
-        format!("{v:e}")
-    }
 }
 
 /// `cameras.txt` text.
