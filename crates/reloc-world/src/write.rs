@@ -8,7 +8,18 @@
 //! * `Reloc`: `images/<name>.png`, `depth/<name>.png` (16-bit, metres = value × depth_scale_m).
 //! * `Cambridge`: `seqK/frameNNNNN.png`, `depth/seqK/frameNNNNN.png`, plus `dataset_train.txt` /
 //!   `dataset_test.txt` with the three header lines of the original files and rows
-//!   `seqK/frameNNNNN.png X Y Z W P Q R` (camera centre; `cam_from_world` quaternion, w first).
+//!   `seqK/frameNNNNN.png X Y Z W P Q R` (camera centre; `cam_from_world` quaternion, w first),
+//!   and the SfM model a real scene ships, `reconstruction.nvm` (NVM_V3, written with
+//!   `reloc_data::nvm::write_nvm`, read by `reloc_data::nvm::read_nvm`): one camera per frame,
+//!   train and test, in plan order, named as in the lists (`seqK/frameNNNNN.png`), with the
+//!   world camera's focal length, the frame's pose and no radial distortion; and sparse points
+//!   from the exact rendered depth of the **training** frames only (test frames are queries): the
+//!   pixels of a regular grid ([`nvm_grid_step`] pixels apart, about [`NVM_GRID_POINTS_PER_FRAME`]
+//!   per frame) whose depth the depth PNG can hold, lifted to world coordinates, each with one
+//!   measurement (its frame, the pixel relative to the principal point = image centre, feature
+//!   index = running number within the frame) and the rendered colour. So
+//!   `reloc_depth::sparse::nvm_points_for_image` gives each training frame exact sparse depth
+//!   at its grid pixels, as it gives a real Cambridge image its SfM points.
 //! * `SevenScenes`: `seq-NN/frame-NNNNNN.{color.png,depth.png,pose.txt}` (depth uint16
 //!   millimetres, 0 = invalid; pose = 4x4 `world_from_cam`), `TrainSplit.txt` / `TestSplit.txt`
 //!   with lines `sequenceN` (CRLF), `camera-intrinsics.txt` (3x3 `K`). The depth scale is
@@ -24,12 +35,13 @@ use std::time::Instant;
 use image::codecs::png::{CompressionType, FilterType, PngEncoder};
 use image::{ImageBuffer, Luma, RgbImage};
 use rayon::prelude::*;
+use reloc_data::nvm::{NvmCamera, NvmMeasurement, NvmModel, NvmPoint};
 use reloc_data::reloc_layout::{
     pose_row_major, write_atomic, write_manifest, FrameRecord, Manifest,
 };
 use reloc_data::DepthPng;
-use reloc_data::{DataError, Split};
-use reloc_geometry::quaternion_to_wxyz;
+use reloc_data::{DataError, DepthMap, LoadReport, Split};
+use reloc_geometry::{quaternion_to_wxyz, PinholeCamera, Pose, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::plan::PlannedFrame;
@@ -171,6 +183,106 @@ pub fn cambridge_row(image: &str, pose: &reloc_geometry::Pose) -> String {
     )
 }
 
+/// About how many grid pixels each training frame contributes to `reconstruction.nvm`
+/// (see [`nvm_grid_step`]): enough for sparse depth and scale alignment, few enough that the
+/// default street (1600 training frames) writes about 100 000 points.
+pub const NVM_GRID_POINTS_PER_FRAME: u32 = 64;
+
+/// The finest grid spacing of the `reconstruction.nvm` points, pixels.
+pub const NVM_MIN_GRID_STEP_PX: u32 = 8;
+
+/// Spacing in pixels of the regular grid whose pixels become `reconstruction.nvm` points:
+/// `sqrt(width * height / NVM_GRID_POINTS_PER_FRAME)` rounded, at least
+/// [`NVM_MIN_GRID_STEP_PX`] (30 px at 320x180: 11 x 6 pixels; 8 px at 64x36: 8 x 4). The grid
+/// pixels are `(step / 2 + i step, step / 2 + j step)`.
+pub fn nvm_grid_step(width: u32, height: u32) -> u32 {
+    let area = width as f64 * height as f64;
+    let step = (area / NVM_GRID_POINTS_PER_FRAME as f64).sqrt().round();
+    (step as u32).max(NVM_MIN_GRID_STEP_PX)
+}
+
+/// One `reconstruction.nvm` point seen by one frame: world position, colour, integer pixel.
+#[derive(Clone, Debug, PartialEq)]
+struct FramePoint {
+    xyz: Vector3<f64>,
+    rgb: [u8; 3],
+    pixel: (u32, u32),
+}
+
+/// The grid pixels of a frame whose depth is encodable in the depth PNG (`d16 > 0`: not sky,
+/// not beyond 65534 × the depth scale), lifted to world coordinates with the rendered depth.
+fn frame_points(
+    camera: &PinholeCamera,
+    pose: &Pose,
+    img: &RgbImage,
+    depth: &DepthMap,
+    d16: &ImageBuffer<Luma<u16>, Vec<u16>>,
+) -> Vec<FramePoint> {
+    let step = nvm_grid_step(camera.width, camera.height);
+    let mut out = Vec::new();
+    for v in (step / 2..camera.height).step_by(step as usize) {
+        for u in (step / 2..camera.width).step_by(step as usize) {
+            let i = v as usize * camera.width as usize + u as usize;
+            let d = depth.depth_m.get(i).copied().unwrap_or(0.0) as f64;
+            let encodable = d16.as_raw().get(i).is_some_and(|q| *q > 0);
+            if !(encodable && d.is_finite() && d > 0.0) {
+                continue;
+            }
+            let xyz = pose.world_from_cam_point(&camera.unproject(u as f64, v as f64, d));
+            out.push(FramePoint {
+                xyz,
+                rgb: img.get_pixel_checked(u, v).map_or([0; 3], |c| c.0),
+                pixel: (u, v),
+            });
+        }
+    }
+    out
+}
+
+/// The `reconstruction.nvm` model: one camera per frame (`names[k]` for `frames[k]`), the points
+/// of each frame in `points[k]` with one measurement each (pixel relative to the principal
+/// point, which is the image centre; feature index = running number within the frame).
+fn nvm_model(
+    camera: &PinholeCamera,
+    frames: &[PlannedFrame],
+    names: &[&str],
+    points: &[Vec<FramePoint>],
+) -> NvmModel {
+    let cameras = frames
+        .iter()
+        .zip(names)
+        .map(|(f, name)| NvmCamera {
+            name: name.to_string(),
+            focal_px: camera.fx,
+            pose: f.pose,
+            radial_distortion: 0.0,
+            input_quaternion_norm: 1.0,
+            line: 0,
+        })
+        .collect();
+    let mut nvm_points = Vec::with_capacity(points.iter().map(Vec::len).sum());
+    for (image_index, frame_points) in points.iter().enumerate() {
+        for (feature_index, p) in (0u32..).zip(frame_points) {
+            nvm_points.push(NvmPoint {
+                xyz: p.xyz,
+                rgb: p.rgb,
+                measurements: vec![NvmMeasurement {
+                    image_index,
+                    feature_index,
+                    x: p.pixel.0 as f64 - camera.cx,
+                    y: p.pixel.1 as f64 - camera.cy,
+                }],
+            });
+        }
+    }
+    NvmModel {
+        cameras,
+        points: nvm_points,
+        fixed_calibration: None,
+        report: LoadReport::default(),
+    }
+}
+
 /// The header of the Cambridge Landmarks `dataset_*.txt` files.
 pub const CAMBRIDGE_HEADER: &str =
     "Visual Landmark Dataset V1\nImageFile, Camera Position [X Y Z], Camera Orientation [W P Q R]\n\n";
@@ -217,15 +329,22 @@ pub fn generate(
     }
     let total = frames.len();
     let done = AtomicUsize::new(0);
-    let valid: Vec<f64> = frames
+    let with_nvm = opts.format == OutputFormat::Cambridge;
+    let rendered: Vec<(f64, Vec<FramePoint>)> = frames
         .par_iter()
         .zip(all_paths.par_iter())
-        .map(|(f, p)| -> Result<f64, WorldError> {
+        .map(|(f, p)| -> Result<(f64, Vec<FramePoint>), WorldError> {
             let (img, depth) = render_with_light(&scene, &camera, &f.pose, &f.light);
             write_rgb(&out.join(&p.image), &img)?;
             let d16 = depth.to_u16(depth_scale_m);
             let valid = d16.as_raw().iter().filter(|v| **v > 0).count() as f64
                 / d16.as_raw().len().max(1) as f64;
+            // SfM-like points for `reconstruction.nvm`, from training frames only.
+            let points = if with_nvm && f.split == Split::Train {
+                frame_points(&camera, &f.pose, &img, &depth, &d16)
+            } else {
+                Vec::new()
+            };
             write_depth(&out.join(&p.depth), &d16)?;
             if let Some(pose_txt) = &p.pose_txt {
                 let path = out.join(pose_txt);
@@ -233,9 +352,10 @@ pub fn generate(
             }
             let n = done.fetch_add(1, Ordering::SeqCst) + 1;
             progress(n, total);
-            Ok(valid)
+            Ok((valid, points))
         })
         .collect::<Result<_, _>>()?;
+    let (valid, points): (Vec<f64>, Vec<Vec<FramePoint>>) = rendered.into_iter().unzip();
 
     // Manifest.
     let mut manifest = Manifest::new(config.name.clone(), depth_scale_m);
@@ -275,6 +395,9 @@ pub fn generate(
                 }
                 write_atomic(&out.join(file), text.as_bytes())?;
             }
+            let names: Vec<&str> = all_paths.iter().map(|p| p.image.as_str()).collect();
+            let model = nvm_model(&camera, &frames, &names, &points);
+            reloc_data::nvm::write_nvm(&out.join("reconstruction.nvm"), &model)?;
         }
         OutputFormat::SevenScenes => {
             // The original has no intrinsics file; some copies ship one, and reloc-data reads it.
