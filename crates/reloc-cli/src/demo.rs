@@ -69,7 +69,9 @@ pub fn imagenet_mobilenet(offline: bool) -> Option<PathBuf> {
             match crate::weights_cmd::fetch("mobilenet_v2", None) {
                 Ok(p) => Some(p),
                 Err(e) => {
-                    eprintln!("[weights] fetching failed: {e:#}\n[weights] the weight-free variant runs");
+                    eprintln!(
+                        "[weights] fetching failed: {e:#}\n[weights] the weight-free variant runs"
+                    );
                     None
                 }
             }

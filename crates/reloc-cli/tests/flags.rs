@@ -2,6 +2,8 @@
 //! dataset is opened: the datasets named here do not exist, so an error about the flag (exit
 //! status 2, clap's usage error, with the accepted values) shows that no work started.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests may panic
+
 use std::process::Command;
 
 fn reloc(args: &[&str]) -> (i32, String) {

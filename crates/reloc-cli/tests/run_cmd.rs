@@ -3,6 +3,8 @@
 //! Cambridge reader: sparse depth from its `reconstruction.nvm`), and on the real redkitchen
 //! frames; resumable; with `commands.txt`; a training estimate that stops a long run.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests may panic
+
 mod common;
 
 use std::path::{Path, PathBuf};

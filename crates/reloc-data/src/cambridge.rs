@@ -213,9 +213,24 @@ pub fn open_scene(dir: &Path, options: &CambridgeOptions) -> Result<Scene, DataE
     let mut report = LoadReport::default();
     let mut frames = Vec::new();
     let nvm_path = dir.join("reconstruction.nvm");
+    // The image size the SfM ran at: the default (the original 1920x1080 frames, so that a
+    // folder of downscaled images is rescaled at load), unless the NVM's measurements all lie
+    // inside the stored images, whose size it then is (a model made at the stored size, e.g. a
+    // built-in world written in this layout).
+    let mut base_camera = options.default_camera;
     let focal_by_stem = if nvm_path.is_file() {
         let model = crate::nvm::read_nvm(&nvm_path)?;
         report.merge(model.report.clone());
+        if let Some(size) = stored_size_if_measured_there(dir, &model) {
+            base_camera = PinholeCamera {
+                width: size.0,
+                height: size.1,
+                fx: base_camera.fx,
+                fy: base_camera.fy,
+                cx: (size.0 as f64 - 1.0) / 2.0,
+                cy: (size.1 as f64 - 1.0) / 2.0,
+            };
+        }
         Some(
             model
                 .cameras
@@ -247,7 +262,7 @@ pub fn open_scene(dir: &Path, options: &CambridgeOptions) -> Result<Scene, DataE
         let list = read_list(&path, split, options)?;
         report.merge(list.report);
         for e in list.entries {
-            let mut camera = options.default_camera;
+            let mut camera = base_camera;
             if let Some(map) = &focal_by_stem {
                 match map.get(&stem(&e.name)) {
                     Some(f) if *f > 0.0 => {
@@ -294,6 +309,35 @@ pub fn open_scene(dir: &Path, options: &CambridgeOptions) -> Result<Scene, DataE
         frames,
         report,
     })
+}
+
+/// The size of the model's first image as stored in `dir`, when every measurement of the NVM
+/// model lies inside an image of that size (measurements are relative to the image centre).
+fn stored_size_if_measured_there(dir: &Path, model: &crate::nvm::NvmModel) -> Option<(u32, u32)> {
+    let first = model.cameras.first()?;
+    let (w, h) = image::image_dimensions(dir.join(&first.name))
+        .or_else(|_| {
+            // The NVM may name `.jpg` what is stored as `.png` (and the reverse).
+            let stem = crate::name_stem(&first.name);
+            ["png", "jpg", "jpeg"]
+                .iter()
+                .map(|ext| dir.join(format!("{stem}.{ext}")))
+                .find(|p| p.is_file())
+                .map_or(
+                    Err(image::ImageError::IoError(
+                        std::io::ErrorKind::NotFound.into(),
+                    )),
+                    image::image_dimensions,
+                )
+        })
+        .ok()?;
+    let (mut mx, mut my, mut any) = (0.0f64, 0.0f64, false);
+    for m in model.points.iter().flat_map(|p| &p.measurements) {
+        mx = mx.max(m.x.abs());
+        my = my.max(m.y.abs());
+        any = true;
+    }
+    (any && mx <= w as f64 / 2.0 + 1.0 && my <= h as f64 / 2.0 + 1.0).then_some((w, h))
 }
 
 fn stem(name: &str) -> String {

@@ -441,7 +441,10 @@ pub fn run_plan(
             )?;
             let total = est.total_secs * methods.len() as f64;
             let pools = if est.pools > 0 {
-                format!(", {} pools of synthetic views at {:.0} s", est.pools, est.secs_per_pool)
+                format!(
+                    ", {} pools of synthetic views at {:.0} s",
+                    est.pools, est.secs_per_pool
+                )
             } else {
                 String::new()
             };

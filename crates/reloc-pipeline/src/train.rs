@@ -354,9 +354,7 @@ pub fn estimate(
         _ => (wall, wall),
     };
     let secs_per_step = ((last - first) / (times.len().max(2) - 1) as f64).max(1e-9);
-    let steps = cfg
-        .epochs
-        .saturating_mul(cfg.steps_for(outcome.real_pairs));
+    let steps = cfg.epochs.saturating_mul(cfg.steps_for(outcome.real_pairs));
     let frozen = cfg.freeze_backbone == reloc_model::Freeze::All;
     let (pools, secs_per_pool) = if frozen {
         (

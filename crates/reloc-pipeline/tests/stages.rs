@@ -1,6 +1,8 @@
 //! The pipeline called as a library, stage by stage, on a tiny built-in world: typed options in,
 //! typed results out, artefacts where the docs say.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests may panic
+
 use reloc_pipeline::check::{self, CheckOptions};
 use reloc_pipeline::depth::{self, DepthOptions};
 use reloc_pipeline::evaluate::{self, EvalOptions};

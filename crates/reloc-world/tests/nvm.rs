@@ -162,4 +162,11 @@ fn cambridge_reconstruction_nvm_matches_the_rendered_depth() {
     );
     assert_eq!(cambridge.frames.len(), planned.len());
     assert!(cambridge.frames.iter().all(|f| f.camera.fx == cam.fx));
+    // The model was made at the stored image size (its measurements lie inside the images), so
+    // the camera is the stored images' own: the world's camera exactly, not the 1920x1080
+    // default of the original Cambridge frames.
+    for f in &cambridge.frames {
+        assert_eq!((f.camera.width, f.camera.height), (cam.width, cam.height));
+        assert!((f.camera.cx - cam.cx).abs() < 1e-9 && (f.camera.cy - cam.cy).abs() < 1e-9);
+    }
 }
