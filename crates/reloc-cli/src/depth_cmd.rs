@@ -34,6 +34,10 @@ pub struct DepthArgs {
     pub split: FrameSplit,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Skip (and list) frames whose names cannot name a file safely (`..`, absolute paths,
+    /// control characters, names colliding after mapping) instead of stopping.
+    #[arg(long)]
+    pub skip_bad: bool,
 }
 
 pub fn run(args: &DepthArgs) -> Result<DepthOutcome> {
@@ -44,6 +48,7 @@ pub fn run(args: &DepthArgs) -> Result<DepthOutcome> {
         short_side: args.short_side,
         split: args.split,
         seed: args.seed,
+        skip_bad: args.skip_bad,
     };
     let o = depth::run(
         &scene,
@@ -54,11 +59,15 @@ pub fn run(args: &DepthArgs) -> Result<DepthOutcome> {
     for f in o.failures.iter().take(10) {
         eprintln!("error: {f}");
     }
+    for f in &o.skipped {
+        eprintln!("skipped: {f}");
+    }
     eprintln!(
-        "depth: {} maps written to {} ({} failed); mean sparse fraction {:.3}; mean median relative error vs dataset depth {:.4}",
+        "depth: {} maps written to {} ({} failed, {} skipped); mean sparse fraction {:.3}; mean median relative error vs dataset depth {:.4}",
         o.maps,
         args.out.display(),
         o.failures.len(),
+        o.skipped.len(),
         o.mean_sparse_fraction,
         o.mean_median_rel_error
     );

@@ -38,6 +38,11 @@ struct Cli {
     /// redkitchen, see BENCHMARKS.md).
     #[arg(long, global = true, value_enum, default_value_t = SevenScenesReading::File)]
     seven_scenes: SevenScenesReading,
+    /// Read image and depth files that a dataset file names outside the dataset folder (refused
+    /// by default: a downloaded list must not make reloc read elsewhere). Views made by
+    /// `reloc split` say so themselves and need no flag.
+    #[arg(long, global = true)]
+    allow_outside_files: bool,
     #[command(subcommand)]
     command: Command,
 }
@@ -85,7 +90,10 @@ enum Command {
 
 fn main() -> Result<()> {
     let cli = Cli::parse();
-    dataset::set_options(cli.seven_scenes.open_options());
+    dataset::set_options(reloc_data::OpenOptions {
+        allow_outside: cli.allow_outside_files,
+        ..cli.seven_scenes.open_options()
+    });
     match cli.command {
         Command::Demo(args) => demo::run(&args),
         Command::Run(args) => run_cmd::run(&args, cli.seven_scenes),

@@ -30,6 +30,10 @@ pub struct SynthArgs {
     pub out: PathBuf,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Skip (and list) frames whose names cannot name a file safely (`..`, absolute paths,
+    /// control characters, names colliding after mapping) instead of stopping.
+    #[arg(long)]
+    pub skip_bad: bool,
 }
 
 pub fn run(args: &SynthArgs) -> Result<()> {
@@ -39,6 +43,7 @@ pub fn run(args: &SynthArgs) -> Result<()> {
         per_image: args.per_image,
         preset: args.preset,
         seed: args.seed,
+        skip_bad: args.skip_bad,
     };
     let o = synth::write_views(
         &scene,
@@ -47,6 +52,9 @@ pub fn run(args: &SynthArgs) -> Result<()> {
         &args.out,
         &crate::progress::Bars::default(),
     )?;
+    for f in &o.skipped {
+        eprintln!("skipped: {f}");
+    }
     eprintln!(
         "synth: {} views ({} usable, mean filled {:.1}%; {} preset) written to {}; contact sheet {}/contact_sheet.png (real | synthetic | mask)",
         o.views, o.usable, 100.0 * o.mean_filled_fraction, o.preset.name(), args.out.display(), args.out.display()

@@ -15,6 +15,7 @@ pub mod nvm;
 mod open;
 pub mod registration;
 pub mod reloc_layout;
+pub mod safe_path;
 mod scene;
 pub mod sevenscenes;
 mod text;

@@ -27,6 +27,10 @@ pub enum Layout {
 pub struct OpenOptions {
     pub cambridge: CambridgeOptions,
     pub seven_scenes: SevenScenesOptions,
+    /// Read files a dataset file names outside the dataset folder (refused by default:
+    /// `reloc_data::safe_path`).
+    #[serde(default)]
+    pub allow_outside: bool,
 }
 
 fn colmap_model_dir(dir: &Path) -> Option<PathBuf> {
@@ -79,12 +83,40 @@ pub fn open(path: &Path) -> Result<Scene, DataError> {
 /// Open a dataset folder of any supported layout.
 pub fn open_with(path: &Path, options: &OpenOptions) -> Result<Scene, DataError> {
     match detect_layout(path)? {
-        Layout::Reloc => crate::reloc_layout::read(path),
-        Layout::Cambridge => crate::cambridge::open_scene(path, &options.cambridge),
+        Layout::Reloc => crate::reloc_layout::read_with(path, options.allow_outside),
+        Layout::Cambridge => crate::cambridge::open_scene(path, &options.cambridge)
+            .and_then(|s| inside_or_allowed(s, path, options, "dataset_*.txt")),
         Layout::SevenScenes => crate::sevenscenes::open_scene(path, &options.seven_scenes),
         Layout::Colmap => {
             let dir = colmap_model_dir(path).unwrap_or_else(|| path.to_path_buf());
             crate::colmap::open_scene(&dir)
+                .and_then(|s| inside_or_allowed(s, path, options, "images.txt/.bin"))
         }
     }
+}
+
+/// `scene` unless a frame's name — the image path relative to the dataset as the list or the
+/// model names it — could lead out of the dataset folder (`..`, absolute, ...:
+/// [`crate::safe_path::name_fault`]) and `options` does not allow that.
+fn inside_or_allowed(
+    scene: Scene,
+    root: &Path,
+    options: &OpenOptions,
+    list: &str,
+) -> Result<Scene, DataError> {
+    if options.allow_outside {
+        return Ok(scene);
+    }
+    for f in &scene.frames {
+        if let Some(why) = crate::safe_path::name_fault(&f.name) {
+            return Err(DataError::Invalid {
+                file: root.join(list).display().to_string(),
+                message: format!(
+                    "frame {:?}: {why}; reloc reads such a file only with --allow-outside-files",
+                    f.name
+                ),
+            });
+        }
+    }
+    Ok(scene)
 }

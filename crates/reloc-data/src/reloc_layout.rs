@@ -37,6 +37,11 @@ pub struct Manifest {
     pub up_world: Option<[f64; 3]>,
     pub cameras: Vec<PinholeCamera>,
     pub frames: Vec<FrameRecord>,
+    /// The frames' files may lie outside the dataset folder (a view made by `reloc split`,
+    /// which references the source dataset's files). Without it, a path leading out of the
+    /// folder is refused unless the reader is told to allow it (`OpenOptions::allow_outside`).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub external_files: bool,
 }
 
 /// One frame of the manifest.
@@ -93,6 +98,7 @@ impl Manifest {
             up_world: None,
             cameras: Vec::new(),
             frames: Vec::new(),
+            external_files: false,
         }
     }
 }
@@ -165,12 +171,38 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), DataError> {
     std::fs::rename(&tmp, path).map_err(|e| DataError::io(path, e))
 }
 
-/// Read a dataset in reloc's layout.
+/// Read a dataset in reloc's layout (files outside its folder refused unless the manifest says
+/// `external_files`).
 pub fn read(dir: &Path) -> Result<Scene, DataError> {
+    read_with(dir, false)
+}
+
+/// [`read`], with `allow_outside`: files the manifest names outside the folder are read even
+/// when it does not say `external_files`.
+pub fn read_with(dir: &Path, allow_outside: bool) -> Result<Scene, DataError> {
     let path = dir.join(MANIFEST);
     let text = crate::text::read_text(&path)?;
     let manifest = parse_manifest(&text, &path.display().to_string())?;
-    scene_from_manifest(dir, &manifest, &path.display().to_string())
+    let source = path.display().to_string();
+    if !(allow_outside || manifest.external_files) {
+        for (i, rec) in manifest.frames.iter().enumerate() {
+            for (what, file) in [("image", Some(&rec.image)), ("depth", rec.depth.as_ref())] {
+                if let Some(file) = file {
+                    if !crate::safe_path::is_inside(dir, &dir.join(file)) {
+                        return Err(DataError::Invalid {
+                            file: source,
+                            message: format!(
+                                "frames[{i}] ({}): {what} `{file}` lies outside the dataset folder {}; reloc reads it only with --allow-outside-files",
+                                rec.name,
+                                dir.display()
+                            ),
+                        });
+                    }
+                }
+            }
+        }
+    }
+    scene_from_manifest(dir, &manifest, &source)
 }
 
 /// Convert a parsed manifest into a [`Scene`] rooted at `dir`.
@@ -260,6 +292,9 @@ pub fn manifest_from_scene(scene: &Scene, dir: &Path, depth_scale_m: f64) -> Man
                 _ => None,
             },
         });
+        let outside = |p: &Path| !crate::safe_path::is_inside(dir, p);
+        m.external_files |= outside(&f.image_path)
+            || matches!(&f.depth, Some(DepthSource::Png16 { path, .. }) if outside(path));
     }
     m
 }

@@ -17,8 +17,8 @@
 //! Errors are `reloc_data::DataError`s naming the file, line and field.
 
 pub mod formats;
-/// serde for f64 fields that may be NaN or infinite (JSON has neither): `null`, `"inf"`, `"-inf"`.
-pub mod json_f64;
+/// serde for f64 fields that may be NaN or infinite (in reloc-geometry, shared with training).
+pub use reloc_geometry::json_f64;
 mod metrics;
 pub mod read;
 pub mod report;

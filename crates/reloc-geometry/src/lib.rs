@@ -16,6 +16,7 @@
 mod camera;
 mod depth_map;
 mod error;
+pub mod json_f64;
 mod orientation;
 mod pose;
 pub mod seed;

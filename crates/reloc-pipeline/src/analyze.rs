@@ -21,15 +21,15 @@ pub struct SplitStats {
     /// Counts of yaw in 10° bins from -180°.
     pub yaw_hist_10deg: Vec<usize>,
     pub yaw_modes_deg: Vec<f64>,
-    #[serde(with = "reloc_eval::json_f64")]
+    #[serde(with = "reloc_geometry::json_f64")]
     pub pitch_mean_deg: f64,
-    #[serde(with = "reloc_eval::json_f64")]
+    #[serde(with = "reloc_geometry::json_f64")]
     pub pitch_std_deg: f64,
-    #[serde(with = "reloc_eval::json_f64")]
+    #[serde(with = "reloc_geometry::json_f64")]
     pub roll_mean_deg: f64,
-    #[serde(with = "reloc_eval::json_f64")]
+    #[serde(with = "reloc_geometry::json_f64")]
     pub roll_std_deg: f64,
-    #[serde(with = "reloc_eval::json_f64")]
+    #[serde(with = "reloc_geometry::json_f64")]
     pub height_std_m: f64,
 }
 
@@ -40,20 +40,20 @@ pub struct Analysis {
     pub frames_train: usize,
     pub frames_test: usize,
     pub up_world: [f64; 3],
-    #[serde(with = "reloc_eval::json_f64")]
+    #[serde(with = "reloc_geometry::json_f64")]
     pub up_inlier_fraction: f64,
-    #[serde(with = "reloc_eval::json_f64")]
+    #[serde(with = "reloc_geometry::json_f64")]
     pub up_median_angle_deg: f64,
     pub train_yaw_modes_deg: Vec<f64>,
-    #[serde(with = "reloc_eval::json_f64")]
+    #[serde(with = "reloc_geometry::json_f64")]
     pub test_yaw_uncovered_fraction: f64,
-    #[serde(with = "reloc_eval::json_f64")]
+    #[serde(with = "reloc_geometry::json_f64")]
     pub yaw_radius_deg: f64,
-    #[serde(with = "reloc_eval::json_f64")]
+    #[serde(with = "reloc_geometry::json_f64")]
     pub test_pose_uncovered_fraction: f64,
-    #[serde(with = "reloc_eval::json_f64")]
+    #[serde(with = "reloc_geometry::json_f64")]
     pub pose_radius_m: f64,
-    #[serde(with = "reloc_eval::json_f64")]
+    #[serde(with = "reloc_geometry::json_f64")]
     pub ground_extent_m: f64,
     pub train: Option<SplitStats>,
     pub test: Option<SplitStats>,
@@ -64,7 +64,7 @@ pub struct Analysis {
     pub ood_preset: String,
     /// `test_yaw_uncovered_fraction` against the training yaws plus 4 Out-of-Distribution samples
     /// per training pose (seed 0).
-    #[serde(with = "reloc_eval::json_f64")]
+    #[serde(with = "reloc_geometry::json_f64")]
     pub test_yaw_uncovered_fraction_with_ood: f64,
     pub non_unit_quaternions: usize,
     pub skipped_entries: usize,

@@ -45,14 +45,14 @@ impl Default for CheckOptions {
 pub struct KResult {
     pub k: usize,
     pub pairs: usize,
-    #[serde(with = "reloc_eval::json_f64")]
+    #[serde(with = "reloc_geometry::json_f64")]
     pub warp_psnr_db: f64,
-    #[serde(with = "reloc_eval::json_f64")]
+    #[serde(with = "reloc_geometry::json_f64")]
     pub copy_psnr_db: f64,
-    #[serde(with = "reloc_eval::json_f64")]
+    #[serde(with = "reloc_geometry::json_f64")]
     pub filled_fraction: f64,
     /// Pairs where the warp's PSNR beat the copy's.
-    #[serde(with = "reloc_eval::json_f64")]
+    #[serde(with = "reloc_geometry::json_f64")]
     pub warp_wins_fraction: f64,
 }
 

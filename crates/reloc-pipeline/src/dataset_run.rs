@@ -163,6 +163,7 @@ pub fn plan_for(scene: &Scene, opts: &DatasetRunOptions) -> Result<RunPlan> {
             short_side: Some(short_side),
             split: FrameSplit::Train,
             seed: opts.seed,
+            skip_bad: false,
         },
         check: CheckOptions {
             k: vec![2, 5, 10],

@@ -93,6 +93,7 @@ pub fn run(
             short_side: None,
             split: FrameSplit::Train,
             seed: args.seed,
+            skip_bad: false,
         },
         check: CheckOptions {
             k: vec![2, 5, 10],

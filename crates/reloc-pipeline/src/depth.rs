@@ -34,6 +34,10 @@ pub struct DepthOptions {
     /// Which frames (`Train`: what synthesis and training read).
     pub split: FrameSplit,
     pub seed: u64,
+    /// Frames whose names cannot name a file safely (`reloc_data::safe_path`) are skipped and
+    /// listed in [`DepthOutcome::skipped`] instead of stopping the stage.
+    #[serde(default)]
+    pub skip_bad: bool,
 }
 
 /// What the depth stage made.
@@ -43,12 +47,15 @@ pub struct DepthOutcome {
     pub maps: usize,
     /// One message per frame that failed.
     pub failures: Vec<String>,
+    /// With `skip_bad`: one message per frame skipped for its name.
+    #[serde(default)]
+    pub skipped: Vec<String>,
     /// Mean fraction of pixels with sparse depth.
-    #[serde(with = "reloc_eval::json_f64")]
+    #[serde(with = "reloc_geometry::json_f64")]
     pub mean_sparse_fraction: f64,
     /// Mean over frames of the median relative error against the dataset's own depth (NaN when
     /// the frames have none).
-    #[serde(with = "reloc_eval::json_f64")]
+    #[serde(with = "reloc_geometry::json_f64")]
     pub mean_median_rel_error: f64,
 }
 
@@ -103,11 +110,28 @@ pub fn run(
     out: &Path,
     progress: &dyn Progress,
 ) -> Result<DepthOutcome> {
-    let frames: Vec<&Frame> = scene
+    let admitted: Vec<&Frame> = scene
         .frames
         .iter()
         .filter(|f| args.split.admits(f.split))
         .collect();
+    // Every map's path, from the frame's name, checked before any work: a name from the dataset
+    // never chooses where the map is written, and two frames never write one file.
+    let source = scene.root.display().to_string();
+    let mut names = reloc_data::safe_path::OutputNames::default();
+    let mut frames: Vec<&Frame> = Vec::with_capacity(admitted.len());
+    let mut skipped = Vec::new();
+    for f in admitted {
+        let file = DepthSet::file_for(&f.name);
+        let checked = reloc_data::safe_path::check_name(&f.name, &source)
+            .and_then(|()| reloc_data::safe_path::output_path(out, &file, &source))
+            .and_then(|p| names.claim(&p, &f.name, &source));
+        match checked {
+            Ok(()) => frames.push(f),
+            Err(e) if args.skip_bad => skipped.push(e.to_string()),
+            Err(e) => return Err(e.into()),
+        }
+    }
     if frames.is_empty() {
         bail!(
             "{}: no frames in split {:?}",
@@ -198,7 +222,8 @@ pub fn run(
                     }
                 }
                 let file = DepthSet::file_for(&f.name);
-                fs::save_image(&fused.to_u16(scale_m), &out.join(&file))?;
+                let path = reloc_data::safe_path::output_path(out, &file, &source)?;
+                fs::save_image(&fused.to_u16(scale_m), &path)?;
                 progress.inc();
                 let tiles = (k % preview_step == 0)
                     .then(|| vec![rgb.clone(), depth_image(&sparse_map), depth_image(&fused)]);
@@ -256,6 +281,7 @@ pub fn run(
     Ok(DepthOutcome {
         maps: set.frames.len(),
         failures,
+        skipped,
         mean_sparse_fraction: mean(&sparse_frac),
         mean_median_rel_error: mean(&med),
     })

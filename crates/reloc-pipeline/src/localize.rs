@@ -41,15 +41,15 @@ fn pose_entries(loc: &[Localized]) -> Vec<reloc_eval::PoseEntry> {
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct Throughput {
     pub queries: usize,
-    #[serde(with = "reloc_eval::json_f64")]
+    #[serde(with = "reloc_geometry::json_f64")]
     pub retrieval_secs: f64,
-    #[serde(with = "reloc_eval::json_f64")]
+    #[serde(with = "reloc_geometry::json_f64")]
     pub regression_secs: f64,
-    #[serde(with = "reloc_eval::json_f64")]
+    #[serde(with = "reloc_geometry::json_f64")]
     pub retrieval_images_per_sec: f64,
-    #[serde(with = "reloc_eval::json_f64")]
+    #[serde(with = "reloc_geometry::json_f64")]
     pub regression_images_per_sec: f64,
-    #[serde(with = "reloc_eval::json_f64")]
+    #[serde(with = "reloc_geometry::json_f64")]
     pub total_images_per_sec: f64,
 }
 

@@ -398,6 +398,7 @@ pub fn run_plan(
         per_image: 1,
         preset: plan.scene_preset,
         seed: plan.seed,
+        skip_bad: false,
     };
     run_stage(
         out,
@@ -633,6 +634,7 @@ fn localize_and_evaluate(
     }
     // The models share the frozen ImageNet backbone: each image's features once for all rows.
     let mut memo = localize::FeatureMemo::default();
+    let mut prediction_files = reloc_data::safe_path::OutputNames::default();
     for (label, ckpt, choice, nn_only) in entries {
         let predictor = match &ckpt {
             Some(d) => Some(reloc_train::load_trained(d, device)?),
@@ -700,10 +702,10 @@ fn localize_and_evaluate(
                 .chars()
                 .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
                 .collect();
-            fs::write(
-                &dir.join(format!("predictions_{slug}.json")),
-                localize::predictions_json(&loc),
-            )?;
+            // Two method labels with one file name would overwrite each other: an error.
+            let file = dir.join(format!("predictions_{slug}.json"));
+            prediction_files.claim(&file, &label, "the results rows")?;
+            fs::write(&file, localize::predictions_json(&loc))?;
             rows.push(ResultRow {
                 method: label,
                 summary,

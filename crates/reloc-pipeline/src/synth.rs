@@ -27,6 +27,9 @@ pub struct SynthOptions {
     /// `None`: [`ScenePreset::detect`] on the training poses.
     pub preset: Option<ScenePreset>,
     pub seed: u64,
+    /// Views whose names cannot name a file safely are skipped and listed in
+    /// [`SynthOutcome::skipped`] instead of stopping the stage.
+    pub skip_bad: bool,
 }
 
 /// What the synthesis stage wrote.
@@ -35,9 +38,15 @@ pub struct SynthOutcome {
     pub views: usize,
     /// Views whose filled fraction reached the synthesis threshold.
     pub usable: usize,
-    #[serde(with = "reloc_eval::json_f64")]
+    #[serde(with = "reloc_geometry::json_f64")]
     pub mean_filled_fraction: f64,
     pub preset: ScenePreset,
+    /// Training frames of the dataset without a map in the depth set (not synthesised from).
+    #[serde(default)]
+    pub frames_without_depth: usize,
+    /// With `skip_bad`: one message per view skipped for its name.
+    #[serde(default)]
+    pub skipped: Vec<String>,
 }
 
 /// One written view: its manifest record, its provenance, and contact-sheet tiles if chosen.
@@ -131,7 +140,40 @@ pub fn write_views(
     let (engine, preset) = engine_for(views, args.mode, args.preset)?;
     fs::create_dir_all(&out.join("images"))?;
     fs::create_dir_all(&out.join("masks"))?;
+    let frames_without_depth = scene.count(Split::Train).saturating_sub(engine.views.len());
+    if frames_without_depth > 0 {
+        progress.message(&format!(
+            "warning: {frames_without_depth} training frames of {} have no map in {} and are not synthesised from",
+            scene.root.display(),
+            depth_dir.display()
+        ));
+    }
+    // Every view's file name, from its anchor's name, checked before any work (a name from the
+    // dataset never chooses where a view is written; two views never write one file).
+    let source = depth_dir.join(depth_set::MANIFEST).display().to_string();
+    let mut names = reloc_data::safe_path::OutputNames::default();
+    let mut skipped = Vec::new();
+    let mut stems: Vec<Option<String>> = Vec::with_capacity(engine.views.len());
+    for v in &engine.views {
+        let stem = reloc_data::name_stem(&v.name).replace('/', "_");
+        let checked = reloc_data::safe_path::check_name(&v.name, &source).and_then(|()| {
+            (0..args.per_image).try_for_each(|k| {
+                let file = format!("images/{stem}_synth{k:02}.png");
+                let p = reloc_data::safe_path::output_path(out, &file, &source)?;
+                names.claim(&p, &v.name, &source)
+            })
+        });
+        match checked {
+            Ok(()) => stems.push(Some(stem)),
+            Err(e) if args.skip_bad => {
+                skipped.push(e.to_string());
+                stems.push(None);
+            }
+            Err(e) => return Err(e.into()),
+        }
+    }
     let jobs: Vec<(usize, usize)> = (0..engine.views.len())
+        .filter(|&i| stems[i].is_some())
         .flat_map(|i| (0..args.per_image).map(move |k| (i, k)))
         .collect();
     let mode = args.mode.name();
@@ -151,12 +193,7 @@ pub fn write_views(
                 engine.out_of_distribution(i, false, &mut rng, bufs)
             };
             let anchor = &engine.views[i];
-            let stem = anchor
-                .name
-                .rsplit_once('.')
-                .map(|(a, _)| a)
-                .unwrap_or(&anchor.name)
-                .replace('/', "_");
+            let stem = stems[i].as_deref().unwrap_or_default();
             let name = format!("{stem}_synth{k:02}");
             let (w, h) = s.view.rgb.dimensions();
             fs::save_image(&s.view.rgb, &out.join(format!("images/{name}.png")))?;
@@ -236,5 +273,7 @@ pub fn write_views(
         usable,
         mean_filled_fraction,
         preset,
+        frames_without_depth,
+        skipped,
     })
 }

@@ -21,30 +21,26 @@ use crate::tensor::{images_to_tensor, rows_to_tensor, to_vec};
 use crate::{SynthMode, TrainConfig, TrainError};
 
 /// One epoch's line of `metrics.jsonl`. Values that are not numbers (no validation pairs, a
-/// diverged loss) are written as JSON `null` and read back as NaN.
+/// diverged loss) are written as JSON `null` (NaN) or `"inf"` and read back as they were
+/// ([`reloc_geometry::json_f64`]).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct EpochMetrics {
     pub epoch: usize,
     pub lr: f64,
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(with = "reloc_geometry::json_f64")]
     pub loss: f64,
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(with = "reloc_geometry::json_f64")]
     pub loss_quaternion: f64,
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(with = "reloc_geometry::json_f64")]
     pub loss_translation_m: f64,
     pub synthetic_fraction: f64,
     pub usable_fraction: f64,
     pub seconds: f64,
     pub pairs_per_second: f64,
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(with = "reloc_geometry::json_f64")]
     pub val_median_translation_m: f64,
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(with = "reloc_geometry::json_f64")]
     pub val_median_rotation_deg: f64,
-}
-
-/// serde_json writes NaN as `null`; read `null` back as NaN.
-fn f64_or_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
-    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// `state.json` beside the checkpoint.
