@@ -55,13 +55,16 @@ fn hostile_world(root: &Path, edit: impl Fn(&mut serde_json::Value)) -> PathBuf 
     w
 }
 
+/// One hostile case: its label, the frames renamed (index, new name), the reason expected.
+type Case = (&'static str, &'static [(usize, &'static str)], &'static str);
+
 fn rename(m: &mut serde_json::Value, i: usize, name: &str) {
     m["frames"][i]["name"] = serde_json::Value::String(name.into());
 }
 
 #[test]
 fn depth_refuses_unsafe_and_colliding_frame_names() {
-    let cases: &[(&str, &[(usize, &str)], &str)] = &[
+    let cases: &[Case] = &[
         ("parent", &[(0, "../../../x/frame-000000")], "`..`"),
         ("absolute", &[(1, "/tmp/reloc-abs/frame")], "absolute"),
         ("nul", &[(2, "seq1/fr\u{0}ame")], "NUL"),
