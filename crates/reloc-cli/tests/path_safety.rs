@@ -270,3 +270,94 @@ fn files_outside_the_dataset_are_read_only_when_allowed() {
         dir.path().join("b").to_str().unwrap(),
     ]);
 }
+
+/// The writers that do not turn names into paths (`split`, `index build`, `localize`, `eval`,
+/// `train`) write only their fixed files under their output on a hostile dataset: frame names
+/// with `..`, an absolute name, a control character.
+#[test]
+fn other_writers_write_only_inside_their_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let w = hostile_world(dir.path(), |m| {
+        rename(m, 0, "../../../x/frame");
+        rename(m, 1, "/tmp/reloc-abs/frame");
+        rename(m, 25, "../../../y/test-frame");
+    });
+    let ws = w.to_str().unwrap();
+    let work = dir.path().join("a/b/c");
+    std::fs::create_dir_all(&work).unwrap();
+    let out = |s: &str| work.join(s).to_str().unwrap().to_string();
+    let runs: Vec<Vec<String>> = vec![
+        vec![
+            "split".into(),
+            ws.into(),
+            "--train".into(),
+            "0-19".into(),
+            "--test".into(),
+            "24-29".into(),
+            "--out".into(),
+            out("split"),
+        ],
+        vec![
+            "index".into(),
+            "build".into(),
+            ws.into(),
+            "--out".into(),
+            out("index.json"),
+        ],
+        vec![
+            "localize".into(),
+            "--dataset".into(),
+            ws.into(),
+            "--retrieval".into(),
+            "histogram".into(),
+            "--out".into(),
+            out("loc"),
+        ],
+        vec![
+            "eval".into(),
+            "--pred".into(),
+            format!("h={}/predictions.json", out("loc")),
+            "--gt".into(),
+            ws.into(),
+            "--out".into(),
+            out("eval"),
+        ],
+        vec![
+            "depth".into(),
+            "--dataset".into(),
+            ws.into(),
+            "--sparse".into(),
+            "simulate".into(),
+            "--dense".into(),
+            "simulate".into(),
+            "--skip-bad".into(),
+            "--out".into(),
+            out("depth"),
+        ],
+        vec![
+            "train".into(),
+            "--dataset".into(),
+            ws.into(),
+            "--depth".into(),
+            out("depth"),
+            "--preset".into(),
+            "cpu-scratch".into(),
+            "--epochs".into(),
+            "1".into(),
+            "--steps".into(),
+            "1".into(),
+            "--out".into(),
+            out("train"),
+        ],
+    ];
+    let before = listing(dir.path(), &work);
+    for args in runs {
+        let a: Vec<&str> = args.iter().map(String::as_str).collect();
+        reloc(&a);
+        assert_eq!(
+            listing(dir.path(), &work),
+            before,
+            "{a:?} wrote outside its output"
+        );
+    }
+}
