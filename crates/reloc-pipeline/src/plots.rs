@@ -16,13 +16,21 @@ pub(crate) fn ensure_font() {
     });
 }
 
-/// Colours of the series, in order (train, test, synthetic, ...).
-pub const PALETTE: [RGBColor; 5] = [
-    RGBColor(31, 119, 180),
-    RGBColor(255, 127, 14),
-    RGBColor(44, 160, 44),
-    RGBColor(214, 39, 40),
-    RGBColor(148, 103, 189),
+/// Colours of the series, in order (train, test, synthetic, ...): the twelve of Paul Tol's
+/// "muted" and "bright" schemes, distinct for the up to 12 methods of a results figure.
+pub const PALETTE: [RGBColor; 12] = [
+    RGBColor(68, 119, 170),
+    RGBColor(238, 102, 119),
+    RGBColor(34, 136, 51),
+    RGBColor(204, 187, 68),
+    RGBColor(102, 204, 238),
+    RGBColor(170, 51, 119),
+    RGBColor(187, 187, 187),
+    RGBColor(51, 34, 136),
+    RGBColor(221, 204, 119),
+    RGBColor(17, 119, 51),
+    RGBColor(136, 34, 85),
+    RGBColor(0, 0, 0),
 ];
 
 fn err<E: std::fmt::Debug>(path: &Path) -> impl Fn(E) -> PipelineError + '_ {
@@ -267,4 +275,268 @@ pub fn lines_png(
         .map_err(err(path))?;
     root.present().map_err(err(path))?;
     Ok(())
+}
+
+/// One method's errors for [`error_curves_png`].
+pub struct CurveSeries<'a> {
+    pub label: &'a str,
+    /// Per-query errors (any order; non-finite ones count as failed, off the right end).
+    pub errors: Vec<f64>,
+    /// Drawn dashed (diagnostic rows, e.g. an oracle NN).
+    pub dashed: bool,
+    /// Colour index into [`PALETTE`] (rows of one model share it).
+    pub colour: usize,
+}
+
+/// Cumulative error curves (fraction of queries with error at most x) on a logarithmic x axis
+/// from the smallest positive error to the largest finite one, one colour per method (dashed
+/// for diagnostic rows), the legend to the right of the data.
+pub fn error_curves_png(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    series: &[CurveSeries],
+) -> Result<()> {
+    ensure_font();
+    let finite = || {
+        series
+            .iter()
+            .flat_map(|s| s.errors.iter().copied())
+            .filter(|e| e.is_finite() && *e > 0.0)
+    };
+    let lo = finite().fold(f64::MAX, f64::min);
+    let hi = finite().fold(0.0, f64::max);
+    if !(lo.is_finite() && hi > 0.0 && lo < f64::MAX) {
+        return Err(PipelineError::Plot {
+            path: path.to_path_buf(),
+            message: "no positive errors to plot".into(),
+        });
+    }
+    let (x0, x1) = (lo * 0.9, if hi > lo { hi * 1.1 } else { lo * 10.0 });
+    let root = BitMapBackend::new(path, (1200, 560)).into_drawing_area();
+    root.fill(&WHITE).map_err(err(path))?;
+    let (plot_area, legend_area) = root.split_horizontally(820);
+    let mut chart = ChartBuilder::on(&plot_area)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(44)
+        .y_label_area_size(60)
+        .build_cartesian_2d((x0..x1).log_scale(), 0.0..1.0)
+        .map_err(err(path))?;
+    chart
+        .configure_mesh()
+        .x_desc(format!("{x_label}, logarithmic"))
+        .y_desc("fraction of queries")
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(err(path))?;
+    for s in series {
+        let mut e: Vec<f64> = s.errors.iter().copied().filter(|e| e.is_finite()).collect();
+        e.sort_by(f64::total_cmp);
+        let n = s.errors.len().max(1) as f64;
+        // The step curve, from the axis' left end.
+        let mut pts = vec![(x0, 0.0)];
+        for (i, v) in e.iter().enumerate() {
+            let x = v.max(x0);
+            pts.push((x, i as f64 / n));
+            pts.push((x, (i + 1) as f64 / n));
+        }
+        pts.push((x1, e.len() as f64 / n));
+        let c = PALETTE[s.colour % PALETTE.len()];
+        if s.dashed {
+            chart
+                .draw_series(DashedLineSeries::new(pts, 6, 4, c.stroke_width(2)))
+                .map_err(err(path))?;
+        } else {
+            chart
+                .draw_series(LineSeries::new(pts, c.stroke_width(2)))
+                .map_err(err(path))?;
+        }
+    }
+    // The legend beside the data: a line sample and the label per method.
+    let row_h = 22;
+    for (k, s) in series.iter().enumerate() {
+        let y = 60 + k as i32 * row_h;
+        let c = PALETTE[s.colour % PALETTE.len()];
+        let sample: Vec<(i32, i32)> = if s.dashed {
+            vec![(8, y), (16, y)]
+        } else {
+            vec![(8, y), (36, y)]
+        };
+        legend_area
+            .draw(&PathElement::new(sample, c.stroke_width(3)))
+            .map_err(err(path))?;
+        if s.dashed {
+            legend_area
+                .draw(&PathElement::new(vec![(24, y), (36, y)], c.stroke_width(3)))
+                .map_err(err(path))?;
+        }
+        legend_area
+            .draw(&Text::new(
+                s.label.to_string(),
+                (44, y - 7),
+                ("sans-serif", 14).into_font(),
+            ))
+            .map_err(err(path))?;
+    }
+    root.present().map_err(err(path))?;
+    Ok(())
+}
+
+/// A query on the ground plane: true `(x, y)`, predicted `(x, y)`, translation error in metres.
+pub type PlacedQuery = ((f64, f64), (f64, f64), f64);
+
+/// One panel of [`birdseye_predictions_png`]: per query its true and predicted ground
+/// positions and its translation error.
+pub struct PredictionPanel<'a> {
+    pub label: &'a str,
+    /// `(true (x, y), predicted (x, y), error m)` per query.
+    pub queries: Vec<PlacedQuery>,
+}
+
+/// A bird's-eye figure of the test set per panel (paper Fig. 1 style): true positions (black),
+/// predicted positions (dots), and a line from each true to its predicted position coloured by
+/// the error (green small → red at the panels' 90th percentile and above, said in the caption).
+pub fn birdseye_predictions_png(
+    path: &Path,
+    title: &str,
+    panels: &[PredictionPanel],
+) -> Result<()> {
+    ensure_font();
+    let all: Vec<(f64, f64)> = panels
+        .iter()
+        .flat_map(|p| p.queries.iter().flat_map(|q| [q.0, q.1]))
+        .filter(|p| p.0.is_finite() && p.1.is_finite())
+        .collect();
+    if all.is_empty() {
+        return Err(PipelineError::Plot {
+            path: path.to_path_buf(),
+            message: "no queries to plot".into(),
+        });
+    }
+    let mut errs: Vec<f64> = panels
+        .iter()
+        .flat_map(|p| p.queries.iter().map(|q| q.2))
+        .filter(|e| e.is_finite())
+        .collect();
+    errs.sort_by(f64::total_cmp);
+    let p90 = errs
+        .get((errs.len() * 9 / 10).min(errs.len().saturating_sub(1)))
+        .copied()
+        .unwrap_or(1.0)
+        .max(1e-9);
+    let (mut x0, mut x1, mut y0, mut y1) = all
+        .iter()
+        .fold((f64::MAX, f64::MIN, f64::MAX, f64::MIN), |a, p| {
+            (a.0.min(p.0), a.1.max(p.0), a.2.min(p.1), a.3.max(p.1))
+        });
+    // Equal scales on both axes, with a margin, unless the scene is long and thin (a street):
+    // then each axis spans its own data and the title says the axes are not to scale.
+    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+    let (hx, hy) = (
+        ((x1 - x0) / 2.0 * 1.05).max(1e-6),
+        ((y1 - y0) / 2.0 * 1.05).max(1e-6),
+    );
+    let stretched = hx.max(hy) > 3.0 * hx.min(hy);
+    let (hx, hy) = if stretched {
+        (hx, hy)
+    } else {
+        (hx.max(hy), hx.max(hy))
+    };
+    (x0, x1, y0, y1) = (cx - hx, cx + hx, cy - hy, cy + hy);
+    let title = if stretched {
+        format!("{title}, axes not to scale")
+    } else {
+        title.to_string()
+    };
+    let w = 560 * panels.len().max(1) as u32;
+    let root = BitMapBackend::new(path, (w, 620)).into_drawing_area();
+    root.fill(&WHITE).map_err(err(path))?;
+    let root = root
+        .titled(
+            &format!(
+                "{title} (line colour: error, green 0 → red ≥ {p90:.2} m, the 90th percentile)"
+            ),
+            ("sans-serif", 18),
+        )
+        .map_err(err(path))?;
+    let areas = root.split_evenly((1, panels.len().max(1)));
+    for (panel, area) in panels.iter().zip(&areas) {
+        let mut chart = ChartBuilder::on(area)
+            .caption(panel.label, ("sans-serif", 16))
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(40)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(err(path))?;
+        chart
+            .configure_mesh()
+            .x_desc("m")
+            .y_desc("m")
+            .label_style(("sans-serif", 12))
+            .draw()
+            .map_err(err(path))?;
+        for &(t, p, e) in &panel.queries {
+            let f = (e / p90).clamp(0.0, 1.0);
+            let c = RGBColor(
+                (40.0 + 200.0 * f) as u8,
+                (170.0 * (1.0 - f) + 30.0) as u8,
+                40,
+            );
+            chart
+                .draw_series(std::iter::once(PathElement::new(
+                    vec![t, p],
+                    c.stroke_width(1),
+                )))
+                .map_err(err(path))?;
+            chart
+                .draw_series(std::iter::once(Circle::new(p, 2, c.filled())))
+                .map_err(err(path))?;
+        }
+        chart
+            .draw_series(
+                panel
+                    .queries
+                    .iter()
+                    .map(|q| Circle::new(q.0, 2, BLACK.filled())),
+            )
+            .map_err(err(path))?;
+    }
+    root.present().map_err(err(path))?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Twelve methods, twelve colours; the figure draws every one of them (each colour's pixels
+    /// are found in the image) and a dashed row.
+    #[test]
+    fn error_curves_give_each_method_its_colour() {
+        let dir = tempfile::tempdir().unwrap();
+        let png = dir.path().join("c.png");
+        let labels: Vec<String> = (0..12).map(|k| format!("method {k}")).collect();
+        let series: Vec<CurveSeries> = labels
+            .iter()
+            .enumerate()
+            .map(|(k, l)| CurveSeries {
+                label: l,
+                errors: (1..50).map(|i| (i as f64) * 0.1 * (k + 1) as f64).collect(),
+                dashed: k == 11,
+                colour: k,
+            })
+            .collect();
+        error_curves_png(&png, "t", "translation error (m)", &series).unwrap();
+        let img = image::open(&png).unwrap().to_rgb8();
+        for (k, c) in PALETTE.iter().enumerate() {
+            let found = img.pixels().any(|p| p.0 == [c.0, c.1, c.2]);
+            assert!(found, "colour {k} missing");
+        }
+        for (i, a) in PALETTE.iter().enumerate() {
+            for b in &PALETTE[i + 1..] {
+                assert_ne!((a.0, a.1, a.2), (b.0, b.1, b.2));
+            }
+        }
+    }
 }

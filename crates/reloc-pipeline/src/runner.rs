@@ -521,8 +521,10 @@ fn localize_and_evaluate(
     let truth: Vec<(String, reloc_geometry::Pose)> =
         test.iter().map(|f| (f.name.clone(), f.pose)).collect();
     let mut rows = Vec::new();
-    let mut curves_t = Vec::new();
-    let mut curves_r = Vec::new();
+    let mut curves: Vec<(String, Vec<f64>, Vec<f64>)> = Vec::new();
+    // Rows with a retrieved NN: (label, median translation, predictions) for the bird's-eye
+    // figure.
+    let mut placed: Vec<(String, f64, Vec<localize::Localized>)> = Vec::new();
     // Rows: retrieval alone (colour histogram, thumbnail, GeM of the Out-of-Distribution
     // backbone, and the oracle NN), then each model with the histogram NN (the pipeline) and
     // with the oracle NN (diagnostic: regression alone, retrieval errors removed).
@@ -682,22 +684,18 @@ fn localize_and_evaluate(
                 loc.iter().map(|l| (l.name.clone(), l.pose)).collect();
             let errors = reloc_eval::evaluate(&preds, &truth);
             let summary = reloc_eval::summarize(&errors);
-            let cum = |mut v: Vec<f64>| -> Vec<(f64, f64)> {
-                v.sort_by(f64::total_cmp);
-                let n = v.len().max(1) as f64;
-                v.iter()
-                    .enumerate()
-                    .map(|(i, e)| (*e, (i + 1) as f64 / n))
-                    .collect()
-            };
-            curves_t.push((
-                label.clone(),
-                cum(errors.iter().map(|e| e.translation_m).collect()),
-            ));
-            curves_r.push((
-                label.clone(),
-                cum(errors.iter().map(|e| e.rotation_deg).collect()),
-            ));
+            // The curves: every row but the rotation-only readings (their translation is the
+            // NN's, their rotation the row above's).
+            if !label.ends_with(", rotation only") && !label.contains("oracle") {
+                placed.push((label.clone(), summary.median_translation_m, loc.clone()));
+            }
+            if !label.ends_with(", rotation only") {
+                curves.push((
+                    label.clone(),
+                    errors.iter().map(|e| e.translation_m).collect::<Vec<f64>>(),
+                    errors.iter().map(|e| e.rotation_deg).collect::<Vec<f64>>(),
+                ));
+            }
             let slug: String = label
                 .chars()
                 .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
@@ -713,19 +711,63 @@ fn localize_and_evaluate(
             });
         }
     }
-    crate::plots::lines_png(
-        &dir.join("error_curve_translation.png"),
-        "Cumulative translation error (test set)",
-        "translation error (m)",
-        "fraction of queries",
-        &curves_t,
-    )?;
-    crate::plots::lines_png(
-        &dir.join("error_curve_rotation.png"),
-        "Cumulative rotation error (test set)",
-        "rotation error (deg)",
-        "fraction of queries",
-        &curves_r,
+    // One colour per model (a model's oracle-NN row shares it, dashed); the retrieval rows
+    // their own colours, the oracle retrieval dashed.
+    let mut models: Vec<String> = Vec::new();
+    let style: Vec<(usize, bool)> = curves
+        .iter()
+        .map(|(label, _, _)| {
+            let oracle = label.contains("(oracle NN, diagnostic)");
+            let base = if label.starts_with("retrieval only") {
+                label.clone()
+            } else {
+                label
+                    .split(" (")
+                    .next()
+                    .unwrap_or(label.as_str())
+                    .to_string()
+            };
+            let k = models.iter().position(|m| *m == base).unwrap_or_else(|| {
+                models.push(base);
+                models.len() - 1
+            });
+            (k, oracle)
+        })
+        .collect();
+    for (file, title, x_label, pick) in [
+        (
+            "error_curve_translation.png",
+            "Cumulative translation error (test set)",
+            "translation error (m)",
+            true,
+        ),
+        (
+            "error_curve_rotation.png",
+            "Cumulative rotation error (test set)",
+            "rotation error (deg)",
+            false,
+        ),
+    ] {
+        let series: Vec<crate::plots::CurveSeries> = curves
+            .iter()
+            .zip(&style)
+            .map(
+                |((label, t, r), (colour, dashed))| crate::plots::CurveSeries {
+                    label,
+                    errors: if pick { t.clone() } else { r.clone() },
+                    dashed: *dashed,
+                    colour: *colour,
+                },
+            )
+            .collect();
+        crate::plots::error_curves_png(&dir.join(file), title, x_label, &series)?;
+    }
+    birdseye(
+        &dir.join("predictions_birdseye.png"),
+        &map,
+        &truth,
+        &placed,
+        &pipeline_label,
     )?;
     let mut loss = Vec::new();
     let mut val = Vec::new();
@@ -762,6 +804,54 @@ fn localize_and_evaluate(
     };
     fs::write_json(&dir.join("results.json"), &v)?;
     Ok(v)
+}
+
+/// The bird's-eye figure of the test set: true and predicted positions of the pipeline's
+/// retrieval and of the model row with the lowest median translation error.
+fn birdseye(
+    png: &Path,
+    map: &[localize::MapImage],
+    truth: &[(String, reloc_geometry::Pose)],
+    placed: &[(String, f64, Vec<localize::Localized>)],
+    retrieval_label: &str,
+) -> Result<()> {
+    let poses: Vec<reloc_geometry::Pose> = map.iter().map(|m| m.pose).collect();
+    let up = reloc_geometry::estimate_up(&poses)?.up_world;
+    let (e1, e2) = reloc_geometry::ground_basis(&up);
+    let xy = |p: &reloc_geometry::Pose| (p.centre_world.dot(&e1), p.centre_world.dot(&e2));
+    let truth: std::collections::HashMap<&str, &reloc_geometry::Pose> =
+        truth.iter().map(|(n, p)| (n.as_str(), p)).collect();
+    let retrieval = placed.iter().find(|p| p.0 == retrieval_label);
+    let best = placed
+        .iter()
+        .filter(|p| !p.0.starts_with("retrieval only"))
+        .min_by(|a, b| a.1.total_cmp(&b.1));
+    let panels: Vec<crate::plots::PredictionPanel> = [retrieval, best]
+        .into_iter()
+        .flatten()
+        .map(|(label, _, loc)| crate::plots::PredictionPanel {
+            label: label.as_str(),
+            queries: loc
+                .iter()
+                .filter_map(|l| {
+                    let t = truth.get(l.name.as_str())?;
+                    Some((
+                        xy(t),
+                        xy(&l.pose),
+                        reloc_geometry::translation_error_m(&l.pose, t),
+                    ))
+                })
+                .collect(),
+        })
+        .collect();
+    if panels.is_empty() {
+        return Ok(());
+    }
+    crate::plots::birdseye_predictions_png(
+        png,
+        "Test set from above: true positions (black) and predictions",
+        &panels,
+    )
 }
 
 /// A paragraph computed from the results rows: how much each model moves the median error away
@@ -969,7 +1059,7 @@ fn report_markdown(
             &res.pipeline_retrieval,
             &res.nn_label,
         ));
-        r.push_str("\nTraining here is the CPU-sized run (see Timings and the configs in each `train-*/config.json`); the paper's result needs `--paper` on a GPU. Read the table as what this run measured, not as the paper's numbers.\n\n![translation error curves](results/error_curve_translation.png)\n\n![rotation error curves](results/error_curve_rotation.png)\n\n![loss](results/loss_curves.png)\n\n![validation](results/val_curves.png)\n\n");
+        r.push_str("\nTraining here is the CPU-sized run (see Timings and the configs in each `train-*/config.json`); the paper's result needs `--paper` on a GPU. Read the table as what this run measured, not as the paper's numbers.\n\n![translation error curves](results/error_curve_translation.png)\n\n![rotation error curves](results/error_curve_rotation.png)\n\n![test set from above: true and predicted positions](results/predictions_birdseye.png)\n\n![loss](results/loss_curves.png)\n\n![validation](results/val_curves.png)\n\n");
     }
     r.push_str("## The pose bias (paper Fig. 1 and Fig. 2)\n\n");
     r.push_str(&format!(
