@@ -27,6 +27,7 @@ pub mod demo;
 pub mod depth;
 pub mod error;
 pub mod evaluate;
+pub mod html;
 pub mod index;
 pub mod localize;
 pub mod options;

@@ -489,9 +489,12 @@ pub fn run_plan(
         )
     })?;
     let report = out.join("report.md");
+    let markdown = report_markdown(plan, timings, &analysis, &checks, &results);
+    fs::write(&report, &markdown)?;
+    // The same Markdown as one self-contained page for a browser.
     fs::write(
-        &report,
-        report_markdown(plan, timings, &analysis, &checks, &results),
+        &out.join("report.html"),
+        crate::html::report_html(&markdown, &plan.title, out),
     )?;
     Ok(report)
 }
