@@ -19,7 +19,7 @@ use std::path::Path;
 use reloc_geometry::{quaternion_to_wxyz, unit_quaternion_wxyz, PinholeCamera, Pose};
 use serde::{Deserialize, Serialize};
 
-use crate::text::{parse_f64, read_text};
+use crate::text::{parse_f64, read_text, strip_bom};
 use crate::{DataError, Frame, LoadReport, Scene, Split};
 
 /// Quaternions whose norm differs from 1 by more than this are counted (and warned about) as
@@ -89,7 +89,8 @@ fn looks_like_row(tokens: &[&str]) -> bool {
     tokens.len() == 8 && tokens[1..].iter().all(|t| t.parse::<f64>().is_ok())
 }
 
-/// Parse a pose list. The split is only used in messages.
+/// Parse a pose list. The split is only used in messages. A leading byte-order mark is ignored
+/// and CRLF line ends read like LF.
 pub fn parse_list_with(
     text: &str,
     source: &str,
@@ -98,7 +99,7 @@ pub fn parse_list_with(
 ) -> Result<CambridgeList, DataError> {
     let mut out = CambridgeList::default();
     let mut in_data = false;
-    for (i, raw) in text.lines().enumerate() {
+    for (i, raw) in strip_bom(text).lines().enumerate() {
         let line_no = i + 1;
         let line = raw.trim();
         if line.is_empty() {
@@ -407,6 +408,32 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("WPQR"), "{err}");
+    }
+
+    #[test]
+    fn bom_and_crlf_keep_the_first_row() {
+        // No header: the byte-order mark sits right before the first image name.
+        let text =
+            "\u{feff}seq1/frame00001.png 1 2 3 1 0 0 0\r\nseq1/frame00002.png 4 5 6 1 0 0 0\r\n";
+        let list = parse_list(text, "t.txt", Split::Test).unwrap();
+        let names: Vec<&str> = list.entries.iter().map(|e| e.name.as_str()).collect();
+        assert_eq!(names, vec!["seq1/frame00001.png", "seq1/frame00002.png"]);
+        assert_eq!((list.entries[0].line, list.entries[1].line), (1, 2));
+        assert_eq!(
+            list.entries[1].pose.centre_world,
+            nalgebra::Vector3::new(4.0, 5.0, 6.0)
+        );
+        assert!(
+            list.report.warnings.is_empty(),
+            "{:?}",
+            list.report.warnings
+        );
+        // With the original header, BOM + CRLF.
+        let text = format!("\u{feff}{}", SAMPLE.replace('\n', "\r\n"));
+        let list = parse_list(&text, "t.txt", Split::Test).unwrap();
+        assert_eq!(list.entries.len(), 2);
+        assert_eq!(list.entries[0].name, "seq1/frame00001.png");
+        assert_eq!(list.entries[0].line, 4);
     }
 
     #[test]

@@ -18,7 +18,7 @@ pub mod reloc_layout;
 pub mod safe_path;
 mod scene;
 pub mod sevenscenes;
-mod text;
+pub mod text;
 
 pub use error::DataError;
 

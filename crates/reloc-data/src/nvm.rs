@@ -169,7 +169,7 @@ fn parse_count(source: &str, line_no: usize, field: &str, line: &str) -> Result<
 
 /// Parse NVM_V3 text. `source` names the text in errors and warnings.
 pub fn parse_nvm(text: &str, source: &str) -> Result<NvmModel, DataError> {
-    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+    let text = crate::text::strip_bom(text);
     let mut lines = Lines::new(text);
     let mut model = NvmModel::default();
 

@@ -105,7 +105,7 @@ impl Manifest {
 
 /// Parse a manifest from JSON text (`source` names it in errors).
 pub fn parse_manifest(text: &str, source: &str) -> Result<Manifest, DataError> {
-    let m: Manifest = serde_json::from_str(text)
+    let m: Manifest = serde_json::from_str(crate::text::strip_bom(text))
         .map_err(|e| DataError::parse(source, e.line(), "dataset.json", e.to_string()))?;
     if m.format != FORMAT {
         return Err(DataError::parse(

@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 use reloc_geometry::{Matrix4, PinholeCamera, Pose};
 use serde::{Deserialize, Serialize};
 
-use crate::text::{parse_f64, read_text};
+use crate::text::{parse_f64, read_text, strip_bom};
 use crate::{DataError, DepthSource, Frame, LoadReport, Scene, Split};
 
 /// Named intrinsics for 7-Scenes colour images (640x480).
@@ -104,6 +104,7 @@ impl Default for SevenScenesOptions {
 /// Parse a 4x4 camera-to-world pose file. Returns the pose and the orthogonality error of the
 /// rotation block.
 pub fn parse_pose(text: &str, source: &str) -> Result<(Pose, f64), DataError> {
+    let text = strip_bom(text);
     let mut m = Matrix4::zeros();
     let mut row = 0usize;
     for (i, line) in text.lines().enumerate() {
@@ -159,6 +160,7 @@ pub fn format_pose(pose: &Pose) -> String {
 
 /// Parse a split file: lines `sequenceN` (CRLF tolerated). Returns the sequence numbers.
 pub fn parse_split(text: &str, source: &str) -> Result<Vec<u32>, DataError> {
+    let text = strip_bom(text);
     let mut out = Vec::new();
     for (i, line) in text.lines().enumerate() {
         let t = line.trim();
@@ -188,7 +190,7 @@ pub fn parse_intrinsics(
     width: u32,
     height: u32,
 ) -> Result<PinholeCamera, DataError> {
-    let nums: Vec<&str> = text.split_whitespace().collect();
+    let nums: Vec<&str> = strip_bom(text).split_whitespace().collect();
     if nums.len() != 9 {
         return Err(DataError::parse(
             source,
@@ -305,16 +307,22 @@ pub fn open_scene(dir: &Path, options: &SevenScenesOptions) -> Result<Scene, Dat
         for pose_file in poses {
             let stem = pose_file.trim_end_matches(".pose.txt");
             let pose_path = seq_dir.join(&pose_file);
-            let (pose, dev) =
-                match parse_pose(&read_text(&pose_path)?, &pose_path.display().to_string()) {
-                    Ok(p) => p,
-                    Err(e) => {
-                        // Real 7-Scenes has no corrupt poses, but a bad file must not stop the scene.
-                        report.skipped += 1;
-                        report.warnings.push(format!("{e}; frame skipped"));
-                        continue;
-                    }
-                };
+            // A pose file that is not text (`DataError::Binary`) is a bad file like a corrupt one;
+            // other read errors (permissions, I/O) stop the scene.
+            let parsed = match read_text(&pose_path) {
+                Ok(text) => parse_pose(&text, &pose_path.display().to_string()),
+                Err(e @ DataError::Binary { .. }) => Err(e),
+                Err(e) => return Err(e),
+            };
+            let (pose, dev) = match parsed {
+                Ok(p) => p,
+                Err(e) => {
+                    // Real 7-Scenes has no corrupt poses, but a bad file must not stop the scene.
+                    report.skipped += 1;
+                    report.warnings.push(format!("{e}; frame skipped"));
+                    continue;
+                }
+            };
             if dev > 1e-2 {
                 report.warnings.push(format!(
                     "{}: rotation orthogonality error {dev:.1e}",

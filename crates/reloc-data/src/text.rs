@@ -1,6 +1,69 @@
-//! Small helpers shared by the text parsers.
+//! Small helpers shared by the text parsers, and the one text-file reader of reloc.
+//!
+//! Every text file reloc reads (pose lists, hloc results, 7-Scenes pose/split/intrinsics files,
+//! NVM, COLMAP `.txt`, `dataset.json`, `depth.json`, prediction files) goes through
+//! [`read_text_file`] or [`decode_text`]: the bytes must be UTF-8 (the error gives the byte
+//! offset of the first invalid byte) and hold no NUL byte, and a leading UTF-8 byte-order mark
+//! is removed. Parsers that take a `&str` remove a leading byte-order mark too ([`strip_bom`]),
+//! and all of them read CRLF line ends like LF.
 
 use crate::DataError;
+
+/// The UTF-8 byte-order mark as a character (U+FEFF).
+pub const BOM: char = '\u{feff}';
+
+/// `text` without a leading byte-order mark (U+FEFF), which some Windows editors write.
+pub fn strip_bom(text: &str) -> &str {
+    text.strip_prefix(BOM).unwrap_or(text)
+}
+
+/// Check that `bytes` are UTF-8 text and return it without a leading byte-order mark.
+///
+/// Errors ([`DataError::Binary`], naming `source` and the byte offset): the first byte that is
+/// not valid UTF-8 (with a hint when the file starts with a UTF-16 byte-order mark), or the
+/// first NUL byte (no text format of reloc holds one: a binary file).
+pub fn decode_text(bytes: Vec<u8>, source: &str) -> Result<String, DataError> {
+    let binary = |offset: usize, message: String| DataError::Binary {
+        file: source.to_string(),
+        offset: offset as u64,
+        field: "text".into(),
+        message,
+    };
+    let text = match String::from_utf8(bytes) {
+        Ok(t) => t,
+        Err(e) => {
+            let bytes = e.as_bytes();
+            let at = e.utf8_error().valid_up_to();
+            let byte = bytes.get(at).copied().unwrap_or(0);
+            let hint = if bytes.starts_with(&[0xff, 0xfe]) || bytes.starts_with(&[0xfe, 0xff]) {
+                "; the file starts with a UTF-16 byte-order mark: save it as UTF-8"
+            } else {
+                "; is it a binary file?"
+            };
+            return Err(binary(
+                at,
+                format!("byte 0x{byte:02x} is not valid UTF-8: not a UTF-8 text file{hint}"),
+            ));
+        }
+    };
+    if let Some(at) = text.bytes().position(|b| b == 0) {
+        return Err(binary(
+            at,
+            "NUL byte: a binary file, not a text file".to_string(),
+        ));
+    }
+    Ok(match text.strip_prefix(BOM) {
+        Some(rest) => rest.to_string(),
+        None => text,
+    })
+}
+
+/// Read a whole file as UTF-8 text ([`decode_text`]: strict UTF-8, no NUL byte, a leading
+/// byte-order mark removed), mapping I/O errors to [`DataError::Io`].
+pub fn read_text_file(path: &std::path::Path) -> Result<String, DataError> {
+    let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
+    decode_text(bytes, &path.display().to_string())
+}
 
 /// Shortest text that reads back as the same `f64` (plain decimals for magnitudes in
 /// `[1e-5, 1e16)` and zero, exponent notation otherwise, so tiny values stay short).
@@ -53,8 +116,60 @@ pub(crate) fn parse_int<T: std::str::FromStr>(
     })
 }
 
-/// Read a whole file as UTF-8 text (lossy), mapping I/O errors to [`DataError::Io`].
+/// The crate's name for [`read_text_file`].
 pub(crate) fn read_text(path: &std::path::Path) -> Result<String, DataError> {
-    let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
-    Ok(String::from_utf8_lossy(&bytes).into_owned())
+    read_text_file(path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn decode_strips_bom_and_keeps_crlf_text() {
+        let text = decode_text(b"\xef\xbb\xbfa 1\r\nb 2\r\n".to_vec(), "f.txt").unwrap();
+        assert_eq!(text, "a 1\r\nb 2\r\n");
+        assert_eq!(text.lines().collect::<Vec<_>>(), vec!["a 1", "b 2"]);
+        assert_eq!(strip_bom("\u{feff}x"), "x");
+        assert_eq!(strip_bom("x\u{feff}"), "x\u{feff}");
+        assert_eq!(decode_text(Vec::new(), "f.txt").unwrap(), "");
+    }
+
+    #[test]
+    fn non_utf8_names_the_byte_offset_once() {
+        // `é` in Latin-1 (0xe9) after 11 valid bytes.
+        let err = decode_text(b"a.png 1\ncaf\xe9 2\n".to_vec(), "f.txt").unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "f.txt: byte offset 11: field `text`: byte 0xe9 is not valid UTF-8: not a UTF-8 \
+             text file; is it a binary file?"
+        );
+        let err = decode_text(b"\xff\xfea\x00".to_vec(), "u16.txt")
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            err,
+            "u16.txt: byte offset 0: field `text`: byte 0xff is not valid UTF-8: not a UTF-8 \
+             text file; the file starts with a UTF-16 byte-order mark: save it as UTF-8"
+        );
+        let err = decode_text(b"abc\x00def".to_vec(), "b.bin")
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            err,
+            "b.bin: byte offset 3: field `text`: NUL byte: a binary file, not a text file"
+        );
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("x.txt");
+        std::fs::write(&p, b"\xef\xbb\xbfok\r\n").unwrap();
+        assert_eq!(read_text_file(&p).unwrap(), "ok\r\n");
+        std::fs::write(&p, b"ok\n\x80").unwrap();
+        match read_text_file(&p) {
+            Err(DataError::Binary { offset, file, .. }) => {
+                assert_eq!(offset, 3);
+                assert_eq!(file, p.display().to_string());
+            }
+            other => panic!("{other:?}"),
+        }
+    }
 }

@@ -8,7 +8,7 @@ use nalgebra::Vector3;
 use reloc_geometry::unit_quaternion_wxyz;
 
 use super::{CameraModel, ColmapCamera, ColmapImage, ColmapPoint2D, ColmapPoint3D, TrackElement};
-use crate::text::{fmt_f64, parse_f64, parse_int};
+use crate::text::{fmt_f64, parse_f64, parse_int, strip_bom};
 use crate::DataError;
 
 /// Data lines of a COLMAP text file: 1-based number and trimmed content, without blank and `#`
@@ -18,10 +18,6 @@ fn data_lines(text: &str) -> impl Iterator<Item = (usize, &str)> {
         .enumerate()
         .map(|(i, l)| (i + 1, l.trim()))
         .filter(|(_, l)| !l.is_empty() && !l.starts_with('#'))
-}
-
-fn strip_bom(text: &str) -> &str {
-    text.strip_prefix('\u{feff}').unwrap_or(text)
 }
 
 /// Parse `cameras.txt`: `CAMERA_ID MODEL WIDTH HEIGHT PARAMS[]` per line.
