@@ -19,7 +19,7 @@ use std::path::Path;
 use reloc_geometry::{quaternion_to_wxyz, unit_quaternion_wxyz, PinholeCamera, Pose};
 use serde::{Deserialize, Serialize};
 
-use crate::text::{parse_f64, read_text, strip_bom};
+use crate::text::{check_extra_fields, parse_f64, read_text, strip_bom, ExtraColumns};
 use crate::{DataError, Frame, LoadReport, Scene, Split};
 
 /// Quaternions whose norm differs from 1 by more than this are counted (and warned about) as
@@ -78,19 +78,31 @@ pub struct CambridgeEntry {
 pub struct CambridgeList {
     pub entries: Vec<CambridgeEntry>,
     pub report: LoadReport,
+    /// Rows with extra trailing numeric fields (ignored; each tally is also a warning in
+    /// `report`).
+    pub extra_columns: Vec<ExtraColumns>,
 }
+
+/// The row layout of a pose list, as named in messages.
+pub const ROW_LAYOUT: &str = "ImageFile X Y Z W P Q R";
 
 /// Parse a pose list with default options. `source` names the text in errors and warnings.
 pub fn parse_list(text: &str, source: &str, split: Split) -> Result<CambridgeList, DataError> {
     parse_list_with(text, source, split, &CambridgeOptions::default())
 }
 
+/// A data row: a name and (at least) seven numbers; further fields are checked by the parser.
 fn looks_like_row(tokens: &[&str]) -> bool {
-    tokens.len() == 8 && tokens[1..].iter().all(|t| t.parse::<f64>().is_ok())
+    tokens.len() >= 8 && tokens[1..8].iter().all(|t| t.parse::<f64>().is_ok())
 }
 
-/// Parse a pose list. The split is only used in messages. A leading byte-order mark is ignored
-/// and CRLF line ends read like LF.
+/// Parse a pose list. The split is only used in messages.
+///
+/// A leading byte-order mark is ignored and CRLF line ends read like LF. Rows with extra
+/// trailing fields that are all numbers (published pseudo-ground-truth lists add the focal length
+/// as a 9th field) are read, the extra fields ignored and counted in
+/// [`CambridgeList::extra_columns`] and one warning per distinct count; a non-numeric extra
+/// field is an error naming the line and field.
 pub fn parse_list_with(
     text: &str,
     source: &str,
@@ -111,13 +123,13 @@ pub fn parse_list_with(
             continue;
         }
         in_data = true;
-        if tokens.len() != 8 {
+        if tokens.len() < 8 {
             return Err(DataError::parse(
                 source,
                 line_no,
                 "row",
                 format!(
-                    "expected `ImageFile X Y Z W P Q R` (8 fields), found {} fields",
+                    "expected `{ROW_LAYOUT}` (8 fields), found {} fields",
                     tokens.len()
                 ),
             ));
@@ -126,6 +138,10 @@ pub fn parse_list_with(
         let mut v = [0.0f64; 7];
         for (k, name) in names.iter().enumerate() {
             v[k] = parse_f64(source, line_no, name, tokens.get(k + 1).copied())?;
+        }
+        let extra = check_extra_fields(source, line_no, &tokens, 8, ROW_LAYOUT)?;
+        if extra > 0 {
+            ExtraColumns::count(&mut out.extra_columns, extra, line_no);
         }
         if v[..3]
             .iter()
@@ -163,6 +179,9 @@ pub fn parse_list_with(
             pose,
             input_quaternion_norm: q.input_norm,
         });
+    }
+    for e in &out.extra_columns {
+        out.report.warnings.push(e.warning(source, ROW_LAYOUT));
     }
     Ok(out)
 }
@@ -434,6 +453,61 @@ mod tests {
         assert_eq!(list.entries.len(), 2);
         assert_eq!(list.entries[0].name, "seq1/frame00001.png");
         assert_eq!(list.entries[0].line, 4);
+    }
+
+    #[test]
+    fn extra_numeric_columns_are_ignored_with_a_warning() {
+        // A pseudo-ground-truth release: the focal length as a 9th field; one row with two more.
+        let text = "Visual Landmark Dataset V1\nImageFile, Camera Position [X Y Z W P Q R]\n\n\
+            seq1/frame00001.png 1 2 3 1 0 0 0 1670.5\n\
+            seq1/frame00002.png 4 5 6 1 0 0 0 1671\n\
+            seq1/frame00003.png 7 8 9 1 0 0 0 1672 0.5 -2\n";
+        let list = parse_list(text, "pgt.txt", Split::Test).unwrap();
+        assert_eq!(list.entries.len(), 3);
+        assert_eq!(
+            list.entries[2].pose.centre_world,
+            nalgebra::Vector3::new(7.0, 8.0, 9.0)
+        );
+        assert_eq!(
+            list.extra_columns,
+            vec![
+                ExtraColumns {
+                    extra: 1,
+                    rows: 2,
+                    first_line: 4
+                },
+                ExtraColumns {
+                    extra: 3,
+                    rows: 1,
+                    first_line: 6
+                }
+            ]
+        );
+        assert_eq!(
+            list.report.warnings,
+            vec![
+                "pgt.txt: 2 rows have 1 extra numeric column after `ImageFile X Y Z W P Q R` \
+                 (first on line 4); ignored",
+                "pgt.txt: 1 row has 3 extra numeric columns after `ImageFile X Y Z W P Q R` \
+                 (first on line 6); ignored"
+            ]
+        );
+        // A 9-field first row is a row, not header text.
+        let list = parse_list("a.png 1 2 3 1 0 0 0 1670\n", "p.txt", Split::Test).unwrap();
+        assert_eq!(list.entries.len(), 1);
+        // Non-numeric trailing fields stay an error naming the line and the field.
+        let err = parse_list(
+            "a.png 1 2 3 1 0 0 0\nb.png 1 2 3 1 0 0 0 1670 note\n",
+            "p.txt",
+            Split::Test,
+        )
+        .unwrap_err()
+        .to_string();
+        assert_eq!(
+            err,
+            "p.txt:2: field `10`: `note` is not a number: a row is `ImageFile X Y Z W P Q R`, \
+             and extra trailing fields are accepted (and ignored) only when they are numbers"
+        );
     }
 
     #[test]

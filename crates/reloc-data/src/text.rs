@@ -7,6 +7,8 @@
 //! is removed. Parsers that take a `&str` remove a leading byte-order mark too ([`strip_bom`]),
 //! and all of them read CRLF line ends like LF.
 
+use serde::{Deserialize, Serialize};
+
 use crate::DataError;
 
 /// The UTF-8 byte-order mark as a character (U+FEFF).
@@ -63,6 +65,76 @@ pub fn decode_text(bytes: Vec<u8>, source: &str) -> Result<String, DataError> {
 pub fn read_text_file(path: &std::path::Path) -> Result<String, DataError> {
     let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
     decode_text(bytes, &path.display().to_string())
+}
+
+/// Rows of a table whose lines had `extra` more fields than the format has, all of them
+/// numbers, which the reader ignored (e.g. the focal length that published pseudo-ground-truth
+/// Cambridge lists add as a 9th field).
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ExtraColumns {
+    /// How many fields beyond the format's.
+    pub extra: usize,
+    /// How many rows had exactly that many.
+    pub rows: usize,
+    /// The 1-based line of the first such row.
+    pub first_line: usize,
+}
+
+impl ExtraColumns {
+    /// Count one row of `extra` extra fields on `line` into `tally` (one entry per distinct
+    /// `extra`, in the order first seen).
+    pub fn count(tally: &mut Vec<ExtraColumns>, extra: usize, line: usize) {
+        match tally.iter_mut().find(|e| e.extra == extra) {
+            Some(e) => e.rows += 1,
+            None => tally.push(ExtraColumns {
+                extra,
+                rows: 1,
+                first_line: line,
+            }),
+        }
+    }
+
+    /// The warning for this tally: `f.txt: 3 rows have 1 extra numeric column after
+    /// `name X Y Z W P Q R` (first on line 4); ignored`.
+    pub fn warning(&self, source: &str, row_layout: &str) -> String {
+        let (rows, have) = if self.rows == 1 {
+            ("1 row".to_string(), "has")
+        } else {
+            (format!("{} rows", self.rows), "have")
+        };
+        let columns = if self.extra == 1 { "column" } else { "columns" };
+        format!(
+            "{source}: {rows} {have} {} extra numeric {columns} after `{row_layout}` (first on line {}); ignored",
+            self.extra, self.first_line
+        )
+    }
+}
+
+/// Check the fields of a row beyond the first `expected`: each must be a number (they are
+/// ignored). Returns how many there are; an error names the line and the field by its 1-based
+/// position (`f.txt:4: field `9`: ...`).
+pub fn check_extra_fields(
+    source: &str,
+    line: usize,
+    tokens: &[&str],
+    expected: usize,
+    row_layout: &str,
+) -> Result<usize, DataError> {
+    let extra = tokens.get(expected..).unwrap_or(&[]);
+    for (k, t) in extra.iter().enumerate() {
+        if t.parse::<f64>().is_err() {
+            return Err(DataError::parse(
+                source,
+                line,
+                (expected + k + 1).to_string(),
+                format!(
+                    "`{t}` is not a number: a row is `{row_layout}`, and extra trailing fields \
+                     are accepted (and ignored) only when they are numbers"
+                ),
+            ));
+        }
+    }
+    Ok(extra.len())
 }
 
 /// Shortest text that reads back as the same `f64` (plain decimals for magnitudes in
@@ -171,5 +243,50 @@ mod tests {
             }
             other => panic!("{other:?}"),
         }
+    }
+
+    #[test]
+    fn extra_columns_tally_and_messages() {
+        let mut tally = Vec::new();
+        ExtraColumns::count(&mut tally, 1, 4);
+        ExtraColumns::count(&mut tally, 1, 5);
+        ExtraColumns::count(&mut tally, 2, 9);
+        assert_eq!(
+            tally,
+            vec![
+                ExtraColumns {
+                    extra: 1,
+                    rows: 2,
+                    first_line: 4
+                },
+                ExtraColumns {
+                    extra: 2,
+                    rows: 1,
+                    first_line: 9
+                }
+            ]
+        );
+        assert_eq!(
+            tally[0].warning("f.txt", "n X"),
+            "f.txt: 2 rows have 1 extra numeric column after `n X` (first on line 4); ignored"
+        );
+        assert_eq!(
+            tally[1].warning("f.txt", "n X"),
+            "f.txt: 1 row has 2 extra numeric columns after `n X` (first on line 9); ignored"
+        );
+        let tokens = ["a", "1", "2", "3.5", "-4e2"];
+        assert_eq!(check_extra_fields("f", 1, &tokens, 3, "n X Y").unwrap(), 2);
+        assert_eq!(
+            check_extra_fields("f", 1, &tokens[..3], 3, "n X Y").unwrap(),
+            0
+        );
+        let err = check_extra_fields("f", 7, &["a", "1", "2", "x"], 3, "n X Y")
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            err,
+            "f:7: field `4`: `x` is not a number: a row is `n X Y`, and extra trailing \
+             fields are accepted (and ignored) only when they are numbers"
+        );
     }
 }
