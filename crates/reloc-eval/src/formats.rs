@@ -24,10 +24,16 @@
 //!    error asking for an explicit format.
 //!
 //! An explicit format (`--format`) skips detection.
+//!
+//! # Text
+//! Every parser here (and [`detect_text_format`]) ignores a leading UTF-8 byte-order mark and
+//! reads CRLF line ends like LF. Text that is empty or only whitespace is
+//! [`empty_text_error`] ("is empty") rather than an undetectable format.
 
 use std::fmt;
 use std::str::FromStr;
 
+use reloc_data::text::strip_bom;
 use reloc_data::{DataError, Split};
 use reloc_geometry::{quaternion_to_wxyz, unit_quaternion_wxyz, Matrix4, Pose, Vector3};
 use serde::{Deserialize, Serialize};
@@ -197,7 +203,7 @@ pub fn parse_cambridge(text: &str, source: &str) -> Result<PoseSet, DataError> {
 /// [`NON_UNIT_TOLERANCE`] is warned about).
 pub fn parse_hloc(text: &str, source: &str) -> Result<PoseSet, DataError> {
     let mut set = PoseSet::new(source, PoseFormat::Hloc);
-    for (i, raw) in text.lines().enumerate() {
+    for (i, raw) in strip_bom(text).lines().enumerate() {
         let line_no = i + 1;
         let line = raw.trim();
         if line.is_empty() || line.starts_with('#') {
@@ -296,7 +302,7 @@ pub struct PredictionRecord {
 
 /// Parse reloc's JSON predictions ([`PredictionsFile`]).
 pub fn parse_reloc_json(text: &str, source: &str) -> Result<PoseSet, DataError> {
-    let file: PredictionsFile = serde_json::from_str(text)
+    let file: PredictionsFile = serde_json::from_str(strip_bom(text))
         .map_err(|e| DataError::parse(source, e.line(), "json", e.to_string()))?;
     if file.format != PREDICTIONS_FORMAT {
         return Err(DataError::Invalid {
@@ -358,13 +364,36 @@ fn is_unit(v: &[f64]) -> bool {
     (v.iter().map(|x| x * x).sum::<f64>().sqrt() - 1.0).abs() < 0.01
 }
 
+/// The error for a pose file that is empty or holds only whitespace (`p.txt: the file is empty:
+/// no poses to read`, `p.txt: the file is empty (only whitespace): no poses to read`).
+pub fn empty_text_error(text: &str, source: &str) -> DataError {
+    DataError::Invalid {
+        file: source.into(),
+        message: if strip_bom(text).is_empty() {
+            "the file is empty: no poses to read".into()
+        } else {
+            "the file is empty (only whitespace): no poses to read".into()
+        },
+    }
+}
+
+/// Whether `text` (after a byte-order mark) is empty or only whitespace.
+pub fn is_blank(text: &str) -> bool {
+    strip_bom(text).trim().is_empty()
+}
+
 /// Detect the format of a text file from its content and file name (rules 2–5 of the module
-/// documentation). `file_name` is the last path component, if known.
+/// documentation). `file_name` is the last path component, if known. Empty (or whitespace-only)
+/// text is [`empty_text_error`].
 pub fn detect_text_format(
     text: &str,
     file_name: Option<&str>,
     source: &str,
 ) -> Result<PoseFormat, DataError> {
+    let text = strip_bom(text);
+    if is_blank(text) {
+        return Err(empty_text_error(text, source));
+    }
     let trimmed = text.trim_start();
     if trimmed.starts_with('{') {
         return Ok(PoseFormat::RelocJson);
@@ -434,6 +463,7 @@ pub fn parse_text(
     parent: Option<&str>,
     format: Option<PoseFormat>,
 ) -> Result<PoseSet, DataError> {
+    let text = strip_bom(text);
     let format = match format {
         Some(f) => f,
         None => detect_text_format(text, file_name, source)?,
@@ -655,7 +685,7 @@ mod tests {
             PoseFormat::SevenScenes
         );
         assert_eq!(
-            detect_text_format("", Some("frame-000001.pose.txt"), "t").unwrap(),
+            detect_text_format("x", Some("frame-000001.pose.txt"), "t").unwrap(),
             PoseFormat::SevenScenes
         );
         assert_eq!(
@@ -676,6 +706,94 @@ mod tests {
         assert!("nope".parse::<PoseFormat>().is_err());
         for f in PoseFormat::ALL {
             assert_eq!(f.as_str().parse::<PoseFormat>().unwrap(), f);
+        }
+    }
+
+    /// `text` with a byte-order mark in front and CRLF line ends.
+    fn bom_crlf(text: &str) -> String {
+        format!("\u{feff}{}", text.replace('\n', "\r\n"))
+    }
+
+    #[test]
+    fn bom_and_crlf_keep_the_first_row() {
+        // Cambridge list without header: the mark sits right before the first name.
+        let list =
+            bom_crlf("seq1/frame00001.png 1 2 3 1 0 0 0\nseq1/frame00002.png 4 5 6 1 0 0 0\n");
+        assert_eq!(
+            detect_text_format(&list, None, "c.txt").unwrap(),
+            PoseFormat::Cambridge
+        );
+        let set = parse_text(&list, "c.txt", None, None, None).unwrap();
+        assert_eq!(set.format, PoseFormat::Cambridge);
+        assert_eq!(set.entries.len(), 2);
+        assert_eq!(set.entries[0].name, "seq1/frame00001.png");
+        assert_eq!(set.entries[0].line, Some(1));
+        assert_eq!(
+            set.entries[0].pose.centre_world,
+            Vector3::new(1.0, 2.0, 3.0)
+        );
+        assert!(set.warnings.is_empty(), "{:?}", set.warnings);
+        let set = parse_cambridge(&list, "c.txt").unwrap();
+        assert_eq!(set.entries[0].name, "seq1/frame00001.png");
+
+        // hloc: identity rotation, t = (1, 2, 3) -> centre (-1, -2, -3).
+        let hloc = bom_crlf("query/a.jpg 1 0 0 0 1 2 3\n# comment\nquery/b.jpg 1 0 0 0 0 0 0\n");
+        assert_eq!(
+            detect_text_format(&hloc, None, "h.txt").unwrap(),
+            PoseFormat::Hloc
+        );
+        let set = parse_hloc(&hloc, "h.txt").unwrap();
+        let names: Vec<&str> = set.entries.iter().map(|e| e.name.as_str()).collect();
+        assert_eq!(names, vec!["query/a.jpg", "query/b.jpg"]);
+        assert_eq!(
+            set.entries[0].pose.centre_world,
+            Vector3::new(-1.0, -2.0, -3.0)
+        );
+        assert_eq!(set.entries[1].line, Some(3));
+        assert!(set.warnings.is_empty(), "{:?}", set.warnings);
+
+        // reloc JSON, pretty-printed with CRLF.
+        let json = bom_crlf(&format_reloc_json(&[PoseEntry::new(
+            "a.png",
+            sample_pose(),
+        )]));
+        assert_eq!(
+            detect_text_format(&json, None, "p.json").unwrap(),
+            PoseFormat::RelocJson
+        );
+        let set = parse_text(&json, "p.json", None, None, None).unwrap();
+        assert_eq!(set.entries[0].name, "a.png");
+        assert!(same(&set.entries[0].pose, &sample_pose(), 1e-9));
+        assert_eq!(parse_reloc_json(&json, "p.json").unwrap().entries.len(), 1);
+
+        // 7-Scenes pose file.
+        let pose = bom_crlf("1 0 0 0.5\n0 1 0 0\n0 0 1 0\n0 0 0 1\n");
+        assert_eq!(
+            detect_text_format(&pose, None, "t").unwrap(),
+            PoseFormat::SevenScenes
+        );
+        let set = parse_seven_scenes_pose(&pose, "p", "frame-000000.color.png").unwrap();
+        assert_eq!(set.entries[0].pose.centre_world.x, 0.5);
+    }
+
+    #[test]
+    fn empty_text_says_empty() {
+        for (text, want) in [
+            ("", "e.txt: the file is empty: no poses to read"),
+            ("\u{feff}", "e.txt: the file is empty: no poses to read"),
+            (
+                " \r\n\t\n",
+                "e.txt: the file is empty (only whitespace): no poses to read",
+            ),
+        ] {
+            let err = detect_text_format(text, Some("frame-000000.pose.txt"), "e.txt")
+                .unwrap_err()
+                .to_string();
+            assert_eq!(err, want);
+            let err = parse_text(text, "e.txt", None, None, None)
+                .unwrap_err()
+                .to_string();
+            assert_eq!(err, want);
         }
     }
 

@@ -1,14 +1,21 @@
 //! The file-system edge: read pose files and dataset folders, write prediction files.
 //! Everything else in the crate works on strings and in-memory poses.
+//!
+//! A pose file is read once, as strict UTF-8 (`reloc_data::text::read_text_file`: a file that
+//! is not UTF-8 is one [`DataError::Binary`] with the byte offset of the first invalid byte, a
+//! leading byte-order mark is removed). A file that is empty or only whitespace is an error
+//! saying so ([`crate::formats::empty_text_error`]), and so is a file that gives no poses.
 
 use std::path::Path;
 
 use reloc_data::{DataError, Split};
 
-use crate::formats::{format_entries, parse_text, PoseEntry, PoseFormat, PoseSet};
+use crate::formats::{
+    empty_text_error, format_entries, is_blank, parse_text, PoseEntry, PoseFormat, PoseSet,
+};
 
 fn read_text(path: &Path) -> Result<String, DataError> {
-    std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))
+    reloc_data::text::read_text_file(path)
 }
 
 fn file_name(path: &Path) -> Option<String> {
@@ -34,20 +41,42 @@ fn is_dataset_manifest(path: &Path, text: &str) -> bool {
 }
 
 /// Detect the format of a path (rule 1 of [`crate::formats`], then the content rules of
-/// [`crate::formats::detect_text_format`]).
+/// [`crate::formats::detect_text_format`]). An empty file is an error saying so.
 pub fn detect_path_format(path: &Path) -> Result<PoseFormat, DataError> {
     if path.is_dir() {
         return Ok(PoseFormat::Dataset);
     }
     let text = read_text(path)?;
-    if is_dataset_manifest(path, &text) {
+    detect_file_format(path, &text)
+}
+
+/// [`detect_path_format`] of a file whose text has been read.
+fn detect_file_format(path: &Path, text: &str) -> Result<PoseFormat, DataError> {
+    let source = path.display().to_string();
+    if is_blank(text) {
+        return Err(empty_text_error(text, &source));
+    }
+    if is_dataset_manifest(path, text) {
         return Ok(PoseFormat::Dataset);
     }
-    crate::formats::detect_text_format(
-        &text,
-        file_name(path).as_deref(),
-        &path.display().to_string(),
-    )
+    crate::formats::detect_text_format(text, file_name(path).as_deref(), &source)
+}
+
+/// The error for a pose file that parsed but gave no poses.
+fn no_poses_error(set: &PoseSet) -> DataError {
+    let message = match (set.warnings.first(), set.format) {
+        (Some(w), _) => format!(
+            "no poses left ({} format): {} warning(s), the first: {w}",
+            set.format,
+            set.warnings.len()
+        ),
+        (None, PoseFormat::RelocJson) => "no poses: `predictions` is empty".to_string(),
+        (None, f) => format!("no poses ({f} format): only comments, header or blank lines"),
+    };
+    DataError::Invalid {
+        file: set.source.clone(),
+        message,
+    }
 }
 
 /// Read the poses of a file or dataset folder.
@@ -56,29 +85,44 @@ pub fn detect_path_format(path: &Path) -> Result<PoseFormat, DataError> {
 /// dataset folders only: `Some(split)` keeps that split, `None` keeps every frame; a split with
 /// no frames in a non-empty dataset is an error (a 7-Scenes folder without
 /// `TrainSplit.txt`/`TestSplit.txt` has only training frames). Files always give all entries.
+///
+/// Errors besides those of the parsers: a file that is not UTF-8 (the byte offset), an empty or
+/// whitespace-only file ("is empty"), a file that gives no poses.
 pub fn read_poses(
     path: &Path,
     format: Option<PoseFormat>,
     split: Option<Split>,
 ) -> Result<PoseSet, DataError> {
-    let source = path.display().to_string();
-    let format = match format {
-        Some(f) => f,
-        None => detect_path_format(path)?,
-    };
     if path.is_dir() {
         return match format {
-            PoseFormat::Dataset | PoseFormat::SevenScenes | PoseFormat::Cambridge => {
+            None | Some(PoseFormat::Dataset | PoseFormat::SevenScenes | PoseFormat::Cambridge) => {
                 read_dataset(path, split)
             }
-            other => Err(DataError::Layout {
+            Some(other) => Err(DataError::Layout {
                 path: path.to_path_buf(),
                 message: format!("is a folder; format `{other}` is a file format"),
             }),
         };
     }
+    read_file(path, format, split)
+}
+
+/// [`read_poses`] of a file: read once, checked, detected, parsed.
+fn read_file(
+    path: &Path,
+    format: Option<PoseFormat>,
+    split: Option<Split>,
+) -> Result<PoseSet, DataError> {
+    let source = path.display().to_string();
+    let text = read_text(path)?;
+    if is_blank(&text) {
+        return Err(empty_text_error(&text, &source));
+    }
+    let format = match format {
+        Some(f) => f,
+        None => detect_file_format(path, &text)?,
+    };
     if format == PoseFormat::Dataset {
-        let text = read_text(path)?;
         if is_dataset_manifest(path, &text) {
             let dir = path.parent().unwrap_or(Path::new("."));
             let dir = if dir.as_os_str().is_empty() {
@@ -93,14 +137,17 @@ pub fn read_poses(
             message: "is a file; a dataset is a folder (or its dataset.json)".into(),
         });
     }
-    let text = read_text(path)?;
-    parse_text(
+    let set = parse_text(
         &text,
         &source,
         file_name(path).as_deref(),
         parent_name(path).as_deref(),
         Some(format),
-    )
+    )?;
+    if set.entries.is_empty() {
+        return Err(no_poses_error(&set));
+    }
+    Ok(set)
 }
 
 /// Read a dataset folder with `reloc_data::open` and keep one split (or all frames).
@@ -199,6 +246,118 @@ mod tests {
                 .len(),
             2
         );
+    }
+
+    #[test]
+    fn empty_binary_and_poseless_files() {
+        let tmp = tempfile::tempdir().unwrap();
+        let p = tmp.path().join("p.txt");
+        let show = p.display().to_string();
+        for (bytes, want) in [
+            (&b""[..], "the file is empty: no poses to read"),
+            (
+                &b"\xef\xbb\xbf \r\n\r\n"[..],
+                "the file is empty (only whitespace): no poses to read",
+            ),
+        ] {
+            std::fs::write(&p, bytes).unwrap();
+            for format in [None, Some(PoseFormat::Hloc), Some(PoseFormat::Cambridge)] {
+                let err = read_poses(&p, format, None).unwrap_err().to_string();
+                assert_eq!(err, format!("{show}: {want}"), "{format:?}");
+            }
+            let err = detect_path_format(&p).unwrap_err().to_string();
+            assert_eq!(err, format!("{show}: {want}"));
+        }
+        // An empty `dataset.json` is empty too, not a JSON error.
+        let manifest = tmp.path().join("dataset.json");
+        std::fs::write(&manifest, "").unwrap();
+        let err = read_poses(&manifest, None, Some(Split::Test))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.ends_with("the file is empty: no poses to read"),
+            "{err}"
+        );
+
+        // Not UTF-8: one error with the byte offset of the first invalid byte.
+        std::fs::write(&p, b"a.png 1 0 0 0 1 2 3\n\x89PNG\r\n").unwrap();
+        let err = read_poses(&p, None, None).unwrap_err();
+        assert!(
+            matches!(err, DataError::Binary { offset: 20, .. }),
+            "{err:?}"
+        );
+        assert_eq!(
+            err.to_string(),
+            format!(
+                "{show}: byte offset 20: field `text`: byte 0x89 is not valid UTF-8: not a \
+                 UTF-8 text file; is it a binary file?"
+            )
+        );
+        assert_eq!(
+            detect_path_format(&p).unwrap_err().to_string(),
+            err.to_string()
+        );
+
+        // Text that gives no poses.
+        std::fs::write(&p, "# hloc results\n# none\n").unwrap();
+        let err = read_poses(&p, Some(PoseFormat::Hloc), None)
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            err,
+            format!("{show}: no poses (hloc format): only comments, header or blank lines")
+        );
+        let json = tmp.path().join("p.json");
+        std::fs::write(
+            &json,
+            r#"{"format":"reloc-predictions","version":1,"predictions":[]}"#,
+        )
+        .unwrap();
+        let err = read_poses(&json, None, None).unwrap_err().to_string();
+        assert_eq!(
+            err,
+            format!("{}: no poses: `predictions` is empty", json.display())
+        );
+    }
+
+    #[test]
+    fn bom_crlf_files_and_dataset_json() {
+        let tmp = tempfile::tempdir().unwrap();
+        let p = tmp.path().join("results.txt");
+        std::fs::write(
+            &p,
+            "\u{feff}q/a.jpg 1 0 0 0 1 2 3\r\nq/b.jpg 1 0 0 0 0 0 0\r\n",
+        )
+        .unwrap();
+        let set = read_poses(&p, None, None).unwrap();
+        assert_eq!(set.format, PoseFormat::Hloc);
+        assert_eq!(set.entries[0].name, "q/a.jpg");
+        assert_eq!(set.entries.len(), 2);
+        // A reloc dataset's manifest saved with a byte-order mark and CRLF, as ground truth.
+        let dir = tmp.path().join("ds");
+        let mut m = reloc_data::reloc_layout::Manifest::new("bom", 0.001);
+        m.cameras
+            .push(reloc_geometry::PinholeCamera::new(32, 24, 30.0, 30.0, 15.5, 11.5).unwrap());
+        m.frames.push(reloc_data::reloc_layout::FrameRecord {
+            name: "a".into(),
+            image: "images/a.png".into(),
+            depth: None,
+            camera: 0,
+            split: Split::Test,
+            sequence: None,
+            world_from_cam: reloc_data::reloc_layout::pose_row_major(&Pose::identity()),
+            depth_invalid: None,
+            depth_registration: None,
+        });
+        reloc_data::reloc_layout::write_manifest(&dir, &m).unwrap();
+        let manifest = dir.join("dataset.json");
+        let text = std::fs::read_to_string(&manifest).unwrap();
+        std::fs::write(&manifest, format!("\u{feff}{}", text.replace('\n', "\r\n"))).unwrap();
+        assert_eq!(detect_path_format(&manifest).unwrap(), PoseFormat::Dataset);
+        let set = read_poses(&manifest, None, Some(Split::Test)).unwrap();
+        assert_eq!(set.format, PoseFormat::Dataset);
+        assert_eq!(set.entries[0].name, "a");
+        assert_eq!(set.scene_name.as_deref(), Some("bom"));
     }
 
     #[test]

@@ -204,7 +204,7 @@ impl EvalReport {
 
     /// Read a `results.json` back.
     pub fn from_json(text: &str, source: &str) -> Result<Self, reloc_data::DataError> {
-        let r: Self = serde_json::from_str(text)
+        let r: Self = serde_json::from_str(reloc_data::text::strip_bom(text))
             .map_err(|e| reloc_data::DataError::parse(source, e.line(), "json", e.to_string()))?;
         if r.format != RESULTS_FORMAT {
             return Err(reloc_data::DataError::Invalid {
