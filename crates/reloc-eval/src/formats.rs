@@ -3,8 +3,8 @@
 //!
 //! | format | text | pose convention |
 //! | --- | --- | --- |
-//! | [`PoseFormat::Cambridge`] | `ImageFile X Y Z W P Q R`, optional header | camera centre, `cam_from_world` quaternion (w first) |
-//! | [`PoseFormat::Hloc`] | `name qw qx qy qz tx ty tz`; `#` comments, blank lines ignored | `cam_from_world` `(q, t)`: `x_cam = R x_world + t` |
+//! | [`PoseFormat::Cambridge`] | `ImageFile X Y Z W P Q R`, optional header; extra trailing numbers ignored | camera centre, `cam_from_world` quaternion (w first) |
+//! | [`PoseFormat::Hloc`] | `name qw qx qy qz tx ty tz`; `#` comments, blank lines ignored; extra trailing numbers ignored | `cam_from_world` `(q, t)`: `x_cam = R x_world + t` |
 //! | [`PoseFormat::SevenScenes`] | 4 rows of 4 numbers (`frame-NNNNNN.pose.txt`) | `world_from_cam` 4x4 |
 //! | [`PoseFormat::RelocJson`] | `{"format":"reloc-predictions","version":1,"predictions":[…]}` | `world_from_cam` 4x4 row-major |
 //! | [`PoseFormat::Dataset`] | a dataset folder any reloc reader opens (see `reloc_data::open`) | — |
@@ -18,7 +18,7 @@
 //! 4. A file named `dataset_train.txt`/`dataset_test.txt`, or text with a Cambridge header
 //!    (`Visual Landmark Dataset…` or a line starting with `ImageFile`) before its first row, is a
 //!    Cambridge list.
-//! 5. Rows of a name and 7 numbers are either: of the first 100 rows, those where numbers 1–4
+//! 5. Rows of a name and 7 numbers (and possibly more trailing fields) are either: of the first 100 rows, those where numbers 1–4
 //!    have unit norm (within 0.01) vote for hloc (quaternion first), those where numbers 4–7
 //!    have unit norm vote for Cambridge (quaternion last); the larger vote wins, a tie is an
 //!    error asking for an explicit format.
@@ -29,11 +29,20 @@
 //! Every parser here (and [`detect_text_format`]) ignores a leading UTF-8 byte-order mark and
 //! reads CRLF line ends like LF. Text that is empty or only whitespace is
 //! [`empty_text_error`] ("is empty") rather than an undetectable format.
+//!
+//! # Extra columns
+//! Cambridge-list and hloc rows may carry extra trailing fields after the format's eight
+//! (published pseudo-ground-truth lists add the focal length as a 9th field; some estimate
+//! files add two more). When they are all numbers they are ignored, counted in
+//! [`PoseSet::extra_columns`] and reported by one warning per distinct count ("3 rows have 1
+//! extra numeric column … ignored"); a non-numeric extra field is an error naming the line and
+//! the field's position.
 
 use std::fmt;
 use std::str::FromStr;
 
-use reloc_data::text::strip_bom;
+pub use reloc_data::text::ExtraColumns;
+use reloc_data::text::{check_extra_fields, strip_bom};
 use reloc_data::{DataError, Split};
 use reloc_geometry::{quaternion_to_wxyz, unit_quaternion_wxyz, Matrix4, Pose, Vector3};
 use serde::{Deserialize, Serialize};
@@ -141,6 +150,9 @@ pub struct PoseSet {
     pub warnings: Vec<String>,
     /// The scene name a dataset gives itself (dataset folders only).
     pub scene_name: Option<String>,
+    /// Rows with extra trailing numeric fields, which were ignored (Cambridge lists and hloc
+    /// files; each tally is also one of the `warnings`).
+    pub extra_columns: Vec<ExtraColumns>,
 }
 
 impl PoseSet {
@@ -151,6 +163,7 @@ impl PoseSet {
             entries: Vec::new(),
             warnings: Vec::new(),
             scene_name: None,
+            extra_columns: Vec::new(),
         }
     }
 
@@ -184,6 +197,7 @@ pub fn parse_cambridge(text: &str, source: &str) -> Result<PoseSet, DataError> {
     let list = reloc_data::cambridge::parse_list(text, source, Split::Test)?;
     let mut set = PoseSet::new(source, PoseFormat::Cambridge);
     set.warnings = list.report.warnings;
+    set.extra_columns = list.extra_columns;
     set.entries = list
         .entries
         .into_iter()
@@ -197,10 +211,14 @@ pub fn parse_cambridge(text: &str, source: &str) -> Result<PoseSet, DataError> {
     Ok(set)
 }
 
+/// The row layout of hloc results, as named in messages.
+pub const HLOC_ROW_LAYOUT: &str = "name qw qx qy qz tx ty tz";
+
 /// Parse hloc / COLMAP localisation results: one line per query `name qw qx qy qz tx ty tz`
 /// with `(q, t)` the `cam_from_world` transform (`x_cam = R(q) x_world + t`). Lines starting
 /// with `#` and blank lines are ignored; quaternions are normalised (a norm off by more than
-/// [`NON_UNIT_TOLERANCE`] is warned about).
+/// [`NON_UNIT_TOLERANCE`] is warned about). Extra trailing numeric fields are ignored with a
+/// warning (module documentation, "Extra columns").
 pub fn parse_hloc(text: &str, source: &str) -> Result<PoseSet, DataError> {
     let mut set = PoseSet::new(source, PoseFormat::Hloc);
     for (i, raw) in strip_bom(text).lines().enumerate() {
@@ -210,13 +228,13 @@ pub fn parse_hloc(text: &str, source: &str) -> Result<PoseSet, DataError> {
             continue;
         }
         let tokens: Vec<&str> = line.split_whitespace().collect();
-        if tokens.len() != 8 {
+        if tokens.len() < 8 {
             return Err(DataError::parse(
                 source,
                 line_no,
                 "row",
                 format!(
-                    "expected `name qw qx qy qz tx ty tz` (8 fields), found {} fields",
+                    "expected `{HLOC_ROW_LAYOUT}` (8 fields), found {} fields",
                     tokens.len()
                 ),
             ));
@@ -225,6 +243,10 @@ pub fn parse_hloc(text: &str, source: &str) -> Result<PoseSet, DataError> {
         let mut v = [0.0f64; 7];
         for (k, field) in names.iter().enumerate() {
             v[k] = parse_num(source, line_no, field, tokens[k + 1])?;
+        }
+        let extra = check_extra_fields(source, line_no, &tokens, 8, HLOC_ROW_LAYOUT)?;
+        if extra > 0 {
+            ExtraColumns::count(&mut set.extra_columns, extra, line_no);
         }
         let q = unit_quaternion_wxyz(v[0], v[1], v[2], v[3])
             .map_err(|e| DataError::parse(source, line_no, "qw qx qy qz", e.to_string()))?;
@@ -241,6 +263,9 @@ pub fn parse_hloc(text: &str, source: &str) -> Result<PoseSet, DataError> {
             nn: None,
             line: Some(line_no),
         });
+    }
+    for e in &set.extra_columns {
+        set.warnings.push(e.warning(source, HLOC_ROW_LAYOUT));
     }
     Ok(set)
 }
@@ -356,8 +381,9 @@ fn data_rows(text: &str) -> impl Iterator<Item = Vec<&str>> {
         .map(|l| l.split_whitespace().collect::<Vec<_>>())
 }
 
+/// A name and seven numbers, possibly followed by extra fields (checked by the parsers).
 fn is_name_and_seven_numbers(tokens: &[&str]) -> bool {
-    tokens.len() == 8 && tokens[1..].iter().all(|t| t.parse::<f64>().is_ok())
+    tokens.len() >= 8 && tokens[1..8].iter().all(|t| t.parse::<f64>().is_ok())
 }
 
 fn is_unit(v: &[f64]) -> bool {
@@ -427,7 +453,7 @@ pub fn detect_text_format(
         .filter(|r| is_name_and_seven_numbers(r))
         .take(100)
     {
-        let v: Vec<f64> = r[1..].iter().filter_map(|t| t.parse().ok()).collect();
+        let v: Vec<f64> = r[1..8].iter().filter_map(|t| t.parse().ok()).collect();
         seen += 1;
         front += usize::from(is_unit(&v[0..4]));
         back += usize::from(is_unit(&v[3..7]));
@@ -795,6 +821,79 @@ mod tests {
                 .to_string();
             assert_eq!(err, want);
         }
+    }
+
+    #[test]
+    fn extra_trailing_numeric_columns() {
+        // Cambridge pseudo ground truth: the focal length as a 9th field.
+        let list = "seq1/frame00001.png 1 2 3 0.672315 0.574745 -0.296687 0.360053 1670.3\n\
+                    seq1/frame00002.png 4 5 6 0.672315 0.574745 -0.296687 0.360053 1670.9\n";
+        assert_eq!(
+            detect_text_format(list, None, "pgt.txt").unwrap(),
+            PoseFormat::Cambridge
+        );
+        let set = parse_text(list, "pgt.txt", None, None, None).unwrap();
+        assert_eq!(set.entries.len(), 2);
+        assert_eq!(
+            set.entries[1].pose.centre_world,
+            Vector3::new(4.0, 5.0, 6.0)
+        );
+        assert_eq!(
+            set.extra_columns,
+            vec![ExtraColumns {
+                extra: 1,
+                rows: 2,
+                first_line: 1
+            }]
+        );
+        assert_eq!(
+            set.warnings,
+            vec![
+                "pgt.txt: 2 rows have 1 extra numeric column after `ImageFile X Y Z W P Q R` \
+                  (first on line 1); ignored"
+            ]
+        );
+        // hloc with two more numbers on one row and none on the other.
+        let hloc = "a.jpg 1 0 0 0 1 2 3 0.5 120\nb.jpg 1 0 0 0 0 0 0\n";
+        assert_eq!(
+            detect_text_format(hloc, None, "h.txt").unwrap(),
+            PoseFormat::Hloc
+        );
+        let set = parse_hloc(hloc, "h.txt").unwrap();
+        assert_eq!(set.entries.len(), 2);
+        assert_eq!(
+            set.entries[0].pose.centre_world,
+            Vector3::new(-1.0, -2.0, -3.0)
+        );
+        assert_eq!(
+            set.warnings,
+            vec![
+                "h.txt: 1 row has 2 extra numeric columns after `name qw qx qy qz tx ty tz` \
+                  (first on line 1); ignored"
+            ]
+        );
+        // Non-numeric trailing fields stay errors naming the line and the field.
+        let err = parse_hloc("a.jpg 1 0 0 0 1 2 3\nb.jpg 1 0 0 0 1 2 3 0.5 ok\n", "h.txt")
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            err,
+            "h.txt:2: field `10`: `ok` is not a number: a row is `name qw qx qy qz tx ty tz`, \
+             and extra trailing fields are accepted (and ignored) only when they are numbers"
+        );
+        let err = parse_text(
+            "a.png 1 2 3 0.672315 0.574745 -0.296687 0.360053 f=1670\n",
+            "c.txt",
+            None,
+            None,
+            Some(PoseFormat::Cambridge),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            err.starts_with("c.txt:1: field `9`: `f=1670` is not a number"),
+            "{err}"
+        );
     }
 
     #[test]
