@@ -37,6 +37,15 @@
 //! [`PoseSet::extra_columns`] and reported by one warning per distinct count ("3 rows have 1
 //! extra numeric column … ignored"); a non-numeric extra field is an error naming the line and
 //! the field's position.
+//!
+//! # Duplicate names
+//! An image name given twice in one file (or dataset) is found by [`PoseSet::find_duplicates`]
+//! and, by the reader (`crate::read::read_poses_with`), refused
+//! ([`PoseSet::resolve_duplicates`]): the error names both places (`file:line` of the first and
+//! the second occurrence) and says whether and by how much the two poses differ. When
+//! duplicates are allowed the **first** occurrence is used, the later ones are dropped from the
+//! set and listed in [`PoseSet::duplicates`], each with a warning saying which line is used and
+//! which is ignored.
 
 use std::fmt;
 use std::str::FromStr;
@@ -44,7 +53,10 @@ use std::str::FromStr;
 pub use reloc_data::text::ExtraColumns;
 use reloc_data::text::{check_extra_fields, strip_bom};
 use reloc_data::{DataError, Split};
-use reloc_geometry::{quaternion_to_wxyz, unit_quaternion_wxyz, Matrix4, Pose, Vector3};
+use reloc_geometry::{
+    quaternion_to_wxyz, rotation_error_deg, translation_error_m, unit_quaternion_wxyz, Matrix4,
+    Pose, Vector3,
+};
 use serde::{Deserialize, Serialize};
 
 /// `format` field of reloc's JSON predictions.
@@ -153,6 +165,72 @@ pub struct PoseSet {
     /// Rows with extra trailing numeric fields, which were ignored (Cambridge lists and hloc
     /// files; each tally is also one of the `warnings`).
     pub extra_columns: Vec<ExtraColumns>,
+    /// Later occurrences of duplicate names that were dropped (the first occurrence is used),
+    /// filled by [`PoseSet::drop_duplicates`]; each is also one of the `warnings`.
+    pub duplicates: Vec<DuplicateName>,
+}
+
+/// Poses whose centres are closer than this (metres) and rotations closer than
+/// [`SAME_POSE_DEG`] count as the same pose in duplicate reports.
+pub const SAME_POSE_M: f64 = 1e-9;
+/// See [`SAME_POSE_M`] (degrees; the rotation-error formula gives about 1e-6° for two copies
+/// of one rotation).
+pub const SAME_POSE_DEG: f64 = 1e-5;
+
+/// A name given twice in one pose set: where the first (used) and the later (ignored)
+/// occurrence are, and how far apart their poses are.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DuplicateName {
+    pub name: String,
+    /// The first occurrence, the one used: `file:line` (`file:line (predictions[i])` in reloc
+    /// JSON, `file (entry k)` where there is no line, e.g. dataset folders).
+    pub first: String,
+    /// The later occurrence, the one ignored (same forms).
+    pub ignored: String,
+    /// Distance between the two camera centres, metres.
+    pub translation_m: f64,
+    /// Angle between the two rotations, degrees.
+    pub rotation_deg: f64,
+}
+
+fn format_small(v: f64) -> String {
+    if v > 0.0 && v < 1e-3 {
+        format!("{v:.1e}")
+    } else {
+        crate::format_value(v)
+    }
+}
+
+impl DuplicateName {
+    /// Whether the two poses differ (by more than [`SAME_POSE_M`] or [`SAME_POSE_DEG`]).
+    pub fn poses_differ(&self) -> bool {
+        self.translation_m > SAME_POSE_M || self.rotation_deg > SAME_POSE_DEG
+    }
+
+    /// `the poses differ by 0.50 m and 90.0°` or `the poses are the same`.
+    pub fn difference(&self) -> String {
+        if self.poses_differ() {
+            format!(
+                "the poses differ by {} m and {}°",
+                format_small(self.translation_m),
+                format_small(self.rotation_deg)
+            )
+        } else {
+            "the poses are the same".into()
+        }
+    }
+
+    /// The warning when duplicates are allowed: `p.txt:7: duplicate image name `a.png`
+    /// ignored; p.txt:3 is used; the poses differ by 0.50 m and 90.0°`.
+    pub fn warning(&self) -> String {
+        format!(
+            "{}: duplicate image name `{}` ignored; {} is used; {}",
+            self.ignored,
+            self.name,
+            self.first,
+            self.difference()
+        )
+    }
 }
 
 impl PoseSet {
@@ -164,7 +242,91 @@ impl PoseSet {
             warnings: Vec::new(),
             scene_name: None,
             extra_columns: Vec::new(),
+            duplicates: Vec::new(),
         }
+    }
+
+    /// Where entry `i` is, for messages: `file:line`, `file:line (predictions[i])` for reloc
+    /// JSON, `file (entry i+1)` without a line.
+    pub fn location(&self, i: usize) -> String {
+        let line = self.entries.get(i).and_then(|e| e.line);
+        match (line, self.format) {
+            (Some(l), PoseFormat::RelocJson) => format!("{}:{l} (predictions[{i}])", self.source),
+            (Some(l), _) => format!("{}:{l}", self.source),
+            (None, PoseFormat::RelocJson) => format!("{} (predictions[{i}])", self.source),
+            (None, _) => format!("{} (entry {})", self.source, i + 1),
+        }
+    }
+
+    /// Every later occurrence of a name already given, paired with the first one, in file
+    /// order (a name given three times gives two).
+    pub fn find_duplicates(&self) -> Vec<DuplicateName> {
+        let mut first: std::collections::HashMap<&str, usize> = std::collections::HashMap::new();
+        let mut out = Vec::new();
+        for (i, e) in self.entries.iter().enumerate() {
+            match first.get(e.name.as_str()) {
+                Some(&f) => {
+                    let used = &self.entries[f].pose;
+                    out.push(DuplicateName {
+                        name: e.name.clone(),
+                        first: self.location(f),
+                        ignored: self.location(i),
+                        translation_m: translation_error_m(&e.pose, used),
+                        rotation_deg: rotation_error_deg(&e.pose, used),
+                    });
+                }
+                None => {
+                    first.insert(e.name.as_str(), i);
+                }
+            }
+        }
+        out
+    }
+
+    /// Keep the first occurrence of every name: drop the later ones, list them in
+    /// [`PoseSet::duplicates`] and add one warning each ([`DuplicateName::warning`]). Returns
+    /// how many entries were dropped.
+    pub fn drop_duplicates(&mut self) -> usize {
+        let found = self.find_duplicates();
+        if found.is_empty() {
+            return 0;
+        }
+        let mut seen = std::collections::HashSet::new();
+        self.entries.retain(|e| seen.insert(e.name.clone()));
+        self.warnings
+            .extend(found.iter().map(DuplicateName::warning));
+        let n = found.len();
+        self.duplicates.extend(found);
+        n
+    }
+
+    /// Refuse duplicate names unless `allow_duplicates` ([`PoseSet::drop_duplicates`] then
+    /// keeps the first of each). The error names the file, both places of the first duplicate
+    /// found and whether the poses differ, and counts the others.
+    pub fn resolve_duplicates(&mut self, allow_duplicates: bool) -> Result<(), DataError> {
+        if allow_duplicates {
+            self.drop_duplicates();
+            return Ok(());
+        }
+        let found = self.find_duplicates();
+        let Some(d) = found.first() else {
+            return Ok(());
+        };
+        let more = match found.len() {
+            1 => String::new(),
+            n => format!(" ({} more duplicate entries follow)", n - 1),
+        };
+        Err(DataError::Invalid {
+            file: self.source.clone(),
+            message: format!(
+                "duplicate image name `{}` (field `name`): first at {}, again at {}; {}{more}; \
+                 remove the duplicates, or allow them (`--allow-duplicates`: the first is used)",
+                d.name,
+                d.first,
+                d.ignored,
+                d.difference()
+            ),
+        })
     }
 
     /// `(name, pose)` pairs for [`crate::evaluate`].
@@ -325,9 +487,73 @@ pub struct PredictionRecord {
     pub nn: Option<String>,
 }
 
-/// Parse reloc's JSON predictions ([`PredictionsFile`]).
+/// The 1-based lines on which the elements of the array under `key` of a top-level JSON object
+/// start; `None` when no such array is found (a light scan: strings and nesting are followed,
+/// the JSON is validated by serde).
+fn json_array_element_lines(text: &str, key: &str) -> Option<Vec<usize>> {
+    let mut line = 1usize;
+    let mut depth = 0usize;
+    let (mut in_string, mut escape) = (false, false);
+    let mut string = String::new();
+    let mut last_string: Option<String> = None;
+    let (mut expect_array, mut in_array, mut expect_element) = (false, false, false);
+    let mut out = Vec::new();
+    for c in text.chars() {
+        if c == '\n' {
+            line += 1;
+        }
+        if in_string {
+            if escape {
+                escape = false;
+                string.push(c);
+            } else if c == '\\' {
+                escape = true;
+            } else if c == '"' {
+                in_string = false;
+                if depth == 1 {
+                    last_string = Some(std::mem::take(&mut string));
+                }
+            } else {
+                string.push(c);
+            }
+            continue;
+        }
+        if in_array && depth == 2 && expect_element && !c.is_whitespace() && c != ']' {
+            out.push(line);
+            expect_element = false;
+        }
+        match c {
+            '"' => {
+                in_string = true;
+                string.clear();
+            }
+            ':' if depth == 1 => expect_array = last_string.as_deref() == Some(key),
+            '[' | '{' => {
+                if c == '[' && depth == 1 && expect_array {
+                    in_array = true;
+                    expect_element = true;
+                }
+                depth += 1;
+            }
+            ']' | '}' => {
+                depth = depth.checked_sub(1)?;
+                if in_array && depth == 1 {
+                    return Some(out);
+                }
+            }
+            ',' if depth == 1 => expect_array = false,
+            ',' if in_array && depth == 2 => expect_element = true,
+            _ => {}
+        }
+    }
+    None
+}
+
+/// Parse reloc's JSON predictions ([`PredictionsFile`]). Each entry's `line` is the line on
+/// which its record starts.
 pub fn parse_reloc_json(text: &str, source: &str) -> Result<PoseSet, DataError> {
-    let file: PredictionsFile = serde_json::from_str(strip_bom(text))
+    let text = strip_bom(text);
+    let file: PredictionsFile = serde_json::from_str(text)
         .map_err(|e| DataError::parse(source, e.line(), "json", e.to_string()))?;
     if file.format != PREDICTIONS_FORMAT {
         return Err(DataError::Invalid {
@@ -347,6 +573,9 @@ pub fn parse_reloc_json(text: &str, source: &str) -> Result<PoseSet, DataError> 
             ),
         });
     }
+    let lines = json_array_element_lines(text, "predictions")
+        .filter(|l| l.len() == file.predictions.len())
+        .unwrap_or_default();
     let mut set = PoseSet::new(source, PoseFormat::RelocJson);
     for (i, rec) in file.predictions.into_iter().enumerate() {
         let m = Matrix4::from_row_slice(&rec.world_from_cam);
@@ -368,7 +597,7 @@ pub fn parse_reloc_json(text: &str, source: &str) -> Result<PoseSet, DataError> 
             name: rec.name,
             pose,
             nn: rec.nn,
-            line: None,
+            line: lines.get(i).copied(),
         });
     }
     Ok(set)
@@ -893,6 +1122,102 @@ mod tests {
         assert!(
             err.starts_with("c.txt:1: field `9`: `f=1670` is not a number"),
             "{err}"
+        );
+    }
+
+    #[test]
+    fn duplicate_names_name_both_lines() {
+        // `a` on lines 2 and 4 (0.5 m and 90° about z apart), `b` twice with the same pose.
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        let text = format!(
+            "# results\na 1 0 0 0 0 0 0\nb 1 0 0 0 1 2 3\na {h} 0 0 {h} 0.5 0 0\nb 1 0 0 0 1 2 3\n"
+        );
+        let set = parse_hloc(&text, "r.txt").unwrap();
+        let found = set.find_duplicates();
+        assert_eq!(found.len(), 2);
+        assert_eq!(
+            (
+                found[0].name.as_str(),
+                found[0].first.as_str(),
+                found[0].ignored.as_str()
+            ),
+            ("a", "r.txt:2", "r.txt:4")
+        );
+        assert!((found[0].translation_m - 0.5).abs() < 1e-12);
+        assert!((found[0].rotation_deg - 90.0).abs() < 1e-9);
+        assert!(found[0].poses_differ());
+        assert!(!found[1].poses_differ());
+        assert_eq!(found[1].difference(), "the poses are the same");
+
+        let err = set
+            .clone()
+            .resolve_duplicates(false)
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            err,
+            "r.txt: duplicate image name `a` (field `name`): first at r.txt:2, again at r.txt:4; \
+             the poses differ by 0.50 m and 90.0° (1 more duplicate entries follow); remove the \
+             duplicates, or allow them (`--allow-duplicates`: the first is used)"
+        );
+
+        let mut allowed = set.clone();
+        allowed.resolve_duplicates(true).unwrap();
+        let names: Vec<&str> = allowed.entries.iter().map(|e| e.name.as_str()).collect();
+        assert_eq!(names, vec!["a", "b"]);
+        assert_eq!(allowed.entries[0].line, Some(2), "the first is used");
+        assert_eq!(allowed.duplicates, found);
+        assert_eq!(
+            allowed.warnings,
+            vec![
+                "r.txt:4: duplicate image name `a` ignored; r.txt:2 is used; the poses differ by \
+                 0.50 m and 90.0°",
+                "r.txt:5: duplicate image name `b` ignored; r.txt:3 is used; the poses are the same"
+            ]
+        );
+        // No duplicates: nothing changes.
+        let mut once = parse_hloc("a 1 0 0 0 0 0 0\n", "r.txt").unwrap();
+        once.resolve_duplicates(false).unwrap();
+        assert_eq!(once.drop_duplicates(), 0);
+        assert!(once.warnings.is_empty());
+    }
+
+    #[test]
+    fn reloc_json_entries_know_their_lines() {
+        let text = "{\"format\": \"reloc-predictions\", \"version\": 1,\n\
+                    \"note\": {\"predictions\": [1, 2]},\n\
+                    \"predictions\": [\n\
+                    {\"name\": \"a\", \"world_from_cam\": [1,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,1]},\n\
+                    \n\
+                    {\"name\": \"a\",\n\"nn\": \"x]\\\"{\",\n\
+                     \"world_from_cam\": [1,0,0,0.25, 0,1,0,0, 0,0,1,0, 0,0,0,1]}\n]}\n";
+        let set = parse_reloc_json(text, "p.json").unwrap();
+        let lines: Vec<Option<usize>> = set.entries.iter().map(|e| e.line).collect();
+        assert_eq!(lines, vec![Some(4), Some(6)]);
+        assert_eq!(set.entries[1].nn.as_deref(), Some("x]\"{"));
+        let found = set.find_duplicates();
+        assert_eq!(found[0].first, "p.json:4 (predictions[0])");
+        assert_eq!(found[0].ignored, "p.json:6 (predictions[1])");
+        assert_eq!(
+            found[0].difference(),
+            "the poses differ by 0.25 m and 0.00°"
+        );
+        assert_eq!(
+            json_array_element_lines("{\"predictions\": []}", "predictions"),
+            Some(vec![])
+        );
+        assert_eq!(
+            json_array_element_lines("{\"other\": [1]}", "predictions"),
+            None
+        );
+        // Entries without lines (dataset folders) are named by position.
+        let mut ds = PoseSet::new("scene", PoseFormat::Dataset);
+        ds.entries.push(PoseEntry::new("f", Pose::identity()));
+        ds.entries.push(PoseEntry::new("f", Pose::identity()));
+        assert_eq!(
+            ds.find_duplicates()[0].warning(),
+            "scene (entry 2): duplicate image name `f` ignored; scene (entry 1) is used; the \
+             poses are the same"
         );
     }
 

@@ -24,7 +24,7 @@ pub mod read;
 pub mod report;
 mod table;
 
-pub use formats::{ExtraColumns, PoseEntry, PoseFormat, PoseSet};
+pub use formats::{DuplicateName, ExtraColumns, PoseEntry, PoseFormat, PoseSet};
 pub use metrics::{
     error_curves, evaluate, evaluate_detailed, median, normalise_name, summarize, summarize_with,
     ErrorCurve, ErrorCurves, Evaluation, PoseErrors, Summary, DEFAULT_THRESHOLDS,

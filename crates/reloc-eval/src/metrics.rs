@@ -170,6 +170,10 @@ pub struct Evaluation {
     pub duplicate_predictions: Vec<String>,
     /// Ground-truth names whose normalised key matched several predictions (the first is used).
     pub ambiguous: Vec<String>,
+    /// Ground-truth names given more than once: only the first is a query, the later
+    /// occurrences are listed here (one entry each) and are not queries.
+    #[serde(default)]
+    pub duplicate_ground_truth: Vec<String>,
 }
 
 /// Errors of every ground-truth query; see [`evaluate_detailed`].
@@ -181,7 +185,8 @@ pub fn evaluate(predictions: &[(String, Pose)], truth: &[(String, Pose)]) -> Vec
 /// query. A query matches the prediction with exactly its name; failing that, the prediction
 /// whose [`normalise_name`] key equals the query's (the first one if several). Queries without a
 /// prediction are failed ([`PoseErrors::failed`]). Of duplicate prediction names the first is
-/// used.
+/// used; a ground-truth name given more than once is one query (the first occurrence), the
+/// others are listed in [`Evaluation::duplicate_ground_truth`].
 pub fn evaluate_detailed(predictions: &[(String, Pose)], truth: &[(String, Pose)]) -> Evaluation {
     let mut out = Evaluation::default();
     let mut exact: HashMap<&str, usize> = HashMap::new();
@@ -195,7 +200,12 @@ pub fn evaluate_detailed(predictions: &[(String, Pose)], truth: &[(String, Pose)
         by_key.entry(normalise_name(name)).or_default().push(i);
     }
     let mut used = vec![false; predictions.len()];
+    let mut queries: std::collections::HashSet<&str> = std::collections::HashSet::new();
     for (name, gt) in truth {
+        if !queries.insert(name.as_str()) {
+            out.duplicate_ground_truth.push(name.clone());
+            continue;
+        }
         let found = match exact.get(name.as_str()) {
             Some(&i) => {
                 out.matched_exact += 1;
@@ -477,6 +487,27 @@ mod tests {
         let ev = evaluate_detailed(&pred, &truth[..1]);
         assert_eq!(ev.matched_exact, 1);
         assert!(close(ev.errors[0].translation_m, 0.5));
+    }
+
+    #[test]
+    fn duplicate_ground_truth_is_one_query() {
+        let (g0, e0) = pair(0.5, 0.0);
+        let (g1, _) = pair(3.0, 0.0);
+        let truth = vec![
+            ("a.png".to_string(), g0),
+            ("b.png".to_string(), g1),
+            ("a.png".to_string(), g1), // a later, different pose: not a query
+        ];
+        let ev = evaluate_detailed(&[("a.png".to_string(), e0)], &truth);
+        assert_eq!(ev.errors.len(), 2);
+        assert_eq!(ev.errors[0].name, "a.png");
+        assert!(
+            close(ev.errors[0].translation_m, 0.5),
+            "the first is the query"
+        );
+        assert!(ev.errors[1].is_failed());
+        assert_eq!(ev.duplicate_ground_truth, vec!["a.png"]);
+        assert_eq!(ev.missing, vec!["b.png"]);
     }
 
     #[test]

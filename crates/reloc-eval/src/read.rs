@@ -79,6 +79,25 @@ fn no_poses_error(set: &PoseSet) -> DataError {
     }
 }
 
+/// Options of [`read_poses_with`].
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct ReadOptions {
+    /// Accept duplicate image names: the first occurrence is used, the later ones are dropped
+    /// with a warning each ([`PoseSet::drop_duplicates`]). Default `false`: a duplicate name is
+    /// an error naming both lines ([`PoseSet::resolve_duplicates`]).
+    pub allow_duplicates: bool,
+}
+
+/// Read the poses of a file or dataset folder with default [`ReadOptions`] (duplicate names
+/// are an error); see [`read_poses_with`].
+pub fn read_poses(
+    path: &Path,
+    format: Option<PoseFormat>,
+    split: Option<Split>,
+) -> Result<PoseSet, DataError> {
+    read_poses_with(path, format, split, &ReadOptions::default())
+}
+
 /// Read the poses of a file or dataset folder.
 ///
 /// `format`: `None` detects it ([`crate::formats`] documents the rule). `split` applies to
@@ -87,24 +106,31 @@ fn no_poses_error(set: &PoseSet) -> DataError {
 /// `TrainSplit.txt`/`TestSplit.txt` has only training frames). Files always give all entries.
 ///
 /// Errors besides those of the parsers: a file that is not UTF-8 (the byte offset), an empty or
-/// whitespace-only file ("is empty"), a file that gives no poses.
-pub fn read_poses(
+/// whitespace-only file ("is empty"), a file that gives no poses, and a duplicate image name
+/// unless `options.allow_duplicates`.
+pub fn read_poses_with(
     path: &Path,
     format: Option<PoseFormat>,
     split: Option<Split>,
+    options: &ReadOptions,
 ) -> Result<PoseSet, DataError> {
-    if path.is_dir() {
-        return match format {
+    let mut set = if path.is_dir() {
+        match format {
             None | Some(PoseFormat::Dataset | PoseFormat::SevenScenes | PoseFormat::Cambridge) => {
-                read_dataset(path, split)
+                read_dataset(path, split)?
             }
-            Some(other) => Err(DataError::Layout {
-                path: path.to_path_buf(),
-                message: format!("is a folder; format `{other}` is a file format"),
-            }),
-        };
-    }
-    read_file(path, format, split)
+            Some(other) => {
+                return Err(DataError::Layout {
+                    path: path.to_path_buf(),
+                    message: format!("is a folder; format `{other}` is a file format"),
+                })
+            }
+        }
+    } else {
+        read_file(path, format, split)?
+    };
+    set.resolve_duplicates(options.allow_duplicates)?;
+    Ok(set)
 }
 
 /// [`read_poses`] of a file: read once, checked, detected, parsed.
@@ -150,7 +176,8 @@ fn read_file(
     Ok(set)
 }
 
-/// Read a dataset folder with `reloc_data::open` and keep one split (or all frames).
+/// Read a dataset folder with `reloc_data::open` and keep one split (or all frames). Duplicate
+/// names are kept here ([`read_poses_with`] checks them).
 pub fn read_dataset(dir: &Path, split: Option<Split>) -> Result<PoseSet, DataError> {
     let scene = reloc_data::open(dir)?;
     let mut set = PoseSet::new(dir.display().to_string(), PoseFormat::Dataset);
@@ -318,6 +345,54 @@ mod tests {
             err,
             format!("{}: no poses: `predictions` is empty", json.display())
         );
+    }
+
+    #[test]
+    fn duplicates_are_an_error_unless_allowed() {
+        let tmp = tempfile::tempdir().unwrap();
+        let p = tmp.path().join("dataset_test.txt");
+        std::fs::write(
+            &p,
+            "seq1/a.png 0 0 0 1 0 0 0\nseq1/b.png 1 0 0 1 0 0 0\nseq1/a.png 0 0 0.1 1 0 0 0\n",
+        )
+        .unwrap();
+        let show = p.display().to_string();
+        let err = read_poses(&p, None, None).unwrap_err().to_string();
+        assert_eq!(
+            err,
+            format!(
+                "{show}: duplicate image name `seq1/a.png` (field `name`): first at {show}:1, \
+                 again at {show}:3; the poses differ by 0.10 m and 0.00°; remove the \
+                 duplicates, or allow them (`--allow-duplicates`: the first is used)"
+            )
+        );
+        let allow = ReadOptions {
+            allow_duplicates: true,
+        };
+        let set = read_poses_with(&p, None, None, &allow).unwrap();
+        assert_eq!(set.entries.len(), 2);
+        assert_eq!(set.entries[0].pose.centre_world.z, 0.0, "the first is used");
+        assert_eq!(set.duplicates.len(), 1);
+        assert_eq!(
+            set.warnings,
+            vec![format!(
+                "{show}:3: duplicate image name `seq1/a.png` ignored; {show}:1 is used; the \
+                 poses differ by 0.10 m and 0.00°"
+            )]
+        );
+        // The same list as a Cambridge dataset folder (ground truth): entries have no lines.
+        let dir = tmp.path();
+        let err = read_poses(dir, None, Some(Split::Test))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("first at ")
+                && err.contains("(entry 1), again at ")
+                && err.contains("(entry 3)"),
+            "{err}"
+        );
+        let set = read_poses_with(dir, None, Some(Split::Test), &allow).unwrap();
+        assert_eq!(set.entries.len(), 2);
     }
 
     #[test]

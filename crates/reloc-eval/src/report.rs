@@ -23,6 +23,10 @@ pub struct SourceInfo {
     /// The split used (dataset ground truth only).
     #[serde(default)]
     pub split: Option<String>,
+    /// Later occurrences of duplicate names that were dropped (duplicates allowed; the first
+    /// occurrence is used and counted in `count`).
+    #[serde(default)]
+    pub duplicates: usize,
 }
 
 impl SourceInfo {
@@ -32,6 +36,7 @@ impl SourceInfo {
             format: set.format.as_str().into(),
             count: set.entries.len(),
             split: split.map(str::to_string),
+            duplicates: set.duplicates.len(),
         }
     }
 }
@@ -47,6 +52,8 @@ pub struct MethodResult {
     /// Ground-truth names without a prediction (failed).
     pub missing: Vec<String>,
     pub unmatched_predictions: Vec<String>,
+    /// Prediction names given more than once (one entry per ignored occurrence; the first is
+    /// used): those the reader dropped ([`PoseSet::duplicates`]) and any left in the set.
     pub duplicate_predictions: Vec<String>,
     pub ambiguous: Vec<String>,
     /// Warnings of the prediction reader.
@@ -70,6 +77,10 @@ pub struct EvalReport {
     pub ground_truth: SourceInfo,
     /// Warnings of the ground-truth reader.
     pub ground_truth_warnings: Vec<String>,
+    /// Ground-truth names given more than once (one entry per ignored occurrence): only the
+    /// first occurrence is a query.
+    #[serde(default)]
+    pub ground_truth_duplicates: Vec<String>,
     /// `(metres, degrees)` of the recall statistics.
     pub thresholds: Vec<(f64, f64)>,
     /// One row per method, one column (`scene`).
@@ -78,6 +89,11 @@ pub struct EvalReport {
 }
 
 /// Evaluate each `(method, predictions)` against `truth` and collect the report.
+///
+/// Duplicate ground-truth names never become extra queries: sets from
+/// `crate::read::read_poses_with` have none left (refused, or dropped when allowed); any still
+/// in `truth` are dropped here (the first occurrence is used) with the warnings of
+/// [`PoseSet::drop_duplicates`].
 pub fn evaluate_sets(
     scene: &str,
     truth: &PoseSet,
@@ -85,6 +101,15 @@ pub fn evaluate_sets(
     methods: &[(String, PoseSet)],
     thresholds: &[(f64, f64)],
 ) -> EvalReport {
+    let deduplicated;
+    let truth = if truth.find_duplicates().is_empty() {
+        truth
+    } else {
+        let mut t = truth.clone();
+        t.drop_duplicates();
+        deduplicated = t;
+        &deduplicated
+    };
     let gt = truth.pairs();
     let mut table = ResultsTable::new();
     table.scenes.push(scene.to_string());
@@ -101,7 +126,12 @@ pub fn evaluate_sets(
             matched_normalised: ev.matched_normalised,
             missing: ev.missing,
             unmatched_predictions: ev.unmatched_predictions,
-            duplicate_predictions: ev.duplicate_predictions,
+            duplicate_predictions: set
+                .duplicates
+                .iter()
+                .map(|d| d.name.clone())
+                .chain(ev.duplicate_predictions)
+                .collect(),
             ambiguous: ev.ambiguous,
             warnings: set.warnings.clone(),
             errors: ev.errors,
@@ -113,6 +143,7 @@ pub fn evaluate_sets(
         scene: scene.to_string(),
         ground_truth: SourceInfo::of(truth, truth_split),
         ground_truth_warnings: truth.warnings.clone(),
+        ground_truth_duplicates: truth.duplicates.iter().map(|d| d.name.clone()).collect(),
         thresholds: thresholds.to_vec(),
         table,
         methods: results,
@@ -149,6 +180,12 @@ impl EvalReport {
                 .unwrap_or_default(),
             self.ground_truth.count
         ));
+        if !self.ground_truth_duplicates.is_empty() {
+            s.push_str(&format!(
+                "Duplicate ground-truth names (first used, later ones ignored): {}\n\n",
+                list_some(&self.ground_truth_duplicates, 10)
+            ));
+        }
         s.push_str(&self.table.to_markdown());
         s.push_str("\n## Details\n\n");
         s.push_str(&self.table.detail_markdown(&self.scene));
@@ -262,5 +299,55 @@ mod tests {
         assert_eq!(back.methods[0].errors[3].translation_m, f64::INFINITY);
         assert_eq!(back.scene, "Kings");
         assert_eq!(back.table.rows[0].method, "A");
+        assert_eq!(back, report);
+        // With a byte-order mark and CRLF.
+        let text = format!("\u{feff}{}", report.to_json().replace('\n', "\r\n"));
+        assert_eq!(EvalReport::from_json(&text, "r.json").unwrap(), report);
+    }
+
+    #[test]
+    fn duplicate_ground_truth_is_not_an_extra_query() {
+        let at = |x: f64| {
+            Pose::new(
+                reloc_geometry::UnitQuaternion::identity(),
+                Vector3::new(x, 0.0, 0.0),
+            )
+        };
+        let mut truth = PoseSet::new("gt.txt", PoseFormat::Hloc);
+        for (i, (name, x)) in [("a", 0.0), ("b", 0.0), ("a", 2.0)].iter().enumerate() {
+            let mut e = PoseEntry::new(*name, at(*x));
+            e.line = Some(i + 1);
+            truth.entries.push(e);
+        }
+        let mut pred = PoseSet::new("p.txt", PoseFormat::Hloc);
+        pred.entries.push(PoseEntry::new("a", at(0.25)));
+        pred.entries.push(PoseEntry::new("b", at(0.5)));
+        pred.entries.push(PoseEntry::new("b", at(9.0)));
+        let report = evaluate_sets("S", &truth, None, &[("M".into(), pred)], &[(1.0, 1.0)]);
+        assert_eq!(report.ground_truth.count, 2);
+        assert_eq!(report.ground_truth.duplicates, 1);
+        assert_eq!(report.ground_truth_duplicates, vec!["a"]);
+        assert_eq!(
+            report.ground_truth_warnings,
+            vec![
+                "gt.txt:3: duplicate image name `a` ignored; gt.txt:1 is used; the poses \
+                  differ by 2.00 m and 0.00°"
+            ]
+        );
+        let m = &report.methods[0];
+        assert_eq!(m.errors.len(), 2);
+        // a: 0.25 (against the first `a`), b: 0.5 (the first `b` prediction).
+        assert_eq!(m.errors[0].translation_m, 0.25);
+        assert_eq!(m.errors[1].translation_m, 0.5);
+        assert_eq!(m.duplicate_predictions, vec!["b"]);
+        let md = report.to_markdown();
+        assert!(
+            md.contains("Duplicate ground-truth names (first used, later ones ignored): `a`"),
+            "{md}"
+        );
+        assert!(
+            md.contains("Duplicate predictions (first used): `b`"),
+            "{md}"
+        );
     }
 }
