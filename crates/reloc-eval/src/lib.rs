@@ -30,5 +30,5 @@ pub use metrics::{
     ErrorCurve, ErrorCurves, Evaluation, PoseErrors, Summary, DEFAULT_THRESHOLDS,
     FAILED_ROTATION_DEG,
 };
-pub use report::{evaluate_sets, EvalReport, MethodResult, SourceInfo};
+pub use report::{evaluate_sets, EvalReport, MethodResult, SourceInfo, Unmatched, UnmatchedNames};
 pub use table::{format_cell, format_value, ResultsTable, Row, RowAverage};

@@ -41,6 +41,58 @@ impl SourceInfo {
     }
 }
 
+/// How many names of [`Unmatched`] are listed as examples.
+pub const UNMATCHED_EXAMPLES: usize = 5;
+
+/// Names on one side of the matching that found no partner.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct UnmatchedNames {
+    /// How many names.
+    pub count: usize,
+    /// The first [`UNMATCHED_EXAMPLES`] of them, in file order.
+    pub examples: Vec<String>,
+}
+
+impl UnmatchedNames {
+    /// The count and the first [`UNMATCHED_EXAMPLES`] of `names`.
+    pub fn of(names: &[String]) -> Self {
+        Self {
+            count: names.len(),
+            examples: names.iter().take(UNMATCHED_EXAMPLES).cloned().collect(),
+        }
+    }
+
+    /// `` `a`, `b` `` or `` `a`, …, `e`, … (3 more) `` (the examples, and how many more).
+    pub fn list(&self) -> String {
+        let mut s = self
+            .examples
+            .iter()
+            .map(|n| format!("`{n}`"))
+            .collect::<Vec<_>>()
+            .join(", ");
+        if self.count > self.examples.len() {
+            s.push_str(&format!(", … ({} more)", self.count - self.examples.len()));
+        }
+        s
+    }
+}
+
+/// What did not match, per method, for warnings whenever anything is unmatched.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Unmatched {
+    /// Predictions whose name matches no ground-truth name (ignored).
+    pub predictions: UnmatchedNames,
+    /// Ground-truth images without a prediction (failed queries): the `missing` names.
+    pub ground_truth: UnmatchedNames,
+}
+
+impl Unmatched {
+    /// Whether any name on either side is unmatched.
+    pub fn any(&self) -> bool {
+        self.predictions.count > 0 || self.ground_truth.count > 0
+    }
+}
+
 /// One method's evaluation.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct MethodResult {
@@ -51,6 +103,10 @@ pub struct MethodResult {
     pub matched_normalised: usize,
     /// Ground-truth names without a prediction (failed).
     pub missing: Vec<String>,
+    /// Counts and first names of the unmatched predictions and of the ground-truth images
+    /// without a prediction ([`MethodResult::match_warnings`] words them).
+    #[serde(default)]
+    pub unmatched: Unmatched,
     pub unmatched_predictions: Vec<String>,
     /// Prediction names given more than once (one entry per ignored occurrence; the first is
     /// used): those the reader dropped ([`PoseSet::duplicates`]) and any left in the set.
@@ -62,9 +118,83 @@ pub struct MethodResult {
     pub errors: Vec<PoseErrors>,
 }
 
+fn plural(n: usize, one: &str, many: &str) -> String {
+    if n == 1 {
+        format!("{n} {one}")
+    } else {
+        format!("{n} {many}")
+    }
+}
+
 impl MethodResult {
     pub fn curves(&self) -> ErrorCurves {
         error_curves(&self.errors)
+    }
+
+    /// Warnings about the matching, one per kind, empty when every prediction matched a query
+    /// and every query has a prediction:
+    /// * nothing matched: `A: none of the 4 predictions matched a ground-truth name (e.g.
+    ///   prediction `x`, ground truth `y`); every query counts as failed`;
+    /// * otherwise `A: 2 of 7 predictions match no ground-truth name and are ignored: `x`, `y``,
+    ///   `A: 1 of 5 ground-truth images has no prediction and counts as failed: `q3.png``, and
+    ///   `A: 1 ground-truth name matched several predictions by normalised name (the first is
+    ///   used): `q1.png``.
+    pub fn match_warnings(&self) -> Vec<String> {
+        let u = &self.unmatched;
+        let queries = self.errors.len();
+        let matched = self.matched_exact + self.matched_normalised;
+        if matched == 0 && queries > 0 {
+            return vec![format!(
+                "{}: none of the {} matched a ground-truth name (e.g. prediction `{}`, ground \
+                 truth `{}`); every query counts as failed",
+                self.method,
+                plural(self.predictions.count, "prediction", "predictions"),
+                u.predictions.examples.first().map_or("-", String::as_str),
+                u.ground_truth.examples.first().map_or("-", String::as_str),
+            )];
+        }
+        let mut out = Vec::new();
+        if u.predictions.count > 0 {
+            let (verb, rest) = if u.predictions.count == 1 {
+                ("matches", "is")
+            } else {
+                ("match", "are")
+            };
+            out.push(format!(
+                "{}: {} of {} {verb} no ground-truth name and {rest} ignored: {}",
+                self.method,
+                u.predictions.count,
+                plural(self.predictions.count, "prediction", "predictions"),
+                u.predictions.list()
+            ));
+        }
+        if u.ground_truth.count > 0 {
+            let (has, counts) = if u.ground_truth.count == 1 {
+                ("has", "counts")
+            } else {
+                ("have", "count")
+            };
+            out.push(format!(
+                "{}: {} of {} {has} no prediction and {counts} as failed: {}",
+                self.method,
+                u.ground_truth.count,
+                plural(queries, "ground-truth image", "ground-truth images"),
+                u.ground_truth.list()
+            ));
+        }
+        if !self.ambiguous.is_empty() {
+            out.push(format!(
+                "{}: {} several predictions by normalised name (the first is used): {}",
+                self.method,
+                plural(
+                    self.ambiguous.len(),
+                    "ground-truth name matched",
+                    "ground-truth names matched"
+                ),
+                UnmatchedNames::of(&self.ambiguous).list()
+            ));
+        }
+        out
     }
 }
 
@@ -124,6 +254,10 @@ pub fn evaluate_sets(
             summary,
             matched_exact: ev.matched_exact,
             matched_normalised: ev.matched_normalised,
+            unmatched: Unmatched {
+                predictions: UnmatchedNames::of(&ev.unmatched_predictions),
+                ground_truth: UnmatchedNames::of(&ev.missing),
+            },
             missing: ev.missing,
             unmatched_predictions: ev.unmatched_predictions,
             duplicate_predictions: set
@@ -164,6 +298,14 @@ fn list_some(names: &[String], max: usize) -> String {
 }
 
 impl EvalReport {
+    /// [`MethodResult::match_warnings`] of every method, in order.
+    pub fn match_warnings(&self) -> Vec<String> {
+        self.methods
+            .iter()
+            .flat_map(MethodResult::match_warnings)
+            .collect()
+    }
+
     /// `results.md`: the Table-1-style table, the detail table and the matching notes.
     pub fn to_markdown(&self) -> String {
         let mut s = format!("# Evaluation: {}\n\n", self.scene);
@@ -303,6 +445,95 @@ mod tests {
         // With a byte-order mark and CRLF.
         let text = format!("\u{feff}{}", report.to_json().replace('\n', "\r\n"));
         assert_eq!(EvalReport::from_json(&text, "r.json").unwrap(), report);
+    }
+
+    #[test]
+    fn unmatched_names_are_counted_with_examples() {
+        let mut truth = PoseSet::new("gt.txt", PoseFormat::Hloc);
+        for i in 0..8 {
+            truth
+                .entries
+                .push(PoseEntry::new(format!("q{i}.png"), Pose::identity()));
+        }
+        // Matches q0 (exact) and q1 (normalised); 6 predictions match nothing.
+        let mut pred = PoseSet::new("p.txt", PoseFormat::Hloc);
+        pred.entries
+            .push(PoseEntry::new("q0.png", Pose::identity()));
+        pred.entries
+            .push(PoseEntry::new("q1.jpg", Pose::identity()));
+        for i in 0..6 {
+            pred.entries
+                .push(PoseEntry::new(format!("x{i}.png"), Pose::identity()));
+        }
+        let mut one = PoseSet::new("one.txt", PoseFormat::Hloc);
+        one.entries.push(PoseEntry::new("q7.png", Pose::identity()));
+        one.entries.push(PoseEntry::new("z.png", Pose::identity()));
+        let mut none = PoseSet::new("none.txt", PoseFormat::Hloc);
+        none.entries.push(PoseEntry::new("z.png", Pose::identity()));
+        let mut all = PoseSet::new("all.txt", PoseFormat::Hloc);
+        for e in &truth.entries {
+            all.entries.push(e.clone());
+        }
+        let report = evaluate_sets(
+            "S",
+            &truth,
+            None,
+            &[
+                ("A".into(), pred),
+                ("B".into(), one),
+                ("C".into(), none),
+                ("D".into(), all),
+            ],
+            &crate::DEFAULT_THRESHOLDS,
+        );
+        let a = &report.methods[0];
+        assert_eq!(a.unmatched.predictions.count, 6);
+        assert_eq!(
+            a.unmatched.predictions.examples,
+            vec!["x0.png", "x1.png", "x2.png", "x3.png", "x4.png"]
+        );
+        assert_eq!(a.unmatched.ground_truth.count, 6);
+        assert_eq!(a.unmatched.ground_truth.examples[0], "q2.png");
+        assert!(a.unmatched.any());
+        assert_eq!(
+            a.match_warnings(),
+            vec![
+                "A: 6 of 8 predictions match no ground-truth name and are ignored: `x0.png`, \
+                 `x1.png`, `x2.png`, `x3.png`, `x4.png`, … (1 more)",
+                "A: 6 of 8 ground-truth images have no prediction and count as failed: \
+                 `q2.png`, `q3.png`, `q4.png`, `q5.png`, `q6.png`, … (1 more)"
+            ]
+        );
+        assert_eq!(
+            report.methods[1].match_warnings(),
+            vec![
+                "B: 1 of 2 predictions matches no ground-truth name and is ignored: `z.png`",
+                "B: 7 of 8 ground-truth images have no prediction and count as failed: \
+                 `q0.png`, `q1.png`, `q2.png`, `q3.png`, `q4.png`, … (2 more)"
+            ]
+        );
+        assert_eq!(
+            report.methods[2].match_warnings(),
+            vec![
+                "C: none of the 1 prediction matched a ground-truth name (e.g. prediction \
+                 `z.png`, ground truth `q0.png`); every query counts as failed"
+            ]
+        );
+        let d = &report.methods[3];
+        assert!(!d.unmatched.any());
+        assert!(d.match_warnings().is_empty());
+        assert_eq!(report.match_warnings().len(), 5);
+        // In the JSON, and read back.
+        let json: serde_json::Value = serde_json::from_str(&report.to_json()).unwrap();
+        assert_eq!(json["methods"][0]["unmatched"]["predictions"]["count"], 6);
+        assert_eq!(
+            json["methods"][1]["unmatched"]["ground_truth"]["examples"][4],
+            "q4.png"
+        );
+        let back = EvalReport::from_json(&report.to_json(), "r.json").unwrap();
+        for (b, m) in back.methods.iter().zip(&report.methods) {
+            assert_eq!(b.unmatched, m.unmatched);
+        }
     }
 
     #[test]
