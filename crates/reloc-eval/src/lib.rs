@@ -13,6 +13,8 @@
 //!   reloc's JSON predictions from and to strings, and documents the detection rule;
 //!   [`read`] is the only module touching files.
 //! * [`report`] ties it together for `reloc eval` (`results.json`, `results.md`).
+//! * [`units`] chooses display units (cm for indoor scenes, m outdoors) by the ground extent of
+//!   the ground truth; `results.json` stays in metres.
 //!
 //! Errors are `reloc_data::DataError`s naming the file, line and field.
 
@@ -23,6 +25,7 @@ mod metrics;
 pub mod read;
 pub mod report;
 mod table;
+pub mod units;
 
 pub use formats::{DuplicateName, ExtraColumns, PoseEntry, PoseFormat, PoseSet};
 pub use metrics::{
@@ -32,3 +35,4 @@ pub use metrics::{
 };
 pub use report::{evaluate_sets, EvalReport, MethodResult, SourceInfo, Unmatched, UnmatchedNames};
 pub use table::{format_cell, format_value, ResultsTable, Row, RowAverage};
+pub use units::Units;

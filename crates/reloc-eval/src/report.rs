@@ -5,7 +5,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::formats::PoseSet;
 use crate::table::{format_threshold_m, ResultsTable};
-use crate::{error_curves, evaluate_detailed, summarize_with, ErrorCurves, PoseErrors, Summary};
+use crate::{
+    error_curves, evaluate_detailed, summarize_with, ErrorCurves, PoseErrors, Summary, Units,
+};
 
 /// `format` field of `results.json`.
 pub const RESULTS_FORMAT: &str = "reloc-eval-results";
@@ -211,6 +213,10 @@ pub struct EvalReport {
     /// first occurrence is a query.
     #[serde(default)]
     pub ground_truth_duplicates: Vec<String>,
+    /// Ground extent of the ground-truth cameras, metres ([`crate::units::ground_extent_m`]);
+    /// `None` when it cannot be computed. [`EvalReport::display_units`] is chosen from it.
+    #[serde(default)]
+    pub ground_truth_extent_m: Option<f64>,
     /// `(metres, degrees)` of the recall statistics.
     pub thresholds: Vec<(f64, f64)>,
     /// One row per method, one column (`scene`).
@@ -278,6 +284,10 @@ pub fn evaluate_sets(
         ground_truth: SourceInfo::of(truth, truth_split),
         ground_truth_warnings: truth.warnings.clone(),
         ground_truth_duplicates: truth.duplicates.iter().map(|d| d.name.clone()).collect(),
+        ground_truth_extent_m: crate::units::ground_extent_m(
+            &truth.entries.iter().map(|e| e.pose).collect::<Vec<_>>(),
+        )
+        .filter(|e| e.is_finite()),
         thresholds: thresholds.to_vec(),
         table,
         methods: results,
@@ -306,11 +316,26 @@ impl EvalReport {
             .collect()
     }
 
-    /// `results.md`: the Table-1-style table, the detail table and the matching notes.
+    /// The display units for this scene ([`crate::units`]: centimetres when the ground truth
+    /// spans at most [`Units::INDOOR_MAX_EXTENT_M`], else metres; metres when the extent is
+    /// unknown).
+    pub fn display_units(&self) -> Units {
+        self.ground_truth_extent_m
+            .map_or(Units::Metres, Units::from_extent_m)
+    }
+
+    /// `results.md`: the Table-1-style table, the detail table and the matching notes, in
+    /// metres.
     pub fn to_markdown(&self) -> String {
+        self.to_markdown_with(Units::Metres)
+    }
+
+    /// [`EvalReport::to_markdown`] with translations in `units` (e.g.
+    /// [`EvalReport::display_units`]); the text says which.
+    pub fn to_markdown_with(&self, units: Units) -> String {
         let mut s = format!("# Evaluation: {}\n\n", self.scene);
         s.push_str(&format!(
-            "Ground truth: `{}` ({}{}, {} queries). Cells are median translation (m) / median \
+            "Ground truth: `{}` ({}{}, {} queries). Cells are median translation ({}) / median \
              rotation (°); queries without a prediction count as failed (infinite translation, \
              180°).\n\n",
             self.ground_truth.path,
@@ -320,7 +345,8 @@ impl EvalReport {
                 .as_ref()
                 .map(|s| format!(", {s} split"))
                 .unwrap_or_default(),
-            self.ground_truth.count
+            self.ground_truth.count,
+            units.symbol()
         ));
         if !self.ground_truth_duplicates.is_empty() {
             s.push_str(&format!(
@@ -328,9 +354,9 @@ impl EvalReport {
                 list_some(&self.ground_truth_duplicates, 10)
             ));
         }
-        s.push_str(&self.table.to_markdown());
+        s.push_str(&self.table.to_markdown_with(units));
         s.push_str("\n## Details\n\n");
-        s.push_str(&self.table.detail_markdown(&self.scene));
+        s.push_str(&self.table.detail_markdown_with(&self.scene, units));
         let th: Vec<String> = self
             .thresholds
             .iter()
@@ -437,6 +463,18 @@ mod tests {
         let md = report.to_markdown();
         assert!(md.contains("| A | 0.30/0.00 | 0.30/0.00 |"), "{md}");
         assert!(md.contains("Missing (failed): `q3.png`"), "{md}");
+        assert!(md.contains("Cells are median translation (m) /"), "{md}");
+        // Every ground-truth camera at the origin: extent 0, an indoor scene, centimetres.
+        assert_eq!(report.ground_truth_extent_m, Some(0.0));
+        assert_eq!(report.display_units(), Units::Centimetres);
+        let md = report.to_markdown_with(report.display_units());
+        assert!(md.contains("| A | 30.0/0.00 | 30.0/0.00 |"), "{md}");
+        assert!(md.contains("Cells are median translation (cm) /"), "{md}");
+        assert!(md.contains("| Median cm |"), "{md}");
+        // The JSON stays in metres.
+        let json: serde_json::Value = serde_json::from_str(&report.to_json()).unwrap();
+        assert_eq!(json["methods"][0]["errors"][0]["translation_m"], 0.1);
+        assert_eq!(json["ground_truth_extent_m"], 0.0);
         let back = EvalReport::from_json(&report.to_json(), "r.json").unwrap();
         assert_eq!(back.methods[0].errors[3].translation_m, f64::INFINITY);
         assert_eq!(back.scene, "Kings");

@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::Summary;
+use crate::{Summary, Units};
 
 /// One method's results over the table's scenes. Serialised with its [`Row::average`] as an
 /// extra `average` field (ignored when read back).
@@ -156,6 +156,12 @@ impl ResultsTable {
     /// `-` where a method has no result; an average over fewer scenes than the table has is
     /// marked `(k/N scenes)`.
     pub fn to_markdown(&self) -> String {
+        self.to_markdown_with(Units::Metres)
+    }
+
+    /// [`ResultsTable::to_markdown`] with the translations in `units` (cells `44.0/5.61` in
+    /// centimetres); the caller says which units the cells are in.
+    pub fn to_markdown_with(&self, units: Units) -> String {
         let mut header = vec!["Method".to_string()];
         header.extend(self.scenes.iter().cloned());
         header.push("Average".into());
@@ -173,18 +179,18 @@ impl ResultsTable {
         for r in &self.rows {
             let mut cells = vec![escape(&r.method)];
             cells.extend(r.cells.iter().map(|c| match c {
-                Some(s) => format_cell(s.median_translation_m, s.median_rotation_deg),
+                Some(s) => units.format_cell(s.median_translation_m, s.median_rotation_deg),
                 None => "-".into(),
             }));
             cells.push(match r.average() {
                 None => "-".into(),
                 Some(a) if a.scenes < self.scenes.len() => format!(
                     "{} ({}/{} scenes)",
-                    format_cell(a.median_translation_m, a.median_rotation_deg),
+                    units.format_cell(a.median_translation_m, a.median_rotation_deg),
                     a.scenes,
                     self.scenes.len()
                 ),
-                Some(a) => format_cell(a.median_translation_m, a.median_rotation_deg),
+                Some(a) => units.format_cell(a.median_translation_m, a.median_rotation_deg),
             });
             lines.push(format!("| {} |", cells.join(" | ")));
         }
@@ -194,6 +200,12 @@ impl ResultsTable {
     /// Markdown detail table for one scene: count, failed, medians, means and the threshold
     /// fractions (as percentages) of every method with a result there.
     pub fn detail_markdown(&self, scene: &str) -> String {
+        self.detail_markdown_with(scene, Units::Metres)
+    }
+
+    /// [`ResultsTable::detail_markdown`] with the translations in `units` (columns
+    /// `Median cm`, `Mean cm`); threshold labels keep their own units (`≤5cm/5°`).
+    pub fn detail_markdown_with(&self, scene: &str, units: Units) -> String {
         let Some(col) = self.scenes.iter().position(|s| s == scene) else {
             return String::new();
         };
@@ -205,18 +217,15 @@ impl ResultsTable {
         let Some((_, first)) = present.first() else {
             return String::new();
         };
-        let mut header: Vec<String> = [
-            "Method",
-            "Queries",
-            "Failed",
-            "Median m",
-            "Median °",
-            "Mean m",
-            "Mean °",
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
+        let mut header: Vec<String> = vec![
+            "Method".to_string(),
+            "Queries".to_string(),
+            "Failed".to_string(),
+            format!("Median {}", units.symbol()),
+            "Median °".to_string(),
+            format!("Mean {}", units.symbol()),
+            "Mean °".to_string(),
+        ];
         header.extend(
             first
                 .within
@@ -232,9 +241,9 @@ impl ResultsTable {
                 escape(method),
                 s.count.to_string(),
                 s.failed.to_string(),
-                format_value(s.median_translation_m),
+                units.format_translation(s.median_translation_m),
                 format_value(s.median_rotation_deg),
-                format_value(s.mean_translation_m),
+                units.format_translation(s.mean_translation_m),
                 format_value(s.mean_rotation_deg),
             ];
             cells.extend(
@@ -329,6 +338,27 @@ mod tests {
         let back: ResultsTable = serde_json::from_value(json).unwrap();
         assert_eq!(back, t);
         assert_eq!(back.get("Ours", "Old").map(|s| s.count), Some(2));
+        // In centimetres.
+        let md = t.to_markdown_with(Units::Centimetres);
+        let lines: Vec<&str> = md.lines().collect();
+        assert_eq!(lines[2], "| Ours | 24.0/0.38 | 58.0/1.10 | 41.0/0.74 |");
+        assert_eq!(
+            lines[3],
+            "| PoseNet | 192/5.40 | - | 192/5.40 (1/2 scenes) |"
+        );
+        assert_eq!(t.to_markdown_with(Units::Metres), t.to_markdown());
+        let detail = t.detail_markdown_with("Kings", Units::Centimetres);
+        let lines: Vec<&str> = detail.lines().collect();
+        assert_eq!(
+            lines[0],
+            "| Method | Queries | Failed | Median cm | Median ° | Mean cm | Mean ° | ≤5cm/5° | \
+             ≤25cm/2° | ≤50cm/5° | ≤5m/10° |"
+        );
+        // Ours on Kings: medians 0.24 m / 0.38°, means 0.2467 m / 0.3933°.
+        assert_eq!(
+            lines[2],
+            "| Ours | 3 | 0 | 24.0 | 0.38 | 24.7 | 0.39 | 0.0% | 66.7% | 100.0% | 100.0% |"
+        );
         let mut merged = ResultsTable::new();
         merged.insert("GeM", "Shop", summary(&[1.57], &[8.25]));
         merged.merge(&t);
