@@ -38,13 +38,13 @@ pub fn decode_text(bytes: Vec<u8>, source: &str) -> Result<String, DataError> {
             let at = e.utf8_error().valid_up_to();
             let byte = bytes.get(at).copied().unwrap_or(0);
             let hint = if bytes.starts_with(&[0xff, 0xfe]) || bytes.starts_with(&[0xfe, 0xff]) {
-                "; the file starts with a UTF-16 byte-order mark: save it as UTF-8"
+                ": the file starts with a UTF-16 byte-order mark; save it as UTF-8"
             } else {
-                "; is it a binary file?"
+                ": not a text file (binary?)"
             };
             return Err(binary(
                 at,
-                format!("byte 0x{byte:02x} is not valid UTF-8: not a UTF-8 text file{hint}"),
+                format!("byte 0x{byte:02x} is not valid UTF-8{hint}"),
             ));
         }
     };
@@ -213,16 +213,16 @@ mod tests {
         let err = decode_text(b"a.png 1\ncaf\xe9 2\n".to_vec(), "f.txt").unwrap_err();
         assert_eq!(
             err.to_string(),
-            "f.txt: byte offset 11: field `text`: byte 0xe9 is not valid UTF-8: not a UTF-8 \
-             text file; is it a binary file?"
+            "f.txt: byte offset 11: field `text`: byte 0xe9 is not valid UTF-8: not a text \
+             file (binary?)"
         );
         let err = decode_text(b"\xff\xfea\x00".to_vec(), "u16.txt")
             .unwrap_err()
             .to_string();
         assert_eq!(
             err,
-            "u16.txt: byte offset 0: field `text`: byte 0xff is not valid UTF-8: not a UTF-8 \
-             text file; the file starts with a UTF-16 byte-order mark: save it as UTF-8"
+            "u16.txt: byte offset 0: field `text`: byte 0xff is not valid UTF-8: the file \
+             starts with a UTF-16 byte-order mark; save it as UTF-8"
         );
         let err = decode_text(b"abc\x00def".to_vec(), "b.bin")
             .unwrap_err()

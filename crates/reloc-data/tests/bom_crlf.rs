@@ -167,8 +167,8 @@ fn a_list_that_is_not_utf8_names_the_byte_offset() {
     assert_eq!(
         err.to_string(),
         format!(
-            "{}: byte offset 23: field `text`: byte 0xe9 is not valid UTF-8: not a UTF-8 text \
-             file; is it a binary file?",
+            "{}: byte offset 23: field `text`: byte 0xe9 is not valid UTF-8: not a text file \
+             (binary?)",
             p.display()
         )
     );

@@ -317,7 +317,7 @@ mod tests {
             err.to_string(),
             format!(
                 "{show}: byte offset 20: field `text`: byte 0x89 is not valid UTF-8: not a \
-                 UTF-8 text file; is it a binary file?"
+                 text file (binary?)"
             )
         );
         assert_eq!(
