@@ -18,10 +18,10 @@
 //! 4. A file named `dataset_train.txt`/`dataset_test.txt`, or text with a Cambridge header
 //!    (`Visual Landmark Dataset…` or a line starting with `ImageFile`) before its first row, is a
 //!    Cambridge list.
-//! 5. Rows of a name and 7 numbers (and possibly more trailing fields) are either: of the first 100 rows, those where numbers 1–4
-//!    have unit norm (within 0.01) vote for hloc (quaternion first), those where numbers 4–7
-//!    have unit norm vote for Cambridge (quaternion last); the larger vote wins, a tie is an
-//!    error asking for an explicit format.
+//! 5. Rows of a name and 7 numbers (possibly followed by more fields) are either: of the first
+//!    100 rows, those where numbers 1–4 have unit norm (within 0.01) vote for hloc (quaternion
+//!    first), those where numbers 4–7 have unit norm vote for Cambridge (quaternion last); the
+//!    larger vote wins, a tie is an error asking for an explicit format.
 //!
 //! An explicit format (`--format`) skips detection.
 //!
