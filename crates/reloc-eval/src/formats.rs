@@ -3,8 +3,8 @@
 //!
 //! | format | text | pose convention |
 //! | --- | --- | --- |
-//! | [`PoseFormat::Cambridge`] | `ImageFile X Y Z W P Q R`, optional header | camera centre, `cam_from_world` quaternion (w first) |
-//! | [`PoseFormat::Hloc`] | `name qw qx qy qz tx ty tz`; `#` comments, blank lines ignored | `cam_from_world` `(q, t)`: `x_cam = R x_world + t` |
+//! | [`PoseFormat::Cambridge`] | `ImageFile X Y Z W P Q R`, optional header; extra trailing numbers ignored | camera centre, `cam_from_world` quaternion (w first) |
+//! | [`PoseFormat::Hloc`] | `name qw qx qy qz tx ty tz`; `#` comments, blank lines ignored; extra trailing numbers ignored | `cam_from_world` `(q, t)`: `x_cam = R x_world + t` |
 //! | [`PoseFormat::SevenScenes`] | 4 rows of 4 numbers (`frame-NNNNNN.pose.txt`) | `world_from_cam` 4x4 |
 //! | [`PoseFormat::RelocJson`] | `{"format":"reloc-predictions","version":1,"predictions":[…]}` | `world_from_cam` 4x4 row-major |
 //! | [`PoseFormat::Dataset`] | a dataset folder any reloc reader opens (see `reloc_data::open`) | — |
@@ -18,18 +18,45 @@
 //! 4. A file named `dataset_train.txt`/`dataset_test.txt`, or text with a Cambridge header
 //!    (`Visual Landmark Dataset…` or a line starting with `ImageFile`) before its first row, is a
 //!    Cambridge list.
-//! 5. Rows of a name and 7 numbers are either: of the first 100 rows, those where numbers 1–4
-//!    have unit norm (within 0.01) vote for hloc (quaternion first), those where numbers 4–7
-//!    have unit norm vote for Cambridge (quaternion last); the larger vote wins, a tie is an
-//!    error asking for an explicit format.
+//! 5. Rows of a name and 7 numbers (possibly followed by more fields) are either: of the first
+//!    100 rows, those where numbers 1–4 have unit norm (within 0.01) vote for hloc (quaternion
+//!    first), those where numbers 4–7 have unit norm vote for Cambridge (quaternion last); the
+//!    larger vote wins, a tie is an error asking for an explicit format.
 //!
 //! An explicit format (`--format`) skips detection.
+//!
+//! # Text
+//! Every parser here (and [`detect_text_format`]) ignores a leading UTF-8 byte-order mark and
+//! reads CRLF line ends like LF. Text that is empty or only whitespace is
+//! [`empty_text_error`] ("is empty") rather than an undetectable format.
+//!
+//! # Extra columns
+//! Cambridge-list and hloc rows may carry extra trailing fields after the format's eight
+//! (published pseudo-ground-truth lists add the focal length as a 9th field; some estimate
+//! files add two more). When they are all numbers they are ignored, counted in
+//! [`PoseSet::extra_columns`] and reported by one warning per distinct count ("3 rows have 1
+//! extra numeric column … ignored"); a non-numeric extra field is an error naming the line and
+//! the field's position.
+//!
+//! # Duplicate names
+//! An image name given twice in one file (or dataset) is found by [`PoseSet::find_duplicates`]
+//! and, by the reader (`crate::read::read_poses_with`), refused
+//! ([`PoseSet::resolve_duplicates`]): the error names both places (`file:line` of the first and
+//! the second occurrence) and says whether and by how much the two poses differ. When
+//! duplicates are allowed the **first** occurrence is used, the later ones are dropped from the
+//! set and listed in [`PoseSet::duplicates`], each with a warning saying which line is used and
+//! which is ignored.
 
 use std::fmt;
 use std::str::FromStr;
 
+pub use reloc_data::text::ExtraColumns;
+use reloc_data::text::{check_extra_fields, strip_bom};
 use reloc_data::{DataError, Split};
-use reloc_geometry::{quaternion_to_wxyz, unit_quaternion_wxyz, Matrix4, Pose, Vector3};
+use reloc_geometry::{
+    quaternion_to_wxyz, rotation_error_deg, translation_error_m, unit_quaternion_wxyz, Matrix4,
+    Pose, Vector3,
+};
 use serde::{Deserialize, Serialize};
 
 /// `format` field of reloc's JSON predictions.
@@ -135,6 +162,75 @@ pub struct PoseSet {
     pub warnings: Vec<String>,
     /// The scene name a dataset gives itself (dataset folders only).
     pub scene_name: Option<String>,
+    /// Rows with extra trailing numeric fields, which were ignored (Cambridge lists and hloc
+    /// files; each tally is also one of the `warnings`).
+    pub extra_columns: Vec<ExtraColumns>,
+    /// Later occurrences of duplicate names that were dropped (the first occurrence is used),
+    /// filled by [`PoseSet::drop_duplicates`]; each is also one of the `warnings`.
+    pub duplicates: Vec<DuplicateName>,
+}
+
+/// Poses whose centres are closer than this (metres) and rotations closer than
+/// [`SAME_POSE_DEG`] count as the same pose in duplicate reports.
+pub const SAME_POSE_M: f64 = 1e-9;
+/// See [`SAME_POSE_M`] (degrees; the rotation-error formula gives about 1e-6° for two copies
+/// of one rotation).
+pub const SAME_POSE_DEG: f64 = 1e-5;
+
+/// A name given twice in one pose set: where the first (used) and the later (ignored)
+/// occurrence are, and how far apart their poses are.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DuplicateName {
+    pub name: String,
+    /// The first occurrence, the one used: `file:line` (`file:line (predictions[i])` in reloc
+    /// JSON, `file (entry k)` where there is no line, e.g. dataset folders).
+    pub first: String,
+    /// The later occurrence, the one ignored (same forms).
+    pub ignored: String,
+    /// Distance between the two camera centres, metres.
+    pub translation_m: f64,
+    /// Angle between the two rotations, degrees.
+    pub rotation_deg: f64,
+}
+
+fn format_small(v: f64) -> String {
+    if v > 0.0 && v < 1e-3 {
+        format!("{v:.1e}")
+    } else {
+        crate::format_value(v)
+    }
+}
+
+impl DuplicateName {
+    /// Whether the two poses differ (by more than [`SAME_POSE_M`] or [`SAME_POSE_DEG`]).
+    pub fn poses_differ(&self) -> bool {
+        self.translation_m > SAME_POSE_M || self.rotation_deg > SAME_POSE_DEG
+    }
+
+    /// `the poses differ by 0.50 m and 90.0°` or `the poses are the same`.
+    pub fn difference(&self) -> String {
+        if self.poses_differ() {
+            format!(
+                "the poses differ by {} m and {}°",
+                format_small(self.translation_m),
+                format_small(self.rotation_deg)
+            )
+        } else {
+            "the poses are the same".into()
+        }
+    }
+
+    /// The warning when duplicates are allowed: `p.txt:7: duplicate image name `a.png`
+    /// ignored; p.txt:3 is used; the poses differ by 0.50 m and 90.0°`.
+    pub fn warning(&self) -> String {
+        format!(
+            "{}: duplicate image name `{}` ignored; {} is used; {}",
+            self.ignored,
+            self.name,
+            self.first,
+            self.difference()
+        )
+    }
 }
 
 impl PoseSet {
@@ -145,7 +241,92 @@ impl PoseSet {
             entries: Vec::new(),
             warnings: Vec::new(),
             scene_name: None,
+            extra_columns: Vec::new(),
+            duplicates: Vec::new(),
         }
+    }
+
+    /// Where entry `i` is, for messages: `file:line`, `file:line (predictions[i])` for reloc
+    /// JSON, `file (entry i+1)` without a line.
+    pub fn location(&self, i: usize) -> String {
+        let line = self.entries.get(i).and_then(|e| e.line);
+        match (line, self.format) {
+            (Some(l), PoseFormat::RelocJson) => format!("{}:{l} (predictions[{i}])", self.source),
+            (Some(l), _) => format!("{}:{l}", self.source),
+            (None, PoseFormat::RelocJson) => format!("{} (predictions[{i}])", self.source),
+            (None, _) => format!("{} (entry {})", self.source, i + 1),
+        }
+    }
+
+    /// Every later occurrence of a name already given, paired with the first one, in file
+    /// order (a name given three times gives two).
+    pub fn find_duplicates(&self) -> Vec<DuplicateName> {
+        let mut first: std::collections::HashMap<&str, usize> = std::collections::HashMap::new();
+        let mut out = Vec::new();
+        for (i, e) in self.entries.iter().enumerate() {
+            match first.get(e.name.as_str()) {
+                Some(&f) => {
+                    let used = &self.entries[f].pose;
+                    out.push(DuplicateName {
+                        name: e.name.clone(),
+                        first: self.location(f),
+                        ignored: self.location(i),
+                        translation_m: translation_error_m(&e.pose, used),
+                        rotation_deg: rotation_error_deg(&e.pose, used),
+                    });
+                }
+                None => {
+                    first.insert(e.name.as_str(), i);
+                }
+            }
+        }
+        out
+    }
+
+    /// Keep the first occurrence of every name: drop the later ones, list them in
+    /// [`PoseSet::duplicates`] and add one warning each ([`DuplicateName::warning`]). Returns
+    /// how many entries were dropped.
+    pub fn drop_duplicates(&mut self) -> usize {
+        let found = self.find_duplicates();
+        if found.is_empty() {
+            return 0;
+        }
+        let mut seen = std::collections::HashSet::new();
+        self.entries.retain(|e| seen.insert(e.name.clone()));
+        self.warnings
+            .extend(found.iter().map(DuplicateName::warning));
+        let n = found.len();
+        self.duplicates.extend(found);
+        n
+    }
+
+    /// Refuse duplicate names unless `allow_duplicates` ([`PoseSet::drop_duplicates`] then
+    /// keeps the first of each). The error names the file, both places of the first duplicate
+    /// found and whether the poses differ, and counts the others.
+    pub fn resolve_duplicates(&mut self, allow_duplicates: bool) -> Result<(), DataError> {
+        if allow_duplicates {
+            self.drop_duplicates();
+            return Ok(());
+        }
+        let found = self.find_duplicates();
+        let Some(d) = found.first() else {
+            return Ok(());
+        };
+        let more = match found.len() {
+            1 => String::new(),
+            n => format!(" ({} more duplicate entries follow)", n - 1),
+        };
+        Err(DataError::Invalid {
+            file: self.source.clone(),
+            message: format!(
+                "duplicate image name `{}` (field `name`): first at {}, again at {}; {}{more}; \
+                 remove the duplicates, or allow them (`--allow-duplicates`: the first is used)",
+                d.name,
+                d.first,
+                d.ignored,
+                d.difference()
+            ),
+        })
     }
 
     /// `(name, pose)` pairs for [`crate::evaluate`].
@@ -178,6 +359,7 @@ pub fn parse_cambridge(text: &str, source: &str) -> Result<PoseSet, DataError> {
     let list = reloc_data::cambridge::parse_list(text, source, Split::Test)?;
     let mut set = PoseSet::new(source, PoseFormat::Cambridge);
     set.warnings = list.report.warnings;
+    set.extra_columns = list.extra_columns;
     set.entries = list
         .entries
         .into_iter()
@@ -191,26 +373,30 @@ pub fn parse_cambridge(text: &str, source: &str) -> Result<PoseSet, DataError> {
     Ok(set)
 }
 
+/// The row layout of hloc results, as named in messages.
+pub const HLOC_ROW_LAYOUT: &str = "name qw qx qy qz tx ty tz";
+
 /// Parse hloc / COLMAP localisation results: one line per query `name qw qx qy qz tx ty tz`
 /// with `(q, t)` the `cam_from_world` transform (`x_cam = R(q) x_world + t`). Lines starting
 /// with `#` and blank lines are ignored; quaternions are normalised (a norm off by more than
-/// [`NON_UNIT_TOLERANCE`] is warned about).
+/// [`NON_UNIT_TOLERANCE`] is warned about). Extra trailing numeric fields are ignored with a
+/// warning (module documentation, "Extra columns").
 pub fn parse_hloc(text: &str, source: &str) -> Result<PoseSet, DataError> {
     let mut set = PoseSet::new(source, PoseFormat::Hloc);
-    for (i, raw) in text.lines().enumerate() {
+    for (i, raw) in strip_bom(text).lines().enumerate() {
         let line_no = i + 1;
         let line = raw.trim();
         if line.is_empty() || line.starts_with('#') {
             continue;
         }
         let tokens: Vec<&str> = line.split_whitespace().collect();
-        if tokens.len() != 8 {
+        if tokens.len() < 8 {
             return Err(DataError::parse(
                 source,
                 line_no,
                 "row",
                 format!(
-                    "expected `name qw qx qy qz tx ty tz` (8 fields), found {} fields",
+                    "expected `{HLOC_ROW_LAYOUT}` (8 fields), found {} fields",
                     tokens.len()
                 ),
             ));
@@ -219,6 +405,10 @@ pub fn parse_hloc(text: &str, source: &str) -> Result<PoseSet, DataError> {
         let mut v = [0.0f64; 7];
         for (k, field) in names.iter().enumerate() {
             v[k] = parse_num(source, line_no, field, tokens[k + 1])?;
+        }
+        let extra = check_extra_fields(source, line_no, &tokens, 8, HLOC_ROW_LAYOUT)?;
+        if extra > 0 {
+            ExtraColumns::count(&mut set.extra_columns, extra, line_no);
         }
         let q = unit_quaternion_wxyz(v[0], v[1], v[2], v[3])
             .map_err(|e| DataError::parse(source, line_no, "qw qx qy qz", e.to_string()))?;
@@ -235,6 +425,9 @@ pub fn parse_hloc(text: &str, source: &str) -> Result<PoseSet, DataError> {
             nn: None,
             line: Some(line_no),
         });
+    }
+    for e in &set.extra_columns {
+        set.warnings.push(e.warning(source, HLOC_ROW_LAYOUT));
     }
     Ok(set)
 }
@@ -294,8 +487,72 @@ pub struct PredictionRecord {
     pub nn: Option<String>,
 }
 
-/// Parse reloc's JSON predictions ([`PredictionsFile`]).
+/// The 1-based lines on which the elements of the array under `key` of a top-level JSON object
+/// start; `None` when no such array is found (a light scan: strings and nesting are followed,
+/// the JSON is validated by serde).
+fn json_array_element_lines(text: &str, key: &str) -> Option<Vec<usize>> {
+    let mut line = 1usize;
+    let mut depth = 0usize;
+    let (mut in_string, mut escape) = (false, false);
+    let mut string = String::new();
+    let mut last_string: Option<String> = None;
+    let (mut expect_array, mut in_array, mut expect_element) = (false, false, false);
+    let mut out = Vec::new();
+    for c in text.chars() {
+        if c == '\n' {
+            line += 1;
+        }
+        if in_string {
+            if escape {
+                escape = false;
+                string.push(c);
+            } else if c == '\\' {
+                escape = true;
+            } else if c == '"' {
+                in_string = false;
+                if depth == 1 {
+                    last_string = Some(std::mem::take(&mut string));
+                }
+            } else {
+                string.push(c);
+            }
+            continue;
+        }
+        if in_array && depth == 2 && expect_element && !c.is_whitespace() && c != ']' {
+            out.push(line);
+            expect_element = false;
+        }
+        match c {
+            '"' => {
+                in_string = true;
+                string.clear();
+            }
+            ':' if depth == 1 => expect_array = last_string.as_deref() == Some(key),
+            '[' | '{' => {
+                if c == '[' && depth == 1 && expect_array {
+                    in_array = true;
+                    expect_element = true;
+                }
+                depth += 1;
+            }
+            ']' | '}' => {
+                depth = depth.checked_sub(1)?;
+                if in_array && depth == 1 {
+                    return Some(out);
+                }
+            }
+            ',' if depth == 1 => expect_array = false,
+            ',' if in_array && depth == 2 => expect_element = true,
+            _ => {}
+        }
+    }
+    None
+}
+
+/// Parse reloc's JSON predictions ([`PredictionsFile`]). Each entry's `line` is the line on
+/// which its record starts.
 pub fn parse_reloc_json(text: &str, source: &str) -> Result<PoseSet, DataError> {
+    let text = strip_bom(text);
     let file: PredictionsFile = serde_json::from_str(text)
         .map_err(|e| DataError::parse(source, e.line(), "json", e.to_string()))?;
     if file.format != PREDICTIONS_FORMAT {
@@ -316,6 +573,9 @@ pub fn parse_reloc_json(text: &str, source: &str) -> Result<PoseSet, DataError> 
             ),
         });
     }
+    let lines = json_array_element_lines(text, "predictions")
+        .filter(|l| l.len() == file.predictions.len())
+        .unwrap_or_default();
     let mut set = PoseSet::new(source, PoseFormat::RelocJson);
     for (i, rec) in file.predictions.into_iter().enumerate() {
         let m = Matrix4::from_row_slice(&rec.world_from_cam);
@@ -337,7 +597,7 @@ pub fn parse_reloc_json(text: &str, source: &str) -> Result<PoseSet, DataError> 
             name: rec.name,
             pose,
             nn: rec.nn,
-            line: None,
+            line: lines.get(i).copied(),
         });
     }
     Ok(set)
@@ -350,21 +610,45 @@ fn data_rows(text: &str) -> impl Iterator<Item = Vec<&str>> {
         .map(|l| l.split_whitespace().collect::<Vec<_>>())
 }
 
+/// A name and seven numbers, possibly followed by extra fields (checked by the parsers).
 fn is_name_and_seven_numbers(tokens: &[&str]) -> bool {
-    tokens.len() == 8 && tokens[1..].iter().all(|t| t.parse::<f64>().is_ok())
+    tokens.len() >= 8 && tokens[1..8].iter().all(|t| t.parse::<f64>().is_ok())
 }
 
 fn is_unit(v: &[f64]) -> bool {
     (v.iter().map(|x| x * x).sum::<f64>().sqrt() - 1.0).abs() < 0.01
 }
 
+/// The error for a pose file that is empty or holds only whitespace (`p.txt: the file is empty:
+/// no poses to read`, `p.txt: the file is empty (only whitespace): no poses to read`).
+pub fn empty_text_error(text: &str, source: &str) -> DataError {
+    DataError::Invalid {
+        file: source.into(),
+        message: if strip_bom(text).is_empty() {
+            "the file is empty: no poses to read".into()
+        } else {
+            "the file is empty (only whitespace): no poses to read".into()
+        },
+    }
+}
+
+/// Whether `text` (after a byte-order mark) is empty or only whitespace.
+pub fn is_blank(text: &str) -> bool {
+    strip_bom(text).trim().is_empty()
+}
+
 /// Detect the format of a text file from its content and file name (rules 2–5 of the module
-/// documentation). `file_name` is the last path component, if known.
+/// documentation). `file_name` is the last path component, if known. Empty (or whitespace-only)
+/// text is [`empty_text_error`].
 pub fn detect_text_format(
     text: &str,
     file_name: Option<&str>,
     source: &str,
 ) -> Result<PoseFormat, DataError> {
+    let text = strip_bom(text);
+    if is_blank(text) {
+        return Err(empty_text_error(text, source));
+    }
     let trimmed = text.trim_start();
     if trimmed.starts_with('{') {
         return Ok(PoseFormat::RelocJson);
@@ -398,7 +682,7 @@ pub fn detect_text_format(
         .filter(|r| is_name_and_seven_numbers(r))
         .take(100)
     {
-        let v: Vec<f64> = r[1..].iter().filter_map(|t| t.parse().ok()).collect();
+        let v: Vec<f64> = r[1..8].iter().filter_map(|t| t.parse().ok()).collect();
         seen += 1;
         front += usize::from(is_unit(&v[0..4]));
         back += usize::from(is_unit(&v[3..7]));
@@ -434,6 +718,7 @@ pub fn parse_text(
     parent: Option<&str>,
     format: Option<PoseFormat>,
 ) -> Result<PoseSet, DataError> {
+    let text = strip_bom(text);
     let format = match format {
         Some(f) => f,
         None => detect_text_format(text, file_name, source)?,
@@ -655,7 +940,7 @@ mod tests {
             PoseFormat::SevenScenes
         );
         assert_eq!(
-            detect_text_format("", Some("frame-000001.pose.txt"), "t").unwrap(),
+            detect_text_format("x", Some("frame-000001.pose.txt"), "t").unwrap(),
             PoseFormat::SevenScenes
         );
         assert_eq!(
@@ -677,6 +962,263 @@ mod tests {
         for f in PoseFormat::ALL {
             assert_eq!(f.as_str().parse::<PoseFormat>().unwrap(), f);
         }
+    }
+
+    /// `text` with a byte-order mark in front and CRLF line ends.
+    fn bom_crlf(text: &str) -> String {
+        format!("\u{feff}{}", text.replace('\n', "\r\n"))
+    }
+
+    #[test]
+    fn bom_and_crlf_keep_the_first_row() {
+        // Cambridge list without header: the mark sits right before the first name.
+        let list =
+            bom_crlf("seq1/frame00001.png 1 2 3 1 0 0 0\nseq1/frame00002.png 4 5 6 1 0 0 0\n");
+        assert_eq!(
+            detect_text_format(&list, None, "c.txt").unwrap(),
+            PoseFormat::Cambridge
+        );
+        let set = parse_text(&list, "c.txt", None, None, None).unwrap();
+        assert_eq!(set.format, PoseFormat::Cambridge);
+        assert_eq!(set.entries.len(), 2);
+        assert_eq!(set.entries[0].name, "seq1/frame00001.png");
+        assert_eq!(set.entries[0].line, Some(1));
+        assert_eq!(
+            set.entries[0].pose.centre_world,
+            Vector3::new(1.0, 2.0, 3.0)
+        );
+        assert!(set.warnings.is_empty(), "{:?}", set.warnings);
+        let set = parse_cambridge(&list, "c.txt").unwrap();
+        assert_eq!(set.entries[0].name, "seq1/frame00001.png");
+
+        // hloc: identity rotation, t = (1, 2, 3) -> centre (-1, -2, -3).
+        let hloc = bom_crlf("query/a.jpg 1 0 0 0 1 2 3\n# comment\nquery/b.jpg 1 0 0 0 0 0 0\n");
+        assert_eq!(
+            detect_text_format(&hloc, None, "h.txt").unwrap(),
+            PoseFormat::Hloc
+        );
+        let set = parse_hloc(&hloc, "h.txt").unwrap();
+        let names: Vec<&str> = set.entries.iter().map(|e| e.name.as_str()).collect();
+        assert_eq!(names, vec!["query/a.jpg", "query/b.jpg"]);
+        assert_eq!(
+            set.entries[0].pose.centre_world,
+            Vector3::new(-1.0, -2.0, -3.0)
+        );
+        assert_eq!(set.entries[1].line, Some(3));
+        assert!(set.warnings.is_empty(), "{:?}", set.warnings);
+
+        // reloc JSON, pretty-printed with CRLF.
+        let json = bom_crlf(&format_reloc_json(&[PoseEntry::new(
+            "a.png",
+            sample_pose(),
+        )]));
+        assert_eq!(
+            detect_text_format(&json, None, "p.json").unwrap(),
+            PoseFormat::RelocJson
+        );
+        let set = parse_text(&json, "p.json", None, None, None).unwrap();
+        assert_eq!(set.entries[0].name, "a.png");
+        assert!(same(&set.entries[0].pose, &sample_pose(), 1e-9));
+        assert_eq!(parse_reloc_json(&json, "p.json").unwrap().entries.len(), 1);
+
+        // 7-Scenes pose file.
+        let pose = bom_crlf("1 0 0 0.5\n0 1 0 0\n0 0 1 0\n0 0 0 1\n");
+        assert_eq!(
+            detect_text_format(&pose, None, "t").unwrap(),
+            PoseFormat::SevenScenes
+        );
+        let set = parse_seven_scenes_pose(&pose, "p", "frame-000000.color.png").unwrap();
+        assert_eq!(set.entries[0].pose.centre_world.x, 0.5);
+    }
+
+    #[test]
+    fn empty_text_says_empty() {
+        for (text, want) in [
+            ("", "e.txt: the file is empty: no poses to read"),
+            ("\u{feff}", "e.txt: the file is empty: no poses to read"),
+            (
+                " \r\n\t\n",
+                "e.txt: the file is empty (only whitespace): no poses to read",
+            ),
+        ] {
+            let err = detect_text_format(text, Some("frame-000000.pose.txt"), "e.txt")
+                .unwrap_err()
+                .to_string();
+            assert_eq!(err, want);
+            let err = parse_text(text, "e.txt", None, None, None)
+                .unwrap_err()
+                .to_string();
+            assert_eq!(err, want);
+        }
+    }
+
+    #[test]
+    fn extra_trailing_numeric_columns() {
+        // Cambridge pseudo ground truth: the focal length as a 9th field.
+        let list = "seq1/frame00001.png 1 2 3 0.672315 0.574745 -0.296687 0.360053 1670.3\n\
+                    seq1/frame00002.png 4 5 6 0.672315 0.574745 -0.296687 0.360053 1670.9\n";
+        assert_eq!(
+            detect_text_format(list, None, "pgt.txt").unwrap(),
+            PoseFormat::Cambridge
+        );
+        let set = parse_text(list, "pgt.txt", None, None, None).unwrap();
+        assert_eq!(set.entries.len(), 2);
+        assert_eq!(
+            set.entries[1].pose.centre_world,
+            Vector3::new(4.0, 5.0, 6.0)
+        );
+        assert_eq!(
+            set.extra_columns,
+            vec![ExtraColumns {
+                extra: 1,
+                rows: 2,
+                first_line: 1
+            }]
+        );
+        assert_eq!(
+            set.warnings,
+            vec![
+                "pgt.txt: 2 rows have 1 extra numeric column after `ImageFile X Y Z W P Q R` \
+                  (first on line 1); ignored"
+            ]
+        );
+        // hloc with two more numbers on one row and none on the other.
+        let hloc = "a.jpg 1 0 0 0 1 2 3 0.5 120\nb.jpg 1 0 0 0 0 0 0\n";
+        assert_eq!(
+            detect_text_format(hloc, None, "h.txt").unwrap(),
+            PoseFormat::Hloc
+        );
+        let set = parse_hloc(hloc, "h.txt").unwrap();
+        assert_eq!(set.entries.len(), 2);
+        assert_eq!(
+            set.entries[0].pose.centre_world,
+            Vector3::new(-1.0, -2.0, -3.0)
+        );
+        assert_eq!(
+            set.warnings,
+            vec![
+                "h.txt: 1 row has 2 extra numeric columns after `name qw qx qy qz tx ty tz` \
+                  (first on line 1); ignored"
+            ]
+        );
+        // Non-numeric trailing fields stay errors naming the line and the field.
+        let err = parse_hloc("a.jpg 1 0 0 0 1 2 3\nb.jpg 1 0 0 0 1 2 3 0.5 ok\n", "h.txt")
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            err,
+            "h.txt:2: field `10`: `ok` is not a number: a row is `name qw qx qy qz tx ty tz`, \
+             and extra trailing fields are accepted (and ignored) only when they are numbers"
+        );
+        let err = parse_text(
+            "a.png 1 2 3 0.672315 0.574745 -0.296687 0.360053 f=1670\n",
+            "c.txt",
+            None,
+            None,
+            Some(PoseFormat::Cambridge),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            err.starts_with("c.txt:1: field `9`: `f=1670` is not a number"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn duplicate_names_name_both_lines() {
+        // `a` on lines 2 and 4 (0.5 m and 90° about z apart), `b` twice with the same pose.
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        let text = format!(
+            "# results\na 1 0 0 0 0 0 0\nb 1 0 0 0 1 2 3\na {h} 0 0 {h} 0.5 0 0\nb 1 0 0 0 1 2 3\n"
+        );
+        let set = parse_hloc(&text, "r.txt").unwrap();
+        let found = set.find_duplicates();
+        assert_eq!(found.len(), 2);
+        assert_eq!(
+            (
+                found[0].name.as_str(),
+                found[0].first.as_str(),
+                found[0].ignored.as_str()
+            ),
+            ("a", "r.txt:2", "r.txt:4")
+        );
+        assert!((found[0].translation_m - 0.5).abs() < 1e-12);
+        assert!((found[0].rotation_deg - 90.0).abs() < 1e-9);
+        assert!(found[0].poses_differ());
+        assert!(!found[1].poses_differ());
+        assert_eq!(found[1].difference(), "the poses are the same");
+
+        let err = set
+            .clone()
+            .resolve_duplicates(false)
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            err,
+            "r.txt: duplicate image name `a` (field `name`): first at r.txt:2, again at r.txt:4; \
+             the poses differ by 0.50 m and 90.0° (1 more duplicate entries follow); remove the \
+             duplicates, or allow them (`--allow-duplicates`: the first is used)"
+        );
+
+        let mut allowed = set.clone();
+        allowed.resolve_duplicates(true).unwrap();
+        let names: Vec<&str> = allowed.entries.iter().map(|e| e.name.as_str()).collect();
+        assert_eq!(names, vec!["a", "b"]);
+        assert_eq!(allowed.entries[0].line, Some(2), "the first is used");
+        assert_eq!(allowed.duplicates, found);
+        assert_eq!(
+            allowed.warnings,
+            vec![
+                "r.txt:4: duplicate image name `a` ignored; r.txt:2 is used; the poses differ by \
+                 0.50 m and 90.0°",
+                "r.txt:5: duplicate image name `b` ignored; r.txt:3 is used; the poses are the same"
+            ]
+        );
+        // No duplicates: nothing changes.
+        let mut once = parse_hloc("a 1 0 0 0 0 0 0\n", "r.txt").unwrap();
+        once.resolve_duplicates(false).unwrap();
+        assert_eq!(once.drop_duplicates(), 0);
+        assert!(once.warnings.is_empty());
+    }
+
+    #[test]
+    fn reloc_json_entries_know_their_lines() {
+        let text = "{\"format\": \"reloc-predictions\", \"version\": 1,\n\
+                    \"note\": {\"predictions\": [1, 2]},\n\
+                    \"predictions\": [\n\
+                    {\"name\": \"a\", \"world_from_cam\": [1,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,1]},\n\
+                    \n\
+                    {\"name\": \"a\",\n\"nn\": \"x]\\\"{\",\n\
+                     \"world_from_cam\": [1,0,0,0.25, 0,1,0,0, 0,0,1,0, 0,0,0,1]}\n]}\n";
+        let set = parse_reloc_json(text, "p.json").unwrap();
+        let lines: Vec<Option<usize>> = set.entries.iter().map(|e| e.line).collect();
+        assert_eq!(lines, vec![Some(4), Some(6)]);
+        assert_eq!(set.entries[1].nn.as_deref(), Some("x]\"{"));
+        let found = set.find_duplicates();
+        assert_eq!(found[0].first, "p.json:4 (predictions[0])");
+        assert_eq!(found[0].ignored, "p.json:6 (predictions[1])");
+        assert_eq!(
+            found[0].difference(),
+            "the poses differ by 0.25 m and 0.00°"
+        );
+        assert_eq!(
+            json_array_element_lines("{\"predictions\": []}", "predictions"),
+            Some(vec![])
+        );
+        assert_eq!(
+            json_array_element_lines("{\"other\": [1]}", "predictions"),
+            None
+        );
+        // Entries without lines (dataset folders) are named by position.
+        let mut ds = PoseSet::new("scene", PoseFormat::Dataset);
+        ds.entries.push(PoseEntry::new("f", Pose::identity()));
+        ds.entries.push(PoseEntry::new("f", Pose::identity()));
+        assert_eq!(
+            ds.find_duplicates()[0].warning(),
+            "scene (entry 2): duplicate image name `f` ignored; scene (entry 1) is used; the \
+             poses are the same"
+        );
     }
 
     #[test]
