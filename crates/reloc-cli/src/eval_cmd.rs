@@ -10,7 +10,8 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::Args;
-use reloc_eval::{format_value, EvalReport, PoseFormat};
+use reloc_eval::units::Units;
+use reloc_eval::{EvalReport, PoseFormat};
 use reloc_pipeline::evaluate::{
     evaluate_files, parse_pred_spec, write_outputs, EvalOptions, EvalOutputs,
 };
@@ -49,6 +50,19 @@ pub struct EvalArgs {
     /// Queries of a ground-truth dataset folder.
     #[arg(long, value_enum, default_value_t = FrameSplit::Test)]
     pub split: FrameSplit,
+    /// Accept duplicate image names in the ground truth or the predictions: the first is used
+    /// and a warning says which line is used, which is ignored and whether the poses differ
+    /// (default: an error naming both lines).
+    #[arg(long)]
+    pub allow_duplicates: bool,
+    /// Translation units of the table and `results.md`: `m` or `cm` (default: cm when the
+    /// ground-truth cameras span at most 20 m, an indoor scene; `results.json` stays in metres).
+    #[arg(long, value_parser = parse_units)]
+    pub units: Option<Units>,
+}
+
+fn parse_units(s: &str) -> Result<Units, String> {
+    Units::parse(s).ok_or_else(|| format!("`{s}`: m or cm"))
 }
 
 /// `reloc eval`.
@@ -60,19 +74,22 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         gt_format: args.gt_format,
         split: args.split.split(),
         scene: args.scene.clone(),
+        allow_duplicates: args.allow_duplicates,
+        units: args.units,
         ..EvalOptions::default()
     };
     let report = evaluate_files(&predictions, &args.gt, &options)?;
+    let units = args.units.unwrap_or_else(|| report.display_units());
     let out = args
         .out
         .clone()
         .unwrap_or_else(|| crate::default_out("eval", &report.scene));
-    let outputs = write_outputs(&report, &out)?;
+    let outputs = write_outputs(&report, &out, units)?;
     print_warnings(&report);
     if args.json {
         print!("{}", report.to_json());
     } else {
-        print_text(&report, &outputs);
+        print_text(&report, &outputs, units);
     }
     Ok(())
 }
@@ -89,21 +106,13 @@ fn print_warnings(report: &EvalReport) {
     if all.len() > limit {
         eprintln!("warning: … and {} more warnings", all.len() - limit);
     }
-    for m in &report.methods {
-        let matched = m.matched_exact + m.matched_normalised;
-        if matched == 0 && !m.errors.is_empty() {
-            eprintln!(
-                "warning: {}: none of the {} predictions matched a ground-truth name (e.g. prediction `{}`, ground truth `{}`); every query counts as failed",
-                m.method,
-                m.predictions.count,
-                m.unmatched_predictions.first().map_or("-", String::as_str),
-                m.errors.first().map_or("-", |e| e.name.as_str()),
-            );
-        }
+    // Any unmatched name on either side, with counts and the first few names.
+    for w in report.match_warnings() {
+        eprintln!("warning: {w}");
     }
 }
 
-fn print_text(report: &EvalReport, outputs: &EvalOutputs) {
+fn print_text(report: &EvalReport, outputs: &EvalOutputs, units: Units) {
     println!(
         "Scene {}: {} queries from {} ({}{})",
         report.scene,
@@ -117,8 +126,11 @@ fn print_text(report: &EvalReport, outputs: &EvalOutputs) {
             .map(|s| format!(", {s} split"))
             .unwrap_or_default()
     );
-    println!("Median translation (m) / rotation (deg):\n");
-    print!("{}", report.table.to_markdown());
+    println!(
+        "Median translation ({}) / rotation (deg):\n",
+        units.symbol()
+    );
+    print!("{}", report.table.to_markdown_with(units));
     println!();
     for m in &report.methods {
         let s = &m.summary;
@@ -128,7 +140,7 @@ fn print_text(report: &EvalReport, outputs: &EvalOutputs) {
             .map(|(t, r, f)| format!("{}m/{}deg {:.1}%", t, r, 100.0 * f))
             .collect();
         println!(
-            "{}: {} predictions ({}), {} matched ({} exact, {} normalised), {} failed, {} unmatched; mean {} m / {} deg; {}",
+            "{}: {} predictions ({}), {} matched ({} exact, {} normalised), {} failed, {} unmatched; mean {} {} / {} deg; {}",
             m.method,
             m.predictions.count,
             m.predictions.format,
@@ -137,8 +149,9 @@ fn print_text(report: &EvalReport, outputs: &EvalOutputs) {
             m.matched_normalised,
             s.failed,
             m.unmatched_predictions.len(),
-            format_value(s.mean_translation_m),
-            format_value(s.mean_rotation_deg),
+            units.format_translation(s.mean_translation_m),
+            units.symbol(),
+            reloc_eval::format_value(s.mean_rotation_deg),
             within.join(", ")
         );
     }

@@ -25,16 +25,17 @@ pub enum PipelineError {
     #[error(transparent)]
     World(#[from] reloc_world::WorldError),
     /// A file or folder could not be read, written or created.
-    #[error("{}: {source}", path.display())]
+    #[error("{}: {cause}", path.display())]
     Io {
         path: PathBuf,
-        source: std::io::Error,
+        /// Part of the message (not a `source`, so that no report prints it twice).
+        cause: std::io::Error,
     },
     /// An image could not be encoded or written.
-    #[error("{}: {source}", path.display())]
+    #[error("{}: {cause}", path.display())]
     Image {
         path: PathBuf,
-        source: image::ImageError,
+        cause: image::ImageError,
     },
     /// A JSON or TOML file could not be read or written.
     #[error("{}: {message}", path.display())]
@@ -46,10 +47,11 @@ pub enum PipelineError {
     #[error("{0}")]
     Invalid(String),
     /// An error with what the stage was doing when it happened.
-    #[error("{context}: {source}")]
+    #[error("{context}: {inner}")]
     Context {
         context: String,
-        source: Box<PipelineError>,
+        /// Part of the message (not a `source`, so that no report prints it twice).
+        inner: Box<PipelineError>,
     },
 }
 
@@ -91,13 +93,13 @@ impl<T, E: Into<PipelineError>> Context<T> for std::result::Result<T, E> {
     fn context(self, context: impl Into<String>) -> Result<T> {
         self.map_err(|e| PipelineError::Context {
             context: context.into(),
-            source: Box::new(e.into()),
+            inner: Box::new(e.into()),
         })
     }
     fn with_context<S: Into<String>>(self, f: impl FnOnce() -> S) -> Result<T> {
         self.map_err(|e| PipelineError::Context {
             context: f().into(),
-            source: Box::new(e.into()),
+            inner: Box::new(e.into()),
         })
     }
 }
@@ -117,9 +119,9 @@ pub mod fs {
     use super::*;
 
     pub fn create_dir_all(path: &Path) -> Result<()> {
-        std::fs::create_dir_all(path).map_err(|source| PipelineError::Io {
+        std::fs::create_dir_all(path).map_err(|cause| PipelineError::Io {
             path: path.to_path_buf(),
-            source,
+            cause,
         })
     }
 
@@ -154,16 +156,16 @@ pub mod fs {
     }
 
     pub fn read(path: &Path) -> Result<Vec<u8>> {
-        std::fs::read(path).map_err(|source| PipelineError::Io {
+        std::fs::read(path).map_err(|cause| PipelineError::Io {
             path: path.to_path_buf(),
-            source,
+            cause,
         })
     }
 
     pub fn read_to_string(path: &Path) -> Result<String> {
-        std::fs::read_to_string(path).map_err(|source| PipelineError::Io {
+        std::fs::read_to_string(path).map_err(|cause| PipelineError::Io {
             path: path.to_path_buf(),
-            source,
+            cause,
         })
     }
 
@@ -177,9 +179,9 @@ pub mod fs {
         if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
             create_dir_all(parent)?;
         }
-        image.save(path).map_err(|source| PipelineError::Image {
+        image.save(path).map_err(|cause| PipelineError::Image {
             path: path.to_path_buf(),
-            source,
+            cause,
         })
     }
 }

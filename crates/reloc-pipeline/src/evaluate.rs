@@ -10,7 +10,8 @@ use std::path::{Path, PathBuf};
 
 use plotters::prelude::*;
 use reloc_data::Split;
-use reloc_eval::read::read_poses;
+use reloc_eval::read::{read_poses_with, ReadOptions};
+use reloc_eval::units::Units;
 use reloc_eval::{evaluate_sets, format_value, ErrorCurve, EvalReport, PoseFormat, PoseSet};
 
 use crate::error::{bail, fs, Context, PipelineError, Result};
@@ -28,6 +29,12 @@ pub struct EvalOptions {
     pub scene: Option<String>,
     /// `(metres, degrees)` recall thresholds.
     pub thresholds: Vec<(f64, f64)>,
+    /// Accept duplicate image names (the first is used, a warning says which) instead of
+    /// stopping with an error naming both lines.
+    pub allow_duplicates: bool,
+    /// Units of `results.md` and the console table (`None`: by the ground truth's extent, cm
+    /// for indoor scenes, [`EvalReport::display_units`]); `results.json` stays in metres.
+    pub units: Option<Units>,
 }
 
 impl Default for EvalOptions {
@@ -38,6 +45,8 @@ impl Default for EvalOptions {
             split: Some(Split::Test),
             scene: None,
             thresholds: reloc_eval::DEFAULT_THRESHOLDS.to_vec(),
+            allow_duplicates: false,
+            units: None,
         }
     }
 }
@@ -116,7 +125,10 @@ pub fn evaluate_files(
     if predictions.is_empty() {
         bail!("no predictions to evaluate");
     }
-    let truth = read_poses(gt, options.gt_format, options.split)
+    let read = ReadOptions {
+        allow_duplicates: options.allow_duplicates,
+    };
+    let truth = read_poses_with(gt, options.gt_format, options.split, &read)
         .with_context(|| format!("reading the ground truth {}", gt.display()))?;
     if truth.entries.is_empty() {
         bail!("{}: no ground-truth poses", gt.display());
@@ -128,7 +140,7 @@ pub fn evaluate_files(
     });
     let mut methods: Vec<(String, PoseSet)> = Vec::new();
     for (method, path) in predictions {
-        let set = read_poses(path, options.pred_format, None)
+        let set = read_poses_with(path, options.pred_format, None, &read)
             .with_context(|| format!("reading the predictions {}", path.display()))?;
         let mut name = method.clone();
         let mut k = 2;
@@ -151,15 +163,15 @@ pub fn evaluate_files(
     ))
 }
 
-/// Write `results.md`, `results.json` and `error_curves.png` into `out`.
-pub fn write_outputs(report: &EvalReport, out: &Path) -> Result<EvalOutputs> {
+/// Write `results.md` (in `units`), `results.json` (metres) and `error_curves.png` into `out`.
+pub fn write_outputs(report: &EvalReport, out: &Path, units: Units) -> Result<EvalOutputs> {
     fs::create_dir_all(out)?;
     let outputs = EvalOutputs {
         results_md: out.join("results.md"),
         results_json: out.join("results.json"),
         error_curves_png: out.join("error_curves.png"),
     };
-    fs::write(&outputs.results_md, report.to_markdown())?;
+    fs::write(&outputs.results_md, report.to_markdown_with(units))?;
     fs::write(&outputs.results_json, report.to_json())?;
     error_curves_png(&outputs.error_curves_png, report)?;
     Ok(outputs)

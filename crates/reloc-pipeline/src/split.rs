@@ -74,9 +74,9 @@ pub fn split_view(scene: &Scene, train: &FrameRanges, test: &FrameRanges) -> Res
             );
         }
         let absolute = |p: &Path| {
-            std::path::absolute(p).map_err(|source| PipelineError::Io {
+            std::path::absolute(p).map_err(|cause| PipelineError::Io {
                 path: p.to_path_buf(),
-                source,
+                cause,
             })
         };
         let mut f = f.clone();
