@@ -77,8 +77,19 @@ fn run_quick(dataset: &Path, out: &Path, extra: &[&str]) -> String {
         "In-Distribution",
         "Out-of-Distribution",
         "oracle NN, diagnostic",
+        "## Query gallery",
+        "| best |",
+        "| worst |",
     ] {
         assert!(report.contains(row), "report lacks `{row}`:\n{report}");
+    }
+    for figure in [
+        "results/gallery.png",
+        "results/predictions_birdseye.png",
+        "results/error_curve_translation.png",
+        "report.html",
+    ] {
+        assert!(out.join(figure).is_file(), "no {figure}");
     }
     let commands = std::fs::read_to_string(out.join("commands.txt")).unwrap();
     for c in [

@@ -104,6 +104,28 @@ pub struct Results {
     pub rows: Vec<ResultRow>,
     pub pipeline_retrieval: String,
     pub nn_label: String,
+    /// The query gallery (`results/gallery.png`): best, median and worst query of the best
+    /// model row.
+    #[serde(default)]
+    pub gallery: Vec<GalleryRow>,
+}
+
+/// One row of the query gallery.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct GalleryRow {
+    /// `best`, `median` or `worst` (by the model's translation error).
+    pub rank: String,
+    pub model: String,
+    pub query: String,
+    /// The retrieved map image the model started from.
+    pub nn: String,
+    /// The Out-of-Distribution synthetic view nearest the query (the synthesis source rule),
+    /// if the run made any.
+    pub synthetic: Option<String>,
+    #[serde(with = "reloc_geometry::json_f64")]
+    pub translation_m: f64,
+    #[serde(with = "reloc_geometry::json_f64")]
+    pub rotation_deg: f64,
 }
 
 /// One trained model of the demo: its folder, synthetic pairs, label and head.
@@ -772,6 +794,15 @@ fn localize_and_evaluate(
         &placed,
         &pipeline_label,
     )?;
+    let gallery = gallery(
+        &dir.join("gallery.png"),
+        &map,
+        &queries,
+        &truth,
+        &placed,
+        &out.join("synth-ood"),
+        oracle_max_rotation_deg,
+    )?;
     let mut loss = Vec::new();
     let mut val = Vec::new();
     for method in methods {
@@ -804,9 +835,95 @@ fn localize_and_evaluate(
         rows,
         pipeline_retrieval: pipeline_label,
         nn_label: nn_label.to_string(),
+        gallery,
     };
     fs::write_json(&dir.join("results.json"), &v)?;
     Ok(v)
+}
+
+/// The query gallery: for the best, median and worst query (by translation error) of the model
+/// row with the lowest median translation error, a row of query | retrieved NN | the nearest
+/// Out-of-Distribution synthetic view (chosen by the synthesis source rule, if the run made
+/// synthetic views); the rows' names and errors are returned for the report.
+fn gallery(
+    png: &Path,
+    map: &[localize::MapImage],
+    queries: &[(String, image::RgbImage)],
+    truth: &[(String, reloc_geometry::Pose)],
+    placed: &[(String, f64, Vec<localize::Localized>)],
+    synth_dir: &Path,
+    max_rotation_deg: f64,
+) -> Result<Vec<GalleryRow>> {
+    let Some((model, _, loc)) = placed
+        .iter()
+        .filter(|p| !p.0.starts_with("retrieval only"))
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+    else {
+        return Ok(Vec::new());
+    };
+    let truth: std::collections::HashMap<&str, &reloc_geometry::Pose> =
+        truth.iter().map(|(n, p)| (n.as_str(), p)).collect();
+    let mut scored: Vec<(&localize::Localized, f64, f64)> = loc
+        .iter()
+        .filter_map(|l| {
+            let t = truth.get(l.name.as_str())?;
+            Some((
+                l,
+                reloc_geometry::translation_error_m(&l.pose, t),
+                reloc_geometry::rotation_error_deg(&l.pose, t),
+            ))
+        })
+        .collect();
+    if scored.is_empty() {
+        return Ok(Vec::new());
+    }
+    scored.sort_by(|a, b| a.1.total_cmp(&b.1));
+    let synthetic = reloc_data::open(synth_dir).ok();
+    let synth_poses: Vec<reloc_geometry::Pose> = synthetic
+        .iter()
+        .flat_map(|s| s.frames.iter().map(|f| f.pose))
+        .collect();
+    let (w, h) = queries.first().map_or((1, 1), |q| q.1.dimensions());
+    let blank = image::RgbImage::from_pixel(w, h, image::Rgb([255, 255, 255]));
+    let mut rows = Vec::new();
+    let mut tiles = Vec::new();
+    for (rank, k) in [
+        ("best", 0),
+        ("median", scored.len() / 2),
+        ("worst", scored.len() - 1),
+    ] {
+        let (l, t_err, r_err) = scored[k];
+        let query = queries.iter().find(|q| q.0 == l.name).map(|q| &q.1);
+        let nn = map.iter().find(|m| m.name == l.nn).map(|m| &m.rgb);
+        let syn = match (&synthetic, truth.get(l.name.as_str())) {
+            (Some(s), Some(t)) if !synth_poses.is_empty() => {
+                let j = localize::oracle_nn(t, &synth_poses, max_rotation_deg);
+                s.frames.get(j).map(|f| {
+                    let img = reloc_data::load_rgb_resized(&f.image_path, &f.camera, w.min(h))
+                        .map(|x| x.0)
+                        .unwrap_or_else(|_| blank.clone());
+                    (f.name.clone(), img)
+                })
+            }
+            _ => None,
+        };
+        tiles.push(vec![
+            query.cloned().unwrap_or_else(|| blank.clone()),
+            nn.cloned().unwrap_or_else(|| blank.clone()),
+            syn.as_ref().map_or_else(|| blank.clone(), |s| s.1.clone()),
+        ]);
+        rows.push(GalleryRow {
+            rank: rank.into(),
+            model: model.clone(),
+            query: l.name.clone(),
+            nn: l.nn.clone(),
+            synthetic: syn.map(|s| s.0),
+            translation_m: t_err,
+            rotation_deg: r_err,
+        });
+    }
+    fs::save_image(&crate::sheet::contact_sheet(&tiles), png)?;
+    Ok(rows)
 }
 
 /// The bird's-eye figure of the test set: true and predicted positions of the pipeline's
@@ -1063,6 +1180,24 @@ fn report_markdown(
             &res.nn_label,
         ));
         r.push_str("\nTraining here is the CPU-sized run (see Timings and the configs in each `train-*/config.json`); the paper's result needs `--paper` on a GPU. Read the table as what this run measured, not as the paper's numbers.\n\n![translation error curves](results/error_curve_translation.png)\n\n![rotation error curves](results/error_curve_rotation.png)\n\n![test set from above: true and predicted positions](results/predictions_birdseye.png)\n\n![loss](results/loss_curves.png)\n\n![validation](results/val_curves.png)\n\n");
+    }
+    if !res.gallery.is_empty() {
+        r.push_str(&format!(
+            "## Query gallery ({})\n\nThe best, median and worst test query by translation error: query | retrieved NN the model started from | the nearest Out-of-Distribution synthetic view (the synthesis source rule).\n\n![query gallery](results/gallery.png)\n\n| rank | query | NN | nearest synthetic view | error m | error ° |\n|---|---|---|---|---|---|\n",
+            res.gallery[0].model
+        ));
+        for g in &res.gallery {
+            r.push_str(&format!(
+                "| {} | {} | {} | {} | {:.2} | {:.1} |\n",
+                g.rank,
+                g.query,
+                g.nn,
+                g.synthetic.as_deref().unwrap_or("-"),
+                g.translation_m,
+                g.rotation_deg
+            ));
+        }
+        r.push('\n');
     }
     r.push_str("## The pose bias (paper Fig. 1 and Fig. 2)\n\n");
     r.push_str(&format!(
