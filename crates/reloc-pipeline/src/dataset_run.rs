@@ -5,7 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
-use reloc_data::{Scene, Split};
+use reloc_data::Scene;
 use serde::{Deserialize, Serialize};
 
 use crate::check::CheckOptions;
@@ -96,7 +96,7 @@ impl Default for DatasetRunOptions {
 /// `reconstruction.nvm`) or a COLMAP model (`sparse/0`, `sparse`, or the folder itself) in
 /// the dataset folder.
 pub fn default_sparse(scene: &Scene) -> Result<SparseSource> {
-    if scene.split(Split::Train).all(|f| f.depth.is_some()) && scene.count(Split::Train) > 0 {
+    if crate::runner::train_frames_have_depth(scene) {
         return Ok(SparseSource::Dataset);
     }
     let root = if scene.root.is_dir() {

@@ -145,7 +145,7 @@ pub fn run(
     let external: Option<Box<dyn reloc_depth::DensePrior>> = external_prior(&args.dense)?;
     // The manifest is written last; an earlier one goes first, so that a run killed while it
     // rewrites the maps never leaves a manifest beside half-written maps.
-    remove_if_present(&out.join(depth_set::MANIFEST))?;
+    fs::remove_file_if_present(&out.join(depth_set::MANIFEST))?;
     fs::create_dir_all(&out.join("maps"))?;
     // Fused maps are written at 1 mm per unit (65 m range); see docs/formats.md.
     let scale_m = 0.001;
@@ -288,18 +288,6 @@ pub fn run(
         mean_sparse_fraction: mean(&sparse_frac),
         mean_median_rel_error: mean(&med),
     })
-}
-
-/// Removes `path` if it exists (an error only when it exists and cannot be removed).
-pub(crate) fn remove_if_present(path: &Path) -> Result<()> {
-    match std::fs::remove_file(path) {
-        Ok(()) => Ok(()),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
-        Err(cause) => Err(crate::PipelineError::Io {
-            path: path.to_path_buf(),
-            cause,
-        }),
-    }
 }
 
 /// The `files:` and `onnx:` priors of `--dense` (`None` for the built-in ones).

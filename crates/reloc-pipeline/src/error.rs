@@ -155,6 +155,18 @@ pub mod fs {
         })
     }
 
+    /// Removes `path` if it exists (an error only when it exists and cannot be removed).
+    pub fn remove_file_if_present(path: &Path) -> Result<()> {
+        match std::fs::remove_file(path) {
+            Ok(()) => Ok(()),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+            Err(cause) => Err(PipelineError::Io {
+                path: path.to_path_buf(),
+                cause,
+            }),
+        }
+    }
+
     pub fn read(path: &Path) -> Result<Vec<u8>> {
         std::fs::read(path).map_err(|cause| PipelineError::Io {
             path: path.to_path_buf(),

@@ -435,9 +435,7 @@ pub fn run_plan(
     )?;
     let checks = run_stage(out, "synth-check", timings, progress, |dir| {
         // The frames' own depth where every training frame has it (RGB-D, rendered worlds).
-        let own_depth = scene
-            .split(reloc_data::Split::Train)
-            .all(|f| f.depth.is_some());
+        let own_depth = train_frames_have_depth(scene);
         let v = CheckPair {
             exact_depth: if own_depth {
                 Some(check::check(scene, &plan.check, None, progress)?)
@@ -549,7 +547,7 @@ fn localize_and_evaluate(
     let mut curves: Vec<(String, Vec<f64>, Vec<f64>)> = Vec::new();
     // Rows with a retrieved NN: (label, median translation, predictions) for the bird's-eye
     // figure.
-    let mut placed: Vec<(String, f64, Vec<localize::Localized>)> = Vec::new();
+    let mut placed: Vec<Placed> = Vec::new();
     // Rows: retrieval alone (colour histogram, thumbnail, GeM of the Out-of-Distribution
     // backbone, and the oracle NN), then each model with the histogram NN (the pipeline) and
     // with the oracle NN (diagnostic: regression alone, retrieval errors removed).
@@ -841,6 +839,27 @@ fn localize_and_evaluate(
     Ok(v)
 }
 
+/// Rows with a retrieved NN: (label, median translation, predictions).
+type Placed = (String, f64, Vec<localize::Localized>);
+
+/// The model row (not a retrieval-only one) with the lowest median translation error: the one
+/// the bird's-eye figure and the gallery show.
+fn best_model_row(placed: &[Placed]) -> Option<&Placed> {
+    placed
+        .iter()
+        .filter(|p| !p.0.starts_with("retrieval only"))
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+}
+
+/// Whether every training frame of `scene` has its own depth (RGB-D, rendered worlds, COLMAP
+/// dense maps).
+pub fn train_frames_have_depth(scene: &reloc_data::Scene) -> bool {
+    scene.count(reloc_data::Split::Train) > 0
+        && scene
+            .split(reloc_data::Split::Train)
+            .all(|f| f.depth.is_some())
+}
+
 /// The query gallery: for the best, median and worst query (by translation error) of the model
 /// row with the lowest median translation error, a row of query | retrieved NN | the nearest
 /// Out-of-Distribution synthetic view (chosen by the synthesis source rule, if the run made
@@ -850,15 +869,11 @@ fn gallery(
     map: &[localize::MapImage],
     queries: &[(String, image::RgbImage)],
     truth: &[(String, reloc_geometry::Pose)],
-    placed: &[(String, f64, Vec<localize::Localized>)],
+    placed: &[Placed],
     synth_dir: &Path,
     max_rotation_deg: f64,
 ) -> Result<Vec<GalleryRow>> {
-    let Some((model, _, loc)) = placed
-        .iter()
-        .filter(|p| !p.0.starts_with("retrieval only"))
-        .min_by(|a, b| a.1.total_cmp(&b.1))
-    else {
+    let Some((model, _, loc)) = best_model_row(placed) else {
         return Ok(Vec::new());
     };
     let truth: std::collections::HashMap<&str, &reloc_geometry::Pose> =
@@ -932,7 +947,7 @@ fn birdseye(
     png: &Path,
     map: &[localize::MapImage],
     truth: &[(String, reloc_geometry::Pose)],
-    placed: &[(String, f64, Vec<localize::Localized>)],
+    placed: &[Placed],
     retrieval_label: &str,
 ) -> Result<()> {
     let poses: Vec<reloc_geometry::Pose> = map.iter().map(|m| m.pose).collect();
@@ -942,10 +957,7 @@ fn birdseye(
     let truth: std::collections::HashMap<&str, &reloc_geometry::Pose> =
         truth.iter().map(|(n, p)| (n.as_str(), p)).collect();
     let retrieval = placed.iter().find(|p| p.0 == retrieval_label);
-    let best = placed
-        .iter()
-        .filter(|p| !p.0.starts_with("retrieval only"))
-        .min_by(|a, b| a.1.total_cmp(&b.1));
+    let best = best_model_row(placed);
     let panels: Vec<crate::plots::PredictionPanel> = [retrieval, best]
         .into_iter()
         .flatten()

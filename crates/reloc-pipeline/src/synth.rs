@@ -139,7 +139,7 @@ pub fn write_views(
     let views = load_training_views(scene, depth_dir, progress)?;
     let (engine, preset) = engine_for(views, args.mode, args.preset)?;
     // The manifest is written last; an earlier one goes first (a killed rerun leaves none).
-    crate::depth::remove_if_present(&out.join(reloc_data::reloc_layout::MANIFEST))?;
+    fs::remove_file_if_present(&out.join(reloc_data::reloc_layout::MANIFEST))?;
     fs::create_dir_all(&out.join("images"))?;
     fs::create_dir_all(&out.join("masks"))?;
     let frames_without_depth = scene.count(Split::Train).saturating_sub(engine.views.len());
