@@ -60,6 +60,28 @@ pub struct LocalizeArgs {
     pub oracle_max_rotation_deg: f64,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Geometric refinement of every answer (beyond the paper): `pnp` matches ORB features of
+    /// the query with its top-K retrieved map images, lifts them to 3-D with the map's metric
+    /// depth and solves PnP + RANSAC with a Levenberg-Marquardt finish; the answer falls back to
+    /// the regressed pose (or the NN's, without a model) when too few matches agree. Each
+    /// prediction says which (`refine.status`) and why.
+    #[arg(long, value_parser = ["pnp"])]
+    pub refine: Option<String>,
+    /// Map images matched per query for `--refine pnp` (default: the preset's, 3).
+    #[arg(long)]
+    pub refine_top_k: Option<usize>,
+    /// The map depth for `--refine pnp`: a folder written by `reloc depth` (default: the
+    /// dataset's own depth when every training frame has it, else `depth/` beside the dataset).
+    #[arg(long)]
+    pub refine_depth: Option<PathBuf>,
+    /// Refinement settings preset: `indoor` or `outdoor` (default: detected from the training
+    /// poses, as for synthesis).
+    #[arg(long, value_parser = crate::scene_preset_parser())]
+    pub refine_preset: Option<reloc_synth::ScenePreset>,
+    /// Refinement settings from a TOML or JSON file (a `RefineConfig`; fields left out take the
+    /// preset's values); `--refine-top-k` still applies on top.
+    #[arg(long)]
+    pub refine_config: Option<PathBuf>,
     #[arg(long)]
     pub out: PathBuf,
 }
@@ -78,13 +100,60 @@ pub fn run(args: &LocalizeArgs) -> Result<()> {
         top_k: args.top_k,
         oracle_max_rotation_deg: args.oracle_max_rotation_deg,
         seed: args.seed,
+        refine: None,
     };
     let device = reloc_train::select_device(&args.device)?;
     let scene = crate::dataset::open(&args.dataset)?;
-    let (_, speed) = localize::run(&scene, &options, &args.out, &device)?;
+    let options = LocalizeOptions {
+        refine: match args.refine.as_deref() {
+            Some(_) => Some(refine_options(args, &scene)?),
+            None => None,
+        },
+        ..options
+    };
+    if let Some(r) = &options.refine {
+        reloc_pipeline::error::fs::create_dir_all(&args.out)?;
+        reloc_pipeline::error::fs::write_json(&args.out.join("refine_config.json"), r)?;
+    }
+    let (_, speed) = localize::run(
+        &scene,
+        &options,
+        &args.out,
+        &device,
+        &crate::progress::Bars::default(),
+    )?;
     eprintln!(
         "localize: {} queries; retrieval {:.0} images/s, regression {:.1} images/s, total {:.1} images/s; predictions in {}/predictions{{.json,_hloc.txt,_cambridge.txt}}",
         speed.queries, speed.retrieval_images_per_sec, speed.regression_images_per_sec, speed.total_images_per_sec, args.out.display()
     );
+    if let Some(r) = &speed.refine {
+        let [f, m, p, l] = r.per_query_ms();
+        eprintln!(
+            "refinement: {} refined, {} fell back; per query {f:.1} ms features + {m:.1} ms matching + {p:.1} ms PnP + {l:.1} ms refinement; map features {:.1} s for {} images",
+            r.refined, r.fallback, r.map_features_secs, r.map_images
+        );
+    }
     Ok(())
+}
+
+/// The refinement options of `--refine pnp`: the preset (given or detected), a config file on
+/// top, `--refine-top-k`, and where the map depth is.
+fn refine_options(
+    args: &LocalizeArgs,
+    scene: &reloc_data::Scene,
+) -> Result<reloc_pipeline::refine::RefineOptions> {
+    let mut config = reloc_pipeline::refine::config_for(scene, args.refine_preset)?;
+    if let Some(path) = &args.refine_config {
+        config = reloc_pipeline::refine::read_config(path, &config)?;
+    }
+    if let Some(k) = args.refine_top_k {
+        anyhow::ensure!(k >= 1, "--refine-top-k must be at least 1");
+        config.top_k = k;
+    }
+    config.seed = args.seed;
+    let depth = match &args.refine_depth {
+        Some(dir) => reloc_pipeline::refine::MapDepth::Fused(dir.clone()),
+        None => reloc_pipeline::refine::default_map_depth(scene, &args.dataset)?,
+    };
+    Ok(reloc_pipeline::refine::RefineOptions { config, depth })
 }

@@ -138,6 +138,8 @@ pub struct PoseEntry {
     pub nn: Option<String>,
     /// 1-based line of the entry in a text file.
     pub line: Option<usize>,
+    /// What a geometric refinement did for this query, where the file says (reloc JSON only).
+    pub refine: Option<RefineNote>,
 }
 
 impl PoseEntry {
@@ -147,8 +149,26 @@ impl PoseEntry {
             pose,
             nn: None,
             line: None,
+            refine: None,
         }
     }
+}
+
+/// What the geometric refinement of `reloc localize --refine pnp` did for one query: whether
+/// the pose is the refined one or the fallback (the regressed pose, or the NN's), why, and the
+/// support it had.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RefineNote {
+    /// `refined` or `fallback`.
+    pub status: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+    /// 2D–3D matches.
+    pub matches: usize,
+    pub inliers: usize,
+    /// RMSE of the inliers' reprojection, px (`null` without a solve).
+    #[serde(with = "reloc_geometry::json_f64")]
+    pub rmse_px: f64,
 }
 
 /// Poses read from one source.
@@ -368,6 +388,7 @@ pub fn parse_cambridge(text: &str, source: &str) -> Result<PoseSet, DataError> {
             pose: e.pose,
             nn: None,
             line: Some(e.line),
+            refine: None,
         })
         .collect();
     Ok(set)
@@ -424,6 +445,7 @@ pub fn parse_hloc(text: &str, source: &str) -> Result<PoseSet, DataError> {
             pose,
             nn: None,
             line: Some(line_no),
+            refine: None,
         });
     }
     for e in &set.extra_columns {
@@ -485,6 +507,8 @@ pub struct PredictionRecord {
     pub world_from_cam: [f64; 16],
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub nn: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub refine: Option<RefineNote>,
 }
 
 /// The 1-based lines on which the elements of the array under `key` of a top-level JSON object
@@ -598,6 +622,7 @@ pub fn parse_reloc_json(text: &str, source: &str) -> Result<PoseSet, DataError> 
             pose,
             nn: rec.nn,
             line: lines.get(i).copied(),
+            refine: rec.refine,
         });
     }
     Ok(set)
@@ -779,6 +804,7 @@ pub fn format_reloc_json(entries: &[PoseEntry]) -> String {
                 name: e.name.clone(),
                 world_from_cam: reloc_data::reloc_layout::pose_row_major(&e.pose),
                 nn: e.nn.clone(),
+                refine: e.refine.clone(),
             })
             .collect(),
     };

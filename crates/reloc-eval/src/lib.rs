@@ -27,7 +27,7 @@ pub mod report;
 mod table;
 pub mod units;
 
-pub use formats::{DuplicateName, ExtraColumns, PoseEntry, PoseFormat, PoseSet};
+pub use formats::{DuplicateName, ExtraColumns, PoseEntry, PoseFormat, PoseSet, RefineNote};
 pub use metrics::{
     error_curves, evaluate, evaluate_detailed, median, normalise_name, summarize, summarize_with,
     ErrorCurve, ErrorCurves, Evaluation, PoseErrors, Summary, DEFAULT_THRESHOLDS,

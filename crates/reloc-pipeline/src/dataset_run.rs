@@ -189,5 +189,9 @@ pub fn plan_for(scene: &Scene, opts: &DatasetRunOptions) -> Result<RunPlan> {
             yes: opts.yes,
         }),
         reader: opts.reader,
+        refine: Some(reloc_refine::RefineConfig {
+            seed: opts.seed,
+            ..crate::refine::config_for(scene, opts.scene_preset)?
+        }),
     })
 }

@@ -119,6 +119,10 @@ pub fn run(
         seed: args.seed,
         confirm: None,
         reader: Default::default(),
+        refine: Some(reloc_refine::RefineConfig {
+            seed: args.seed,
+            ..crate::refine::config_for(&scene, None)?
+        }),
     };
     run_plan(&scene, &plan, out, device, progress, timings)
 }

@@ -33,6 +33,7 @@ pub mod localize;
 pub mod options;
 pub mod plots;
 pub mod progress;
+pub mod refine;
 pub mod runner;
 pub mod sheet;
 pub mod split;

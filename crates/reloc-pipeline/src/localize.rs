@@ -19,6 +19,9 @@ pub struct Localized {
     pub name: String,
     pub nn: String,
     pub pose: Pose,
+    /// What the geometric refinement did (`None`: not refined).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub refine: Option<reloc_refine::Refinement>,
 }
 
 /// Localised queries in the documented reloc predictions format (`reloc eval` reads it).
@@ -33,6 +36,13 @@ fn pose_entries(loc: &[Localized]) -> Vec<reloc_eval::PoseEntry> {
             pose: l.pose,
             nn: Some(l.nn.clone()),
             line: None,
+            refine: l.refine.as_ref().map(|r| reloc_eval::RefineNote {
+                status: if r.refined { "refined" } else { "fallback" }.into(),
+                reason: r.reason.clone(),
+                matches: r.matches,
+                inliers: r.inliers,
+                rmse_px: r.rmse_px,
+            }),
         })
         .collect()
 }
@@ -51,6 +61,9 @@ pub struct Throughput {
     pub regression_images_per_sec: f64,
     #[serde(with = "reloc_geometry::json_f64")]
     pub total_images_per_sec: f64,
+    /// The geometric refinement's share (`None`: not refined). Not in the totals above.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub refine: Option<crate::refine::RefineTiming>,
 }
 
 impl Throughput {
@@ -285,6 +298,7 @@ pub fn localize_with(
             name: name.clone(),
             nn: views[list[0]].name.clone(),
             pose,
+            refine: None,
         });
     }
     let regression_secs = if predictor.is_some() {
@@ -307,6 +321,7 @@ pub fn localize_with(
                 f64::NAN
             },
             total_images_per_sec: n / total.max(1e-9),
+            refine: None,
         },
     ))
 }
@@ -410,6 +425,9 @@ pub struct LocalizeOptions {
     /// For [`Retrieval::Oracle`]: the largest rotation (°) between query and oracle NN.
     pub oracle_max_rotation_deg: f64,
     pub seed: u64,
+    /// Geometric refinement of every answer (beyond the paper): PnP against the top-K
+    /// retrieved map images with their metric depth.
+    pub refine: Option<crate::refine::RefineOptions>,
 }
 
 impl Default for LocalizeOptions {
@@ -427,6 +445,7 @@ impl Default for LocalizeOptions {
             top_k: 1,
             oracle_max_rotation_deg: 30.0,
             seed: 0,
+            refine: None,
         }
     }
 }
@@ -480,6 +499,7 @@ pub fn run(
     args: &LocalizeOptions,
     out: &Path,
     device: &burn::tensor::Device,
+    progress: &dyn crate::Progress,
 ) -> Result<(Vec<Localized>, Throughput)> {
     let (predictor, short) = match &args.model {
         Some(model) => {
@@ -538,14 +558,39 @@ pub fn run(
             Retrieval::Gem | Retrieval::Imagenet => NnChoice::Gem,
         }
     };
-    let (loc, speed) = localize(
+    let Some(refine) = &args.refine else {
+        let (loc, speed) = localize(
+            &map,
+            &queries,
+            predictor.as_ref(),
+            choice,
+            args.top_k,
+            args.take,
+        )?;
+        write_predictions(out, &loc, &speed)?;
+        return Ok((loc, speed));
+    };
+    // With refinement: the NN lists once, as long as the longer of the two needs, then the
+    // regression on the first `top_k` and PnP on the first `refine.config.top_k`.
+    let t_nn = Instant::now();
+    let k = args.top_k.max(refine.config.top_k).max(1);
+    let Some(lists) = neighbours(&map, &queries, predictor.as_ref(), choice, k)? else {
+        bail!(
+            "GeM retrieval on the trained backbone needs a model; without one use a weight-free, oracle or network retrieval"
+        );
+    };
+    let nn_secs = t_nn.elapsed().as_secs_f64();
+    let (mut loc, mut speed) = localize(
         &map,
         &queries,
         predictor.as_ref(),
-        choice,
+        NnChoice::Given(&lists),
         args.top_k,
         args.take,
     )?;
+    speed.add_retrieval_secs(nn_secs);
+    let mut refiner = crate::refine::Refiner::new(scene, refine.clone(), progress)?;
+    speed.refine = Some(refiner.refine(scene, &lists, &mut loc, progress)?);
     write_predictions(out, &loc, &speed)?;
     Ok((loc, speed))
 }

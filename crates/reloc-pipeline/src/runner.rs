@@ -172,6 +172,10 @@ pub struct RunPlan {
     /// How the dataset was read (for `commands.txt`).
     #[serde(default)]
     pub reader: crate::options::SevenScenesReading,
+    /// Geometric refinement rows (beyond the paper): PnP against the top-K retrieved map images
+    /// with the frames' own depth (where they have it) and with the fused depth. `None`: none.
+    #[serde(default)]
+    pub refine: Option<reloc_refine::RefineConfig>,
 }
 
 impl RunPlan {
@@ -360,6 +364,29 @@ pub fn commands_txt(
             ));
         }
     }
+    if let Some(cfg) = &plan.refine {
+        // The refinement rows: the pipeline's retrieval and the Out-of-Distribution model, with
+        // the frames' own depth (where the dataset has it; else `--refine-depth` is needed) and
+        // with the fused depth.
+        for (model, label) in [(None, "retrieval only"), (Some("train-ood"), "Out-of-Distribution")] {
+            for (depth_flag, name) in [
+                (String::new(), "frames-depth"),
+                (format!(" --refine-depth {}", o("depth")), "fused-depth"),
+            ] {
+                let dir = o(&format!("loc/{}-{retrieval}-pnp-{name}", model.unwrap_or("retrieval")));
+                let model_flag = model
+                    .map(|m| format!(" --model {}", o(m)))
+                    .unwrap_or_default();
+                c.push_str(&format!(
+                    "reloc {reader}localize --dataset {d}{model_flag} --retrieval {retrieval}{gem} --refine pnp --refine-top-k {}{depth_flag} --seed {} --out {dir}\n",
+                    cfg.top_k, plan.seed
+                ));
+                preds.push(format!(
+                    "--pred '{label} ({retrieval} NN) + PnP ({name})={dir}/predictions.json'"
+                ));
+            }
+        }
+    }
     c.push_str(&format!(
         "reloc {reader}eval {} --gt {d} --out {}\n",
         preds.join(" "),
@@ -504,6 +531,7 @@ pub fn run_plan(
             &methods,
             oracle_deg,
             plan.imagenet_weights.as_deref(),
+            plan.refine.as_ref(),
             device,
             progress,
         )
@@ -528,6 +556,7 @@ fn localize_and_evaluate(
     methods: &[Method],
     oracle_max_rotation_deg: f64,
     imagenet_weights: Option<&Path>,
+    refine: Option<&reloc_refine::RefineConfig>,
     device: &burn::tensor::Device,
     progress: &dyn Progress,
 ) -> Result<Results> {
@@ -579,13 +608,15 @@ fn localize_and_evaluate(
     // includes this retrieval time).
     // (Without weights the pipeline's retrieval is the colour histogram: described once too, not
     // once per row.)
+    // (As many neighbours as the refinement matches against; the rows take the first.)
+    let nn_k = refine.map(|c| c.top_k.max(1)).unwrap_or(1);
     let t_nn = Instant::now();
     let pipeline_nn = match &gem_net {
         Some(net) => {
             progress.message(&format!("[reloc] GeM retrieval (ImageNet MobileNetV2, {gw}x{gh}) of {} queries in {} map images ...", queries.len(), map.len()));
-            localize::neighbours(&map, &queries, None, localize::NnChoice::Network(net), 1)?
+            localize::neighbours(&map, &queries, None, localize::NnChoice::Network(net), nn_k)?
         }
-        None => localize::neighbours(&map, &queries, None, histogram, 1)?,
+        None => localize::neighbours(&map, &queries, None, histogram, nn_k)?,
     };
     let pipeline_secs = t_nn.elapsed().as_secs_f64();
     let pipeline_label = match &gem_net {
@@ -660,6 +691,9 @@ fn localize_and_evaluate(
     // The models share the frozen ImageNet backbone: each image's features once for all rows.
     let mut memo = localize::FeatureMemo::default();
     let mut prediction_files = reloc_data::safe_path::OutputNames::default();
+    let mut to_refine: Vec<(String, Vec<localize::Localized>, Throughput)> = Vec::new();
+    let mut rows_to_record: Vec<(String, Vec<localize::Localized>, Throughput)> = Vec::new();
+    let mut refined: Vec<(String, Vec<localize::Localized>, Throughput)> = Vec::new();
     for (label, ckpt, choice, nn_only) in entries {
         let predictor = match &ckpt {
             Some(d) => Some(reloc_train::load_trained(d, device)?),
@@ -677,6 +711,11 @@ fn localize_and_evaluate(
         )?;
         if given {
             speed.add_retrieval_secs(pipeline_secs);
+        }
+        // The rows the refinement starts from: the pipeline's retrieval and the
+        // Out-of-Distribution model with it.
+        if given && (ckpt.is_none() || label.starts_with("Out-of-Distribution (")) {
+            to_refine.push((label.clone(), loc.clone(), speed.clone()));
         }
         if nn_only {
             // The NN's own pose: the retrieval baseline with these descriptors.
@@ -703,6 +742,39 @@ fn localize_and_evaluate(
             variants.push((format!("{label}, rotation only"), rot));
         }
         for (label, loc) in variants {
+            rows_to_record.push((label, loc, speed.clone()));
+        }
+    }
+    // Refinement rows: each starting row refined with the frames' own depth (where every map
+    // frame has it) and with the fused depth, one refiner (query features once).
+    if let (Some(cfg), Some(lists)) = (refine, &pipeline_nn) {
+        let mut sources = Vec::new();
+        if train_frames_have_depth(scene) {
+            sources.push(crate::refine::MapDepth::Dataset);
+        }
+        sources.push(crate::refine::MapDepth::Fused(out.join("depth")));
+        let mut refiner = crate::refine::Refiner::new(
+            scene,
+            crate::refine::RefineOptions {
+                config: cfg.clone(),
+                depth: sources[0].clone(),
+            },
+            progress,
+        )?;
+        for source in sources {
+            refiner.set_depth(source.clone())?;
+            for (label, loc, speed) in &to_refine {
+                let mut loc = loc.clone();
+                let timing = refiner.refine(scene, lists, &mut loc, progress)?;
+                let mut speed = speed.clone();
+                speed.refine = Some(timing);
+                refined.push((format!("{label} + PnP ({})", source.describe()), loc, speed));
+            }
+        }
+    }
+    rows_to_record.extend(refined);
+    for (label, loc, speed) in rows_to_record {
+        {
             let preds: Vec<(String, reloc_geometry::Pose)> =
                 loc.iter().map(|l| (l.name.clone(), l.pose)).collect();
             let errors = reloc_eval::evaluate(&preds, &truth);
@@ -730,7 +802,7 @@ fn localize_and_evaluate(
             rows.push(ResultRow {
                 method: label,
                 summary,
-                throughput: speed.clone(),
+                throughput: speed,
             });
         }
     }
@@ -741,7 +813,7 @@ fn localize_and_evaluate(
         .iter()
         .map(|(label, _, _)| {
             let oracle = label.contains("(oracle NN, diagnostic)");
-            let base = if label.starts_with("retrieval only") {
+            let base = if label.starts_with("retrieval only") || label.contains(" + PnP (") {
                 label.clone()
             } else {
                 label

@@ -108,6 +108,7 @@ fn stages_run_as_a_library() {
         },
         &out,
         &burn::tensor::Device::flex(),
+        &reloc_pipeline::Silent,
     )
     .unwrap();
     assert_eq!(loc.len(), w.test_frames);

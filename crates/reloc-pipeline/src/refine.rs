@@ -1,0 +1,376 @@
+//! Geometric refinement of localised queries (beyond the paper; `reloc localize --refine pnp`):
+//! the files around [`reloc_refine`] — the query and map images at the refinement's size, the
+//! map depth (the dataset's own or a `reloc depth` folder), and the per-query reports.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use image::GrayImage;
+use reloc_data::{Frame, Scene, Split};
+use reloc_geometry::{DepthMap, PinholeCamera};
+use reloc_refine::{Features, MapFeatures, RefineConfig};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{bail, Context, Result};
+use crate::localize::Localized;
+use crate::progress::Progress;
+
+/// Where the map images' metric depth comes from.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum MapDepth {
+    /// Each training frame's own depth (7-Scenes RGB-D, a built-in world's exact depth, COLMAP
+    /// dense maps).
+    Dataset,
+    /// The fused depth maps of `reloc depth` in this folder.
+    Fused(PathBuf),
+}
+
+impl MapDepth {
+    /// A short description for tables and messages.
+    pub fn describe(&self) -> &'static str {
+        match self {
+            Self::Dataset => "dataset depth",
+            Self::Fused(_) => "fused depth",
+        }
+    }
+}
+
+/// Options of the refinement stage.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RefineOptions {
+    pub config: RefineConfig,
+    pub depth: MapDepth,
+}
+
+/// Times and counts of one refinement pass (the refinement part of the throughput report).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RefineTiming {
+    pub queries: usize,
+    pub refined: usize,
+    pub fallback: usize,
+    /// The map images whose features were computed (the union of the queries' top-K lists).
+    pub map_images: usize,
+    /// Loading, ORB and lifting of those map images (a per-map cost, like building an index).
+    #[serde(with = "reloc_geometry::json_f64")]
+    pub map_features_secs: f64,
+    /// Per query, summed over queries: loading the query and its ORB features, ...
+    #[serde(with = "reloc_geometry::json_f64")]
+    pub query_features_secs: f64,
+    /// ... matching against the top-K map images, ...
+    #[serde(with = "reloc_geometry::json_f64")]
+    pub matching_secs: f64,
+    /// ... PnP + RANSAC, ...
+    #[serde(with = "reloc_geometry::json_f64")]
+    pub pnp_secs: f64,
+    /// ... and the Levenberg–Marquardt refinement.
+    #[serde(with = "reloc_geometry::json_f64")]
+    pub refinement_secs: f64,
+    /// Wall time of the pass (both cores), map features included.
+    #[serde(with = "reloc_geometry::json_f64")]
+    pub wall_secs: f64,
+}
+
+impl RefineTiming {
+    /// Per-query time split (ms): query features, matching, PnP, refinement.
+    pub fn per_query_ms(&self) -> [f64; 4] {
+        let n = self.queries.max(1) as f64 / 1000.0;
+        [
+            self.query_features_secs / n,
+            self.matching_secs / n,
+            self.pnp_secs / n,
+            self.refinement_secs / n,
+        ]
+    }
+}
+
+/// A frame's image in grey at the refinement size (never enlarged) and the camera at that size.
+fn load_gray(frame: &Frame, short_side: u32) -> Result<(GrayImage, PinholeCamera)> {
+    let stored = frame.camera.width.min(frame.camera.height);
+    let short = if short_side == 0 {
+        stored
+    } else {
+        short_side.min(stored)
+    };
+    let (rgb, camera) = reloc_data::load_rgb_resized(&frame.image_path, &frame.camera, short)?;
+    Ok((image::DynamicImage::ImageRgb8(rgb).into_luma8(), camera))
+}
+
+/// The metric depth of map frame `frame` from `source`.
+fn map_depth(frame: &Frame, source: &MapDepth, fused: Option<&FusedSet>) -> Result<DepthMap> {
+    match source {
+        MapDepth::Dataset => match &frame.depth {
+            Some(d) => Ok(reloc_data::load_depth(d)?),
+            None => bail!(
+                "map frame {} has no depth of its own: refine with the fused depth of `reloc depth` (--refine-depth DIR)",
+                frame.name
+            ),
+        },
+        MapDepth::Fused(dir) => {
+            let Some(set) = fused else {
+                bail!("no depth set read from {}", dir.display())
+            };
+            match set.set.frames.iter().find(|f| f.name == frame.name) {
+                Some(rec) => Ok(reloc_data::depth_set::load_map(dir, &set.set, rec)?),
+                None => bail!(
+                    "{}: no depth map for map frame {} (was `reloc depth` run on this dataset's training split?)",
+                    dir.join(reloc_data::depth_set::MANIFEST).display(),
+                    frame.name
+                ),
+            }
+        }
+    }
+}
+
+struct FusedSet {
+    set: reloc_data::depth_set::DepthSet,
+}
+
+/// Refinement of queries against a scene's map: the queries' features are computed once, the
+/// map images' features on demand and kept (per depth source) for the next pass.
+pub struct Refiner {
+    pub options: RefineOptions,
+    /// Test frames in the scene's order, with features and camera at the refinement size.
+    queries: Vec<(String, Features, PinholeCamera)>,
+    query_features_secs: f64,
+    map: Vec<Option<MapFeatures>>,
+    fused: Option<FusedSet>,
+}
+
+impl Refiner {
+    /// Loads the scene's test frames and computes their features.
+    pub fn new(scene: &Scene, options: RefineOptions, progress: &dyn Progress) -> Result<Self> {
+        use rayon::prelude::*;
+        let test: Vec<&Frame> = scene.split(Split::Test).collect();
+        let cfg = &options.config;
+        progress.start("refinement: query features", test.len() as u64);
+        let t0 = Instant::now();
+        let queries: Vec<(String, Features, PinholeCamera)> = test
+            .par_iter()
+            .map(|f| {
+                let (gray, camera) = load_gray(f, cfg.short_side)?;
+                let feats = reloc_refine::extract(&gray, cfg.max_features)
+                    .map_err(|e| crate::PipelineError::invalid(format!("{}: {e}", f.name)))?;
+                progress.inc();
+                Ok((f.name.clone(), feats, camera))
+            })
+            .collect::<Result<_>>()?;
+        progress.finish();
+        let mut r = Self {
+            options: options.clone(),
+            queries,
+            query_features_secs: t0.elapsed().as_secs_f64(),
+            map: Vec::new(),
+            fused: None,
+        };
+        r.set_depth(options.depth)?;
+        Ok(r)
+    }
+
+    /// Another depth source for the map (the map features are recomputed on demand).
+    pub fn set_depth(&mut self, depth: MapDepth) -> Result<()> {
+        self.fused = match &depth {
+            MapDepth::Fused(dir) => Some(FusedSet {
+                set: reloc_data::depth_set::read(dir)
+                    .with_context(|| format!("reading the fused depth for the refinement in {}", dir.display()))?,
+            }),
+            MapDepth::Dataset => None,
+        };
+        self.options.depth = depth;
+        self.map.clear();
+        Ok(())
+    }
+
+    /// Refines `loc` (one per test frame, in the scene's order; their poses are the fallbacks)
+    /// with each query's retrieved map images `lists` (indices into the training split, best
+    /// first; the first `top_k` are used). Each query's [`Localized::refine`] says what happened.
+    pub fn refine(
+        &mut self,
+        scene: &Scene,
+        lists: &[Vec<usize>],
+        loc: &mut [Localized],
+        progress: &dyn Progress,
+    ) -> Result<RefineTiming> {
+        use rayon::prelude::*;
+        let t_wall = Instant::now();
+        let cfg = self.options.config.clone();
+        let k = cfg.top_k.max(1);
+        if loc.len() != self.queries.len() || lists.len() != self.queries.len() {
+            bail!(
+                "refinement: {} localised queries and {} NN lists for {} test frames",
+                loc.len(),
+                lists.len(),
+                self.queries.len()
+            );
+        }
+        let map_frames: Vec<&Frame> = scene.split(Split::Train).collect();
+        if self.map.len() != map_frames.len() {
+            self.map = vec![None; map_frames.len()];
+        }
+        // The map images some query needs and that are not ready yet.
+        let mut needed: Vec<usize> = lists
+            .iter()
+            .flat_map(|l| l.iter().take(k).copied())
+            .filter(|&j| j < map_frames.len() && self.map[j].is_none())
+            .collect();
+        needed.sort_unstable();
+        needed.dedup();
+        let t0 = Instant::now();
+        progress.start(
+            &format!("refinement: map features ({})", self.options.depth.describe()),
+            needed.len() as u64,
+        );
+        let fused = self.fused.as_ref();
+        let depth_source = &self.options.depth;
+        let made: Vec<(usize, MapFeatures)> = needed
+            .par_iter()
+            .map(|&j| {
+                let f = map_frames[j];
+                let (gray, camera) = load_gray(f, cfg.short_side)?;
+                let depth = map_depth(f, depth_source, fused)?;
+                let m = MapFeatures::new(&gray, &camera, &f.pose, &depth, &cfg)
+                    .map_err(|e| crate::PipelineError::invalid(format!("{}: {e}", f.name)))?;
+                progress.inc();
+                Ok((j, m))
+            })
+            .collect::<Result<_>>()?;
+        progress.finish();
+        let map_images = made.len();
+        for (j, m) in made {
+            self.map[j] = Some(m);
+        }
+        let map_features_secs = t0.elapsed().as_secs_f64();
+
+        progress.start("refinement: PnP", loc.len() as u64);
+        let map = &self.map;
+        let results: Vec<reloc_refine::Refinement> = self
+            .queries
+            .par_iter()
+            .zip(lists.par_iter())
+            .zip(loc.par_iter())
+            .enumerate()
+            .map(|(qi, (((_, feats, camera), list), l))| {
+                let maps: Vec<&MapFeatures> = list
+                    .iter()
+                    .take(k)
+                    .filter_map(|&j| map.get(j).and_then(|m| m.as_ref()))
+                    .collect();
+                let r = reloc_refine::refine_query(feats, camera, &maps, l.pose, &cfg, qi as u64);
+                progress.inc();
+                r
+            })
+            .collect();
+        progress.finish();
+        let mut timing = RefineTiming {
+            queries: loc.len(),
+            map_images,
+            map_features_secs,
+            query_features_secs: self.query_features_secs,
+            ..Default::default()
+        };
+        for ((l, r), (name, _, _)) in loc.iter_mut().zip(results).zip(&self.queries) {
+            if l.name != *name {
+                bail!(
+                    "refinement: localised query {} where test frame {} was expected",
+                    l.name,
+                    name
+                );
+            }
+            timing.matching_secs += r.matching_secs;
+            timing.pnp_secs += r.pnp_secs;
+            timing.refinement_secs += r.refinement_secs;
+            if r.refined {
+                timing.refined += 1;
+            } else {
+                timing.fallback += 1;
+            }
+            l.pose = r.pose;
+            l.refine = Some(r);
+        }
+        timing.wall_secs = t_wall.elapsed().as_secs_f64();
+        Ok(timing)
+    }
+}
+
+/// Where `reloc localize --refine pnp` finds the map depth without `--refine-depth`: the
+/// dataset's own when every training frame has it, else a `depth/` folder written by `reloc
+/// depth` beside the dataset, else an error that says what to pass.
+pub fn default_map_depth(scene: &Scene, dataset: &Path) -> Result<MapDepth> {
+    if crate::runner::train_frames_have_depth(scene) {
+        return Ok(MapDepth::Dataset);
+    }
+    for dir in [dataset.join("depth"), dataset.join("../depth")] {
+        if dir.join(reloc_data::depth_set::MANIFEST).is_file() {
+            return Ok(MapDepth::Fused(dir));
+        }
+    }
+    bail!(
+        "the map frames of {} have no depth of their own: pass the fused depth of `reloc depth` with --refine-depth DIR",
+        dataset.display()
+    )
+}
+
+/// The refinement preset of a scene: `preset` where given, else the one synthesis detects from
+/// the training poses (the indoor/outdoor rule of [`reloc_synth::ScenePreset::detect`]).
+pub fn config_for(scene: &Scene, preset: Option<reloc_synth::ScenePreset>) -> Result<RefineConfig> {
+    let preset = match preset {
+        Some(p) => p,
+        None => {
+            let poses: Vec<reloc_geometry::Pose> =
+                scene.split(Split::Train).map(|f| f.pose).collect();
+            let up = reloc_geometry::estimate_up(&poses)?.up_world;
+            reloc_synth::ScenePreset::detect(&poses, &up)
+        }
+    };
+    Ok(match preset {
+        reloc_synth::ScenePreset::Indoor => RefineConfig::indoor(),
+        reloc_synth::ScenePreset::Outdoor => RefineConfig::outdoor(),
+    })
+}
+
+/// A [`RefineConfig`] from a TOML or JSON file (by extension; `.json` is JSON), laid over
+/// `base`: the fields the file gives replace `base`'s, the others are kept; an unknown field is
+/// an error naming the file.
+pub fn read_config(path: &Path, base: &RefineConfig) -> Result<RefineConfig> {
+    let text = crate::error::fs::read_to_string(path)?;
+    let format_error = |message: String| crate::PipelineError::Format {
+        path: path.to_path_buf(),
+        message,
+    };
+    let given: serde_json::Value = if path.extension().is_some_and(|e| e == "json") {
+        serde_json::from_str(&text).map_err(|e| format_error(e.to_string()))?
+    } else {
+        let t: toml::Value = toml::from_str(&text).map_err(|e| format_error(e.to_string()))?;
+        serde_json::to_value(t).map_err(|e| format_error(e.to_string()))?
+    };
+    let serde_json::Value::Object(given) = given else {
+        return Err(format_error("expected a table of refinement settings".into()));
+    };
+    let mut merged = serde_json::to_value(base).map_err(|e| format_error(e.to_string()))?;
+    if let serde_json::Value::Object(m) = &mut merged {
+        m.extend(given);
+    }
+    serde_json::from_value(merged).map_err(|e| format_error(e.to_string()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_config_file_is_laid_over_the_preset() {
+        let dir = tempfile::tempdir().unwrap();
+        let toml_path = dir.path().join("r.toml");
+        std::fs::write(&toml_path, "top_k = 5\nmin_inliers = 40\n").unwrap();
+        let c = read_config(&toml_path, &RefineConfig::outdoor()).unwrap();
+        assert_eq!(c.top_k, 5);
+        assert_eq!(c.min_inliers, 40);
+        // Not given: the outdoor preset's, not the default's.
+        assert_eq!(c.max_features, RefineConfig::outdoor().max_features);
+        let json_path = dir.path().join("r.json");
+        std::fs::write(&json_path, r#"{"ratio": 0.7}"#).unwrap();
+        assert_eq!(read_config(&json_path, &RefineConfig::indoor()).unwrap().ratio, 0.7);
+        std::fs::write(&json_path, r#"{"ration": 0.7}"#).unwrap();
+        let err = read_config(&json_path, &RefineConfig::indoor()).unwrap_err().to_string();
+        assert!(err.contains("r.json") && err.contains("ration"), "{err}");
+    }
+}
