@@ -6,7 +6,8 @@
 # and the `cpu-tokens` preset's spatial-token Transformer (indoor values), each real-only and
 # Out-of-Distribution, localised with GeM retrieval on the
 # ImageNet MobileNetV2 (and the weight-free colour histogram and the oracle NN as diagnostics),
-# the prediction read whole and rotation-only, evaluated.
+# the prediction read whole and rotation-only, and refined geometrically (PnP with the RGB-D and
+# with the fused depth), evaluated.
 #
 # Usage: tools/redkitchen_benchmark.sh OUT_DIR [file|kinect]   (default kinect)
 # Needs a release build (cargo build --release -p reloc-cli) and the MobileNetV2 weights
@@ -50,5 +51,18 @@ for entry in "${heads[@]}"; do
       done
     done
   done
+done
+# Geometric refinement (issue 15, beyond the paper): the GeM retrieval's answer and the
+# Out-of-Distribution cpu-tokens model's, refined by PnP against the top 3 retrieved map images
+# with the RGB-D depth of the map frames and with the fused depth of `reloc depth`.
+for depth in rgbd fused; do
+  depth_flag=()
+  [ "$depth" = fused ] && depth_flag=(--refine-depth "$out/depth")
+  "$reloc" localize --dataset "$out/dataset" --retrieval imagenet --refine pnp "${depth_flag[@]}" \
+    --out "$out/loc-retrieval-imagenet-pnp-$depth"
+  preds+=(--pred "retrieval only (imagenet NN) + PnP ($depth depth)=$out/loc-retrieval-imagenet-pnp-$depth/predictions.json")
+  "$reloc" localize --dataset "$out/dataset" --model "$out/train-cpu-tokens-out" --retrieval imagenet \
+    --refine pnp "${depth_flag[@]}" --out "$out/loc-cpu-tokens-out-imagenet-pnp-$depth"
+  preds+=(--pred "cpu-tokens synth out (imagenet NN) + PnP ($depth depth)=$out/loc-cpu-tokens-out-imagenet-pnp-$depth/predictions.json")
 done
 "$reloc" eval "${preds[@]}" --gt "$out/dataset" --scene redkitchen --out "$out/eval"

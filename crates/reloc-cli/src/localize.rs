@@ -67,13 +67,18 @@ pub struct LocalizeArgs {
     /// prediction says which (`refine.status`) and why.
     #[arg(long, value_parser = ["pnp"])]
     pub refine: Option<String>,
-    /// Map images matched per query for `--refine pnp` (default: the preset's, 3).
+    /// Map images matched per query for `--refine pnp` (default: the preset's, 3 indoor, 10
+    /// outdoor).
     #[arg(long)]
     pub refine_top_k: Option<usize>,
     /// The map depth for `--refine pnp`: a folder written by `reloc depth` (default: the
     /// dataset's own depth when every training frame has it, else `depth/` beside the dataset).
     #[arg(long)]
     pub refine_depth: Option<PathBuf>,
+    /// Local features for `--refine pnp`: `sift` or `orb` (default: the preset's; `orb` indoor,
+    /// `sift` outdoor).
+    #[arg(long, value_parser = ["sift", "orb"])]
+    pub refine_features: Option<String>,
     /// Refinement settings preset: `indoor` or `outdoor` (default: detected from the training
     /// poses, as for synthesis).
     #[arg(long, value_parser = crate::scene_preset_parser())]
@@ -145,6 +150,9 @@ fn refine_options(
     let mut config = reloc_pipeline::refine::config_for(scene, args.refine_preset)?;
     if let Some(path) = &args.refine_config {
         config = reloc_pipeline::refine::read_config(path, &config)?;
+    }
+    if let Some(d) = args.refine_features.as_deref().and_then(reloc_refine::Detector::parse) {
+        config.detector = d;
     }
     if let Some(k) = args.refine_top_k {
         anyhow::ensure!(k >= 1, "--refine-top-k must be at least 1");

@@ -148,7 +148,7 @@ impl Refiner {
             .par_iter()
             .map(|f| {
                 let (gray, camera) = load_gray(f, cfg.short_side)?;
-                let feats = reloc_refine::extract(&gray, cfg.max_features)
+                let feats = reloc_refine::extract(&gray, cfg.detector, cfg.max_features)
                     .map_err(|e| crate::PipelineError::invalid(format!("{}: {e}", f.name)))?;
                 progress.inc();
                 Ok((f.name.clone(), feats, camera))
@@ -190,7 +190,6 @@ impl Refiner {
         loc: &mut [Localized],
         progress: &dyn Progress,
     ) -> Result<RefineTiming> {
-        use rayon::prelude::*;
         let t_wall = Instant::now();
         let cfg = self.options.config.clone();
         let k = cfg.top_k.max(1);
@@ -206,10 +205,105 @@ impl Refiner {
         if self.map.len() != map_frames.len() {
             self.map = vec![None; map_frames.len()];
         }
-        // The map images some query needs and that are not ready yet.
+        let mut timing = RefineTiming {
+            queries: loc.len(),
+            query_features_secs: self.query_features_secs,
+            ..Default::default()
+        };
+        // Round 1: the retrieved map images.
+        let first: Vec<Vec<usize>> = lists
+            .iter()
+            .map(|l| l.iter().take(k).copied().collect())
+            .collect();
+        let fallbacks: Vec<reloc_geometry::Pose> = loc.iter().map(|l| l.pose).collect();
+        let mut results =
+            self.round(&map_frames, &first, &fallbacks, None, 0, &mut timing, progress)?;
+        // Round 2: the map images nearest each refined pose.
+        if cfg.rounds >= 2 {
+            let map_poses: Vec<reloc_geometry::Pose> = map_frames.iter().map(|f| f.pose).collect();
+            let second: Vec<Vec<usize>> = results
+                .iter()
+                .map(|r| {
+                    if r.refined {
+                        reloc_refine::pose_neighbours(&r.pose, &map_poses, k, cfg.pose_max_rotation_deg)
+                    } else {
+                        Vec::new()
+                    }
+                })
+                .collect();
+            let starts: Vec<reloc_geometry::Pose> = results.iter().map(|r| r.pose).collect();
+            let again = self.round(
+                &map_frames,
+                &second,
+                &starts,
+                Some(&starts),
+                1,
+                &mut timing,
+                progress,
+            )?;
+            for ((r, a), list) in results.iter_mut().zip(again).zip(&second) {
+                if !list.is_empty() && a.refined {
+                    // The times of both rounds count.
+                    let (m, p, l) = (r.matching_secs, r.pnp_secs, r.refinement_secs);
+                    *r = reloc_refine::Refinement {
+                        matching_secs: a.matching_secs + m,
+                        pnp_secs: a.pnp_secs + p,
+                        refinement_secs: a.refinement_secs + l,
+                        ..a
+                    };
+                } else {
+                    r.matching_secs += a.matching_secs;
+                    r.pnp_secs += a.pnp_secs;
+                    r.refinement_secs += a.refinement_secs;
+                }
+            }
+        }
+        for ((l, r), (name, _, _)) in loc.iter_mut().zip(results).zip(&self.queries) {
+            if l.name != *name {
+                bail!(
+                    "refinement: localised query {} where test frame {} was expected",
+                    l.name,
+                    name
+                );
+            }
+            timing.matching_secs += r.matching_secs;
+            timing.pnp_secs += r.pnp_secs;
+            timing.refinement_secs += r.refinement_secs;
+            if r.refined {
+                timing.refined += 1;
+            } else {
+                timing.fallback += 1;
+            }
+            l.pose = r.pose;
+            l.refine = Some(r);
+        }
+        timing.wall_secs = t_wall.elapsed().as_secs_f64();
+        Ok(timing)
+    }
+}
+
+impl Refiner {
+    /// One round: every query against its map images `lists` (an empty list gives a fallback
+    /// without a solve), with `fallbacks` as the poses kept, matches guided by `guides` when
+    /// given; map features computed for the
+    /// images not ready yet (their time into `timing`).
+    #[allow(clippy::too_many_arguments)]
+    fn round(
+        &mut self,
+        map_frames: &[&Frame],
+        lists: &[Vec<usize>],
+        fallbacks: &[reloc_geometry::Pose],
+        guides: Option<&[reloc_geometry::Pose]>,
+        round: u64,
+        timing: &mut RefineTiming,
+        progress: &dyn Progress,
+    ) -> Result<Vec<reloc_refine::Refinement>> {
+        use rayon::prelude::*;
+        let cfg = self.options.config.clone();
         let mut needed: Vec<usize> = lists
             .iter()
-            .flat_map(|l| l.iter().take(k).copied())
+            .flatten()
+            .copied()
             .filter(|&j| j < map_frames.len() && self.map[j].is_none())
             .collect();
         needed.sort_unstable();
@@ -234,60 +328,40 @@ impl Refiner {
             })
             .collect::<Result<_>>()?;
         progress.finish();
-        let map_images = made.len();
+        timing.map_images += made.len();
         for (j, m) in made {
             self.map[j] = Some(m);
         }
-        let map_features_secs = t0.elapsed().as_secs_f64();
-
-        progress.start("refinement: PnP", loc.len() as u64);
+        timing.map_features_secs += t0.elapsed().as_secs_f64();
+        progress.start(&format!("refinement: PnP, round {}", round + 1), lists.len() as u64);
         let map = &self.map;
+        let n = self.queries.len() as u64;
         let results: Vec<reloc_refine::Refinement> = self
             .queries
             .par_iter()
             .zip(lists.par_iter())
-            .zip(loc.par_iter())
+            .zip(fallbacks.par_iter())
             .enumerate()
-            .map(|(qi, (((_, feats, camera), list), l))| {
+            .map(|(qi, (((_, feats, camera), list), fallback))| {
                 let maps: Vec<&MapFeatures> = list
                     .iter()
-                    .take(k)
                     .filter_map(|&j| map.get(j).and_then(|m| m.as_ref()))
                     .collect();
-                let r = reloc_refine::refine_query(feats, camera, &maps, l.pose, &cfg, qi as u64);
+                let r = reloc_refine::refine_query_guided(
+                    feats,
+                    camera,
+                    &maps,
+                    *fallback,
+                    guides.map(|g| &g[qi]),
+                    &cfg,
+                    round * n + qi as u64,
+                );
                 progress.inc();
                 r
             })
             .collect();
         progress.finish();
-        let mut timing = RefineTiming {
-            queries: loc.len(),
-            map_images,
-            map_features_secs,
-            query_features_secs: self.query_features_secs,
-            ..Default::default()
-        };
-        for ((l, r), (name, _, _)) in loc.iter_mut().zip(results).zip(&self.queries) {
-            if l.name != *name {
-                bail!(
-                    "refinement: localised query {} where test frame {} was expected",
-                    l.name,
-                    name
-                );
-            }
-            timing.matching_secs += r.matching_secs;
-            timing.pnp_secs += r.pnp_secs;
-            timing.refinement_secs += r.refinement_secs;
-            if r.refined {
-                timing.refined += 1;
-            } else {
-                timing.fallback += 1;
-            }
-            l.pose = r.pose;
-            l.refine = Some(r);
-        }
-        timing.wall_secs = t_wall.elapsed().as_secs_f64();
-        Ok(timing)
+        Ok(results)
     }
 }
 

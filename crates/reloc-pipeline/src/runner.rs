@@ -1163,6 +1163,42 @@ fn what_the_table_shows(rows: &[ResultRow], retrieval: &str, nn_label: &str) -> 
     out
 }
 
+/// The report's paragraph and table on the refinement rows (empty without them).
+fn refinement_section(plan: &RunPlan, rows: &[ResultRow]) -> String {
+    let refined: Vec<(&ResultRow, &crate::refine::RefineTiming)> = rows
+        .iter()
+        .filter_map(|r| r.throughput.refine.as_ref().map(|t| (r, t)))
+        .collect();
+    let Some(cfg) = &plan.refine else {
+        return String::new();
+    };
+    if refined.is_empty() {
+        return String::new();
+    }
+    let features = match cfg.detector {
+        reloc_refine::Detector::Sift => "SIFT",
+        reloc_refine::Detector::Orb => "ORB",
+    };
+    let mut s = format!(
+        "\n**Geometric refinement (beyond the paper).** Rows marked *+ PnP* refine the row above them: {features} features of the query (short side {} px) matched with its top {} retrieved map images (mutual nearest neighbours, ratio {:.2}), lifted to 3-D with the map depth — *frames' depth* is each frame's own (the exact rendered depth on a built-in world, RGB-D on 7-Scenes), *fused depth* the `depth/` stage's — then PnP + RANSAC ({:.0} px) and a Levenberg–Marquardt finish. A query keeps the row's pose (fallback) unless at least {} inliers, {:.0}% of its matches, agree with an RMSE of at most {:.1} px; `results/predictions_*PnP*.json` say which, and why, per query.\n\n| row | refined | fell back | ms / query: features | matching | PnP | LM | map features (s) |\n|---|---|---|---|---|---|---|---|\n",
+        cfg.short_side,
+        cfg.top_k,
+        cfg.ratio,
+        cfg.reproj_threshold_px,
+        cfg.min_inliers,
+        100.0 * cfg.min_inlier_ratio,
+        cfg.max_rmse_px
+    );
+    for (row, t) in refined {
+        let [f, m, p, l] = t.per_query_ms();
+        s.push_str(&format!(
+            "| {} | {} | {} | {f:.1} | {m:.1} | {p:.1} | {l:.1} | {:.1} ({} images) |\n",
+            row.method, t.refined, t.fallback, t.map_features_secs, t.map_images
+        ));
+    }
+    s
+}
+
 /// The bird's-eye plot of paper Fig. 1 with the synthetic poses: training, test and
 /// Out-of-Distribution camera centres and headings.
 fn trajectory_with_synthetic(scene: &reloc_data::Scene, synth: &Path, png: &Path) -> Result<()> {
@@ -1263,6 +1299,7 @@ fn report_markdown(
             &res.pipeline_retrieval,
             &res.nn_label,
         ));
+        r.push_str(&refinement_section(plan, rows));
         r.push_str("\nTraining here is the CPU-sized run (see Timings and the configs in each `train-*/config.json`); the paper's result needs `--paper` on a GPU. Read the table as what this run measured, not as the paper's numbers.\n\n![translation error curves](results/error_curve_translation.png)\n\n![rotation error curves](results/error_curve_rotation.png)\n\n![test set from above: true and predicted positions](results/predictions_birdseye.png)\n\n![loss](results/loss_curves.png)\n\n![validation](results/val_curves.png)\n\n");
     }
     if !res.gallery.is_empty() {

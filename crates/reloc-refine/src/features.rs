@@ -1,20 +1,61 @@
-//! Local features and their matching: ORB (oriented FAST + rotated BRIEF, 256-bit descriptors)
-//! from kornia-imgproc, matched by mutual nearest neighbours in Hamming distance with Lowe's
-//! ratio test.
+//! Local features and their matching, from kornia-imgproc: ORB (oriented FAST + rotated BRIEF,
+//! 256-bit descriptors, Hamming distance) or SIFT (128-float descriptors, L2 distance), matched
+//! by mutual nearest neighbours with Lowe's ratio test.
 
 use image::GrayImage;
+use serde::{Deserialize, Serialize};
 
 use crate::RefineError;
 
-/// ORB keypoints (pixel coordinates of the image they were found in, pixel centres at integers)
-/// and their descriptors, one per keypoint.
+/// Which local features the refinement uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Detector {
+    /// ORB: fast, binary.
+    Orb,
+    /// SIFT: slower, more distinctive and more precisely located.
+    Sift,
+}
+
+impl Detector {
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "orb" => Some(Self::Orb),
+            "sift" => Some(Self::Sift),
+            _ => None,
+        }
+    }
+}
+
+/// The descriptors of a feature set, one per keypoint.
+#[derive(Clone, Debug)]
+pub enum Descriptors {
+    /// `[N]` 256-bit descriptors.
+    Orb(Vec<[u8; 32]>),
+    /// `[N * 128]`, row-major.
+    Sift(Vec<f32>),
+}
+
+impl Default for Descriptors {
+    fn default() -> Self {
+        Self::Orb(Vec::new())
+    }
+}
+
+/// Keypoints (pixel coordinates of the image they were found in, pixel centres at integers)
+/// and their descriptors.
 #[derive(Clone, Debug, Default)]
 pub struct Features {
     /// `[N]` `(x, y)` in pixels.
     pub keypoints_xy: Vec<[f32; 2]>,
-    /// `[N]` 256-bit descriptors.
-    pub descriptors: Vec<[u8; 32]>,
+    pub descriptors: Descriptors,
 }
+
+/// SIFT starts from the image doubled when its short side is at most this (px).
+pub const SIFT_DOUBLE_BELOW_PX: u32 = 240;
+
+/// SIFT's descriptor length.
+pub const SIFT_LEN: usize = kornia_imgproc::features::DESCR_LEN;
 
 impl Features {
     pub fn len(&self) -> usize {
@@ -24,17 +65,46 @@ impl Features {
     pub fn is_empty(&self) -> bool {
         self.keypoints_xy.is_empty()
     }
+
+    /// The features at `keep` (indices, in that order).
+    pub fn select(&self, keep: &[usize]) -> Features {
+        Features {
+            keypoints_xy: keep.iter().map(|&i| self.keypoints_xy[i]).collect(),
+            descriptors: match &self.descriptors {
+                Descriptors::Orb(d) => Descriptors::Orb(keep.iter().map(|&i| d[i]).collect()),
+                Descriptors::Sift(d) => Descriptors::Sift(
+                    keep.iter()
+                        .flat_map(|&i| d[i * SIFT_LEN..(i + 1) * SIFT_LEN].iter().copied())
+                        .collect(),
+                ),
+            },
+        }
+    }
 }
 
-/// ORB features of a grey image: up to `max_features` keypoints over an 8-level pyramid
-/// (scale 1.2, kornia's defaults otherwise). An image smaller than the detector's border gives
-/// no features (not an error).
-pub fn extract(gray: &GrayImage, max_features: usize) -> Result<Features, RefineError> {
+/// Features of a grey image: up to `max_features` keypoints. ORB: an 8-level pyramid (scale
+/// 1.2, kornia's defaults otherwise); SIFT: OpenCV's defaults (3 layers per octave, contrast
+/// 0.04, edges 10), from the image doubled when its short side is at most
+/// [`SIFT_DOUBLE_BELOW_PX`]. An image smaller than 64 px a side gives no
+/// features (not an error).
+pub fn extract(
+    gray: &GrayImage,
+    detector: Detector,
+    max_features: usize,
+) -> Result<Features, RefineError> {
     let (w, h) = gray.dimensions();
-    // FAST's circle and the BRIEF patch need a border of ~31 px on every pyramid level used.
+    // FAST's circle and the descriptor patches need a border of ~31 px.
     if w < 64 || h < 64 {
         return Ok(Features::default());
     }
+    match detector {
+        Detector::Orb => orb(gray, max_features),
+        Detector::Sift => sift(gray, max_features),
+    }
+}
+
+fn orb(gray: &GrayImage, max_features: usize) -> Result<Features, RefineError> {
+    let (w, h) = gray.dimensions();
     let size = kornia_image::ImageSize {
         width: w as usize,
         height: h as usize,
@@ -48,31 +118,106 @@ pub fn extract(gray: &GrayImage, max_features: usize) -> Result<Features, Refine
     let orb = detector
         .detect_and_extract_u8(&img)
         .map_err(|e| RefineError::Features(e.to_string()))?;
-    let n = orb.keypoints_xy.len().min(orb.descriptors.len());
-    let mut out = Features {
-        keypoints_xy: Vec::with_capacity(n),
-        descriptors: Vec::with_capacity(n),
-    };
-    for (xy, d) in orb.keypoints_xy.iter().zip(&orb.descriptors).take(n) {
+    let mut keypoints_xy = Vec::with_capacity(orb.keypoints_xy.len());
+    let mut descriptors = Vec::with_capacity(orb.keypoints_xy.len());
+    for (xy, d) in orb.keypoints_xy.iter().zip(&orb.descriptors) {
         if xy[0].is_finite() && xy[1].is_finite() {
-            out.keypoints_xy.push(*xy);
-            out.descriptors.push(*d);
+            keypoints_xy.push(*xy);
+            descriptors.push(*d);
         }
     }
-    Ok(out)
+    Ok(Features {
+        keypoints_xy,
+        descriptors: Descriptors::Orb(descriptors),
+    })
+}
+
+fn sift(gray: &GrayImage, max_features: usize) -> Result<Features, RefineError> {
+    use kornia_imgproc::features::{sift_detect_and_compute, FirstOctave, SiftConfig, SiftWorkspace};
+    let (w, h) = gray.dimensions();
+    // SIFT's thresholds are for 0..255 intensities.
+    let img: Vec<f32> = gray.as_raw().iter().map(|&p| p as f32).collect();
+    let cfg = SiftConfig {
+        n_features: max_features,
+        ..SiftConfig::default()
+    };
+    // Small images (the built-in worlds' 160x90 views) are searched from twice their size as
+    // well, as OpenCV's SIFT does for every image: many more keypoints, ~4x the time.
+    let first = if w.min(h) <= SIFT_DOUBLE_BELOW_PX {
+        FirstOctave::Double
+    } else {
+        FirstOctave::Native
+    };
+    let mut ws = SiftWorkspace::new();
+    let f = sift_detect_and_compute(
+        &mut ws,
+        &img,
+        w as usize,
+        h as usize,
+        &cfg,
+        first,
+        usize::MAX,
+        false,
+    )
+    .map_err(|e| RefineError::Features(e.to_string()))?;
+    let n = f.keypoints.len().min(f.descriptors.len() / SIFT_LEN);
+    let mut keypoints_xy = Vec::with_capacity(n);
+    let mut descriptors = Vec::with_capacity(n * SIFT_LEN);
+    for (i, k) in f.keypoints.iter().take(n).enumerate() {
+        let d = &f.descriptors[i * SIFT_LEN..(i + 1) * SIFT_LEN];
+        if k.x.is_finite() && k.y.is_finite() && d.iter().all(|v| v.is_finite()) {
+            keypoints_xy.push([k.x, k.y]);
+            descriptors.extend_from_slice(d);
+        }
+    }
+    Ok(Features {
+        keypoints_xy,
+        descriptors: Descriptors::Sift(descriptors),
+    })
+}
+
+/// The distance between feature `i` of `a` and feature `j` of `b` (Hamming bits for ORB, L2
+/// for SIFT); `None` when the kinds differ.
+pub fn distance(a: &Features, i: usize, b: &Features, j: usize) -> Option<f32> {
+    match (&a.descriptors, &b.descriptors) {
+        (Descriptors::Orb(da), Descriptors::Orb(db)) => {
+            Some(kornia_imgproc::features::hamming_distance(&da[i], &db[j]) as f32)
+        }
+        (Descriptors::Sift(da), Descriptors::Sift(db)) => Some(
+            kornia_imgproc::features::l2_sq(
+                &da[i * SIFT_LEN..(i + 1) * SIFT_LEN],
+                &db[j * SIFT_LEN..(j + 1) * SIFT_LEN],
+            )
+            .sqrt(),
+        ),
+        _ => None,
+    }
 }
 
 /// Matches `(i, j)` between `a` and `b`: `j` is `i`'s nearest descriptor in `b` and `i` is
-/// `j`'s in `a` (mutual), the nearest is closer than `ratio` times the second nearest, and its
-/// Hamming distance is at most `max_hamming` bits (of 256).
+/// `j`'s in `a` (mutual), and the nearest is closer than `ratio` times the second nearest; for
+/// ORB also at most `max_hamming` bits (of 256) apart. Features of different kinds do not match.
 pub fn match_mutual(a: &Features, b: &Features, ratio: f32, max_hamming: u32) -> Vec<(usize, usize)> {
-    kornia_imgproc::features::match_descriptors(
-        &a.descriptors,
-        &b.descriptors,
-        Some(max_hamming),
-        true,
-        Some(ratio),
-    )
+    match (&a.descriptors, &b.descriptors) {
+        (Descriptors::Orb(da), Descriptors::Orb(db)) => {
+            kornia_imgproc::features::match_descriptors(da, db, Some(max_hamming), true, Some(ratio))
+        }
+        (Descriptors::Sift(da), Descriptors::Sift(db)) => {
+            kornia_imgproc::features::sift_match_descriptors(
+                da,
+                da.len() / SIFT_LEN,
+                db,
+                db.len() / SIFT_LEN,
+                ratio,
+                true,
+            )
+            .into_iter()
+            .filter(|m| m[0] >= 0 && m[1] >= 0)
+            .map(|m| (m[0] as usize, m[1] as usize))
+            .collect()
+        }
+        _ => Vec::new(),
+    }
 }
 
 #[cfg(test)]
@@ -82,7 +227,7 @@ mod tests {
     fn feat(descs: &[[u8; 32]]) -> Features {
         Features {
             keypoints_xy: descs.iter().map(|_| [0.0, 0.0]).collect(),
-            descriptors: descs.to_vec(),
+            descriptors: Descriptors::Orb(descs.to_vec()),
         }
     }
 
@@ -116,9 +261,53 @@ mod tests {
 
     #[test]
     fn tiny_or_flat_images_give_no_features() {
-        let tiny = GrayImage::from_pixel(40, 30, image::Luma([9]));
-        assert!(extract(&tiny, 500).unwrap().is_empty());
-        let flat = GrayImage::from_pixel(200, 150, image::Luma([128]));
-        assert!(extract(&flat, 500).unwrap().is_empty());
+        for d in [Detector::Orb, Detector::Sift] {
+            let tiny = GrayImage::from_pixel(40, 30, image::Luma([9]));
+            assert!(extract(&tiny, d, 500).unwrap().is_empty());
+            let flat = GrayImage::from_pixel(200, 150, image::Luma([128]));
+            assert!(extract(&flat, d, 500).unwrap().is_empty());
+        }
+    }
+
+    /// A textured image and the same image shifted by (7, 3) px: both detectors find features
+    /// and their matches have that shift (at least 90% of them within 1 px).
+    #[test]
+    fn a_shifted_image_matches_with_its_shift() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        // Random blobs on a gradient.
+        let (w, h) = (260u32, 200u32);
+        let mut base = GrayImage::from_fn(w + 20, h + 20, |x, y| image::Luma([((x + y) / 4) as u8]));
+        for _ in 0..300 {
+            let (cx, cy, r) = (rng.gen_range(0..w + 20), rng.gen_range(0..h + 20), rng.gen_range(2..7));
+            let v: u8 = rng.gen();
+            for y in cy.saturating_sub(r)..(cy + r).min(h + 20) {
+                for x in cx.saturating_sub(r)..(cx + r).min(w + 20) {
+                    base.put_pixel(x, y, image::Luma([v]));
+                }
+            }
+        }
+        let a = image::imageops::crop_imm(&base, 10, 10, w, h).to_image();
+        let b = image::imageops::crop_imm(&base, 17, 13, w, h).to_image();
+        for d in [Detector::Orb, Detector::Sift] {
+            let fa = extract(&a, d, 1000).unwrap();
+            let fb = extract(&b, d, 1000).unwrap();
+            let m = match_mutual(&fa, &fb, 0.8, 64);
+            assert!(m.len() >= 30, "{d:?}: {} matches", m.len());
+            let good = m
+                .iter()
+                .filter(|(i, j)| {
+                    let (p, q) = (fa.keypoints_xy[*i], fb.keypoints_xy[*j]);
+                    ((p[0] - q[0] - 7.0).powi(2) + (p[1] - q[1] - 3.0).powi(2)).sqrt() < 1.0
+                })
+                .count();
+            assert!(good as f64 >= 0.9 * m.len() as f64, "{d:?}: {good} of {}", m.len());
+            // Kinds do not mix; a selection keeps keypoints and descriptors together.
+            let other = extract(&a, if d == Detector::Orb { Detector::Sift } else { Detector::Orb }, 100).unwrap();
+            assert!(match_mutual(&fa, &other, 0.8, 64).is_empty());
+            let sub = fa.select(&[2, 0]);
+            assert_eq!(sub.keypoints_xy, vec![fa.keypoints_xy[2], fa.keypoints_xy[0]]);
+            assert_eq!(match_mutual(&sub, &fa, 0.99, 256)[0], (0, 2));
+        }
     }
 }

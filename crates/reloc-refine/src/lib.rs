@@ -20,7 +20,7 @@ use image::GrayImage;
 use reloc_geometry::{DepthMap, PinholeCamera, Pose, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
-pub use features::{extract, match_mutual, Features};
+pub use features::{distance, extract, match_mutual, Descriptors, Detector, Features};
 pub use pnp::{solve, Correspondence, Solution, SolveFailure, SolveSettings};
 
 #[derive(Debug, thiserror::Error)]
@@ -36,14 +36,27 @@ pub enum RefineError {
 pub struct RefineConfig {
     /// Map images matched per query: the top K of the retrieval.
     pub top_k: usize,
+    /// The local features: `sift` or `orb`.
+    pub detector: Detector,
+    /// Rounds: 1 matches the retrieved map images only; 2 then matches the `top_k` map images
+    /// nearest the refined pose (their camera centres, within `pose_max_rotation_deg` of its
+    /// rotation) and keeps that answer when it passes the rule — the retrieved images often
+    /// overlap the query little, the nearest ones much.
+    pub rounds: usize,
+    /// Round 2: the largest rotation (°) between the refined pose and a map image.
+    pub pose_max_rotation_deg: f64,
+    /// Round 2 matches guided by the round-1 pose: each lifted map point is projected into the
+    /// query and matched to the query keypoints within this radius (px; 0 = unguided
+    /// matching as in round 1).
+    pub guided_radius_px: f64,
     /// Short side (px) query and map images are resized to for the features; 0 keeps them as
     /// stored.
     pub short_side: u32,
-    /// ORB keypoints per image at most.
+    /// Keypoints per image at most.
     pub max_features: usize,
     /// Lowe's ratio: the nearest descriptor closer than this times the second nearest.
     pub ratio: f32,
-    /// Largest Hamming distance (bits of 256) of a match.
+    /// ORB: largest Hamming distance (bits of 256) of a match.
     pub max_hamming: u32,
     /// A map keypoint whose 3x3 depth neighbourhood varies by more than this fraction is on a
     /// depth edge and not lifted.
@@ -69,10 +82,16 @@ impl Default for RefineConfig {
 }
 
 impl RefineConfig {
-    /// Indoor scenes (7-Scenes: 640x480 RGB-D frames, metres of depth).
+    /// Indoor scenes (7-Scenes: 640x480 RGB-D frames, metres of depth): ORB against the top 3
+    /// (on real redkitchen ORB refined more queries than SIFT, as precisely, in half the time:
+    /// BENCHMARKS.md).
     pub fn indoor() -> Self {
         Self {
             top_k: 3,
+            detector: Detector::Orb,
+            rounds: 2,
+            pose_max_rotation_deg: 30.0,
+            guided_radius_px: 8.0,
             short_side: 480,
             max_features: 2000,
             ratio: 0.85,
@@ -89,10 +108,15 @@ impl RefineConfig {
         }
     }
 
-    /// Outdoor scenes (Cambridge-like: wide 16:9 frames, far structure): more keypoints for the
-    /// wider frame, a looser depth-edge test (far depth is noisier in relative terms).
+    /// Outdoor scenes (Cambridge-like: wide 16:9 frames, far structure, retrieval often metres
+    /// off): SIFT against the top 10 (on the built-in street SIFT's refined poses were 3x more
+    /// precise than ORB's, and the top 3 too few to find an overlapping image: BENCHMARKS.md),
+    /// more keypoints for the wider frame, a looser depth-edge test (far depth is noisier in
+    /// relative terms).
     pub fn outdoor() -> Self {
         Self {
+            top_k: 10,
+            detector: Detector::Sift,
             max_features: 3000,
             depth_edge_tolerance: 0.1,
             ..Self::indoor()
@@ -140,20 +164,21 @@ impl MapFeatures {
         depth: &DepthMap,
         cfg: &RefineConfig,
     ) -> Result<Self, RefineError> {
-        let all = extract(gray, cfg.max_features)?;
-        let mut out = MapFeatures {
-            detected: all.len(),
-            ..Default::default()
-        };
-        for (xy, d) in all.keypoints_xy.iter().zip(&all.descriptors) {
+        let all = extract(gray, cfg.detector, cfg.max_features)?;
+        let mut keep = Vec::new();
+        let mut world = Vec::new();
+        for (i, xy) in all.keypoints_xy.iter().enumerate() {
             let (x, y) = (xy[0] as f64, xy[1] as f64);
             if let Some(z) = lift::depth_at(depth, camera, x, y, cfg.depth_edge_tolerance) {
-                out.features.keypoints_xy.push(*xy);
-                out.features.descriptors.push(*d);
-                out.world.push(lift::world_point(camera, pose, x, y, z));
+                keep.push(i);
+                world.push(lift::world_point(camera, pose, x, y, z));
             }
         }
-        Ok(out)
+        Ok(MapFeatures {
+            features: all.select(&keep),
+            world,
+            detected: all.len(),
+        })
     }
 }
 
@@ -179,6 +204,24 @@ pub struct Refinement {
     pub refinement_secs: f64,
 }
 
+/// The `k` map images nearest `estimate`: by camera-centre distance among those whose rotation
+/// is within `max_rotation_deg` of it, then (if fewer) the rest by rotation difference.
+pub fn pose_neighbours(estimate: &Pose, map: &[Pose], k: usize, max_rotation_deg: f64) -> Vec<usize> {
+    let mut near: Vec<(f64, usize)> = Vec::new();
+    let mut far: Vec<(f64, usize)> = Vec::new();
+    for (j, p) in map.iter().enumerate() {
+        let rot = reloc_geometry::rotation_error_deg(p, estimate);
+        if rot <= max_rotation_deg {
+            near.push(((p.centre_world - estimate.centre_world).norm(), j));
+        } else {
+            far.push((rot, j));
+        }
+    }
+    near.sort_by(|a, b| a.0.total_cmp(&b.0));
+    far.sort_by(|a, b| a.0.total_cmp(&b.0));
+    near.into_iter().chain(far).take(k).map(|x| x.1).collect()
+}
+
 /// The 2D–3D matches of a query (features `query`) against map images.
 pub fn correspondences(
     query: &Features,
@@ -192,6 +235,92 @@ pub fn correspondences(
             out.push(Correspondence {
                 pixel: Vector2::new(xy[0] as f64, xy[1] as f64),
                 world: m.world[mi],
+            });
+        }
+    }
+    out
+}
+
+/// 2D–3D matches guided by a pose `estimate` of the query (taken by `camera`): each map point
+/// in front of the query and inside it is projected, and matched to the query keypoint of
+/// least descriptor distance within `cfg.guided_radius_px`, when that is below `cfg.ratio`
+/// times the second least in the radius (or the only one) and, for ORB, at most
+/// `cfg.max_hamming` bits; a query keypoint claimed by several map points of one map image
+/// keeps the nearest descriptor.
+pub fn guided_correspondences(
+    query: &Features,
+    camera: &PinholeCamera,
+    estimate: &Pose,
+    maps: &[&MapFeatures],
+    cfg: &RefineConfig,
+) -> Vec<Correspondence> {
+    let r = cfg.guided_radius_px.max(0.5);
+    // Query keypoints in a grid of `r`-sized cells.
+    let cols = (camera.width as f64 / r).ceil() as usize + 1;
+    let rows = (camera.height as f64 / r).ceil() as usize + 1;
+    let mut grid: Vec<Vec<usize>> = vec![Vec::new(); cols * rows];
+    let cell = |x: f64, y: f64| -> Option<(usize, usize)> {
+        (x >= 0.0 && y >= 0.0 && x.is_finite() && y.is_finite())
+            .then(|| ((x / r) as usize, (y / r) as usize))
+            .filter(|(c, w)| *c < cols && *w < rows)
+    };
+    for (i, xy) in query.keypoints_xy.iter().enumerate() {
+        if let Some((c, w)) = cell(xy[0] as f64, xy[1] as f64) {
+            grid[w * cols + c].push(i);
+        }
+    }
+    let max_d = match query.descriptors {
+        Descriptors::Orb(_) => cfg.max_hamming as f32,
+        Descriptors::Sift(_) => f32::INFINITY,
+    };
+    let mut out = Vec::new();
+    for m in maps {
+        // query keypoint -> (distance, map point)
+        let mut best: std::collections::HashMap<usize, (f32, usize)> = Default::default();
+        for (j, w) in m.world.iter().enumerate() {
+            let Some(p) = camera.project(&estimate.cam_from_world_point(w)) else {
+                continue;
+            };
+            let Some((c0, r0)) = cell(p.x, p.y) else {
+                continue;
+            };
+            let (mut d1, mut d2, mut i1) = (f32::INFINITY, f32::INFINITY, usize::MAX);
+            for wr in r0.saturating_sub(1)..=(r0 + 1).min(rows - 1) {
+                for wc in c0.saturating_sub(1)..=(c0 + 1).min(cols - 1) {
+                    for &i in &grid[wr * cols + wc] {
+                        let q = query.keypoints_xy[i];
+                        let (dx, dy) = (q[0] as f64 - p.x, q[1] as f64 - p.y);
+                        if dx * dx + dy * dy > r * r {
+                            continue;
+                        }
+                        let Some(d) = distance(query, i, &m.features, j) else {
+                            continue;
+                        };
+                        if d < d1 {
+                            d2 = d1;
+                            d1 = d;
+                            i1 = i;
+                        } else if d < d2 {
+                            d2 = d;
+                        }
+                    }
+                }
+            }
+            if i1 == usize::MAX || d1 > max_d || (d2.is_finite() && d1 >= cfg.ratio * d2) {
+                continue;
+            }
+            let e = best.entry(i1).or_insert((f32::INFINITY, usize::MAX));
+            if d1 < e.0 {
+                *e = (d1, j);
+            }
+        }
+        let mut pairs: Vec<(usize, usize)> = best.into_iter().map(|(i, (_, j))| (i, j)).collect();
+        pairs.sort_unstable();
+        for (i, j) in pairs {
+            let xy = query.keypoints_xy[i];
+            out.push(Correspondence {
+                pixel: Vector2::new(xy[0] as f64, xy[1] as f64),
+                world: m.world[j],
             });
         }
     }
@@ -249,8 +378,25 @@ pub fn refine_query(
     cfg: &RefineConfig,
     stream: u64,
 ) -> Refinement {
+    refine_query_guided(query, camera, maps, fallback, None, cfg, stream)
+}
+
+/// [`refine_query`] with the matches guided by `guide` (a pose estimate of the query, see
+/// [`guided_correspondences`]) when given and `cfg.guided_radius_px > 0`.
+pub fn refine_query_guided(
+    query: &Features,
+    camera: &PinholeCamera,
+    maps: &[&MapFeatures],
+    fallback: Pose,
+    guide: Option<&Pose>,
+    cfg: &RefineConfig,
+    stream: u64,
+) -> Refinement {
     let t0 = Instant::now();
-    let corr = correspondences(query, maps, cfg);
+    let corr = match guide {
+        Some(g) if cfg.guided_radius_px > 0.0 => guided_correspondences(query, camera, g, maps, cfg),
+        _ => correspondences(query, maps, cfg),
+    };
     let matching_secs = t0.elapsed().as_secs_f64();
     let solution = pnp::solve(
         camera,
@@ -283,6 +429,24 @@ pub fn refine_query(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Map poses by hand: two within 30° (nearest first by centre), one beyond (last).
+    #[test]
+    fn pose_neighbours_by_hand() {
+        use reloc_geometry::UnitQuaternion;
+        let at = |x: f64, yaw_deg: f64| {
+            Pose::new(
+                UnitQuaternion::from_axis_angle(&Vector3::y_axis(), yaw_deg.to_radians()),
+                Vector3::new(x, 0.0, 0.0),
+            )
+        };
+        let map = [at(0.5, 0.0), at(5.0, 40.0), at(2.0, 10.0), at(0.1, 90.0)];
+        let q = at(0.0, 0.0);
+        assert_eq!(pose_neighbours(&q, &map, 2, 30.0), vec![0, 2]);
+        // Fewer within the limit than asked: then by rotation (40° before 90°).
+        assert_eq!(pose_neighbours(&q, &map, 4, 30.0), vec![0, 2, 1, 3]);
+        assert!(pose_neighbours(&q, &[], 3, 30.0).is_empty());
+    }
 
     #[test]
     fn presets_by_name_and_toml_round_trip() {

@@ -1,0 +1,149 @@
+//! The geometric refinement (`reloc localize --refine pnp`) on a built-in world with known
+//! poses: with the exact rendered depth it recovers the test poses to centimetres; a map
+//! without depth is an error that says what to pass; predictions say `refined` or `fallback`.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests may panic
+
+use reloc_pipeline::localize::{self, LocalizeOptions};
+use reloc_pipeline::options::{Retrieval, WorldPreset};
+use reloc_pipeline::refine::{MapDepth, RefineOptions};
+use reloc_pipeline::world::{self, WorldOptions};
+use reloc_pipeline::Silent;
+use reloc_refine::{Detector, RefineConfig};
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+#[test]
+fn refinement_recovers_world_poses_with_exact_depth() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("world");
+    world::generate(
+        &WorldOptions {
+            preset: WorldPreset::Street,
+            seed: 5,
+            size: Some((320, 180)),
+            frames: Some((60, 16)),
+            format: reloc_world::OutputFormat::Reloc,
+            overwrite: false,
+        },
+        &data,
+        &Silent,
+    )
+    .unwrap();
+    let scene = reloc_data::open(&data).unwrap();
+    let truth: std::collections::HashMap<String, reloc_geometry::Pose> = scene
+        .split(reloc_data::Split::Test)
+        .map(|f| (f.name.clone(), f.pose))
+        .collect();
+    for detector in [Detector::Sift, Detector::Orb] {
+        let out = dir.path().join(format!("loc-{detector:?}"));
+        let (loc, speed) = localize::run(
+            &scene,
+            &LocalizeOptions {
+                // The oracle NN: the test is of the refinement, not of retrieval.
+                retrieval: Retrieval::Oracle,
+                short_side: 90,
+                refine: Some(RefineOptions {
+                    config: RefineConfig {
+                        detector,
+                        ..RefineConfig::outdoor()
+                    },
+                    depth: MapDepth::Dataset,
+                }),
+                ..LocalizeOptions::default()
+            },
+            &out,
+            &burn::tensor::Device::flex(),
+            &Silent,
+        )
+        .unwrap();
+        let timing = speed.refine.clone().unwrap();
+        assert_eq!(timing.queries, loc.len());
+        assert_eq!(timing.refined + timing.fallback, loc.len());
+        let refined: Vec<&localize::Localized> = loc
+            .iter()
+            .filter(|l| l.refine.as_ref().unwrap().refined)
+            .collect();
+        assert!(
+            refined.len() * 2 >= loc.len(),
+            "{detector:?}: {} of {} refined",
+            refined.len(),
+            loc.len()
+        );
+        // Exact depth, rendered images: the refined poses to a few centimetres (the renderer's
+        // anti-aliasing and the 16-bit depth quantisation are the noise).
+        let t: Vec<f64> = refined
+            .iter()
+            .map(|l| reloc_geometry::translation_error_m(&l.pose, &truth[&l.name]))
+            .collect();
+        let r: Vec<f64> = refined
+            .iter()
+            .map(|l| reloc_geometry::rotation_error_deg(&l.pose, &truth[&l.name]))
+            .collect();
+        assert!(
+            median(t.clone()) < 0.05 && median(r.clone()) < 0.5,
+            "{detector:?}: median {} m {} deg",
+            median(t),
+            median(r)
+        );
+        // Every prediction says what happened to it.
+        let text = std::fs::read_to_string(out.join("predictions.json")).unwrap();
+        let file: serde_json::Value = serde_json::from_str(&text).unwrap();
+        for p in file["predictions"].as_array().unwrap() {
+            let status = p["refine"]["status"].as_str().unwrap();
+            assert!(status == "refined" || status == "fallback", "{status}");
+            if status == "fallback" {
+                assert!(p["refine"]["reason"].is_string());
+            }
+        }
+        // `reloc eval` still reads them.
+        let set =
+            reloc_eval::read::read_poses(&out.join("predictions.json"), None, None).unwrap();
+        assert_eq!(set.entries.len(), loc.len());
+    }
+}
+
+#[test]
+fn a_map_without_depth_is_an_error_that_says_what_to_pass() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("world");
+    world::generate(
+        &WorldOptions {
+            preset: WorldPreset::Street,
+            seed: 2,
+            size: Some((96, 64)),
+            frames: Some((8, 4)),
+            format: reloc_world::OutputFormat::Cambridge,
+            overwrite: false,
+        },
+        &data,
+        &Silent,
+    )
+    .unwrap();
+    let scene = reloc_data::open(&data).unwrap();
+    let err = reloc_pipeline::refine::default_map_depth(&scene, &data)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("--refine-depth"), "{err}");
+    let err = localize::run(
+        &scene,
+        &LocalizeOptions {
+            retrieval: Retrieval::Histogram,
+            short_side: 36,
+            refine: Some(RefineOptions {
+                config: RefineConfig::default(),
+                depth: MapDepth::Dataset,
+            }),
+            ..LocalizeOptions::default()
+        },
+        &dir.path().join("loc"),
+        &burn::tensor::Device::flex(),
+        &Silent,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("has no depth") && err.contains("--refine-depth"), "{err}");
+}
