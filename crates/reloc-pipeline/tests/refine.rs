@@ -1,5 +1,5 @@
 //! The geometric refinement (`reloc localize --refine pnp`) on a built-in world with known
-//! poses: with the exact rendered depth it recovers the test poses to centimetres; a map
+//! poses (the room): with the exact rendered depth it recovers the test poses to centimetres; a map
 //! without depth is an error that says what to pass; predictions say `refined` or `fallback`.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests may panic
@@ -22,10 +22,10 @@ fn refinement_recovers_world_poses_with_exact_depth() {
     let data = dir.path().join("world");
     world::generate(
         &WorldOptions {
-            preset: WorldPreset::Street,
+            preset: WorldPreset::Room,
             seed: 5,
-            size: Some((320, 180)),
-            frames: Some((60, 16)),
+            size: Some((320, 240)),
+            frames: Some((120, 16)),
             format: reloc_world::OutputFormat::Reloc,
             overwrite: false,
         },
@@ -49,7 +49,7 @@ fn refinement_recovers_world_poses_with_exact_depth() {
                 refine: Some(RefineOptions {
                     config: RefineConfig {
                         detector,
-                        ..RefineConfig::outdoor()
+                        ..RefineConfig::indoor()
                     },
                     depth: MapDepth::Dataset,
                 }),
@@ -67,8 +67,9 @@ fn refinement_recovers_world_poses_with_exact_depth() {
             .iter()
             .filter(|l| l.refine.as_ref().unwrap().refined)
             .collect();
+        // The oracle NN of a query may face another part of the room: a third refined at least.
         assert!(
-            refined.len() * 2 >= loc.len(),
+            refined.len() * 3 >= loc.len(),
             "{detector:?}: {} of {} refined",
             refined.len(),
             loc.len()
@@ -83,8 +84,13 @@ fn refinement_recovers_world_poses_with_exact_depth() {
             .iter()
             .map(|l| reloc_geometry::rotation_error_deg(&l.pose, &truth[&l.name]))
             .collect();
+        // ORB's keypoints are located less precisely (pyramid levels, no sub-pixel step).
+        let (max_m, max_deg) = match detector {
+            Detector::Sift => (0.05, 0.5),
+            Detector::Orb => (0.08, 1.5),
+        };
         assert!(
-            median(t.clone()) < 0.05 && median(r.clone()) < 0.5,
+            median(t.clone()) < max_m && median(r.clone()) < max_deg,
             "{detector:?}: median {} m {} deg",
             median(t),
             median(r)
@@ -116,13 +122,21 @@ fn a_map_without_depth_is_an_error_that_says_what_to_pass() {
             seed: 2,
             size: Some((96, 64)),
             frames: Some((8, 4)),
-            format: reloc_world::OutputFormat::Cambridge,
+            format: reloc_world::OutputFormat::Reloc,
             overwrite: false,
         },
         &data,
         &Silent,
     )
     .unwrap();
+    // The same dataset without its depth images (a photo collection with poses).
+    let manifest = data.join("dataset.json");
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&manifest).unwrap()).unwrap();
+    for f in v["frames"].as_array_mut().unwrap() {
+        f.as_object_mut().unwrap().remove("depth");
+    }
+    std::fs::write(&manifest, serde_json::to_string(&v).unwrap()).unwrap();
     let scene = reloc_data::open(&data).unwrap();
     let err = reloc_pipeline::refine::default_map_depth(&scene, &data)
         .unwrap_err()
