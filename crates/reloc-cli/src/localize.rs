@@ -151,7 +151,11 @@ fn refine_options(
     if let Some(path) = &args.refine_config {
         config = reloc_pipeline::refine::read_config(path, &config)?;
     }
-    if let Some(d) = args.refine_features.as_deref().and_then(reloc_refine::Detector::parse) {
+    if let Some(d) = args
+        .refine_features
+        .as_deref()
+        .and_then(reloc_refine::Detector::parse)
+    {
         config.detector = d;
     }
     if let Some(k) = args.refine_top_k {

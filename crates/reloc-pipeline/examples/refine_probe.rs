@@ -8,7 +8,10 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     let scene = reloc_data::open(std::path::Path::new(&args[1])).unwrap();
     let k: usize = args.get(2).map(|s| s.parse().unwrap()).unwrap_or(3);
-    let cfg = RefineConfig { detector: Detector::Orb, ..RefineConfig::indoor() };
+    let cfg = RefineConfig {
+        detector: Detector::Orb,
+        ..RefineConfig::indoor()
+    };
     let map: Vec<_> = scene.split(Split::Train).collect();
     let poses: Vec<_> = map.iter().map(|f| f.pose).collect();
     let load = |f: &reloc_data::Frame| {
@@ -28,9 +31,28 @@ fn main() {
             })
             .collect();
         let refs: Vec<&MapFeatures> = mf.iter().collect();
-        let corr = guided_correspondences(&qf, &cam, &q.pose, &refs, &RefineConfig { guided_radius_px: 30.0, ..cfg.clone() });
+        let corr = guided_correspondences(
+            &qf,
+            &cam,
+            &q.pose,
+            &refs,
+            &RefineConfig {
+                guided_radius_px: 30.0,
+                ..cfg.clone()
+            },
+        );
         let (gt_in, gt_rmse) = pnp::score(&cam, &q.pose, &corr, 4.0);
-        let s = solve(&cam, &corr, &SolveSettings { reproj_threshold_px: 4.0, ransac_iterations: 2000, confidence: 0.9999, lm_iterations: 50, seed: 1 });
+        let s = solve(
+            &cam,
+            &corr,
+            &SolveSettings {
+                reproj_threshold_px: 4.0,
+                ransac_iterations: 2000,
+                confidence: 0.9999,
+                lm_iterations: 50,
+                seed: 1,
+            },
+        );
         match s {
             Ok(s) => println!(
                 "{} nn {:?} dist {:.2} m: {} matches; GT {} inl rmse {:.2}; PnP {} inl rmse {:.2}, err {:.3} m {:.2} deg",

@@ -170,8 +170,12 @@ impl Refiner {
     pub fn set_depth(&mut self, depth: MapDepth) -> Result<()> {
         self.fused = match &depth {
             MapDepth::Fused(dir) => Some(FusedSet {
-                set: reloc_data::depth_set::read(dir)
-                    .with_context(|| format!("reading the fused depth for the refinement in {}", dir.display()))?,
+                set: reloc_data::depth_set::read(dir).with_context(|| {
+                    format!(
+                        "reading the fused depth for the refinement in {}",
+                        dir.display()
+                    )
+                })?,
             }),
             MapDepth::Dataset => None,
         };
@@ -216,8 +220,15 @@ impl Refiner {
             .map(|l| l.iter().take(k).copied().collect())
             .collect();
         let fallbacks: Vec<reloc_geometry::Pose> = loc.iter().map(|l| l.pose).collect();
-        let mut results =
-            self.round(&map_frames, &first, &fallbacks, None, 0, &mut timing, progress)?;
+        let mut results = self.round(
+            &map_frames,
+            &first,
+            &fallbacks,
+            None,
+            0,
+            &mut timing,
+            progress,
+        )?;
         // Round 2: the map images nearest each refined pose.
         if cfg.rounds >= 2 {
             let map_poses: Vec<reloc_geometry::Pose> = map_frames.iter().map(|f| f.pose).collect();
@@ -225,7 +236,12 @@ impl Refiner {
                 .iter()
                 .map(|r| {
                     if r.refined {
-                        reloc_refine::pose_neighbours(&r.pose, &map_poses, k, cfg.pose_max_rotation_deg)
+                        reloc_refine::pose_neighbours(
+                            &r.pose,
+                            &map_poses,
+                            k,
+                            cfg.pose_max_rotation_deg,
+                        )
                     } else {
                         Vec::new()
                     }
@@ -310,7 +326,10 @@ impl Refiner {
         needed.dedup();
         let t0 = Instant::now();
         progress.start(
-            &format!("refinement: map features ({})", self.options.depth.describe()),
+            &format!(
+                "refinement: map features ({})",
+                self.options.depth.describe()
+            ),
             needed.len() as u64,
         );
         let fused = self.fused.as_ref();
@@ -333,7 +352,10 @@ impl Refiner {
             self.map[j] = Some(m);
         }
         timing.map_features_secs += t0.elapsed().as_secs_f64();
-        progress.start(&format!("refinement: PnP, round {}", round + 1), lists.len() as u64);
+        progress.start(
+            &format!("refinement: PnP, round {}", round + 1),
+            lists.len() as u64,
+        );
         let map = &self.map;
         let n = self.queries.len() as u64;
         let results: Vec<reloc_refine::Refinement> = self
@@ -417,7 +439,9 @@ pub fn read_config(path: &Path, base: &RefineConfig) -> Result<RefineConfig> {
         serde_json::to_value(t).map_err(|e| format_error(e.to_string()))?
     };
     let serde_json::Value::Object(given) = given else {
-        return Err(format_error("expected a table of refinement settings".into()));
+        return Err(format_error(
+            "expected a table of refinement settings".into(),
+        ));
     };
     let mut merged = serde_json::to_value(base).map_err(|e| format_error(e.to_string()))?;
     if let serde_json::Value::Object(m) = &mut merged {
@@ -442,9 +466,16 @@ mod tests {
         assert_eq!(c.max_features, RefineConfig::outdoor().max_features);
         let json_path = dir.path().join("r.json");
         std::fs::write(&json_path, r#"{"ratio": 0.7}"#).unwrap();
-        assert_eq!(read_config(&json_path, &RefineConfig::indoor()).unwrap().ratio, 0.7);
+        assert_eq!(
+            read_config(&json_path, &RefineConfig::indoor())
+                .unwrap()
+                .ratio,
+            0.7
+        );
         std::fs::write(&json_path, r#"{"ration": 0.7}"#).unwrap();
-        let err = read_config(&json_path, &RefineConfig::indoor()).unwrap_err().to_string();
+        let err = read_config(&json_path, &RefineConfig::indoor())
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("r.json") && err.contains("ration"), "{err}");
     }
 }

@@ -368,12 +368,18 @@ pub fn commands_txt(
         // The refinement rows: the pipeline's retrieval and the Out-of-Distribution model, with
         // the frames' own depth (where the dataset has it; else `--refine-depth` is needed) and
         // with the fused depth.
-        for (model, label) in [(None, "retrieval only"), (Some("train-ood"), "Out-of-Distribution")] {
+        for (model, label) in [
+            (None, "retrieval only"),
+            (Some("train-ood"), "Out-of-Distribution"),
+        ] {
             for (depth_flag, name) in [
                 (String::new(), "frames-depth"),
                 (format!(" --refine-depth {}", o("depth")), "fused-depth"),
             ] {
-                let dir = o(&format!("loc/{}-{retrieval}-pnp-{name}", model.unwrap_or("retrieval")));
+                let dir = o(&format!(
+                    "loc/{}-{retrieval}-pnp-{name}",
+                    model.unwrap_or("retrieval")
+                ));
                 let model_flag = model
                     .map(|m| format!(" --model {}", o(m)))
                     .unwrap_or_default();

@@ -106,8 +106,7 @@ fn refinement_recovers_world_poses_with_exact_depth() {
             }
         }
         // `reloc eval` still reads them.
-        let set =
-            reloc_eval::read::read_poses(&out.join("predictions.json"), None, None).unwrap();
+        let set = reloc_eval::read::read_poses(&out.join("predictions.json"), None, None).unwrap();
         assert_eq!(set.entries.len(), loc.len());
     }
 }
@@ -159,5 +158,8 @@ fn a_map_without_depth_is_an_error_that_says_what_to_pass() {
     )
     .unwrap_err()
     .to_string();
-    assert!(err.contains("has no depth") && err.contains("--refine-depth"), "{err}");
+    assert!(
+        err.contains("has no depth") && err.contains("--refine-depth"),
+        "{err}"
+    );
 }

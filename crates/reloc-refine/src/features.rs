@@ -133,7 +133,9 @@ fn orb(gray: &GrayImage, max_features: usize) -> Result<Features, RefineError> {
 }
 
 fn sift(gray: &GrayImage, max_features: usize) -> Result<Features, RefineError> {
-    use kornia_imgproc::features::{sift_detect_and_compute, FirstOctave, SiftConfig, SiftWorkspace};
+    use kornia_imgproc::features::{
+        sift_detect_and_compute, FirstOctave, SiftConfig, SiftWorkspace,
+    };
     let (w, h) = gray.dimensions();
     // SIFT's thresholds are for 0..255 intensities.
     let img: Vec<f32> = gray.as_raw().iter().map(|&p| p as f32).collect();
@@ -197,10 +199,21 @@ pub fn distance(a: &Features, i: usize, b: &Features, j: usize) -> Option<f32> {
 /// Matches `(i, j)` between `a` and `b`: `j` is `i`'s nearest descriptor in `b` and `i` is
 /// `j`'s in `a` (mutual), and the nearest is closer than `ratio` times the second nearest; for
 /// ORB also at most `max_hamming` bits (of 256) apart. Features of different kinds do not match.
-pub fn match_mutual(a: &Features, b: &Features, ratio: f32, max_hamming: u32) -> Vec<(usize, usize)> {
+pub fn match_mutual(
+    a: &Features,
+    b: &Features,
+    ratio: f32,
+    max_hamming: u32,
+) -> Vec<(usize, usize)> {
     match (&a.descriptors, &b.descriptors) {
         (Descriptors::Orb(da), Descriptors::Orb(db)) => {
-            kornia_imgproc::features::match_descriptors(da, db, Some(max_hamming), true, Some(ratio))
+            kornia_imgproc::features::match_descriptors(
+                da,
+                db,
+                Some(max_hamming),
+                true,
+                Some(ratio),
+            )
         }
         (Descriptors::Sift(da), Descriptors::Sift(db)) => {
             kornia_imgproc::features::sift_match_descriptors(
@@ -277,9 +290,14 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         // Random blobs on a gradient.
         let (w, h) = (260u32, 200u32);
-        let mut base = GrayImage::from_fn(w + 20, h + 20, |x, y| image::Luma([((x + y) / 4) as u8]));
+        let mut base =
+            GrayImage::from_fn(w + 20, h + 20, |x, y| image::Luma([((x + y) / 4) as u8]));
         for _ in 0..300 {
-            let (cx, cy, r) = (rng.gen_range(0..w + 20), rng.gen_range(0..h + 20), rng.gen_range(2..7));
+            let (cx, cy, r) = (
+                rng.gen_range(0..w + 20),
+                rng.gen_range(0..h + 20),
+                rng.gen_range(2..7),
+            );
             let v: u8 = rng.gen();
             for y in cy.saturating_sub(r)..(cy + r).min(h + 20) {
                 for x in cx.saturating_sub(r)..(cx + r).min(w + 20) {
@@ -301,12 +319,28 @@ mod tests {
                     ((p[0] - q[0] - 7.0).powi(2) + (p[1] - q[1] - 3.0).powi(2)).sqrt() < 1.0
                 })
                 .count();
-            assert!(good as f64 >= 0.9 * m.len() as f64, "{d:?}: {good} of {}", m.len());
+            assert!(
+                good as f64 >= 0.9 * m.len() as f64,
+                "{d:?}: {good} of {}",
+                m.len()
+            );
             // Kinds do not mix; a selection keeps keypoints and descriptors together.
-            let other = extract(&a, if d == Detector::Orb { Detector::Sift } else { Detector::Orb }, 100).unwrap();
+            let other = extract(
+                &a,
+                if d == Detector::Orb {
+                    Detector::Sift
+                } else {
+                    Detector::Orb
+                },
+                100,
+            )
+            .unwrap();
             assert!(match_mutual(&fa, &other, 0.8, 64).is_empty());
             let sub = fa.select(&[2, 0]);
-            assert_eq!(sub.keypoints_xy, vec![fa.keypoints_xy[2], fa.keypoints_xy[0]]);
+            assert_eq!(
+                sub.keypoints_xy,
+                vec![fa.keypoints_xy[2], fa.keypoints_xy[0]]
+            );
             assert_eq!(match_mutual(&sub, &fa, 0.99, 256)[0], (0, 2));
         }
     }

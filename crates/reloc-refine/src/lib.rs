@@ -206,7 +206,12 @@ pub struct Refinement {
 
 /// The `k` map images nearest `estimate`: by camera-centre distance among those whose rotation
 /// is within `max_rotation_deg` of it, then (if fewer) the rest by rotation difference.
-pub fn pose_neighbours(estimate: &Pose, map: &[Pose], k: usize, max_rotation_deg: f64) -> Vec<usize> {
+pub fn pose_neighbours(
+    estimate: &Pose,
+    map: &[Pose],
+    k: usize,
+    max_rotation_deg: f64,
+) -> Vec<usize> {
     let mut near: Vec<(f64, usize)> = Vec::new();
     let mut far: Vec<(f64, usize)> = Vec::new();
     for (j, p) in map.iter().enumerate() {
@@ -354,14 +359,16 @@ pub fn decide(
             100.0 * cfg.min_inlier_ratio
         ));
     }
-    if !(s.rmse_px <= cfg.max_rmse_px) {
+    if s.rmse_px.is_nan() || s.rmse_px > cfg.max_rmse_px {
         return Err(format!(
             "reprojection RMSE {:.2} px above {:.2} px",
             s.rmse_px, cfg.max_rmse_px
         ));
     }
     let c = s.pose.centre_world;
-    if !(c.iter().all(|v| v.is_finite()) && s.pose.world_from_cam.coords.iter().all(|v| v.is_finite())) {
+    if !(c.iter().all(|v| v.is_finite())
+        && s.pose.world_from_cam.coords.iter().all(|v| v.is_finite()))
+    {
         return Err("non-finite pose".into());
     }
     Ok(())
@@ -394,7 +401,9 @@ pub fn refine_query_guided(
 ) -> Refinement {
     let t0 = Instant::now();
     let corr = match guide {
-        Some(g) if cfg.guided_radius_px > 0.0 => guided_correspondences(query, camera, g, maps, cfg),
+        Some(g) if cfg.guided_radius_px > 0.0 => {
+            guided_correspondences(query, camera, g, maps, cfg)
+        }
         _ => correspondences(query, maps, cfg),
     };
     let matching_secs = t0.elapsed().as_secs_f64();
@@ -451,7 +460,10 @@ mod tests {
     #[test]
     fn presets_by_name_and_toml_round_trip() {
         assert_eq!(RefineConfig::preset("indoor"), Some(RefineConfig::indoor()));
-        assert_eq!(RefineConfig::preset("outdoor"), Some(RefineConfig::outdoor()));
+        assert_eq!(
+            RefineConfig::preset("outdoor"),
+            Some(RefineConfig::outdoor())
+        );
         assert_eq!(RefineConfig::preset("street"), None);
         let json = serde_json::to_string(&RefineConfig::outdoor()).unwrap();
         let back: RefineConfig = serde_json::from_str(&json).unwrap();

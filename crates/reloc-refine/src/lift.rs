@@ -54,7 +54,13 @@ pub fn depth_at(
 
 /// The world point seen at pixel `(x, y)` of a camera at `pose` with depth `depth_m` along the
 /// optical axis.
-pub fn world_point(camera: &PinholeCamera, pose: &Pose, x: f64, y: f64, depth_m: f64) -> Vector3<f64> {
+pub fn world_point(
+    camera: &PinholeCamera,
+    pose: &Pose,
+    x: f64,
+    y: f64,
+    depth_m: f64,
+) -> Vector3<f64> {
     pose.world_from_cam_point(&camera.unproject(x, y, depth_m))
 }
 
@@ -73,7 +79,7 @@ mod tests {
         // ((5.5)/2 - 0.5, (3.5)/2 - 0.5) = (2.25, 1.25) -> (2, 1).
         let mut d = DepthMap::new(4, 3);
         d.depth_m.iter_mut().for_each(|v| *v = 2.0);
-        d.depth_m[1 * 4 + 2] = 2.1;
+        d.depth_m[4 + 2] = 2.1; // row 1, column 2
         assert_eq!(depth_at(&d, &cam(), 5.0, 3.0, 0.1), Some(2.1f32 as f64));
         // 2.1 / 2.0 = 1.05 > 1.02: a depth edge.
         assert_eq!(depth_at(&d, &cam(), 5.0, 3.0, 0.02), None);

@@ -166,9 +166,11 @@ pub fn solve(
             return None;
         }
         let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&m));
-        let t = Vector3::new(t.x as f64, t.y as f64, t.z as f64)
-            - rot.to_rotation_matrix() * origin;
-        t.iter().all(|v| v.is_finite()).then(|| Pose::from_cam_from_world(rot, t))
+        let t =
+            Vector3::new(t.x as f64, t.y as f64, t.z as f64) - rot.to_rotation_matrix() * origin;
+        t.iter()
+            .all(|v| v.is_finite())
+            .then(|| Pose::from_cam_from_world(rot, t))
     };
     let ransac_pose =
         to_pose(&ransac.pose.rotation, &ransac.pose.translation).ok_or(SolveFailure::NonFinite)?;
@@ -176,7 +178,8 @@ pub fn solve(
 
     // Levenberg–Marquardt on the RANSAC inliers; kept only if it does not lose support.
     let t1 = Instant::now();
-    let (ransac_inliers, ransac_rmse) = score(camera, &ransac_pose, corr, settings.reproj_threshold_px);
+    let (ransac_inliers, ransac_rmse) =
+        score(camera, &ransac_pose, corr, settings.reproj_threshold_px);
     let mut best = (ransac_pose, ransac_inliers, ransac_rmse);
     if best.1.len() >= MIN_CORRESPONDENCES {
         let w: Vec<Vec3AF32> = best.1.iter().map(|&i| world[i]).collect();
@@ -235,7 +238,13 @@ mod tests {
 
     /// `n` world points seen by `truth` at 1–6 m, in a scene far from the origin (`offset`), with
     /// `outlier_share` of them matched to random pixels.
-    fn scene(truth: &Pose, n: usize, outlier_share: f64, noise_px: f64, seed: u64) -> Vec<Correspondence> {
+    fn scene(
+        truth: &Pose,
+        n: usize,
+        outlier_share: f64,
+        noise_px: f64,
+        seed: u64,
+    ) -> Vec<Correspondence> {
         let cam = camera();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         (0..n)
@@ -299,7 +308,10 @@ mod tests {
         let corr = scene(&truth(), 4, 0.0, 0.0, 3);
         assert_eq!(
             solve(&camera(), &corr, &settings()).unwrap_err(),
-            SolveFailure::TooFewCorrespondences { found: 4, needed: 6 }
+            SolveFailure::TooFewCorrespondences {
+                found: 4,
+                needed: 6
+            }
         );
         // All outliers: a pose may come out, but with next to no support.
         let corr = scene(&truth(), 50, 1.0, 0.0, 4);
@@ -317,7 +329,11 @@ mod tests {
             world: cam.unproject(u, v, 2.0),
         };
         // Errors 0, 2 and 5 px; threshold 3 px -> inliers 0 and 1, RMSE sqrt((0 + 4) / 2).
-        let corr = [c(100.0, 100.0, 100.0), c(200.0, 50.0, 202.0), c(10.0, 10.0, 15.0)];
+        let corr = [
+            c(100.0, 100.0, 100.0),
+            c(200.0, 50.0, 202.0),
+            c(10.0, 10.0, 15.0),
+        ];
         let (inl, rmse) = score(&cam, &pose, &corr, 3.0);
         assert_eq!(inl, vec![0, 1]);
         assert!((rmse - 2f64.sqrt()).abs() < 1e-9);
