@@ -283,7 +283,8 @@ mod tests {
     }
 
     /// A textured image and the same image shifted by (7, 3) px: both detectors find features
-    /// and their matches have that shift (at least 90% of them within 1 px).
+    /// and their matches have that shift (at least 90% of them within 1 px for SIFT, 2.5 px for
+    /// ORB).
     #[test]
     fn a_shifted_image_matches_with_its_shift() {
         use rand::{Rng, SeedableRng};
@@ -312,13 +313,20 @@ mod tests {
             let fb = extract(&b, d, 1000).unwrap();
             let m = match_mutual(&fa, &fb, 0.8, 64);
             assert!(m.len() >= 30, "{d:?}: {} matches", m.len());
-            let good = m
+            let off: Vec<f32> = m
                 .iter()
-                .filter(|(i, j)| {
+                .map(|(i, j)| {
                     let (p, q) = (fa.keypoints_xy[*i], fb.keypoints_xy[*j]);
-                    ((p[0] - q[0] - 7.0).powi(2) + (p[1] - q[1] - 3.0).powi(2)).sqrt() < 1.0
+                    ((p[0] - q[0] - 7.0).powi(2) + (p[1] - q[1] - 3.0).powi(2)).sqrt()
                 })
-                .count();
+                .collect();
+            // ORB's keypoints sit on the pixel grid of their pyramid level (1.2^level px in this
+            // image); SIFT's are sub-pixel.
+            let tolerance_px = match d {
+                Detector::Orb => 2.5,
+                Detector::Sift => 1.0,
+            };
+            let good = off.iter().filter(|e| **e <= tolerance_px).count();
             assert!(
                 good as f64 >= 0.9 * m.len() as f64,
                 "{d:?}: {good} of {}",
