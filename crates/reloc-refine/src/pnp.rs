@@ -162,10 +162,19 @@ pub fn solve(
             c[5] as f64,
             c[8] as f64,
         );
-        if m.iter().any(|v| !v.is_finite()) {
+        // The solvers return rotations; anything else (a degenerate sample's output) is no
+        // pose. (nalgebra's unbounded `from_matrix` iteration can spin for minutes on such a
+        // matrix: bounded here.)
+        let det = m.determinant();
+        if m.iter().any(|v| !v.is_finite()) || !det.is_finite() || (det - 1.0).abs() > 1e-2 {
             return None;
         }
-        let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&m));
+        let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_eps(
+            &m,
+            1e-12,
+            64,
+            Rotation3::identity(),
+        ));
         let t =
             Vector3::new(t.x as f64, t.y as f64, t.z as f64) - rot.to_rotation_matrix() * origin;
         t.iter()
