@@ -329,6 +329,30 @@ mod tests {
         }
     }
 
+    /// Degenerate matches (every world point the same, or all on one line) end quickly with a
+    /// failure or a pose of no support, never a hang or a panic.
+    #[test]
+    fn degenerate_matches_end_quickly() {
+        let cam = camera();
+        let same: Vec<Correspondence> = (0..40)
+            .map(|i| Correspondence {
+                pixel: Vector2::new(10.0 * i as f64, 7.0 * i as f64),
+                world: Vector3::new(1.0, 2.0, 3.0),
+            })
+            .collect();
+        let line: Vec<Correspondence> = (0..40)
+            .map(|i| Correspondence {
+                pixel: Vector2::new(300.0 + i as f64, 200.0 + 0.5 * i as f64),
+                world: Vector3::new(0.1 * i as f64, 0.0, 5.0),
+            })
+            .collect();
+        for corr in [same, line] {
+            if let Ok(s) = solve(&cam, &corr, &settings()) {
+                assert!(s.pose.centre_world.iter().all(|v| v.is_finite()));
+            }
+        }
+    }
+
     #[test]
     fn score_by_hand() {
         let cam = camera();
