@@ -1,6 +1,7 @@
 //! Stages killed at a random moment (SIGKILL) and run again give the same outputs as an
 //! uninterrupted run, byte for byte (the stages are deterministic), and a killed stage never
-//! leaves a manifest that a later stage would read as good (issue 12). `reloc train`'s resume
+//! leaves a manifest that a later stage would read as good (issue 12): `world generate`, `depth`
+//! and `synth`. `reloc train`'s resume
 //! has its own test (`train_resume.rs`).
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests may panic
@@ -156,6 +157,52 @@ fn depth_killed_and_rerun_is_identical() {
             "simulate",
             "--dense",
             "densify",
+            "--out",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .chain([out.to_str().unwrap().to_string()])
+        .collect()
+    });
+}
+
+#[test]
+fn synth_killed_and_rerun_is_identical() {
+    let dir = tempfile::tempdir().unwrap();
+    let w = dir.path().join("world");
+    let d = dir.path().join("depth");
+    let (ws, ds) = (
+        w.to_str().unwrap().to_string(),
+        d.to_str().unwrap().to_string(),
+    );
+    reloc(&[
+        "world", "generate", "--preset", "street", "--size", "96x54", "--frames", "40,6", "--out",
+        &ws,
+    ]);
+    reloc(&[
+        "depth",
+        "--dataset",
+        &ws,
+        "--sparse",
+        "simulate",
+        "--dense",
+        "densify",
+        "--out",
+        &ds,
+    ]);
+    killed_and_rerun_is_identical("synth", "dataset.json", |out| {
+        [
+            "synth",
+            "--dataset",
+            &ws,
+            "--depth",
+            &ds,
+            "--mode",
+            "out",
+            "--per-image",
+            "2",
+            "--seed",
+            "3",
             "--out",
         ]
         .iter()
