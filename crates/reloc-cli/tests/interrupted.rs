@@ -139,15 +139,20 @@ fn world_generate_killed_and_rerun_is_identical() {
     });
 }
 
-#[test]
-fn depth_killed_and_rerun_is_identical() {
-    let dir = tempfile::tempdir().unwrap();
-    let w = dir.path().join("world");
-    let ws = w.to_str().unwrap().to_string();
+/// A 96x54 street with 40 training and 6 test frames in `dir/world`; its path.
+fn small_world(dir: &Path) -> String {
+    let ws = dir.join("world").to_str().unwrap().to_string();
     reloc(&[
         "world", "generate", "--preset", "street", "--size", "96x54", "--frames", "40,6", "--out",
         &ws,
     ]);
+    ws
+}
+
+#[test]
+fn depth_killed_and_rerun_is_identical() {
+    let dir = tempfile::tempdir().unwrap();
+    let ws = small_world(dir.path());
     killed_and_rerun_is_identical("depth", "depth.json", |out| {
         [
             "depth",
@@ -169,16 +174,8 @@ fn depth_killed_and_rerun_is_identical() {
 #[test]
 fn synth_killed_and_rerun_is_identical() {
     let dir = tempfile::tempdir().unwrap();
-    let w = dir.path().join("world");
-    let d = dir.path().join("depth");
-    let (ws, ds) = (
-        w.to_str().unwrap().to_string(),
-        d.to_str().unwrap().to_string(),
-    );
-    reloc(&[
-        "world", "generate", "--preset", "street", "--size", "96x54", "--frames", "40,6", "--out",
-        &ws,
-    ]);
+    let ws = small_world(dir.path());
+    let ds = dir.path().join("depth").to_str().unwrap().to_string();
     reloc(&[
         "depth",
         "--dataset",

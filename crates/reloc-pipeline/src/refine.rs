@@ -109,7 +109,7 @@ fn map_depth(frame: &Frame, source: &MapDepth, fused: Option<&FusedSet>) -> Resu
             let Some(set) = fused else {
                 bail!("no depth set read from {}", dir.display())
             };
-            match set.set.frames.iter().find(|f| f.name == frame.name) {
+            match set.by_name.get(&frame.name).map(|&i| &set.set.frames[i]) {
                 Some(rec) => Ok(reloc_data::depth_set::load_map(dir, &set.set, rec)?),
                 None => bail!(
                     "{}: no depth map for map frame {} (was `reloc depth` run on this dataset's training split?)",
@@ -123,6 +123,20 @@ fn map_depth(frame: &Frame, source: &MapDepth, fused: Option<&FusedSet>) -> Resu
 
 struct FusedSet {
     set: reloc_data::depth_set::DepthSet,
+    /// Frame name → index into `set.frames`.
+    by_name: std::collections::HashMap<String, usize>,
+}
+
+impl FusedSet {
+    fn new(set: reloc_data::depth_set::DepthSet) -> Self {
+        let by_name = set
+            .frames
+            .iter()
+            .enumerate()
+            .map(|(i, f)| (f.name.clone(), i))
+            .collect();
+        Self { set, by_name }
+    }
 }
 
 /// Refinement of queries against a scene's map: the queries' features are computed once, the
@@ -169,14 +183,14 @@ impl Refiner {
     /// Another depth source for the map (the map features are recomputed on demand).
     pub fn set_depth(&mut self, depth: MapDepth) -> Result<()> {
         self.fused = match &depth {
-            MapDepth::Fused(dir) => Some(FusedSet {
-                set: reloc_data::depth_set::read(dir).with_context(|| {
+            MapDepth::Fused(dir) => Some(FusedSet::new(
+                reloc_data::depth_set::read(dir).with_context(|| {
                     format!(
                         "reading the fused depth for the refinement in {}",
                         dir.display()
                     )
                 })?,
-            }),
+            )),
             MapDepth::Dataset => None,
         };
         self.options.depth = depth;

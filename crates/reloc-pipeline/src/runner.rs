@@ -769,11 +769,29 @@ fn localize_and_evaluate(
         )?;
         for source in sources {
             refiner.set_depth(source.clone())?;
+            // The rows share their NN lists, so the matching and PnP are the same for each
+            // (the rounds never read the fallback pose): solved once, on the first row; a
+            // query the refinement did not trust keeps each row's own pose.
+            let Some((_, first, _)) = to_refine.first() else {
+                continue;
+            };
+            let mut solved = first.clone();
+            let timing = refiner.refine(scene, lists, &mut solved, progress)?;
             for (label, loc, speed) in &to_refine {
-                let mut loc = loc.clone();
-                let timing = refiner.refine(scene, lists, &mut loc, progress)?;
+                let loc: Vec<localize::Localized> = loc
+                    .iter()
+                    .zip(&solved)
+                    .map(|(own, s)| {
+                        let mut l = own.clone();
+                        if s.refine.as_ref().is_some_and(|r| r.refined) {
+                            l.pose = s.pose;
+                        }
+                        l.refine = s.refine.clone();
+                        l
+                    })
+                    .collect();
                 let mut speed = speed.clone();
-                speed.refine = Some(timing);
+                speed.refine = Some(timing.clone());
                 refined.push((format!("{label} + PnP ({})", source.describe()), loc, speed));
             }
         }
@@ -1186,7 +1204,7 @@ fn refinement_section(plan: &RunPlan, rows: &[ResultRow]) -> String {
         reloc_refine::Detector::Orb => "ORB",
     };
     let mut s = format!(
-        "\n**Geometric refinement (beyond the paper).** Rows marked *+ PnP* refine the row above them: {features} features of the query (short side {} px) matched with its top {} retrieved map images (mutual nearest neighbours, ratio {:.2}), lifted to 3-D with the map depth — *dataset depth* is each frame's own (the exact rendered depth on a built-in world, RGB-D on 7-Scenes), *fused depth* the `depth/` stage's — then PnP + RANSAC ({:.0} px) and a Levenberg–Marquardt finish. A query keeps the row's pose (fallback) unless at least {} inliers, {:.0}% of its matches, agree with an RMSE of at most {:.1} px; `results/predictions_*PnP*.json` say which, and why, per query.\n\n| row | refined | fell back | ms / query: features | matching | PnP | LM | map features (s) |\n|---|---|---|---|---|---|---|---|\n",
+        "\n**Geometric refinement (beyond the paper).** Rows marked *+ PnP* refine the row above them: {features} features of the query (short side {} px) matched with its top {} retrieved map images (mutual nearest neighbours, ratio {:.2}), lifted to 3-D with the map depth — *dataset depth* is each frame's own (the exact rendered depth on a built-in world, RGB-D on 7-Scenes), *fused depth* the `depth/` stage's — then PnP + RANSAC ({:.0} px) and a Levenberg–Marquardt finish. A query keeps the row's pose (fallback) unless at least {} inliers, {:.0}% of its matches, agree with an RMSE of at most {:.1} px; `results/predictions_*PnP*.json` say which, and why, per query. Rows of one retrieval and depth share one solve (the matching never reads the fallback pose), so they share its times.\n\n| row | refined | fell back | ms / query: features | matching | PnP | LM | map features (s) |\n|---|---|---|---|---|---|---|---|\n",
         cfg.short_side,
         cfg.top_k,
         cfg.ratio,
