@@ -20,7 +20,7 @@ use reloc_geometry::{quaternion_to_wxyz, unit_quaternion_wxyz, PinholeCamera, Po
 use serde::{Deserialize, Serialize};
 
 use crate::text::{check_extra_fields, parse_f64, read_text, strip_bom, ExtraColumns};
-use crate::{DataError, Frame, LoadReport, Scene, Split};
+use crate::{DataError, Frame, LoadReport, Scene, Skipped, Split};
 
 /// Quaternions whose norm differs from 1 by more than this are counted (and warned about) as
 /// non-unit. Every quaternion is normalised; smaller deviations (up to ~2e-3 in the real files)
@@ -44,6 +44,10 @@ pub struct CambridgeOptions {
     /// 1920x1080 frames with a focal length of 1670 px (typical of the scenes' NVM files) and the
     /// principal point at the image centre.
     pub default_camera: PinholeCamera,
+    /// Rows that cannot be read (a number that is not one or not finite, a bad quaternion) are
+    /// left out and listed in `LoadReport::bad` instead of stopping the reader (`--skip-bad`).
+    #[serde(default)]
+    pub skip_bad: bool,
 }
 
 impl Default for CambridgeOptions {
@@ -58,6 +62,7 @@ impl Default for CambridgeOptions {
                 cx: 959.5,
                 cy: 539.5,
             },
+            skip_bad: false,
         }
     }
 }
@@ -123,67 +128,94 @@ pub fn parse_list_with(
             continue;
         }
         in_data = true;
-        if tokens.len() < 8 {
-            return Err(DataError::parse(
-                source,
-                line_no,
-                "row",
-                format!(
-                    "expected `{ROW_LAYOUT}` (8 fields), found {} fields",
-                    tokens.len()
-                ),
-            ));
+        match parse_row(source, line_no, &tokens, split, options, &mut out) {
+            Ok(()) => {}
+            Err(e) if options.skip_bad => {
+                out.report
+                    .warnings
+                    .push(format!("{e}; row skipped (--skip-bad)"));
+                out.report.bad.push(Skipped::new(
+                    format!("{source}:{line_no}"),
+                    tokens.first().copied(),
+                    &e,
+                ));
+            }
+            Err(e) => return Err(e),
         }
-        let names = ["X", "Y", "Z", "W", "P", "Q", "R"];
-        let mut v = [0.0f64; 7];
-        for (k, name) in names.iter().enumerate() {
-            v[k] = parse_f64(source, line_no, name, tokens.get(k + 1).copied())?;
-        }
-        let extra = check_extra_fields(source, line_no, &tokens, 8, ROW_LAYOUT)?;
-        if extra > 0 {
-            ExtraColumns::count(&mut out.extra_columns, extra, line_no);
-        }
-        if v[..3]
-            .iter()
-            .any(|c| c.abs() > options.max_abs_coordinate_m)
-        {
-            out.report.skipped += 1;
-            out.report.warnings.push(format!(
-                "{source}:{line_no}: {} ({}): corrupt pose, camera centre ({}, {}, {}) beyond {} m; excluded",
-                tokens[0],
-                split.as_str(),
-                v[0],
-                v[1],
-                v[2],
-                options.max_abs_coordinate_m
-            ));
-            continue;
-        }
-        let q = unit_quaternion_wxyz(v[3], v[4], v[5], v[6])
-            .map_err(|e| DataError::parse(source, line_no, "WPQR", e.to_string()))?;
-        if q.was_non_unit(NON_UNIT_TOLERANCE) {
-            out.report.non_unit_quaternions += 1;
-            out.report.warnings.push(format!(
-                "{source}:{line_no}: {}: quaternion norm {:.4}, normalised",
-                tokens[0], q.input_norm
-            ));
-        }
-        let cam_from_world = q.quaternion;
-        let pose = Pose::new(
-            cam_from_world.inverse(),
-            nalgebra::Vector3::new(v[0], v[1], v[2]),
-        );
-        out.entries.push(CambridgeEntry {
-            name: tokens[0].to_string(),
-            line: line_no,
-            pose,
-            input_quaternion_norm: q.input_norm,
-        });
     }
     for e in &out.extra_columns {
         out.report.warnings.push(e.warning(source, ROW_LAYOUT));
     }
     Ok(out)
+}
+
+/// One data row of a pose list into `out` (an entry, or a warning for a corrupt pose beyond
+/// `max_abs_coordinate_m`); an error names the line and field.
+fn parse_row(
+    source: &str,
+    line_no: usize,
+    tokens: &[&str],
+    split: Split,
+    options: &CambridgeOptions,
+    out: &mut CambridgeList,
+) -> Result<(), DataError> {
+    if tokens.len() < 8 {
+        return Err(DataError::parse(
+            source,
+            line_no,
+            "row",
+            format!(
+                "expected `{ROW_LAYOUT}` (8 fields), found {} fields",
+                tokens.len()
+            ),
+        ));
+    }
+    let names = ["X", "Y", "Z", "W", "P", "Q", "R"];
+    let mut v = [0.0f64; 7];
+    for (k, name) in names.iter().enumerate() {
+        v[k] = parse_f64(source, line_no, name, tokens.get(k + 1).copied())?;
+    }
+    let extra = check_extra_fields(source, line_no, &tokens, 8, ROW_LAYOUT)?;
+    if extra > 0 {
+        ExtraColumns::count(&mut out.extra_columns, extra, line_no);
+    }
+    if v[..3]
+        .iter()
+        .any(|c| c.abs() > options.max_abs_coordinate_m)
+    {
+        out.report.skipped += 1;
+        out.report.warnings.push(format!(
+            "{source}:{line_no}: {} ({}): corrupt pose, camera centre ({}, {}, {}) beyond {} m; excluded",
+            tokens[0],
+            split.as_str(),
+            v[0],
+            v[1],
+            v[2],
+            options.max_abs_coordinate_m
+        ));
+        return Ok(());
+    }
+    let q = unit_quaternion_wxyz(v[3], v[4], v[5], v[6])
+        .map_err(|e| DataError::parse(source, line_no, "WPQR", e.to_string()))?;
+    if q.was_non_unit(NON_UNIT_TOLERANCE) {
+        out.report.non_unit_quaternions += 1;
+        out.report.warnings.push(format!(
+            "{source}:{line_no}: {}: quaternion norm {:.4}, normalised",
+            tokens[0], q.input_norm
+        ));
+    }
+    let cam_from_world = q.quaternion;
+    let pose = Pose::new(
+        cam_from_world.inverse(),
+        nalgebra::Vector3::new(v[0], v[1], v[2]),
+    );
+    out.entries.push(CambridgeEntry {
+        name: tokens[0].to_string(),
+        line: line_no,
+        pose,
+        input_quaternion_norm: q.input_norm,
+    });
+    Ok(())
 }
 
 /// Read a pose list from a file.
@@ -427,6 +459,29 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("WPQR"), "{err}");
+    }
+
+    #[test]
+    fn a_nan_pose_stops_the_reader_unless_bad_rows_are_skipped() {
+        let text = "a.png 1 2 3 1 0 0 0\nb.png 1 nan 3 1 0 0 0\nc.png 4 5 6 1 0 0 0\n";
+        let err = parse_list(text, "f.txt", Split::Train)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("f.txt:2") && err.contains("not finite"),
+            "{err}"
+        );
+        let options = CambridgeOptions {
+            skip_bad: true,
+            ..CambridgeOptions::default()
+        };
+        let list = parse_list_with(text, "f.txt", Split::Train, &options).unwrap();
+        let names: Vec<&str> = list.entries.iter().map(|e| e.name.as_str()).collect();
+        assert_eq!(names, vec!["a.png", "c.png"]);
+        assert_eq!(list.report.bad.len(), 1);
+        assert_eq!(list.report.bad[0].file, "f.txt:2");
+        assert_eq!(list.report.bad[0].frame.as_deref(), Some("b.png"));
+        assert!(list.report.bad[0].reason.contains("not finite"));
     }
 
     #[test]

@@ -111,9 +111,102 @@ pub fn load_depth(source: &crate::DepthSource) -> Result<DepthMap, DataError> {
     }
 }
 
+/// Load a frame's metric depth ([`load_depth`]) and check that it can belong to the frame's
+/// image: the map may be stored at another resolution (it is resampled where it is used) but
+/// must have the image's aspect ratio within 2%; another shape (a map of another frame, a
+/// truncated write, a thumbnail) is an error naming the depth file and both sizes.
+///
+/// # Errors
+/// No depth source, unreadable depth, or a map whose shape does not fit the image.
+pub fn load_frame_depth(frame: &crate::Frame) -> Result<DepthMap, DataError> {
+    let source = frame.depth.as_ref().ok_or_else(|| DataError::Invalid {
+        file: frame.image_path.display().to_string(),
+        message: format!("frame {} has no depth map", frame.name),
+    })?;
+    let d = load_depth(source)?;
+    let (w, h) = (frame.camera.width, frame.camera.height);
+    let image_aspect = w as f64 / h.max(1) as f64;
+    let depth_aspect = d.width as f64 / d.height.max(1) as f64;
+    if d.width == 0 || d.height == 0 || (depth_aspect / image_aspect - 1.0).abs() > 0.02 {
+        let path = match source {
+            crate::DepthSource::Png16 { path, .. } | crate::DepthSource::ColmapBin { path } => path,
+        };
+        return Err(DataError::Image {
+            path: path.clone(),
+            message: format!(
+                "depth map is {}x{} but the image of frame {} is {w}x{h} (another aspect ratio: not this frame's depth)",
+                d.width, d.height, frame.name
+            ),
+        });
+    }
+    Ok(d)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_frame_depth_of_another_shape_is_an_error_naming_the_file_and_both_sizes() {
+        let dir = tempfile::tempdir().unwrap();
+        let save = |name: &str, w: u32, h: u32| {
+            let path = dir.path().join(name);
+            let img: ImageBuffer<Luma<u16>, Vec<u16>> =
+                ImageBuffer::from_raw(w, h, vec![1000u16; (w * h) as usize]).unwrap();
+            img.save(&path).unwrap();
+            path
+        };
+        let frame = |path: std::path::PathBuf| crate::Frame {
+            name: "seq/f1".into(),
+            image_path: dir.path().join("f1.png"),
+            pose: reloc_geometry::Pose::identity(),
+            camera: reloc_geometry::PinholeCamera {
+                width: 96,
+                height: 54,
+                fx: 80.0,
+                fy: 80.0,
+                cx: 47.5,
+                cy: 26.5,
+            },
+            depth: Some(crate::DepthSource::Png16 {
+                path,
+                scale_m: 0.001,
+                invalid: vec![0],
+                registered: true,
+                registration: None,
+            }),
+            split: crate::Split::Train,
+            sequence: None,
+        };
+        // The image's size, and half of it (same aspect): read.
+        assert_eq!(
+            load_frame_depth(&frame(save("same.png", 96, 54)))
+                .unwrap()
+                .width,
+            96
+        );
+        assert_eq!(
+            load_frame_depth(&frame(save("half.png", 48, 27)))
+                .unwrap()
+                .depth_m[0],
+            1.0
+        );
+        // 10x10 against 96x54: refused, naming the file and both sizes.
+        let e = load_frame_depth(&frame(save("square.png", 10, 10)))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("square.png") && e.contains("10x10") && e.contains("96x54"),
+            "{e}"
+        );
+        // No depth at all.
+        let mut none = frame(save("x.png", 96, 54));
+        none.depth = None;
+        assert!(load_frame_depth(&none)
+            .unwrap_err()
+            .to_string()
+            .contains("no depth"));
+    }
 
     #[test]
     fn depth_png_roundtrip_with_invalid_values() {

@@ -41,12 +41,14 @@ pub fn name_stem(name: &str) -> &str {
         _ => name,
     }
 }
-pub use image_io::{load_depth, load_depth_png, load_rgb, load_rgb_resized, DepthPng};
+pub use image_io::{
+    load_depth, load_depth_png, load_frame_depth, load_rgb, load_rgb_resized, DepthPng,
+};
 pub use open::{detect_layout, open, open_with, Layout, OpenOptions};
 pub use registration::DepthRegistration;
 /// The depth map lives in reloc-geometry (its users need no I/O crate); re-exported here.
 pub use reloc_geometry::DepthMap;
-pub use scene::{DepthSource, Frame, LoadReport, Scene, Split};
+pub use scene::{DepthSource, Frame, LoadReport, Scene, Skipped, Split};
 
 #[cfg(test)]
 mod tests {

@@ -31,6 +31,11 @@ pub struct OpenOptions {
     /// `reloc_data::safe_path`).
     #[serde(default)]
     pub allow_outside: bool,
+    /// Leave out the entries that cannot be read (a pose that is not a number, a degenerate
+    /// rotation) and list them in `LoadReport::bad`, instead of stopping at the first
+    /// (`--skip-bad`); applies to every reader, over its own options' `skip_bad`.
+    #[serde(default)]
+    pub skip_bad: bool,
 }
 
 fn colmap_model_dir(dir: &Path) -> Option<PathBuf> {
@@ -82,11 +87,21 @@ pub fn open(path: &Path) -> Result<Scene, DataError> {
 
 /// Open a dataset folder of any supported layout.
 pub fn open_with(path: &Path, options: &OpenOptions) -> Result<Scene, DataError> {
+    let cambridge = crate::cambridge::CambridgeOptions {
+        skip_bad: options.cambridge.skip_bad || options.skip_bad,
+        ..options.cambridge.clone()
+    };
+    let seven_scenes = crate::sevenscenes::SevenScenesOptions {
+        skip_bad: options.seven_scenes.skip_bad || options.skip_bad,
+        ..options.seven_scenes.clone()
+    };
     match detect_layout(path)? {
-        Layout::Reloc => crate::reloc_layout::read_with(path, options.allow_outside),
-        Layout::Cambridge => crate::cambridge::open_scene(path, &options.cambridge)
+        Layout::Reloc => {
+            crate::reloc_layout::read_with_options(path, options.allow_outside, options.skip_bad)
+        }
+        Layout::Cambridge => crate::cambridge::open_scene(path, &cambridge)
             .and_then(|s| inside_or_allowed(s, path, options, "dataset_*.txt")),
-        Layout::SevenScenes => crate::sevenscenes::open_scene(path, &options.seven_scenes),
+        Layout::SevenScenes => crate::sevenscenes::open_scene(path, &seven_scenes),
         Layout::Colmap => {
             let dir = colmap_model_dir(path).unwrap_or_else(|| path.to_path_buf());
             crate::colmap::open_scene(&dir)

@@ -180,6 +180,17 @@ pub fn read(dir: &Path) -> Result<Scene, DataError> {
 /// [`read`], with `allow_outside`: files the manifest names outside the folder are read even
 /// when it does not say `external_files`.
 pub fn read_with(dir: &Path, allow_outside: bool) -> Result<Scene, DataError> {
+    read_with_options(dir, allow_outside, false)
+}
+
+/// [`read_with`], and with `skip_bad` a frame whose pose is not a rotation and translation
+/// (`world_from_cam` degenerate) is left out and listed in `LoadReport::bad` instead of
+/// stopping the reader.
+pub fn read_with_options(
+    dir: &Path,
+    allow_outside: bool,
+    skip_bad: bool,
+) -> Result<Scene, DataError> {
     let path = dir.join(MANIFEST);
     let text = crate::text::read_text(&path)?;
     let manifest = parse_manifest(&text, &path.display().to_string())?;
@@ -202,11 +213,22 @@ pub fn read_with(dir: &Path, allow_outside: bool) -> Result<Scene, DataError> {
             }
         }
     }
-    scene_from_manifest(dir, &manifest, &source)
+    scene_from_manifest_with(dir, &manifest, &source, skip_bad)
 }
 
 /// Convert a parsed manifest into a [`Scene`] rooted at `dir`.
 pub fn scene_from_manifest(dir: &Path, m: &Manifest, source: &str) -> Result<Scene, DataError> {
+    scene_from_manifest_with(dir, m, source, false)
+}
+
+/// [`scene_from_manifest`]; with `skip_bad` frames with a degenerate pose are left out and
+/// listed in `LoadReport::bad`.
+fn scene_from_manifest_with(
+    dir: &Path,
+    m: &Manifest,
+    source: &str,
+    skip_bad: bool,
+) -> Result<Scene, DataError> {
     let mut report = LoadReport::default();
     let mut frames = Vec::with_capacity(m.frames.len());
     for (i, rec) in m.frames.iter().enumerate() {
@@ -219,9 +241,24 @@ pub fn scene_from_manifest(dir: &Path, m: &Manifest, source: &str) -> Result<Sce
                 format!("camera index {} out of range", rec.camera),
             )
         })?;
-        let (pose, dev) = Pose::from_world_from_cam_matrix(&rec.pose_matrix()).map_err(|e| {
-            DataError::parse(source, 1, format!("{field}.world_from_cam"), e.to_string())
-        })?;
+        let (pose, dev) = match Pose::from_world_from_cam_matrix(&rec.pose_matrix()) {
+            Ok(p) => p,
+            Err(e) => {
+                let e =
+                    DataError::parse(source, 1, format!("{field}.world_from_cam"), e.to_string());
+                if !skip_bad {
+                    return Err(e);
+                }
+                report.skipped += 1;
+                report
+                    .warnings
+                    .push(format!("{e}; frame skipped (--skip-bad)"));
+                report
+                    .bad
+                    .push(crate::Skipped::new(source, Some(&rec.name), &e));
+                continue;
+            }
+        };
         if dev > 1e-6 {
             report.warnings.push(format!(
                 "{source}: {field}: rotation orthogonality error {dev:.2e}, projected onto SO(3)"
@@ -338,6 +375,40 @@ mod tests {
         );
         let back = manifest_from_scene(&scene, dir.path(), 0.001);
         assert_eq!(back.frames[0].image, "images/a.png");
+    }
+
+    #[test]
+    fn a_degenerate_pose_stops_the_reader_unless_bad_frames_are_skipped() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut m = Manifest::new("t", 0.001);
+        m.cameras
+            .push(PinholeCamera::new(32, 24, 30.0, 30.0, 15.5, 11.5).unwrap());
+        for (name, scale) in [("a", 1.0), ("b", 0.0), ("c", 1.0)] {
+            let mut world_from_cam = pose_row_major(&Pose::identity());
+            for v in &mut world_from_cam[..11] {
+                *v *= scale; // b: a zero rotation block
+            }
+            m.frames.push(FrameRecord {
+                name: name.into(),
+                image: format!("images/{name}.png"),
+                depth: None,
+                camera: 0,
+                split: Split::Train,
+                sequence: None,
+                world_from_cam,
+                depth_invalid: None,
+                depth_registration: None,
+            });
+        }
+        write_manifest(dir.path(), &m).unwrap();
+        let err = read(dir.path()).unwrap_err().to_string();
+        assert!(err.contains("frames[1] (b).world_from_cam"), "{err}");
+        let scene = read_with_options(dir.path(), false, true).unwrap();
+        let names: Vec<&str> = scene.frames.iter().map(|f| f.name.as_str()).collect();
+        assert_eq!(names, vec!["a", "c"]);
+        assert_eq!(scene.report.bad.len(), 1);
+        assert_eq!(scene.report.bad[0].frame.as_deref(), Some("b"));
+        assert!(scene.report.bad[0].file.ends_with("dataset.json"));
     }
 
     #[test]

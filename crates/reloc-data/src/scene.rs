@@ -69,6 +69,38 @@ pub struct LoadReport {
     pub skipped: usize,
     /// Whether intrinsics were not in the files and defaults were used.
     pub default_intrinsics: bool,
+    /// Entries that could not be read and were left out because the reader was asked to skip
+    /// bad entries (`OpenOptions::skip_bad`, `--skip-bad`); without it they are errors.
+    #[serde(default)]
+    pub bad: Vec<Skipped>,
+}
+
+/// A frame or file left out under `--skip-bad`, and why: what a command lists in its
+/// `skipped.json`.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Skipped {
+    /// The file that could not be read (a pose list with its line, an image, a depth map).
+    pub file: String,
+    /// The frame it belonged to, where known.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frame: Option<String>,
+    /// The error, as it would have been reported without `--skip-bad`.
+    pub reason: String,
+}
+
+impl Skipped {
+    /// One entry from an error (`file` names the file; the error's text is the reason).
+    pub fn new(
+        file: impl Into<String>,
+        frame: Option<&str>,
+        reason: impl std::fmt::Display,
+    ) -> Self {
+        Self {
+            file: file.into(),
+            frame: frame.map(str::to_string),
+            reason: reason.to_string(),
+        }
+    }
 }
 
 impl LoadReport {
@@ -77,6 +109,7 @@ impl LoadReport {
         self.non_unit_quaternions += other.non_unit_quaternions;
         self.skipped += other.skipped;
         self.default_intrinsics |= other.default_intrinsics;
+        self.bad.extend(other.bad);
     }
 }
 

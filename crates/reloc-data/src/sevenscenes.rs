@@ -70,6 +70,11 @@ pub struct SevenScenesOptions {
     /// mismatch; [`SevenScenesOptions::kinect`] measures what that costs.
     #[serde(default)]
     pub register_depth: Option<crate::DepthRegistration>,
+    /// A frame whose pose file cannot be read (not text, a number that is not finite, a
+    /// degenerate rotation) is left out and listed in `LoadReport::bad` instead of stopping the
+    /// reader (`--skip-bad`).
+    #[serde(default)]
+    pub skip_bad: bool,
 }
 
 impl SevenScenesOptions {
@@ -82,6 +87,7 @@ impl SevenScenesOptions {
             prefer_intrinsics_file: false,
             splits_dir: None,
             register_depth: Some(crate::DepthRegistration::kinect_7scenes()),
+            skip_bad: false,
         }
     }
 }
@@ -97,6 +103,7 @@ impl Default for SevenScenesOptions {
             prefer_intrinsics_file: true,
             splits_dir: None,
             register_depth: None,
+            skip_bad: false,
         }
     }
 }
@@ -316,12 +323,19 @@ pub fn open_scene(dir: &Path, options: &SevenScenesOptions) -> Result<Scene, Dat
             };
             let (pose, dev) = match parsed {
                 Ok(p) => p,
-                Err(e) => {
-                    // Real 7-Scenes has no corrupt poses, but a bad file must not stop the scene.
+                Err(e) if options.skip_bad => {
                     report.skipped += 1;
-                    report.warnings.push(format!("{e}; frame skipped"));
+                    report
+                        .warnings
+                        .push(format!("{e}; frame skipped (--skip-bad)"));
+                    report.bad.push(crate::Skipped::new(
+                        pose_path.display().to_string(),
+                        Some(&format!("{seq_name}/{stem}")),
+                        &e,
+                    ));
                     continue;
                 }
+                Err(e) => return Err(e),
             };
             if dev > 1e-2 {
                 report.warnings.push(format!(
@@ -401,6 +415,40 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("orthogonality"), "{err}");
+    }
+
+    #[test]
+    fn a_bad_pose_file_stops_the_scene_unless_bad_frames_are_skipped() {
+        let dir = tempfile::tempdir().unwrap();
+        let seq = dir.path().join("seq-01");
+        std::fs::create_dir_all(&seq).unwrap();
+        let good = "1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n";
+        std::fs::write(seq.join("frame-000000.pose.txt"), good).unwrap();
+        std::fs::write(
+            seq.join("frame-000001.pose.txt"),
+            "1 0 0 nan\n0 1 0 0\n0 0 1 0\n0 0 0 1\n",
+        )
+        .unwrap();
+        std::fs::write(seq.join("frame-000002.pose.txt"), good).unwrap();
+        let err = open_scene(dir.path(), &SevenScenesOptions::default())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("frame-000001.pose.txt") && err.contains("not finite"),
+            "{err}"
+        );
+        let options = SevenScenesOptions {
+            skip_bad: true,
+            ..SevenScenesOptions::default()
+        };
+        let scene = open_scene(dir.path(), &options).unwrap();
+        assert_eq!(scene.frames.len(), 2);
+        assert_eq!(scene.report.bad.len(), 1);
+        assert!(scene.report.bad[0].file.ends_with("frame-000001.pose.txt"));
+        assert_eq!(
+            scene.report.bad[0].frame.as_deref(),
+            Some("seq-01/frame-000001")
+        );
     }
 
     #[test]
