@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 use clap::Args;
 use reloc_pipeline::analyze;
+use reloc_pipeline::screen::Needs;
 
 #[derive(Args, Debug)]
 pub struct AnalyzeArgs {
@@ -26,14 +27,16 @@ pub struct AnalyzeArgs {
 }
 
 pub fn run(args: &AnalyzeArgs) -> Result<()> {
-    let scene = crate::dataset::open(&args.dataset)?;
+    let opened = crate::dataset::open_for(&args.dataset, Needs::poses_only())?;
+    let scene = &opened.scene;
     crate::print_warnings(&scene.report.warnings);
-    let (analysis, angles) = analyze::analyze_scene(&scene, args.yaw_radius_deg, args.radius_m)?;
+    let (analysis, angles) = analyze::analyze_scene(scene, args.yaw_radius_deg, args.radius_m)?;
     let out = args
         .out
         .clone()
         .unwrap_or_else(|| crate::default_out("analyze", &scene.name));
     analyze::write(&out, &analysis, &angles)?;
+    opened.finish(&out, false, &[])?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&analysis)?);
     } else {

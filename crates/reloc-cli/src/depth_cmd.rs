@@ -6,6 +6,7 @@ use anyhow::Result;
 use clap::Args;
 use reloc_pipeline::depth::{self, DepthOptions, DepthOutcome};
 use reloc_pipeline::options::{DenseSource, FrameSplit, SparseSource};
+use reloc_pipeline::screen::Needs;
 
 #[derive(Args, Debug, Clone)]
 pub struct DepthArgs {
@@ -34,24 +35,21 @@ pub struct DepthArgs {
     pub split: FrameSplit,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Skip (and list) frames whose names cannot name a file safely (`..`, absolute paths,
-    /// control characters, names colliding after mapping) instead of stopping.
-    #[arg(long)]
-    pub skip_bad: bool,
 }
 
 pub fn run(args: &DepthArgs) -> Result<DepthOutcome> {
-    let scene = crate::dataset::open(&args.dataset)?;
+    let opened = crate::dataset::open_for(&args.dataset, Needs::images_and_depth(args.split))?;
+    let scene = &opened.scene;
     let options = DepthOptions {
         sparse: args.sparse.clone(),
         dense: args.dense.clone(),
         short_side: args.short_side,
         split: args.split,
         seed: args.seed,
-        skip_bad: args.skip_bad,
+        skip_bad: crate::dataset::skip_bad(),
     };
     let o = depth::run(
-        &scene,
+        scene,
         &options,
         &args.out,
         &crate::progress::Bars::default(),
@@ -62,6 +60,11 @@ pub fn run(args: &DepthArgs) -> Result<DepthOutcome> {
     for f in &o.skipped {
         eprintln!("skipped: {f}");
     }
+    opened.finish(
+        &args.out,
+        false,
+        &crate::dataset::stage_skipped(&args.dataset, &o.skipped),
+    )?;
     eprintln!(
         "depth: {} maps written to {} ({} failed, {} skipped); mean sparse fraction {:.3}; mean median relative error vs dataset depth {:.4}",
         o.maps,

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use reloc_pipeline::index::{self, DescriptorSource, SavedIndex};
-use reloc_pipeline::options::DescriptorKind;
+use reloc_pipeline::options::{DescriptorKind, FrameSplit};
 
 #[derive(Subcommand, Debug)]
 pub enum IndexCommand {
@@ -63,9 +63,13 @@ pub fn run(cmd: &IndexCommand) -> Result<()> {
                 a.gem_weights.as_deref(),
                 a.gem_depth,
             )?;
-            let scene = crate::dataset::open(&a.dataset)?;
-            let saved = index::build(&scene, a.short_side, source)?;
+            let opened = crate::dataset::open_for(
+                &a.dataset,
+                reloc_pipeline::screen::Needs::images(FrameSplit::Train),
+            )?;
+            let saved = index::build(&opened.scene, a.short_side, source)?;
             saved.save(&a.out)?;
+            opened.finish(&a.out, true, &[])?;
             eprintln!(
                 "index: {} map images, {}-d descriptors, written to {}",
                 saved.names.len(),

@@ -108,10 +108,17 @@ pub fn run(args: &LocalizeArgs) -> Result<()> {
         refine: None,
     };
     let device = reloc_train::select_device(&args.device)?;
-    let scene = crate::dataset::open(&args.dataset)?;
+    // Map and query images; the map frames' own depth when the refinement reads it.
+    let needs = reloc_pipeline::screen::Needs {
+        split: reloc_pipeline::options::FrameSplit::All,
+        image: true,
+        depth: args.refine.is_some() && args.refine_depth.is_none(),
+    };
+    let opened = crate::dataset::open_for(&args.dataset, needs)?;
+    let scene = &opened.scene;
     let options = LocalizeOptions {
         refine: match args.refine.as_deref() {
-            Some(_) => Some(refine_options(args, &scene)?),
+            Some(_) => Some(refine_options(args, scene)?),
             None => None,
         },
         ..options
@@ -121,12 +128,13 @@ pub fn run(args: &LocalizeArgs) -> Result<()> {
         reloc_pipeline::error::fs::write_json(&args.out.join("refine_config.json"), r)?;
     }
     let (_, speed) = localize::run(
-        &scene,
+        scene,
         &options,
         &args.out,
         &device,
         &crate::progress::Bars::default(),
     )?;
+    opened.finish(&args.out, false, &[])?;
     eprintln!(
         "localize: {} queries; retrieval {:.0} images/s, regression {:.1} images/s, total {:.1} images/s; predictions in {}/predictions{{.json,_hloc.txt,_cambridge.txt}}",
         speed.queries, speed.retrieval_images_per_sec, speed.regression_images_per_sec, speed.total_images_per_sec, args.out.display()

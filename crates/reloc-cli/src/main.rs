@@ -43,6 +43,13 @@ struct Cli {
     /// `reloc split` say so themselves and need no flag.
     #[arg(long, global = true)]
     allow_outside_files: bool,
+    /// Go on past input files that cannot be read (a truncated image, a depth map of another
+    /// shape, a pose that is not a number, a file a split lists that is missing, a frame name
+    /// that cannot name an output file safely): leave those frames out, print them, and list
+    /// them in the output's `skipped.json`. Without it, the first such file stops the command
+    /// with one error naming it.
+    #[arg(long, global = true)]
+    skip_bad: bool,
     #[command(subcommand)]
     command: Command,
 }
@@ -92,6 +99,7 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     dataset::set_options(reloc_data::OpenOptions {
         allow_outside: cli.allow_outside_files,
+        skip_bad: cli.skip_bad,
         ..cli.seven_scenes.open_options()
     });
     match cli.command {

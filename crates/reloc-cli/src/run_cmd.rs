@@ -69,7 +69,11 @@ pub struct RunArgs {
 
 pub fn run(args: &RunArgs, reader: reloc_pipeline::options::SevenScenesReading) -> Result<()> {
     let device = reloc_train::select_device(&args.device)?;
-    let scene = crate::dataset::open(&args.dataset)?;
+    let opened = crate::dataset::open_for(
+        &args.dataset,
+        reloc_pipeline::screen::Needs::images_and_depth(reloc_pipeline::options::FrameSplit::All),
+    )?;
+    let scene = &opened.scene;
     crate::print_warnings(&scene.report.warnings);
     let imagenet_weights = if args.preset.uses_mobilenet() {
         let w = crate::demo::imagenet_mobilenet(args.offline);
@@ -99,7 +103,11 @@ pub fn run(args: &RunArgs, reader: reloc_pipeline::options::SevenScenesReading) 
         confirm_above_secs: args.confirm_above_hours * 3600.0,
         reader,
     };
-    let plan = dataset_run::plan_for(&scene, &options)?;
+    let plan = reloc_pipeline::runner::RunPlan {
+        skip_bad: opened.skipped.is_some(),
+        skipped: opened.skipped.clone().unwrap_or_default(),
+        ..dataset_run::plan_for(scene, &options)?
+    };
     let out = args
         .out
         .clone()
@@ -116,7 +124,7 @@ pub fn run(args: &RunArgs, reader: reloc_pipeline::options::SevenScenesReading) 
         out.display()
     );
     let report = reloc_pipeline::runner::run_plan(
-        &scene,
+        scene,
         &plan,
         &out,
         &device,

@@ -24,8 +24,13 @@ pub struct SplitArgs {
 }
 
 pub fn run(args: &SplitArgs) -> Result<()> {
-    let scene = crate::dataset::open(&args.dataset)?;
-    let o = write_split(&scene, &args.train, &args.test, &args.out)?;
+    let opened =
+        crate::dataset::open_for(&args.dataset, reloc_pipeline::screen::Needs::poses_only())?;
+    if opened.skipped.as_ref().is_some_and(|s| !s.is_empty()) {
+        eprintln!("warning: the frame indices of --train/--test count the frames as read: the frames skipped (--skip-bad) are not counted, so the indices after them are one lower each");
+    }
+    let o = write_split(&opened.scene, &args.train, &args.test, &args.out)?;
+    opened.finish(&args.out, false, &[])?;
     eprintln!(
         "split: {} train + {} test frames of {} written to {}",
         o.train_frames,

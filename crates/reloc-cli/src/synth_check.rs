@@ -33,7 +33,12 @@ pub struct SynthCheckArgs {
 }
 
 pub fn run(args: &SynthCheckArgs) -> Result<()> {
-    let scene = crate::dataset::open(&args.dataset)?;
+    // The skipped frames are printed (this command writes no folder).
+    let scene = crate::dataset::open_for(
+        &args.dataset,
+        reloc_pipeline::screen::Needs::images_and_depth(reloc_pipeline::options::FrameSplit::All),
+    )?
+    .scene;
     let options = CheckOptions {
         k: args.k.clone(),
         stride: args.stride,

@@ -5,7 +5,8 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::Args;
-use reloc_pipeline::options::ViewMode;
+use reloc_pipeline::options::{FrameSplit, ViewMode};
+use reloc_pipeline::screen::Needs;
 use reloc_pipeline::synth::{self, SynthOptions};
 use reloc_synth::ScenePreset;
 
@@ -30,23 +31,20 @@ pub struct SynthArgs {
     pub out: PathBuf,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Skip (and list) frames whose names cannot name a file safely (`..`, absolute paths,
-    /// control characters, names colliding after mapping) instead of stopping.
-    #[arg(long)]
-    pub skip_bad: bool,
 }
 
 pub fn run(args: &SynthArgs) -> Result<()> {
-    let scene = crate::dataset::open(&args.dataset)?;
+    let opened = crate::dataset::open_for(&args.dataset, Needs::images(FrameSplit::Train))?;
+    let scene = &opened.scene;
     let options = SynthOptions {
         mode: args.mode,
         per_image: args.per_image,
         preset: args.preset,
         seed: args.seed,
-        skip_bad: args.skip_bad,
+        skip_bad: crate::dataset::skip_bad(),
     };
     let o = synth::write_views(
-        &scene,
+        scene,
         &args.depth,
         &options,
         &args.out,
@@ -55,6 +53,11 @@ pub fn run(args: &SynthArgs) -> Result<()> {
     for f in &o.skipped {
         eprintln!("skipped: {f}");
     }
+    opened.finish(
+        &args.out,
+        false,
+        &crate::dataset::stage_skipped(&args.dataset, &o.skipped),
+    )?;
     eprintln!(
         "synth: {} views ({} usable, mean filled {:.1}%; {} preset) written to {}; contact sheet {}/contact_sheet.png (real | synthetic | mask)",
         o.views, o.usable, 100.0 * o.mean_filled_fraction, o.preset.name(), args.out.display(), args.out.display()

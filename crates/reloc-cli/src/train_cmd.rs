@@ -134,15 +134,19 @@ pub fn run(args: &TrainArgs) -> Result<Option<TrainOutcome>> {
         return Ok(None);
     }
     let device = reloc_train::select_device(&args.device)?;
-    let scene = crate::dataset::open(&args.dataset)?;
+    let opened = crate::dataset::open_for(
+        &args.dataset,
+        reloc_pipeline::screen::Needs::images(reloc_pipeline::options::FrameSplit::All),
+    )?;
     let outcome = train::run(
-        &scene,
+        &opened.scene,
         &args.depth,
         &options,
         &args.out,
         &device,
         &crate::progress::Bars::default(),
     )?;
+    opened.finish(&args.out, false, &[])?;
     if let (true, Some(dir)) = (outcome.features_from_cache, &args.feature_cache) {
         eprintln!("train: real views' features read from {}", dir.display());
     }

@@ -175,7 +175,7 @@ fn parse_row(
     for (k, name) in names.iter().enumerate() {
         v[k] = parse_f64(source, line_no, name, tokens.get(k + 1).copied())?;
     }
-    let extra = check_extra_fields(source, line_no, &tokens, 8, ROW_LAYOUT)?;
+    let extra = check_extra_fields(source, line_no, tokens, 8, ROW_LAYOUT)?;
     if extra > 0 {
         ExtraColumns::count(&mut out.extra_columns, extra, line_no);
     }

@@ -20,11 +20,11 @@ pub enum DataError {
         field: String,
         message: String,
     },
-    #[error("{}: {source}", path.display())]
+    #[error("{}: {cause}", path.display())]
     Io {
         path: PathBuf,
-        #[source]
-        source: std::io::Error,
+        /// Part of the message (not a `source`, so that no report prints it twice).
+        cause: std::io::Error,
     },
     #[error("{}: cannot decode image: {message}", path.display())]
     Image { path: PathBuf, message: String },
@@ -52,7 +52,7 @@ impl DataError {
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
         Self::Io {
             path: path.into(),
-            source,
+            cause: source,
         }
     }
 }

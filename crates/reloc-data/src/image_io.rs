@@ -21,9 +21,18 @@ impl DepthPng for DepthMap {
 }
 
 /// Load a colour image (PNG or JPEG) as 8-bit RGB.
+///
+/// A JPEG without its end-of-image marker is refused as truncated: the JPEG decoder fills a cut
+/// file's missing rows with grey and reports nothing (an interrupted download or copy).
 pub fn load_rgb(path: &Path) -> Result<RgbImage, DataError> {
-    let reader = image::ImageReader::open(path).map_err(|e| DataError::io(path, e))?;
-    let reader = reader
+    let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
+    if let Some(message) = truncated_jpeg(&bytes) {
+        return Err(DataError::Image {
+            path: path.to_path_buf(),
+            message,
+        });
+    }
+    let reader = image::ImageReader::new(std::io::Cursor::new(&bytes))
         .with_guessed_format()
         .map_err(|e| DataError::io(path, e))?;
     let img = reader.decode().map_err(|e| DataError::Image {
@@ -31,6 +40,23 @@ pub fn load_rgb(path: &Path) -> Result<RgbImage, DataError> {
         message: e.to_string(),
     })?;
     Ok(img.to_rgb8())
+}
+
+/// `Some(why)` when `bytes` start like a JPEG (SOI marker `FF D8`) but no end-of-image marker
+/// (`FF D9`) lies in the last KiB: the file was cut. (Entropy-coded data never holds `FF D9`;
+/// a little trailing data after the marker, as some cameras write, is accepted.)
+fn truncated_jpeg(bytes: &[u8]) -> Option<String> {
+    if !bytes.starts_with(&[0xFF, 0xD8]) {
+        return None;
+    }
+    let tail = &bytes[bytes.len().saturating_sub(1024).max(2)..];
+    let has_eoi = tail.windows(2).any(|w| w == [0xFF, 0xD9]);
+    (!has_eoi).then(|| {
+        format!(
+            "JPEG without its end-of-image marker: the file is truncated ({} bytes)",
+            bytes.len()
+        )
+    })
 }
 
 /// Load a colour image and resize it so that its short side is `short_side` pixels, returning the
@@ -206,6 +232,26 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("no depth"));
+    }
+
+    #[test]
+    fn a_truncated_jpeg_is_refused_and_a_whole_one_read() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("a.jpg");
+        let img = RgbImage::from_fn(64, 48, |x, y| image::Rgb([x as u8 * 4, y as u8 * 5, 90]));
+        img.save(&path).unwrap();
+        assert_eq!(load_rgb(&path).unwrap().dimensions(), (64, 48));
+        // Trailing bytes after the end-of-image marker are accepted.
+        let mut bytes = std::fs::read(&path).unwrap();
+        bytes.extend_from_slice(&[0u8; 16]);
+        std::fs::write(&path, &bytes).unwrap();
+        assert!(load_rgb(&path).is_ok());
+        // Cut at two thirds: refused, naming the file.
+        std::fs::write(&path, &bytes[..bytes.len() * 2 / 3]).unwrap();
+        let e = load_rgb(&path).unwrap_err().to_string();
+        assert!(e.contains("a.jpg") && e.contains("truncated"), "{e}");
+        // Not a JPEG: the check does not apply.
+        assert_eq!(truncated_jpeg(b"\x89PNG...."), None);
     }
 
     #[test]

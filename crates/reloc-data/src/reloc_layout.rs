@@ -249,10 +249,6 @@ fn scene_from_manifest_with(
                 if !skip_bad {
                     return Err(e);
                 }
-                report.skipped += 1;
-                report
-                    .warnings
-                    .push(format!("{e}; frame skipped (--skip-bad)"));
                 report
                     .bad
                     .push(crate::Skipped::new(source, Some(&rec.name), &e));

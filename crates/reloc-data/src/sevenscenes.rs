@@ -241,6 +241,23 @@ fn sequence_dirs(dir: &Path) -> Result<Vec<(u32, PathBuf)>, DataError> {
     Ok(out)
 }
 
+/// The size of the first `frame-*.color.{png,jpg}` of the first sequence (header only).
+fn first_colour_size(dir: &Path) -> Option<(u32, u32)> {
+    let (_, seq) = sequence_dirs(dir).ok()?.into_iter().next()?;
+    let mut names: Vec<PathBuf> = std::fs::read_dir(&seq)
+        .ok()?
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| {
+            p.file_name().map(|n| n.to_string_lossy()).is_some_and(|n| {
+                n.starts_with("frame-") && (n.ends_with(".color.png") || n.ends_with(".color.jpg"))
+            })
+        })
+        .collect();
+    names.sort();
+    image::image_dimensions(names.first()?).ok()
+}
+
 /// Open a 7-Scenes scene folder.
 pub fn open_scene(dir: &Path, options: &SevenScenesOptions) -> Result<Scene, DataError> {
     let mut report = LoadReport::default();
@@ -250,11 +267,14 @@ pub fn open_scene(dir: &Path, options: &SevenScenesOptions) -> Result<Scene, Dat
         && options.intrinsics == SevenScenesIntrinsics::default()
         && intr_path.is_file()
     {
+        // The file's intrinsics are in pixels of the stored images: their size is that of the
+        // first colour image (640x480 in 7-Scenes; a copy written at another size says so).
+        let (width, height) = first_colour_size(dir).unwrap_or((640, 480));
         camera = parse_intrinsics(
             &read_text(&intr_path)?,
             &intr_path.display().to_string(),
-            640,
-            480,
+            width,
+            height,
         )?;
     }
     let registration = options.register_depth.map(|r| crate::DepthRegistration {
@@ -324,10 +344,6 @@ pub fn open_scene(dir: &Path, options: &SevenScenesOptions) -> Result<Scene, Dat
             let (pose, dev) = match parsed {
                 Ok(p) => p,
                 Err(e) if options.skip_bad => {
-                    report.skipped += 1;
-                    report
-                        .warnings
-                        .push(format!("{e}; frame skipped (--skip-bad)"));
                     report.bad.push(crate::Skipped::new(
                         pose_path.display().to_string(),
                         Some(&format!("{seq_name}/{stem}")),

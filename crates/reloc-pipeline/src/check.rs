@@ -8,7 +8,7 @@ use std::path::Path;
 use image::RgbImage;
 use rayon::prelude::*;
 use reloc_data::depth_set::{self, DepthSet};
-use reloc_data::{load_depth, load_rgb_resized, DepthMap, Frame, Scene};
+use reloc_data::{load_frame_depth, load_rgb_resized, DepthMap, Frame, Scene};
 use reloc_geometry::PinholeCamera;
 use reloc_synth::metrics::masked_psnr;
 use reloc_synth::{synthesize, SourceView, SynthConfig, WarpBuffers};
@@ -85,12 +85,7 @@ fn load(frame: &Frame, short_side: u32, set: Option<(&Path, &DepthSet)>) -> Resu
                 .with_context(|| format!("no fused depth for {}", frame.name))?;
             depth_set::load_map(dir, set, rec)?
         }
-        None => load_depth(
-            frame
-                .depth
-                .as_ref()
-                .with_context(|| format!("frame {} has no depth", frame.name))?,
-        )?,
+        None => load_frame_depth(frame)?,
     };
     let depth = depth.resized_nearest(camera.width, camera.height);
     Ok(Loaded { rgb, depth, camera })

@@ -123,6 +123,8 @@ pub fn run(
             seed: args.seed,
             ..crate::refine::config_for(&scene, None)?
         }),
+        skip_bad: false,
+        skipped: Vec::new(),
     };
     run_plan(&scene, &plan, out, device, progress, timings)
 }

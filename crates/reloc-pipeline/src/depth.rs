@@ -10,7 +10,7 @@ use rand::SeedableRng;
 use rayon::prelude::*;
 use reloc_data::depth_set::{self, DepthSet, DepthSetFrame};
 use reloc_data::DepthPng;
-use reloc_data::{load_depth, load_rgb_resized, Frame, Scene};
+use reloc_data::{load_frame_depth, load_rgb_resized, Frame, Scene};
 use reloc_depth::dense::FilePrior;
 use reloc_depth::fuse::depth_error;
 use reloc_depth::simulate::{simulate_prior, simulate_sparse, SimulationConfig};
@@ -34,8 +34,9 @@ pub struct DepthOptions {
     /// Which frames (`Train`: what synthesis and training read).
     pub split: FrameSplit,
     pub seed: u64,
-    /// Frames whose names cannot name a file safely (`reloc_data::safe_path`) are skipped and
-    /// listed in [`DepthOutcome::skipped`] instead of stopping the stage.
+    /// Frames whose names cannot name a file safely (`reloc_data::safe_path`), or whose image
+    /// or depth cannot be read, are skipped and listed in [`DepthOutcome::skipped`] instead of
+    /// stopping the stage (fusion failures on readable files are counted either way).
     #[serde(default)]
     pub skip_bad: bool,
 }
@@ -47,7 +48,7 @@ pub struct DepthOutcome {
     pub maps: usize,
     /// One message per frame that failed.
     pub failures: Vec<String>,
-    /// With `skip_bad`: one message per frame skipped for its name.
+    /// With `skip_bad`: one message per frame skipped for its name or an unreadable file.
     #[serde(default)]
     pub skipped: Vec<String>,
     /// Mean fraction of pixels with sparse depth.
@@ -57,6 +58,22 @@ pub struct DepthOutcome {
     /// the frames have none).
     #[serde(with = "reloc_geometry::json_f64")]
     pub mean_median_rel_error: f64,
+}
+
+/// One frame's depth-set record and its preview tiles (every `preview_step`-th frame).
+type Made = (DepthSetFrame, Option<Vec<image::RgbImage>>);
+
+/// Why a frame has no map: its image or depth could not be read (a bad file: the stage stops,
+/// or with `skip_bad` lists it), or fusing failed on good files (counted in `failures`).
+enum Failure {
+    File(crate::PipelineError),
+    Frame(crate::PipelineError),
+}
+
+impl Failure {
+    fn file(e: reloc_data::DataError) -> Self {
+        Self::File(e.into())
+    }
 }
 
 enum Sparse {
@@ -152,19 +169,25 @@ pub fn run(
     progress.start("fusing depth", frames.len() as u64);
     let align = AlignConfig::default();
     let preview_step = (frames.len() / 6).max(1);
-    let results: Vec<Result<(DepthSetFrame, Option<Vec<image::RgbImage>>)>> = frames
+    let results: Vec<std::result::Result<Made, Failure>> = frames
         .par_iter()
         .enumerate()
-        .map(
-            |(k, f)| -> Result<(DepthSetFrame, Option<Vec<image::RgbImage>>)> {
-                let short = args
-                    .short_side
-                    .unwrap_or(f.camera.width.min(f.camera.height));
-                let (rgb, cam) = load_rgb_resized(&f.image_path, &f.camera, short)?;
-                let own = match &f.depth {
-                    Some(d) => Some(load_depth(d)?.resized_nearest(cam.width, cam.height)),
-                    None => None,
-                };
+        .map(|(k, f)| -> std::result::Result<Made, Failure> {
+            let short = args
+                .short_side
+                .unwrap_or(f.camera.width.min(f.camera.height));
+            // The frame's files: an error here is a bad file, which stops the stage.
+            let (rgb, cam) =
+                load_rgb_resized(&f.image_path, &f.camera, short).map_err(Failure::file)?;
+            let own = match &f.depth {
+                Some(_) => Some(
+                    load_frame_depth(f)
+                        .map_err(Failure::file)?
+                        .resized_nearest(cam.width, cam.height),
+                ),
+                None => None,
+            };
+            (|| -> Result<Made> {
                 let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(reloc_geometry::seed::mix(
                     args.seed, k as u64,
                 ));
@@ -239,8 +262,9 @@ pub fn run(
                     },
                     tiles,
                 ))
-            },
-        )
+            })()
+            .map_err(Failure::Frame)
+        })
         .collect();
     progress.finish();
     let mut set = DepthSet::new(scale_m, args.sparse.to_string(), args.dense.to_string());
@@ -252,7 +276,10 @@ pub fn run(
                 set.frames.push(f);
                 rows.extend(tiles);
             }
-            Err(e) => failures.push(format!("{e:#}")),
+            Err(Failure::Frame(e)) => failures.push(format!("{e:#}")),
+            Err(Failure::File(e)) if args.skip_bad => skipped.push(e.to_string()),
+            // The first bad file in frame order; no manifest is written.
+            Err(Failure::File(e)) => return Err(e),
         }
     }
     if set.frames.is_empty() {

@@ -35,6 +35,7 @@ pub mod plots;
 pub mod progress;
 pub mod refine;
 pub mod runner;
+pub mod screen;
 pub mod sheet;
 pub mod split;
 pub mod synth;

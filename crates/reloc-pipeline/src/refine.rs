@@ -99,7 +99,7 @@ fn load_gray(frame: &Frame, short_side: u32) -> Result<(GrayImage, PinholeCamera
 fn map_depth(frame: &Frame, source: &MapDepth, fused: Option<&FusedSet>) -> Result<DepthMap> {
     match source {
         MapDepth::Dataset => match &frame.depth {
-            Some(d) => Ok(reloc_data::load_depth(d)?),
+            Some(_) => Ok(reloc_data::load_frame_depth(frame)?),
             None => bail!(
                 "map frame {} has no depth of its own: refine with the fused depth of `reloc depth` (--refine-depth DIR)",
                 frame.name

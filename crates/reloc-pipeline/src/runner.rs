@@ -176,6 +176,13 @@ pub struct RunPlan {
     /// with the frames' own depth (where they have it) and with the fused depth. `None`: none.
     #[serde(default)]
     pub refine: Option<reloc_refine::RefineConfig>,
+    /// `--skip-bad` was given: the frames in `skipped` were left out before the run
+    /// ([`crate::screen`]); they are listed in the report and `skipped.json`, and the commands
+    /// in `commands.txt` carry the flag.
+    #[serde(default)]
+    pub skip_bad: bool,
+    #[serde(default)]
+    pub skipped: Vec<reloc_data::Skipped>,
 }
 
 impl RunPlan {
@@ -258,10 +265,14 @@ pub fn commands_txt(
     };
     let d = q(dataset);
     let o = |sub: &str| q(&out.join(sub));
-    let reader = match plan.reader {
-        crate::options::SevenScenesReading::File => "",
-        crate::options::SevenScenesReading::Kinect => "--seven-scenes kinect ",
-    };
+    let reader = format!(
+        "{}{}",
+        match plan.reader {
+            crate::options::SevenScenesReading::File => "",
+            crate::options::SevenScenesReading::Kinect => "--seven-scenes kinect ",
+        },
+        if plan.skip_bad { "--skip-bad " } else { "" }
+    );
     let mut c = format!(
         "# The stages of this run as single reloc commands (run from the folder reloc ran in).\n\nreloc {reader}analyze {d} --out {}\n",
         o("analysis")
@@ -426,6 +437,9 @@ pub fn run_plan(
         .2
         .source_max_rotation_deg;
     fs::write_json(&out.join("plan.json"), plan)?;
+    if plan.skip_bad {
+        crate::screen::write_skipped(&out.join(crate::screen::SKIPPED_FILE), &plan.skipped)?;
+    }
     fs::write(
         &out.join("commands.txt"),
         commands_txt(&scene.root, plan, oracle_deg, out),
@@ -1278,6 +1292,25 @@ fn depth_description(d: &DepthOptions) -> String {
     format!("{sparse} + {dense}")
 }
 
+/// The report's note of what `--skip-bad` left out (the first ten; all in `skipped.json`).
+fn skipped_paragraph(skipped: &[reloc_data::Skipped]) -> String {
+    if skipped.is_empty() {
+        return "Run with `--skip-bad`: every file could be read, nothing was skipped.\n\n".into();
+    }
+    let mut r = format!(
+        "**{} frame(s) left out (`--skip-bad`)**, their files could not be read (all in [`skipped.json`](skipped.json)):\n\n",
+        skipped.len()
+    );
+    for k in skipped.iter().take(10) {
+        r.push_str(&format!("- `{}`: {}\n", k.file, k.reason));
+    }
+    if skipped.len() > 10 {
+        r.push_str(&format!("- … and {} more\n", skipped.len() - 10));
+    }
+    r.push('\n');
+    r
+}
+
 /// `report.md` from the stages' typed results.
 fn report_markdown(
     plan: &RunPlan,
@@ -1293,6 +1326,9 @@ fn report_markdown(
     } else {
         ""
     };
+    if plan.skip_bad {
+        r.push_str(&skipped_paragraph(&plan.skipped));
+    }
     r.push_str(&format!("Stages: {world}pose-bias analysis, depth fusion ({}), Out-of-Distribution view synthesis, synthesis check, training (real only, In-Distribution, Out-of-Distribution; the `cpu` preset — torchvision's ImageNet MobileNetV2 frozen, the correlation-volume head — when the weights are here, `cpu-scratch` without them, `paper` with `--paper`; each model's config is in its `train-*/config.json`), localisation of the test set (the pipeline's retrieval — GeM on the ImageNet MobileNetV2, or the weight-free colour histogram without weights — + relative pose) and evaluation. Rows marked *oracle NN, diagnostic* replace retrieval by the map image a perfect retrieval would return (chosen from the test ground truth: the nearest camera centre within the synthesis source rotation limit); they are not a method, they show how much of the error is retrieval and how much regression.\n\n", depth_description(&plan.depth)));
     {
         let rows = &res.rows;

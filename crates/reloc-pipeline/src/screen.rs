@@ -41,6 +41,15 @@ impl Needs {
         }
     }
 
+    /// No file of any frame (the poses only): screening only lists what the reader left out.
+    pub fn poses_only() -> Self {
+        Self {
+            split: FrameSplit::All,
+            image: false,
+            depth: false,
+        }
+    }
+
     /// The images and the frames' own depth of `split`.
     pub fn images_and_depth(split: FrameSplit) -> Self {
         Self {
@@ -63,8 +72,14 @@ pub struct Screened {
 /// file that cannot be read.
 pub fn screen(scene: &Scene, needs: Needs, progress: &dyn Progress) -> Screened {
     let admitted: Vec<usize> = (0..scene.frames.len())
-        .filter(|&i| needs.split.admits(scene.frames[i].split))
+        .filter(|&i| (needs.image || needs.depth) && needs.split.admits(scene.frames[i].split))
         .collect();
+    if admitted.is_empty() {
+        return Screened {
+            scene: scene.clone(),
+            skipped: scene.report.bad.clone(),
+        };
+    }
     progress.start("checking files (--skip-bad)", admitted.len() as u64);
     let faults: Vec<Option<Skipped>> = admitted
         .par_iter()
@@ -206,9 +221,17 @@ mod tests {
         );
         let kept: Vec<&str> = s.scene.frames.iter().map(|f| f.name.as_str()).collect();
         assert_eq!(kept, vec!["a", "t"]);
-        let frames: Vec<&str> = s.skipped.iter().filter_map(|k| k.frame.as_deref()).collect();
+        let frames: Vec<&str> = s
+            .skipped
+            .iter()
+            .filter_map(|k| k.frame.as_deref())
+            .collect();
         assert_eq!(frames, vec!["z", "b", "c", "e"]);
-        assert!(s.skipped[1].reason.contains("cannot decode"), "{:?}", s.skipped[1]);
+        assert!(
+            s.skipped[1].reason.contains("cannot decode"),
+            "{:?}",
+            s.skipped[1]
+        );
         assert!(s.skipped[2].file.ends_with("c.png"));
         assert!(s.skipped[3].file.ends_with("e.depth.png") && s.skipped[3].reason.contains("5x5"));
         // Images only: e's depth is not read, so e stays.
