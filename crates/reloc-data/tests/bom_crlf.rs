@@ -175,21 +175,22 @@ fn a_list_that_is_not_utf8_names_the_byte_offset() {
 }
 
 #[test]
-fn a_seven_scenes_pose_file_that_is_not_text_is_skipped_with_its_offset() {
+fn a_seven_scenes_pose_file_that_is_not_text_stops_the_reader_or_is_skipped_with_its_offset() {
     let dir = tempfile::tempdir().unwrap();
     write(
         &dir.path().join("seq-01/frame-000000.pose.txt"),
         "1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n",
     );
     std::fs::write(dir.path().join("seq-01/frame-000001.pose.txt"), b"1 0\x00").unwrap();
-    let s = reloc_data::open(dir.path()).unwrap();
-    assert_eq!((s.frames.len(), s.report.skipped), (1, 1));
-    assert!(
-        s.report.warnings.iter().any(|w| w.contains(
-            "frame-000001.pose.txt: byte offset 3: field `text`: NUL byte: a binary file, not a \
-             text file; frame skipped"
-        )),
-        "{:?}",
-        s.report.warnings
-    );
+    let why = "frame-000001.pose.txt: byte offset 3: field `text`: NUL byte: a binary file, not a \
+               text file";
+    let err = reloc_data::open(dir.path()).unwrap_err().to_string();
+    assert!(err.contains(why), "{err}");
+    let options = reloc_data::OpenOptions {
+        skip_bad: true,
+        ..Default::default()
+    };
+    let s = reloc_data::open_with(dir.path(), &options).unwrap();
+    assert_eq!((s.frames.len(), s.report.bad.len()), (1, 1));
+    assert!(s.report.bad[0].reason.contains(why), "{:?}", s.report.bad);
 }

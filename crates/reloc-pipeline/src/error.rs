@@ -191,7 +191,26 @@ pub mod fs {
         if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
             create_dir_all(parent)?;
         }
-        image.save(path).map_err(|cause| PipelineError::Image {
+        // Encoded in memory, written beside and renamed into place: a process killed while
+        // writing leaves a `*.tmp-image` file, never a truncated image under the final name
+        // (no fsync: atomic against a kill, not a power cut, and cheap for thousands of views).
+        let format = image::ImageFormat::from_path(path).map_err(|cause| PipelineError::Image {
+            path: path.to_path_buf(),
+            cause,
+        })?;
+        let mut bytes = std::io::Cursor::new(Vec::new());
+        image
+            .write_to(&mut bytes, format)
+            .map_err(|cause| PipelineError::Image {
+                path: path.to_path_buf(),
+                cause,
+            })?;
+        let tmp = path.with_extension("tmp-image");
+        std::fs::write(&tmp, bytes.into_inner()).map_err(|cause| PipelineError::Io {
+            path: tmp.clone(),
+            cause,
+        })?;
+        std::fs::rename(&tmp, path).map_err(|cause| PipelineError::Io {
             path: path.to_path_buf(),
             cause,
         })
