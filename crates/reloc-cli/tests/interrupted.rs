@@ -1,8 +1,9 @@
 //! Stages killed at a random moment (SIGKILL) and run again give the same outputs as an
 //! uninterrupted run, byte for byte (the stages are deterministic), and a killed stage never
 //! leaves a manifest that a later stage would read as good (issue 12): `world generate`, `depth`
-//! and `synth`. `reloc train`'s resume
-//! has its own test (`train_resume.rs`).
+//! and `synth` (killed after a share of their files), `index build`, `localize` and `demo`
+//! (killed after a share of their running time; every file a kill leaves under its final name is
+//! complete). `reloc train`'s resume has its own test (`train_resume.rs`).
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests may panic
 
@@ -206,5 +207,233 @@ fn synth_killed_and_rerun_is_identical() {
         .map(|s| s.to_string())
         .chain([out.to_str().unwrap().to_string()])
         .collect()
+    });
+}
+
+/// Starts `reloc args`, kills it (SIGKILL) after `after`, and says whether it was still
+/// running then.
+fn kill_after(args: &[&str], after: Duration) -> bool {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_reloc"))
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let start = std::time::Instant::now();
+    let running = loop {
+        if child.try_wait().unwrap().is_some() {
+            break false;
+        }
+        if start.elapsed() >= after {
+            break true;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    };
+    let _ = child.kill();
+    let _ = child.wait();
+    running
+}
+
+/// Whether two versions of file `p` hold the same: the same bytes, or for a safetensors file
+/// the same tensors (names, dtypes, shapes, bytes) — burn writes its header's metadata keys in
+/// an order that varies from process to process.
+fn same_content(p: &Path, a: &[u8], b: &[u8]) -> bool {
+    if a == b {
+        return true;
+    }
+    if !p.to_string_lossy().ends_with(".safetensors") {
+        return false;
+    }
+    let tensors = |bytes: &[u8]| {
+        let st = safetensors::SafeTensors::deserialize(bytes).unwrap();
+        let mut v: Vec<(String, String, Vec<usize>, Vec<u8>)> = st
+            .tensors()
+            .into_iter()
+            .map(|(n, t)| {
+                (
+                    n,
+                    format!("{:?}", t.dtype()),
+                    t.shape().to_vec(),
+                    t.data().to_vec(),
+                )
+            })
+            .collect();
+        v.sort();
+        v
+    };
+    tensors(a) == tensors(b)
+}
+
+/// Files whose content is not deterministic, compared by name only: timings, and training's
+/// resume state (burnpack files, whose byte layout varies from process to process; the weights
+/// they hold are the `checkpoint.safetensors` beside them, compared byte for byte).
+fn timed(p: &Path) -> bool {
+    let name = p.to_string_lossy();
+    if name.contains("/resume/") {
+        return true;
+    }
+    [
+        "throughput.json",
+        "stage.json",
+        "report.md",
+        "report.html",
+        "results.json",
+        "metrics.jsonl",
+        "state.json",
+        "timings",
+    ]
+    .iter()
+    .any(|t| name.contains(t))
+        || name.ends_with(".png")
+}
+
+/// The outputs of `make(out)` run whole equal those of runs killed at `fractions` of the whole
+/// run's time and run again (byte for byte, but for the [`timed`] files); every file a kill
+/// leaves under a final name holds what the whole run wrote there (no half-written file), the
+/// rest are temporary files. Every run writes into the same folder (files may name it), the
+/// whole run's output moved aside before the next.
+fn killed_in_time_and_rerun_is_identical(
+    label: &str,
+    fractions: &[f64],
+    make: impl Fn(&Path) -> Vec<String>,
+) {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let args = make(&out);
+    let a: Vec<&str> = args.iter().map(String::as_str).collect();
+    let t0 = std::time::Instant::now();
+    reloc(&a);
+    let took = t0.elapsed();
+    let expected = files(&out);
+    std::fs::rename(&out, dir.path().join("whole")).unwrap();
+    let final_names = |m: &BTreeMap<PathBuf, Vec<u8>>| -> Vec<PathBuf> {
+        m.keys()
+            .filter(|p| !p.to_string_lossy().contains("tmp-"))
+            .cloned()
+            .collect()
+    };
+    let mut interrupted = 0;
+    for fraction in fractions {
+        if kill_after(&a, took.mul_f64(*fraction)) {
+            interrupted += 1;
+            let left = if out.exists() {
+                files(&out)
+            } else {
+                BTreeMap::new()
+            };
+            println!(
+                "{label}: killed at {fraction} of {took:?}: {} of {} files there",
+                left.len(),
+                expected.len()
+            );
+            for (p, bytes) in &left {
+                if p.to_string_lossy().contains("tmp-") || timed(p) {
+                    continue;
+                }
+                // (The `resume/` files are [`timed`]: burn writes them in place, and training
+                // trusts an epoch's files only once `state.json`'s rename commits it; a resume
+                // removes the others — the rerun below checks the outcome.)
+                if p.to_string_lossy().ends_with("checkpoint.safetensors") {
+                    // Rewritten after every epoch (a resume starts from it): a whole file of
+                    // an earlier epoch, not the last one.
+                    assert!(
+                        safetensors::SafeTensors::deserialize(bytes).is_ok(),
+                        "{label}: a kill at {fraction} of the run left {} half-written",
+                        p.display()
+                    );
+                } else if let Some(want) = expected.get(p) {
+                    assert!(
+                        want == bytes,
+                        "{label}: a kill at {fraction} of the run left {} half-written",
+                        p.display()
+                    );
+                }
+            }
+        }
+        reloc(&a);
+        let got = files(&out);
+        assert_eq!(
+            final_names(&got),
+            final_names(&expected),
+            "{label}: files after a kill at {fraction} of the run and a rerun"
+        );
+        for (p, bytes) in &expected {
+            if timed(p) {
+                continue;
+            }
+            assert!(
+                same_content(p, &got[p], bytes),
+                "{label}: {} differs after a kill at {fraction} and a rerun",
+                p.display()
+            );
+        }
+        std::fs::remove_dir_all(&out).unwrap();
+    }
+    assert!(
+        interrupted > 0,
+        "{label}: every run finished before its kill: the test proved nothing"
+    );
+}
+
+/// A street with 200 training and 40 test frames at 160x90 (enough work to be killed in).
+fn larger_world(dir: &Path) -> String {
+    let ws = dir.join("world").to_str().unwrap().to_string();
+    reloc(&[
+        "world", "generate", "--preset", "street", "--size", "160x90", "--frames", "200,40",
+        "--out", &ws,
+    ]);
+    ws
+}
+
+#[test]
+fn index_build_killed_and_rerun_is_identical() {
+    let dir = tempfile::tempdir().unwrap();
+    let ws = larger_world(dir.path());
+    killed_in_time_and_rerun_is_identical("index build", &[0.2, 0.5, 0.8], |out| {
+        vec![
+            "index".into(),
+            "build".into(),
+            ws.clone(),
+            "--descriptor".into(),
+            "thumbnail".into(),
+            "--out".into(),
+            out.join("index.json").to_str().unwrap().to_string(),
+        ]
+    });
+}
+
+#[test]
+fn localize_killed_and_rerun_is_identical() {
+    let dir = tempfile::tempdir().unwrap();
+    let ws = small_world(dir.path());
+    killed_in_time_and_rerun_is_identical("localize", &[0.2, 0.5, 0.8], |out| {
+        [
+            "localize",
+            "--dataset",
+            &ws,
+            "--retrieval",
+            "histogram",
+            "--refine",
+            "pnp",
+            "--out",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .chain([out.to_str().unwrap().to_string()])
+        .collect()
+    });
+}
+
+/// The demo (quick, weight-free: the same on every machine) killed in the middle and resumed
+/// gives the predictions of an uninterrupted run, byte for byte: no stage marked done is
+/// incomplete, and a stage cut off is redone.
+#[test]
+fn demo_killed_and_resumed_is_identical() {
+    killed_in_time_and_rerun_is_identical("demo", &[0.55], |out| {
+        ["demo", "--quick", "--weight-free", "--out"]
+            .iter()
+            .map(|s| s.to_string())
+            .chain([out.to_str().unwrap().to_string()])
+            .collect()
     });
 }
