@@ -82,3 +82,119 @@ fn an_output_folder_that_cannot_be_created_is_one_clear_error() {
         assert_eq!(names.len(), 3, "{label}: {names:?}");
     }
 }
+
+/// Every file under `root`, relative.
+fn all_files(root: &std::path::Path) -> Vec<std::path::PathBuf> {
+    let mut out = Vec::new();
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.push(p);
+            }
+        }
+    }
+    out
+}
+
+/// A full disk, simulated with a file size limit (`ulimit -f`, SIGXFSZ ignored, so that a write
+/// past the limit fails with EFBIG as a write to a full disk fails with ENOSPC: no tmpfs needs
+/// mounting): each writer stops with one error naming the file it was writing, non-zero exit,
+/// no panic; no temporary file is left, no final manifest is written, and every image it did
+/// write is whole. Two limits: one that stops at the first image, one at the manifest.
+#[test]
+fn a_full_disk_is_one_error_naming_the_file_and_leaves_nothing_partial() {
+    let dir = tempfile::tempdir().unwrap();
+    let w = dir.path().join("world");
+    let ws = w.to_str().unwrap().to_string();
+    reloc(&[
+        "world", "generate", "--preset", "street", "--size", "96x54", "--frames", "40,6", "--out",
+        &ws,
+    ]);
+    let depth = dir.path().join("depth");
+    let ds = depth.to_str().unwrap().to_string();
+    reloc(&[
+        "depth",
+        "--dataset",
+        &ws,
+        "--sparse",
+        "simulate",
+        "--dense",
+        "simulate",
+        "--out",
+        &ds,
+    ]);
+    // (command line with OUT for the output, the file it writes last)
+    let cases: Vec<(String, &str)> = vec![
+        (
+            "world generate --preset street --size 96x54 --frames 40,6 --out OUT".into(),
+            "dataset.json",
+        ),
+        (
+            format!("depth --dataset {ws} --sparse simulate --dense simulate --out OUT"),
+            "depth.json",
+        ),
+        (
+            format!("synth --dataset {ws} --depth {ds} --mode out --per-image 1 --out OUT"),
+            "dataset.json",
+        ),
+        (format!("analyze {ws} --out OUT"), "trajectory.png"),
+        (
+            format!("index build {ws} --descriptor histogram --out OUT/index.json"),
+            "index.json",
+        ),
+        (
+            format!("localize --dataset {ws} --retrieval histogram --out OUT"),
+            "predictions.json",
+        ),
+    ];
+    for blocks in [4, 40] {
+        for (k, (line, last)) in cases.iter().enumerate() {
+            if blocks == 40 && line.starts_with("localize") {
+                continue; // its files are all smaller than 20 KB
+            }
+            let out = dir.path().join(format!("out-{blocks}-{k}"));
+            std::fs::create_dir_all(&out).unwrap();
+            let line = line.replace("OUT", out.to_str().unwrap());
+            let o = std::process::Command::new("sh")
+                .arg("-c")
+                .arg(format!(
+                    "trap '' XFSZ; ulimit -f {blocks}; exec \"$0\" {line}"
+                ))
+                .arg(env!("CARGO_BIN_EXE_reloc"))
+                .env("RUST_BACKTRACE", "0")
+                .output()
+                .unwrap();
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert!(
+                !o.status.success(),
+                "limit {blocks}: reloc {line} succeeded:\n{err}"
+            );
+            assert!(!err.contains("panicked"), "reloc {line}: {err}");
+            assert!(err.contains("File too large"), "reloc {line}: {err}");
+            // One error, naming a file under the output folder.
+            let error_lines: Vec<&str> = err.lines().filter(|l| l.starts_with("Error:")).collect();
+            assert_eq!(error_lines.len(), 1, "reloc {line}: {err}");
+            assert!(
+                error_lines[0].contains(out.to_str().unwrap()),
+                "reloc {line}: the error names no file under {}: {err}",
+                out.display()
+            );
+            let files = all_files(&out);
+            assert!(
+                !out.join(last).exists(),
+                "limit {blocks}: reloc {line}: wrote {last} though it failed"
+            );
+            for f in &files {
+                let name = f.to_string_lossy();
+                assert!(!name.contains("tmp-"), "reloc {line} left {name}");
+                if name.ends_with(".png") {
+                    assert!(image::open(f).is_ok(), "reloc {line} left a broken {name}");
+                }
+            }
+        }
+    }
+}

@@ -160,15 +160,23 @@ pub fn write_manifest(dir: &Path, manifest: &Manifest) -> Result<(), DataError> 
     Ok(())
 }
 
-/// Write a file atomically: to a temporary sibling, then rename.
+/// Write a file atomically: to a temporary sibling (flushed to disk), then rename. A write that
+/// fails (disk full, file size limit, vanished folder) is an error naming `path`, and the
+/// temporary file is removed: nothing partial is left.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), DataError> {
     let tmp = path.with_extension("tmp-write");
-    {
-        let mut f = std::fs::File::create(&tmp).map_err(|e| DataError::io(&tmp, e))?;
-        f.write_all(bytes).map_err(|e| DataError::io(&tmp, e))?;
-        f.sync_all().map_err(|e| DataError::io(&tmp, e))?;
+    let written = std::fs::File::create(&tmp).and_then(|mut f| {
+        f.write_all(bytes)?;
+        f.sync_all()
+    });
+    if let Err(e) = written {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(DataError::io(path, e));
     }
-    std::fs::rename(&tmp, path).map_err(|e| DataError::io(path, e))
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        DataError::io(path, e)
+    })
 }
 
 /// Read a dataset in reloc's layout (files outside its folder refused unless the manifest says

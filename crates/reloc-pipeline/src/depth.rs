@@ -64,9 +64,11 @@ pub struct DepthOutcome {
 type Made = (DepthSetFrame, Option<Vec<image::RgbImage>>);
 
 /// Why a frame has no map: its image or depth could not be read (a bad file: the stage stops,
-/// or with `skip_bad` lists it), or fusing failed on good files (counted in `failures`).
+/// or with `skip_bad` lists it), its map could not be written (the stage stops: a full disk is
+/// not a bad frame), or fusing failed on good files (counted in `failures`).
 enum Failure {
     File(crate::PipelineError),
+    Write(crate::PipelineError),
     Frame(crate::PipelineError),
 }
 
@@ -263,7 +265,12 @@ pub fn run(
                     tiles,
                 ))
             })()
-            .map_err(Failure::Frame)
+            .map_err(|e| match e {
+                crate::PipelineError::Io { .. } | crate::PipelineError::Image { .. } => {
+                    Failure::Write(e)
+                }
+                e => Failure::Frame(e),
+            })
         })
         .collect();
     progress.finish();
@@ -277,6 +284,7 @@ pub fn run(
                 rows.extend(tiles);
             }
             Err(Failure::Frame(e)) => failures.push(format!("{e:#}")),
+            Err(Failure::Write(e)) => return Err(e),
             Err(Failure::File(e)) if args.skip_bad => skipped.push(e.to_string()),
             // The first bad file in frame order; no manifest is written.
             Err(Failure::File(e)) => return Err(e),

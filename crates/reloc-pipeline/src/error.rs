@@ -206,14 +206,15 @@ pub mod fs {
                 cause,
             })?;
         let tmp = path.with_extension("tmp-image");
-        std::fs::write(&tmp, bytes.into_inner()).map_err(|cause| PipelineError::Io {
-            path: tmp.clone(),
-            cause,
-        })?;
-        std::fs::rename(&tmp, path).map_err(|cause| PipelineError::Io {
-            path: path.to_path_buf(),
-            cause,
-        })
+        std::fs::write(&tmp, bytes.into_inner())
+            .and_then(|()| std::fs::rename(&tmp, path))
+            .map_err(|cause| {
+                let _ = std::fs::remove_file(&tmp);
+                PipelineError::Io {
+                    path: path.to_path_buf(),
+                    cause,
+                }
+            })
     }
 }
 

@@ -229,48 +229,53 @@ fn step_points(curve: &ErrorCurve, x_max: f64) -> Vec<(f64, f64)> {
 pub fn cumulative_curves_png(path: &Path, panels: &[CurvePanel]) -> Result<()> {
     ensure_font();
     let n = panels.len().max(1);
-    let root = BitMapBackend::new(path, (620 * n as u32, 460)).into_drawing_area();
-    root.fill(&WHITE).map_err(plot_err(path))?;
-    let areas = root.split_evenly((1, n));
-    for (area, panel) in areas.iter().zip(panels) {
-        let x_max = curve_x_max(&panel.series);
-        let mut chart = ChartBuilder::on(area)
-            .caption(&panel.title, ("sans-serif", 20))
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(55)
-            .build_cartesian_2d(0.0..x_max, 0.0..1.02)
-            .map_err(plot_err(path))?;
-        chart
-            .configure_mesh()
-            .x_desc(panel.x_label)
-            .y_desc("fraction of queries")
-            .label_style(("sans-serif", 14))
-            .draw()
-            .map_err(plot_err(path))?;
-        for (k, (label, curve)) in panel.series.iter().enumerate() {
-            let c = PALETTE[k % PALETTE.len()];
+    let size: (u32, u32) = (620 * n as u32, 460);
+    let mut buf = crate::plots::canvas(size);
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_err(path))?;
+        let areas = root.split_evenly((1, n));
+        for (area, panel) in areas.iter().zip(panels) {
+            let x_max = curve_x_max(&panel.series);
+            let mut chart = ChartBuilder::on(area)
+                .caption(&panel.title, ("sans-serif", 20))
+                .margin(12)
+                .x_label_area_size(40)
+                .y_label_area_size(55)
+                .build_cartesian_2d(0.0..x_max, 0.0..1.02)
+                .map_err(plot_err(path))?;
             chart
-                .draw_series(LineSeries::new(
-                    step_points(curve, x_max),
-                    c.stroke_width(2),
-                ))
-                .map_err(plot_err(path))?
-                .label(label.as_str())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2))
-                });
+                .configure_mesh()
+                .x_desc(panel.x_label)
+                .y_desc("fraction of queries")
+                .label_style(("sans-serif", 14))
+                .draw()
+                .map_err(plot_err(path))?;
+            for (k, (label, curve)) in panel.series.iter().enumerate() {
+                let c = PALETTE[k % PALETTE.len()];
+                chart
+                    .draw_series(LineSeries::new(
+                        step_points(curve, x_max),
+                        c.stroke_width(2),
+                    ))
+                    .map_err(plot_err(path))?
+                    .label(label.as_str())
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2))
+                    });
+            }
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::LowerRight)
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 14))
+                .draw()
+                .map_err(plot_err(path))?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 14))
-            .draw()
-            .map_err(plot_err(path))?;
+        root.present().map_err(plot_err(path))?;
     }
-    root.present().map_err(plot_err(path))?;
+    crate::plots::save_canvas(path, size, buf)?;
     Ok(())
 }
 

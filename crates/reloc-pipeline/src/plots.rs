@@ -33,6 +33,22 @@ pub const PALETTE: [RGBColor; 12] = [
     RGBColor(0, 0, 0),
 ];
 
+/// An RGB canvas of `size` for plotters' bitmap backend (drawn in memory, then written with
+/// [`save_canvas`]: atomically, with a plain error naming the file when the write fails).
+pub(crate) fn canvas(size: (u32, u32)) -> Vec<u8> {
+    vec![0u8; size.0 as usize * size.1 as usize * 3]
+}
+
+/// Writes a drawn [`canvas`] as a PNG through [`crate::error::fs::save_image`].
+pub(crate) fn save_canvas(path: &Path, size: (u32, u32), buf: Vec<u8>) -> Result<()> {
+    let img =
+        image::RgbImage::from_raw(size.0, size.1, buf).ok_or_else(|| PipelineError::Plot {
+            path: path.to_path_buf(),
+            message: "canvas of the wrong size".into(),
+        })?;
+    crate::error::fs::save_image(&img, path)
+}
+
 fn err<E: std::fmt::Debug>(path: &Path) -> impl Fn(E) -> PipelineError + '_ {
     move |e| PipelineError::Plot {
         path: path.to_path_buf(),
@@ -52,57 +68,62 @@ pub fn histograms_png(
     bins: usize,
 ) -> Result<()> {
     ensure_font();
-    let root = BitMapBackend::new(path, (900, 420)).into_drawing_area();
-    root.fill(&WHITE).map_err(err(path))?;
-    let width = (hi - lo) / bins as f64;
-    let hists: Vec<Vec<f64>> = series
-        .iter()
-        .map(|(_, v)| {
-            let h = reloc_geometry::stats::linear_histogram(v, lo, hi, bins);
-            let n = v.len().max(1) as f64;
-            h.into_iter().map(|c| c as f64 / n).collect()
-        })
-        .collect();
-    let ymax = hists
-        .iter()
-        .flatten()
-        .cloned()
-        .fold(0.0, f64::max)
-        .max(1e-6)
-        * 1.1;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 22))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(60)
-        .build_cartesian_2d(lo..hi, 0.0..ymax)
-        .map_err(err(path))?;
-    chart
-        .configure_mesh()
-        .x_desc(x_label)
-        .y_desc("fraction of frames")
-        .label_style(("sans-serif", 14))
-        .draw()
-        .map_err(err(path))?;
-    for (k, ((name, _), h)) in series.iter().zip(&hists).enumerate() {
-        let c = PALETTE[k % PALETTE.len()];
+    let size: (u32, u32) = (900, 420);
+    let mut buf = crate::plots::canvas(size);
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
+        root.fill(&WHITE).map_err(err(path))?;
+        let width = (hi - lo) / bins as f64;
+        let hists: Vec<Vec<f64>> = series
+            .iter()
+            .map(|(_, v)| {
+                let h = reloc_geometry::stats::linear_histogram(v, lo, hi, bins);
+                let n = v.len().max(1) as f64;
+                h.into_iter().map(|c| c as f64 / n).collect()
+            })
+            .collect();
+        let ymax = hists
+            .iter()
+            .flatten()
+            .cloned()
+            .fold(0.0, f64::max)
+            .max(1e-6)
+            * 1.1;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 22))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(lo..hi, 0.0..ymax)
+            .map_err(err(path))?;
         chart
-            .draw_series(h.iter().enumerate().map(|(i, v)| {
-                let x0 = lo + i as f64 * width;
-                Rectangle::new([(x0, 0.0), (x0 + width, *v)], c.mix(0.45).filled())
-            }))
-            .map_err(err(path))?
-            .label(*name)
-            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], c.filled()));
+            .configure_mesh()
+            .x_desc(x_label)
+            .y_desc("fraction of frames")
+            .label_style(("sans-serif", 14))
+            .draw()
+            .map_err(err(path))?;
+        for (k, ((name, _), h)) in series.iter().zip(&hists).enumerate() {
+            let c = PALETTE[k % PALETTE.len()];
+            chart
+                .draw_series(h.iter().enumerate().map(|(i, v)| {
+                    let x0 = lo + i as f64 * width;
+                    Rectangle::new([(x0, 0.0), (x0 + width, *v)], c.mix(0.45).filled())
+                }))
+                .map_err(err(path))?
+                .label(*name)
+                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], c.filled()));
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 14))
+            .draw()
+            .map_err(err(path))?;
+        root.present().map_err(err(path))?;
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .draw()
-        .map_err(err(path))?;
-    root.present().map_err(err(path))?;
+    crate::plots::save_canvas(path, size, buf)?;
     Ok(())
 }
 
@@ -152,60 +173,65 @@ pub fn trajectory_png(path: &Path, title: &str, sets: &[CameraSet]) -> Result<()
         }
     };
     let span = span_x;
-    let root = BitMapBackend::new(path, (w_px, h_px)).into_drawing_area();
-    root.fill(&WHITE).map_err(err(path))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 22))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(60)
-        .build_cartesian_2d(
-            (cx - span_x / 2.0)..(cx + span_x / 2.0),
-            (cy - span_y / 2.0)..(cy + span_y / 2.0),
-        )
-        .map_err(err(path))?;
-    chart
-        .configure_mesh()
-        .x_desc("ground axis 1 (m)")
-        .y_desc(if stretched {
-            "ground axis 2 (m, stretched)"
-        } else {
-            "ground axis 2 (m)"
-        })
-        .label_style(("sans-serif", 14))
-        .draw()
-        .map_err(err(path))?;
-    // Heading ticks of a fixed length on screen (in metres per axis when stretched).
-    let tick_x = span / 60.0;
-    let tick_y = tick_x * (span_y / span_x) * (w_px as f64 / h_px as f64);
-    for (k, s) in sets.iter().enumerate() {
-        let c = PALETTE[k % PALETTE.len()];
-        chart
-            .draw_series(s.xy.iter().zip(&s.yaw_deg).map(|((x, y), yaw)| {
-                let (sn, cs) = yaw.to_radians().sin_cos();
-                PathElement::new(
-                    vec![(*x, *y), (x + tick_x * cs, y + tick_y * sn)],
-                    c.mix(0.6),
-                )
-            }))
-            .map_err(err(path))?
-            .label(s.label)
-            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], c.filled()));
-        chart
-            .draw_series(
-                s.xy.iter()
-                    .map(|(x, y)| Circle::new((*x, *y), 2, c.filled())),
+    let size: (u32, u32) = (w_px, h_px);
+    let mut buf = crate::plots::canvas(size);
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
+        root.fill(&WHITE).map_err(err(path))?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 22))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(
+                (cx - span_x / 2.0)..(cx + span_x / 2.0),
+                (cy - span_y / 2.0)..(cy + span_y / 2.0),
             )
             .map_err(err(path))?;
+        chart
+            .configure_mesh()
+            .x_desc("ground axis 1 (m)")
+            .y_desc(if stretched {
+                "ground axis 2 (m, stretched)"
+            } else {
+                "ground axis 2 (m)"
+            })
+            .label_style(("sans-serif", 14))
+            .draw()
+            .map_err(err(path))?;
+        // Heading ticks of a fixed length on screen (in metres per axis when stretched).
+        let tick_x = span / 60.0;
+        let tick_y = tick_x * (span_y / span_x) * (w_px as f64 / h_px as f64);
+        for (k, s) in sets.iter().enumerate() {
+            let c = PALETTE[k % PALETTE.len()];
+            chart
+                .draw_series(s.xy.iter().zip(&s.yaw_deg).map(|((x, y), yaw)| {
+                    let (sn, cs) = yaw.to_radians().sin_cos();
+                    PathElement::new(
+                        vec![(*x, *y), (x + tick_x * cs, y + tick_y * sn)],
+                        c.mix(0.6),
+                    )
+                }))
+                .map_err(err(path))?
+                .label(s.label)
+                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], c.filled()));
+            chart
+                .draw_series(
+                    s.xy.iter()
+                        .map(|(x, y)| Circle::new((*x, *y), 2, c.filled())),
+                )
+                .map_err(err(path))?;
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 14))
+            .draw()
+            .map_err(err(path))?;
+        root.present().map_err(err(path))?;
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .draw()
-        .map_err(err(path))?;
-    root.present().map_err(err(path))?;
+    crate::plots::save_canvas(path, size, buf)?;
     Ok(())
 }
 
@@ -237,43 +263,50 @@ pub fn lines_png(
         .fold((f64::MAX, f64::MIN), |a, p| (a.0.min(p.1), a.1.max(p.1)));
     let (y0, y1) = (y0.min(0.0), if y1 > y0 { y1 * 1.05 } else { y0 + 1.0 });
     let x1 = if x1 > x0 { x1 } else { x0 + 1.0 };
-    let root = BitMapBackend::new(path, (900, 480)).into_drawing_area();
-    root.fill(&WHITE).map_err(err(path))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 22))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(60)
-        .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(err(path))?;
-    chart
-        .configure_mesh()
-        .x_desc(x_label)
-        .y_desc(y_label)
-        .label_style(("sans-serif", 14))
-        .draw()
-        .map_err(err(path))?;
-    for (k, (name, s)) in series.iter().enumerate() {
-        let c = PALETTE[k % PALETTE.len()];
+    let size: (u32, u32) = (900, 480);
+    let mut buf = crate::plots::canvas(size);
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
+        root.fill(&WHITE).map_err(err(path))?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 22))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(err(path))?;
         chart
-            .draw_series(LineSeries::new(
-                s.iter()
-                    .copied()
-                    .filter(|p| p.0.is_finite() && p.1.is_finite()),
-                c.stroke_width(2),
-            ))
-            .map_err(err(path))?
-            .label(name.as_str())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2)));
+            .configure_mesh()
+            .x_desc(x_label)
+            .y_desc(y_label)
+            .label_style(("sans-serif", 14))
+            .draw()
+            .map_err(err(path))?;
+        for (k, (name, s)) in series.iter().enumerate() {
+            let c = PALETTE[k % PALETTE.len()];
+            chart
+                .draw_series(LineSeries::new(
+                    s.iter()
+                        .copied()
+                        .filter(|p| p.0.is_finite() && p.1.is_finite()),
+                    c.stroke_width(2),
+                ))
+                .map_err(err(path))?
+                .label(name.as_str())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2))
+                });
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 14))
+            .draw()
+            .map_err(err(path))?;
+        root.present().map_err(err(path))?;
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .draw()
-        .map_err(err(path))?;
-    root.present().map_err(err(path))?;
+    crate::plots::save_canvas(path, size, buf)?;
     Ok(())
 }
 
@@ -313,73 +346,78 @@ pub fn error_curves_png(
         });
     }
     let (x0, x1) = (lo * 0.9, if hi > lo { hi * 1.1 } else { lo * 10.0 });
-    let root = BitMapBackend::new(path, (1200, 560)).into_drawing_area();
-    root.fill(&WHITE).map_err(err(path))?;
-    let (plot_area, legend_area) = root.split_horizontally(820);
-    let mut chart = ChartBuilder::on(&plot_area)
-        .caption(title, ("sans-serif", 22))
-        .margin(12)
-        .x_label_area_size(44)
-        .y_label_area_size(60)
-        .build_cartesian_2d((x0..x1).log_scale(), 0.0..1.0)
-        .map_err(err(path))?;
-    chart
-        .configure_mesh()
-        .x_desc(format!("{x_label}, logarithmic"))
-        .y_desc("fraction of queries")
-        .label_style(("sans-serif", 14))
-        .draw()
-        .map_err(err(path))?;
-    for s in series {
-        let mut e: Vec<f64> = s.errors.iter().copied().filter(|e| e.is_finite()).collect();
-        e.sort_by(f64::total_cmp);
-        let n = s.errors.len().max(1) as f64;
-        // The step curve, from the axis' left end.
-        let mut pts = vec![(x0, 0.0)];
-        for (i, v) in e.iter().enumerate() {
-            let x = v.max(x0);
-            pts.push((x, i as f64 / n));
-            pts.push((x, (i + 1) as f64 / n));
-        }
-        pts.push((x1, e.len() as f64 / n));
-        let c = PALETTE[s.colour % PALETTE.len()];
-        if s.dashed {
-            chart
-                .draw_series(DashedLineSeries::new(pts, 6, 4, c.stroke_width(2)))
-                .map_err(err(path))?;
-        } else {
-            chart
-                .draw_series(LineSeries::new(pts, c.stroke_width(2)))
-                .map_err(err(path))?;
-        }
-    }
-    // The legend beside the data: a line sample and the label per method.
-    let row_h = 22;
-    for (k, s) in series.iter().enumerate() {
-        let y = 60 + k as i32 * row_h;
-        let c = PALETTE[s.colour % PALETTE.len()];
-        let sample: Vec<(i32, i32)> = if s.dashed {
-            vec![(8, y), (16, y)]
-        } else {
-            vec![(8, y), (36, y)]
-        };
-        legend_area
-            .draw(&PathElement::new(sample, c.stroke_width(3)))
+    let size: (u32, u32) = (1200, 560);
+    let mut buf = crate::plots::canvas(size);
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
+        root.fill(&WHITE).map_err(err(path))?;
+        let (plot_area, legend_area) = root.split_horizontally(820);
+        let mut chart = ChartBuilder::on(&plot_area)
+            .caption(title, ("sans-serif", 22))
+            .margin(12)
+            .x_label_area_size(44)
+            .y_label_area_size(60)
+            .build_cartesian_2d((x0..x1).log_scale(), 0.0..1.0)
             .map_err(err(path))?;
-        if s.dashed {
+        chart
+            .configure_mesh()
+            .x_desc(format!("{x_label}, logarithmic"))
+            .y_desc("fraction of queries")
+            .label_style(("sans-serif", 14))
+            .draw()
+            .map_err(err(path))?;
+        for s in series {
+            let mut e: Vec<f64> = s.errors.iter().copied().filter(|e| e.is_finite()).collect();
+            e.sort_by(f64::total_cmp);
+            let n = s.errors.len().max(1) as f64;
+            // The step curve, from the axis' left end.
+            let mut pts = vec![(x0, 0.0)];
+            for (i, v) in e.iter().enumerate() {
+                let x = v.max(x0);
+                pts.push((x, i as f64 / n));
+                pts.push((x, (i + 1) as f64 / n));
+            }
+            pts.push((x1, e.len() as f64 / n));
+            let c = PALETTE[s.colour % PALETTE.len()];
+            if s.dashed {
+                chart
+                    .draw_series(DashedLineSeries::new(pts, 6, 4, c.stroke_width(2)))
+                    .map_err(err(path))?;
+            } else {
+                chart
+                    .draw_series(LineSeries::new(pts, c.stroke_width(2)))
+                    .map_err(err(path))?;
+            }
+        }
+        // The legend beside the data: a line sample and the label per method.
+        let row_h = 22;
+        for (k, s) in series.iter().enumerate() {
+            let y = 60 + k as i32 * row_h;
+            let c = PALETTE[s.colour % PALETTE.len()];
+            let sample: Vec<(i32, i32)> = if s.dashed {
+                vec![(8, y), (16, y)]
+            } else {
+                vec![(8, y), (36, y)]
+            };
             legend_area
-                .draw(&PathElement::new(vec![(24, y), (36, y)], c.stroke_width(3)))
+                .draw(&PathElement::new(sample, c.stroke_width(3)))
+                .map_err(err(path))?;
+            if s.dashed {
+                legend_area
+                    .draw(&PathElement::new(vec![(24, y), (36, y)], c.stroke_width(3)))
+                    .map_err(err(path))?;
+            }
+            legend_area
+                .draw(&Text::new(
+                    s.label.to_string(),
+                    (44, y - 7),
+                    ("sans-serif", 14).into_font(),
+                ))
                 .map_err(err(path))?;
         }
-        legend_area
-            .draw(&Text::new(
-                s.label.to_string(),
-                (44, y - 7),
-                ("sans-serif", 14).into_font(),
-            ))
-            .map_err(err(path))?;
+        root.present().map_err(err(path))?;
     }
-    root.present().map_err(err(path))?;
+    crate::plots::save_canvas(path, size, buf)?;
     Ok(())
 }
 
@@ -450,59 +488,64 @@ pub fn birdseye_predictions_png(
         title.to_string()
     };
     let w = 560 * panels.len().max(1) as u32;
-    let root = BitMapBackend::new(path, (w, 620)).into_drawing_area();
-    root.fill(&WHITE).map_err(err(path))?;
-    let root = root
-        .titled(
-            &format!(
-                "{title} (line colour: error, green 0 → red ≥ {p90:.2} m, the 90th percentile)"
-            ),
-            ("sans-serif", 18),
-        )
-        .map_err(err(path))?;
-    let areas = root.split_evenly((1, panels.len().max(1)));
-    for (panel, area) in panels.iter().zip(&areas) {
-        let mut chart = ChartBuilder::on(area)
-            .caption(panel.label, ("sans-serif", 16))
-            .margin(10)
-            .x_label_area_size(30)
-            .y_label_area_size(40)
-            .build_cartesian_2d(x0..x1, y0..y1)
-            .map_err(err(path))?;
-        chart
-            .configure_mesh()
-            .x_desc("m")
-            .y_desc("m")
-            .label_style(("sans-serif", 12))
-            .draw()
-            .map_err(err(path))?;
-        for &(t, p, e) in &panel.queries {
-            let f = (e / p90).clamp(0.0, 1.0);
-            let c = RGBColor(
-                (40.0 + 200.0 * f) as u8,
-                (170.0 * (1.0 - f) + 30.0) as u8,
-                40,
-            );
-            chart
-                .draw_series(std::iter::once(PathElement::new(
-                    vec![t, p],
-                    c.stroke_width(1),
-                )))
-                .map_err(err(path))?;
-            chart
-                .draw_series(std::iter::once(Circle::new(p, 2, c.filled())))
-                .map_err(err(path))?;
-        }
-        chart
-            .draw_series(
-                panel
-                    .queries
-                    .iter()
-                    .map(|q| Circle::new(q.0, 2, BLACK.filled())),
+    let size: (u32, u32) = (w, 620);
+    let mut buf = crate::plots::canvas(size);
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
+        root.fill(&WHITE).map_err(err(path))?;
+        let root = root
+            .titled(
+                &format!(
+                    "{title} (line colour: error, green 0 → red ≥ {p90:.2} m, the 90th percentile)"
+                ),
+                ("sans-serif", 18),
             )
             .map_err(err(path))?;
+        let areas = root.split_evenly((1, panels.len().max(1)));
+        for (panel, area) in panels.iter().zip(&areas) {
+            let mut chart = ChartBuilder::on(area)
+                .caption(panel.label, ("sans-serif", 16))
+                .margin(10)
+                .x_label_area_size(30)
+                .y_label_area_size(40)
+                .build_cartesian_2d(x0..x1, y0..y1)
+                .map_err(err(path))?;
+            chart
+                .configure_mesh()
+                .x_desc("m")
+                .y_desc("m")
+                .label_style(("sans-serif", 12))
+                .draw()
+                .map_err(err(path))?;
+            for &(t, p, e) in &panel.queries {
+                let f = (e / p90).clamp(0.0, 1.0);
+                let c = RGBColor(
+                    (40.0 + 200.0 * f) as u8,
+                    (170.0 * (1.0 - f) + 30.0) as u8,
+                    40,
+                );
+                chart
+                    .draw_series(std::iter::once(PathElement::new(
+                        vec![t, p],
+                        c.stroke_width(1),
+                    )))
+                    .map_err(err(path))?;
+                chart
+                    .draw_series(std::iter::once(Circle::new(p, 2, c.filled())))
+                    .map_err(err(path))?;
+            }
+            chart
+                .draw_series(
+                    panel
+                        .queries
+                        .iter()
+                        .map(|q| Circle::new(q.0, 2, BLACK.filled())),
+                )
+                .map_err(err(path))?;
+        }
+        root.present().map_err(err(path))?;
     }
-    root.present().map_err(err(path))?;
+    crate::plots::save_canvas(path, size, buf)?;
     Ok(())
 }
 

@@ -26,8 +26,6 @@
 //!   0.001 m in this format whatever the config.
 
 use std::collections::BTreeMap;
-use std::fs::File;
-use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
@@ -136,29 +134,43 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> WorldError + '_ {
     move |e| WorldError::Data(DataError::io(path, e))
 }
 
-fn encoder(path: &Path) -> Result<PngEncoder<BufWriter<File>>, WorldError> {
-    let file = File::create(path).map_err(io(path))?;
-    Ok(PngEncoder::new_with_quality(
-        BufWriter::new(file),
-        CompressionType::Fast,
-        FilterType::Paeth,
-    ))
+/// Writes `bytes` to `path` through a temporary sibling renamed into place (a kill or a
+/// full disk leaves no truncated file under the final name; the temporary file is removed on
+/// an error).
+fn write_file(path: &Path, bytes: &[u8]) -> Result<(), WorldError> {
+    let tmp = path.with_extension("tmp-write");
+    std::fs::write(&tmp, bytes)
+        .and_then(|()| std::fs::rename(&tmp, path))
+        .map_err(|e| {
+            let _ = std::fs::remove_file(&tmp);
+            WorldError::Data(DataError::io(path, e))
+        })
+}
+
+/// `img` as a PNG (fast compression), encoded in memory and written with [`write_file`].
+fn write_png<P, C>(path: &Path, img: &ImageBuffer<P, C>) -> Result<(), WorldError>
+where
+    P: image::PixelWithColorType,
+    [P::Subpixel]: image::EncodableLayout,
+    C: std::ops::Deref<Target = [P::Subpixel]>,
+{
+    let mut bytes = Vec::new();
+    let encoder =
+        PngEncoder::new_with_quality(&mut bytes, CompressionType::Fast, FilterType::Paeth);
+    img.write_with_encoder(encoder)
+        .map_err(|e| WorldError::Encode {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+    write_file(path, &bytes)
 }
 
 fn write_rgb(path: &Path, img: &RgbImage) -> Result<(), WorldError> {
-    img.write_with_encoder(encoder(path)?)
-        .map_err(|e| WorldError::Encode {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })
+    write_png(path, img)
 }
 
 fn write_depth(path: &Path, img: &ImageBuffer<Luma<u16>, Vec<u16>>) -> Result<(), WorldError> {
-    img.write_with_encoder(encoder(path)?)
-        .map_err(|e| WorldError::Encode {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })
+    write_png(path, img)
 }
 
 /// The 7-Scenes `pose.txt` text of a frame: 4x4 `world_from_cam`, rows on lines.
@@ -348,7 +360,7 @@ pub fn generate(
             write_depth(&out.join(&p.depth), &d16)?;
             if let Some(pose_txt) = &p.pose_txt {
                 let path = out.join(pose_txt);
-                std::fs::write(&path, seven_scenes_pose_text(&f.pose)).map_err(io(&path))?;
+                write_file(&path, seven_scenes_pose_text(&f.pose).as_bytes())?;
             }
             let n = done.fetch_add(1, Ordering::SeqCst) + 1;
             progress(n, total);
