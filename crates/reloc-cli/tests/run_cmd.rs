@@ -147,7 +147,19 @@ fn run_on_a_world_in_the_cambridge_layout() {
         println!("SKIP run_on_a_world_in_the_cambridge_layout: the world writer has no NVM model");
         return;
     }
-    let out = run_quick(&w, &dir.path().join("run"), &[]);
+    // One training image cut short: with --skip-bad the run goes on without it and says so.
+    let bad = w.join("seq1/frame00003.png");
+    let bytes = std::fs::read(&bad).unwrap();
+    std::fs::write(&bad, &bytes[..bytes.len() / 3]).unwrap();
+    let out = run_quick(&w, &dir.path().join("run"), &["--skip-bad"]);
+    assert!(
+        out.contains("1 frame(s) left out (`--skip-bad`)") && out.contains("seq1/frame00003.png"),
+        "{out}"
+    );
+    let listed = std::fs::read_to_string(dir.path().join("run/skipped.json")).unwrap();
+    assert!(listed.contains("seq1/frame00003.png"), "{listed}");
+    let commands = std::fs::read_to_string(dir.path().join("run/commands.txt")).unwrap();
+    assert!(commands.contains("reloc --skip-bad depth"), "{commands}");
     // No depth in the Cambridge lists: the sparse depth comes from the SfM model beside them.
     assert!(out.contains("reconstruction.nvm"), "{out}");
     assert!(
