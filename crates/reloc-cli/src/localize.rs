@@ -7,6 +7,7 @@ use anyhow::Result;
 use clap::Args;
 use reloc_pipeline::localize::{self, LocalizeOptions};
 use reloc_pipeline::options::Retrieval;
+use reloc_pipeline::options::SparseSource;
 use reloc_train::Take;
 
 #[derive(Args, Debug)]
@@ -73,8 +74,12 @@ pub struct LocalizeArgs {
     pub refine_top_k: Option<usize>,
     /// The map depth for `--refine pnp`: a folder written by `reloc depth` (default: the
     /// dataset's own depth when every training frame has it, else `depth/` beside the dataset).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "refine_points")]
     pub refine_depth: Option<PathBuf>,
+    /// The map's 3-D for `--refine pnp` from an SfM model instead of depth: `nvm:FILE` or
+    /// `colmap:DIR` (the points each map image observes; a map keypoint takes the nearest one).
+    #[arg(long, value_parser = refine_points_parser)]
+    pub refine_points: Option<SparseSource>,
     /// Local features for `--refine pnp`: `sift` or `orb` (default: the preset's; `orb` indoor,
     /// `sift` outdoor).
     #[arg(long, value_parser = ["sift", "orb"])]
@@ -112,7 +117,7 @@ pub fn run(args: &LocalizeArgs) -> Result<()> {
     let needs = reloc_pipeline::screen::Needs {
         split: reloc_pipeline::options::FrameSplit::All,
         image: true,
-        depth: args.refine.is_some() && args.refine_depth.is_none(),
+        depth: args.refine.is_some() && args.refine_depth.is_none() && args.refine_points.is_none(),
     };
     let opened = crate::dataset::open_for(&args.dataset, needs)?;
     let scene = &opened.scene;
@@ -171,9 +176,18 @@ fn refine_options(
         config.top_k = k;
     }
     config.seed = args.seed;
-    let depth = match &args.refine_depth {
-        Some(dir) => reloc_pipeline::refine::MapDepth::Fused(dir.clone()),
-        None => reloc_pipeline::refine::default_map_depth(scene, &args.dataset)?,
+    let depth = match (&args.refine_depth, &args.refine_points) {
+        (_, Some(spec)) => reloc_pipeline::refine::MapDepth::Points(spec.clone()),
+        (Some(dir), None) => reloc_pipeline::refine::MapDepth::Fused(dir.clone()),
+        (None, None) => reloc_pipeline::refine::default_map_depth(scene, &args.dataset)?,
     };
     Ok(reloc_pipeline::refine::RefineOptions { config, depth })
+}
+
+/// `--refine-points`: an SfM model, `nvm:FILE` or `colmap:DIR`.
+fn refine_points_parser(s: &str) -> std::result::Result<SparseSource, String> {
+    match s.parse::<SparseSource>()? {
+        spec @ (SparseSource::Nvm(_) | SparseSource::Colmap(_)) => Ok(spec),
+        _ => Err(format!("`{s}`: expected nvm:FILE or colmap:DIR")),
+    }
 }

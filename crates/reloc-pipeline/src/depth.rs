@@ -78,17 +78,18 @@ impl Failure {
     }
 }
 
-enum Sparse {
+pub(crate) enum Sparse {
     Dataset,
     Simulate,
+    /// The SfM points each image observes, by the image name's stem.
     Points(HashMap<String, Vec<Vector3<f64>>>),
 }
 
-fn stem(name: &str) -> String {
+pub(crate) fn stem(name: &str) -> String {
     reloc_data::name_stem(name).to_string()
 }
 
-fn sparse_source(spec: &SparseSource) -> Result<Sparse> {
+pub(crate) fn sparse_source(spec: &SparseSource) -> Result<Sparse> {
     let p = match spec {
         SparseSource::Dataset => return Ok(Sparse::Dataset),
         SparseSource::Simulate => return Ok(Sparse::Simulate),

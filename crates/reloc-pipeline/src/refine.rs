@@ -23,6 +23,10 @@ pub enum MapDepth {
     Dataset,
     /// The fused depth maps of `reloc depth` in this folder.
     Fused(PathBuf),
+    /// The SfM points each map image observes in this model (`nvm:FILE` or `colmap:DIR`, as
+    /// `reloc depth --sparse` reads them): a map keypoint takes the observed point nearest to
+    /// it (`RefineConfig::sparse_radius_px`), no dense depth needed.
+    Points(crate::options::SparseSource),
 }
 
 impl MapDepth {
@@ -31,6 +35,7 @@ impl MapDepth {
         match self {
             Self::Dataset => "dataset depth",
             Self::Fused(_) => "fused depth",
+            Self::Points(_) => "SfM points",
         }
     }
 }
@@ -105,6 +110,7 @@ fn map_depth(frame: &Frame, source: &MapDepth, fused: Option<&FusedSet>) -> Resu
                 frame.name
             ),
         },
+        MapDepth::Points(spec) => bail!("map frame {}: {spec} is lifted by its points, not a depth map", frame.name),
         MapDepth::Fused(dir) => {
             let Some(set) = fused else {
                 bail!("no depth set read from {}", dir.display())
@@ -148,6 +154,8 @@ pub struct Refiner {
     query_features_secs: f64,
     map: Vec<Option<MapFeatures>>,
     fused: Option<FusedSet>,
+    /// With [`MapDepth::Points`]: the points each map image observes, by its name's stem.
+    points: Option<std::collections::HashMap<String, Vec<nalgebra::Vector3<f64>>>>,
 }
 
 impl Refiner {
@@ -175,6 +183,7 @@ impl Refiner {
             query_features_secs: t0.elapsed().as_secs_f64(),
             map: Vec::new(),
             fused: None,
+            points: None,
         };
         r.set_depth(options.depth)?;
         Ok(r)
@@ -191,7 +200,14 @@ impl Refiner {
                     )
                 })?,
             )),
-            MapDepth::Dataset => None,
+            MapDepth::Dataset | MapDepth::Points(_) => None,
+        };
+        self.points = match &depth {
+            MapDepth::Points(spec) => match crate::depth::sparse_source(spec)? {
+                crate::depth::Sparse::Points(map) => Some(map),
+                _ => bail!("--refine-points takes nvm:FILE or colmap:DIR, not `{spec}`"),
+            },
+            _ => None,
         };
         self.options.depth = depth;
         self.map.clear();
@@ -347,15 +363,30 @@ impl Refiner {
             needed.len() as u64,
         );
         let fused = self.fused.as_ref();
+        let points = self.points.as_ref();
         let depth_source = &self.options.depth;
         let made: Vec<(usize, MapFeatures)> = needed
             .par_iter()
             .map(|&j| {
                 let f = map_frames[j];
                 let (gray, camera) = load_gray(f, cfg.short_side)?;
-                let depth = map_depth(f, depth_source, fused)?;
-                let m = MapFeatures::new(&gray, &camera, &f.pose, &depth, &cfg)
-                    .map_err(|e| crate::PipelineError::invalid(format!("{}: {e}", f.name)))?;
+                let m = match points {
+                    Some(points) => {
+                        // The observed points rendered at the working size, lifted sparsely.
+                        let observed = points
+                            .get(&crate::depth::stem(&f.name))
+                            .map(Vec::as_slice)
+                            .unwrap_or_default();
+                        let depth =
+                            reloc_depth::sparse::depth_from_points(observed, &camera, &f.pose);
+                        MapFeatures::new_sparse(&gray, &camera, &f.pose, &depth, &cfg)
+                    }
+                    None => {
+                        let depth = map_depth(f, depth_source, fused)?;
+                        MapFeatures::new(&gray, &camera, &f.pose, &depth, &cfg)
+                    }
+                }
+                .map_err(|e| crate::PipelineError::invalid(format!("{}: {e}", f.name)))?;
                 progress.inc();
                 Ok((j, m))
             })

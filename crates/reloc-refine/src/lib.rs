@@ -61,6 +61,9 @@ pub struct RefineConfig {
     /// A map keypoint whose 3x3 depth neighbourhood varies by more than this fraction is on a
     /// depth edge and not lifted.
     pub depth_edge_tolerance: f64,
+    /// With sparse 3-D (SfM points rendered into the map image, [`MapFeatures::new_sparse`]):
+    /// a map keypoint takes the point observed nearest to it within this radius (px).
+    pub sparse_radius_px: f64,
     /// RANSAC inlier threshold, px.
     pub reproj_threshold_px: f64,
     pub ransac_iterations: usize,
@@ -97,6 +100,7 @@ impl RefineConfig {
             ratio: 0.85,
             max_hamming: 80,
             depth_edge_tolerance: 0.05,
+            sparse_radius_px: 2.0,
             reproj_threshold_px: 4.0,
             ransac_iterations: 2000,
             confidence: 0.9999,
@@ -119,6 +123,7 @@ impl RefineConfig {
             detector: Detector::Sift,
             max_features: 3000,
             depth_edge_tolerance: 0.1,
+            sparse_radius_px: 2.0,
             ..Self::indoor()
         }
     }
@@ -172,6 +177,37 @@ impl MapFeatures {
             if let Some(z) = lift::depth_at(depth, camera, x, y, cfg.depth_edge_tolerance) {
                 keep.push(i);
                 world.push(lift::world_point(camera, pose, x, y, z));
+            }
+        }
+        Ok(MapFeatures {
+            features: all.select(&keep),
+            world,
+            detected: all.len(),
+        })
+    }
+
+    /// Features of a map image lifted with sparse 3-D: `depth` holds the depth of the SfM
+    /// points the image observes at their pixels (`reloc_depth::sparse::depth_from_points`),
+    /// empty elsewhere. A keypoint takes the point nearest to it within
+    /// `cfg.sparse_radius_px` ([`lift::sparse_point_near`]): its world point is that SfM point
+    /// (to half a pixel of the map's rendering), not the keypoint's own ray.
+    pub fn new_sparse(
+        gray: &GrayImage,
+        camera: &PinholeCamera,
+        pose: &Pose,
+        depth: &DepthMap,
+        cfg: &RefineConfig,
+    ) -> Result<Self, RefineError> {
+        let all = extract(gray, cfg.detector, cfg.max_features)?;
+        let mut keep = Vec::new();
+        let mut world = Vec::new();
+        for (i, xy) in all.keypoints_xy.iter().enumerate() {
+            let (x, y) = (xy[0] as f64, xy[1] as f64);
+            if let Some((px, py, z)) =
+                lift::sparse_point_near(depth, camera, x, y, cfg.sparse_radius_px)
+            {
+                keep.push(i);
+                world.push(lift::world_point(camera, pose, px, py, z));
             }
         }
         Ok(MapFeatures {

@@ -52,6 +52,51 @@ pub fn depth_at(
     Some(centre as f64)
 }
 
+/// Sparse depth (most pixels empty, e.g. SfM points rendered into the map): the valid depth
+/// pixel nearest to image pixel `(x, y)` within `radius_px` image pixels, as the image
+/// coordinates of that pixel's centre and its depth (m). `None` when no valid pixel is that
+/// near. `depth` may have another size than `camera` (the same field of view).
+pub fn sparse_point_near(
+    depth: &DepthMap,
+    camera: &PinholeCamera,
+    x: f64,
+    y: f64,
+    radius_px: f64,
+) -> Option<(f64, f64, f64)> {
+    if depth.width == 0 || depth.height == 0 || !x.is_finite() || !y.is_finite() {
+        return None;
+    }
+    let sx = depth.width as f64 / camera.width as f64;
+    let sy = depth.height as f64 / camera.height as f64;
+    let (dx, dy) = ((x + 0.5) * sx - 0.5, (y + 0.5) * sy - 0.5);
+    let r = (radius_px * sx.max(sy)).max(0.0);
+    let (x0, x1) = ((dx - r).floor().max(0.0) as i64, (dx + r).ceil() as i64);
+    let (y0, y1) = ((dy - r).floor().max(0.0) as i64, (dy + r).ceil() as i64);
+    let mut best: Option<(f64, i64, i64)> = None;
+    for py in y0..=y1.min(depth.height as i64 - 1) {
+        for px in x0..=x1.min(depth.width as i64 - 1) {
+            let d = depth.get(px as u32, py as u32);
+            if !(d.is_finite() && d > 0.0) {
+                continue;
+            }
+            // Distance in image pixels.
+            let ex = (px as f64 - dx) / sx;
+            let ey = (py as f64 - dy) / sy;
+            let dist2 = ex * ex + ey * ey;
+            if dist2 <= radius_px * radius_px && best.is_none_or(|b| dist2 < b.0) {
+                best = Some((dist2, px, py));
+            }
+        }
+    }
+    let (_, px, py) = best?;
+    let z = depth.get(px as u32, py as u32) as f64;
+    Some((
+        (px as f64 + 0.5) / sx - 0.5,
+        (py as f64 + 0.5) / sy - 0.5,
+        z,
+    ))
+}
+
 /// The world point seen at pixel `(x, y)` of a camera at `pose` with depth `depth_m` along the
 /// optical axis.
 pub fn world_point(
@@ -71,6 +116,33 @@ mod tests {
 
     fn cam() -> PinholeCamera {
         PinholeCamera::new(8, 6, 10.0, 10.0, 3.5, 2.5).unwrap()
+    }
+
+    #[test]
+    fn the_nearest_sparse_point_within_the_radius_is_taken() {
+        // An 8x6 map for the 8x6 camera with two points: (2, 1) at 4 m, (5, 4) at 9 m.
+        let mut d = DepthMap::new(8, 6);
+        d.depth_m[8 + 2] = 4.0;
+        d.depth_m[4 * 8 + 5] = 9.0;
+        let c = cam();
+        // (2.6, 1.4): 0.72 px from (2, 1), 3.5 px from (5, 4).
+        assert_eq!(
+            sparse_point_near(&d, &c, 2.6, 1.4, 2.0),
+            Some((2.0, 1.0, 4.0))
+        );
+        assert_eq!(
+            sparse_point_near(&d, &c, 4.2, 3.5, 2.0),
+            Some((5.0, 4.0, 9.0))
+        );
+        // Nothing within 1 px of (3.6, 2.5).
+        assert_eq!(sparse_point_near(&d, &c, 3.6, 2.5, 1.0), None);
+        // A 16x12 map of the same view: pixel (5, 3) of it is image pixel (2.25, 1.25).
+        let mut big = DepthMap::new(16, 12);
+        big.depth_m[3 * 16 + 5] = 6.0;
+        assert_eq!(
+            sparse_point_near(&big, &c, 2.0, 1.0, 1.0),
+            Some((2.25, 1.25, 6.0))
+        );
     }
 
     #[test]
