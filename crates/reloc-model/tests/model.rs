@@ -671,3 +671,112 @@ fn frozen_backbone_gets_no_gradients() -> TestResult {
     assert_eq!(Freeze::parse("x"), None);
     Ok(())
 }
+
+/// The GPU path proven without a GPU (issue 13): with `--features wgpu`, burn's wgpu backend on
+/// whatever adapter wgpu finds — on these machines Mesa's lavapipe, a CPU Vulkan driver
+/// (`apt-get install mesa-vulkan-drivers`; `.ci/run` installs it) — must give the CPU
+/// backend's numbers: the imported torchvision backbones' features, the head's forward and one
+/// Adam step. Correctness runs, not speed. Tolerance: |wgpu - cpu| ≤ 1e-4 + 1e-4 |cpu| (f32 on
+/// both, different kernels and summation orders).
+#[cfg(feature = "wgpu")]
+mod wgpu {
+    use super::*;
+
+    fn wgpu() -> Device {
+        Device::wgpu(burn::tensor::DeviceKind::DefaultDevice)
+    }
+
+    fn assert_same(gpu: &[f32], cpu: &[f32], what: &str) {
+        assert_eq!(gpu.len(), cpu.len(), "{what}: length");
+        let mut worst = 0.0f32;
+        for (&g, &c) in gpu.iter().zip(cpu) {
+            let err = (g - c).abs();
+            assert!(err <= 1e-4 + 1e-4 * c.abs(), "{what}: wgpu {g} vs cpu {c}");
+            worst = worst.max(err);
+        }
+        println!(
+            "{what}: worst |wgpu - cpu| = {worst:.2e} over {} values",
+            cpu.len()
+        );
+    }
+
+    #[test]
+    fn imported_backbones_on_wgpu_match_the_cpu() -> TestResult {
+        let gpu = wgpu();
+        for (config, weights, io, input_name) in [
+            (
+                tiny_basic(),
+                "tiny_resnet.safetensors",
+                "tiny_resnet_io.safetensors",
+                "input",
+            ),
+            (
+                BackboneConfig::mobilenet_v2().with_width(0.1),
+                "tiny_mobilenet_v2.safetensors",
+                "mobilenet_io.safetensors",
+                "input",
+            ),
+        ] {
+            let (input, shape) = read_io_from(io, input_name)?;
+            let mut outs = Vec::new();
+            for device in [Device::flex(), gpu.clone()] {
+                let mut net = config.build(&device)?;
+                import::load_torchvision_backbone(&mut net, fixture(weights))?;
+                let x = tensor4(input.clone(), &shape, &device);
+                outs.push((to_vec(net.features(x.clone())), to_vec(net.forward(x))));
+            }
+            assert_same(&outs[1].0, &outs[0].0, &format!("{weights} features"));
+            assert_same(&outs[1].1, &outs[0].1, &format!("{weights} embedding"));
+        }
+        Ok(())
+    }
+
+    #[test]
+    fn the_head_and_one_adam_step_on_wgpu_match_the_cpu() -> TestResult {
+        let cpu = Device::flex().autodiff();
+        cpu.seed(7);
+        // Dropout off: its masks are drawn by each backend's own generator.
+        let head = RprConfig {
+            dropout: 0.0,
+            ..RprConfig::cpu()
+        }
+        .init(&cpu)?;
+        let make = |shape: [usize; 2]| {
+            Tensor::<2>::random(shape, Distribution::Normal(0.0, 1.0), &cpu).into_data()
+        };
+        let (query, nn, t_star, q_star) =
+            (make([4, 128]), make([4, 128]), make([4, 3]), make([4, 4]));
+        let mut results = Vec::new();
+        for device in [cpu.clone(), wgpu().autodiff()] {
+            // The same initial weights on both (made on the CPU, moved).
+            let mut head = head.clone().fork(&device);
+            let t = |d: &TensorData| Tensor::<2>::from_data(d.clone(), &device);
+            let forward = |h: &reloc_model::RprTransformer| {
+                let (tr, q) = h.forward(t(&query), t(&nn));
+                (tr, q)
+            };
+            let (tr, q) = forward(&head);
+            let before = (to_vec(tr.clone()), to_vec(q.clone()));
+            let loss = (q - t(&q_star)).abs().sum_dim(1).mean()
+                + (tr - t(&t_star)).abs().sum_dim(1).mean();
+            let loss_value = to_vec(loss.clone());
+            let grads = GradientsParams::from_grads(loss.backward(), &head);
+            let mut optim = AdamConfig::new().init();
+            head = optim.step(1e-3, head, grads);
+            let (tr, q) = forward(&head);
+            results.push((before, loss_value, (to_vec(tr), to_vec(q))));
+        }
+        let (c, g) = (&results[0], &results[1]);
+        // The step moved the answer (the comparison after it is not the one before, again).
+        assert!(
+            max_abs_diff(&c.0 .0, &c.2 .0) > 1e-5,
+            "the Adam step changed nothing"
+        );
+        assert_same(&g.0 .0, &c.0 .0, "head translation");
+        assert_same(&g.0 .1, &c.0 .1, "head quaternion");
+        assert_same(&g.1, &c.1, "L1 loss");
+        assert_same(&g.2 .0, &c.2 .0, "translation after one Adam step");
+        assert_same(&g.2 .1, &c.2 .1, "quaternion after one Adam step");
+        Ok(())
+    }
+}
