@@ -169,20 +169,8 @@ impl MapFeatures {
         depth: &DepthMap,
         cfg: &RefineConfig,
     ) -> Result<Self, RefineError> {
-        let all = extract(gray, cfg.detector, cfg.max_features)?;
-        let mut keep = Vec::new();
-        let mut world = Vec::new();
-        for (i, xy) in all.keypoints_xy.iter().enumerate() {
-            let (x, y) = (xy[0] as f64, xy[1] as f64);
-            if let Some(z) = lift::depth_at(depth, camera, x, y, cfg.depth_edge_tolerance) {
-                keep.push(i);
-                world.push(lift::world_point(camera, pose, x, y, z));
-            }
-        }
-        Ok(MapFeatures {
-            features: all.select(&keep),
-            world,
-            detected: all.len(),
+        Self::lifted(gray, camera, pose, cfg, |x, y| {
+            lift::depth_at(depth, camera, x, y, cfg.depth_edge_tolerance).map(|z| (x, y, z))
         })
     }
 
@@ -198,14 +186,25 @@ impl MapFeatures {
         depth: &DepthMap,
         cfg: &RefineConfig,
     ) -> Result<Self, RefineError> {
+        Self::lifted(gray, camera, pose, cfg, |x, y| {
+            lift::sparse_point_near(depth, camera, x, y, cfg.sparse_radius_px)
+        })
+    }
+
+    /// The features of `gray`, each kept where `lift_point(x, y)` gives the pixel and depth of its
+    /// world point.
+    fn lifted(
+        gray: &GrayImage,
+        camera: &PinholeCamera,
+        pose: &Pose,
+        cfg: &RefineConfig,
+        lift_point: impl Fn(f64, f64) -> Option<(f64, f64, f64)>,
+    ) -> Result<Self, RefineError> {
         let all = extract(gray, cfg.detector, cfg.max_features)?;
         let mut keep = Vec::new();
         let mut world = Vec::new();
         for (i, xy) in all.keypoints_xy.iter().enumerate() {
-            let (x, y) = (xy[0] as f64, xy[1] as f64);
-            if let Some((px, py, z)) =
-                lift::sparse_point_near(depth, camera, x, y, cfg.sparse_radius_px)
-            {
+            if let Some((px, py, z)) = lift_point(xy[0] as f64, xy[1] as f64) {
                 keep.push(i);
                 world.push(lift::world_point(camera, pose, px, py, z));
             }
