@@ -100,29 +100,79 @@ fn load_gray(frame: &Frame, short_side: u32) -> Result<(GrayImage, PinholeCamera
     Ok((image::DynamicImage::ImageRgb8(rgb).into_luma8(), camera))
 }
 
-/// The metric depth of map frame `frame` from `source`.
-fn map_depth(frame: &Frame, source: &MapDepth, fused: Option<&FusedSet>) -> Result<DepthMap> {
-    match source {
-        MapDepth::Dataset => match &frame.depth {
-            Some(_) => Ok(reloc_data::load_frame_depth(frame)?),
-            None => bail!(
-                "map frame {} has no depth of its own: refine with the fused depth of `reloc depth` (--refine-depth DIR)",
-                frame.name
+/// What [`MapDepth`] names, read: the fused depth set, or the SfM points each map image
+/// observes by its name's stem.
+enum MapSource {
+    Dataset,
+    Fused(PathBuf, FusedSet),
+    Points(std::collections::HashMap<String, Vec<nalgebra::Vector3<f64>>>),
+}
+
+impl MapSource {
+    /// Reads what `depth` names (the depth set's manifest, the SfM model).
+    fn read(depth: &MapDepth) -> Result<Self> {
+        Ok(match depth {
+            MapDepth::Dataset => Self::Dataset,
+            MapDepth::Fused(dir) => Self::Fused(
+                dir.clone(),
+                FusedSet::new(reloc_data::depth_set::read(dir).with_context(|| {
+                    format!(
+                        "reading the fused depth for the refinement in {}",
+                        dir.display()
+                    )
+                })?),
             ),
-        },
-        MapDepth::Points(spec) => bail!("map frame {}: {spec} is lifted by its points, not a depth map", frame.name),
-        MapDepth::Fused(dir) => {
-            let Some(set) = fused else {
-                bail!("no depth set read from {}", dir.display())
-            };
-            match set.by_name.get(&frame.name).map(|&i| &set.set.frames[i]) {
+            MapDepth::Points(spec) => match crate::depth::sparse_source(spec)? {
+                crate::depth::Sparse::Points(map) => Self::Points(map),
+                _ => bail!("--refine-points takes nvm:FILE or colmap:DIR, not `{spec}`"),
+            },
+        })
+    }
+
+    /// Map frame `frame`'s features at the working size (`gray`, `camera`), lifted to 3-D with
+    /// its metric depth, or with the SfM points it observes (rendered at the working size).
+    fn features(
+        &self,
+        frame: &Frame,
+        gray: &GrayImage,
+        camera: &PinholeCamera,
+        cfg: &RefineConfig,
+    ) -> Result<MapFeatures> {
+        let lifted = match self {
+            Self::Points(points) => {
+                let observed = points
+                    .get(&crate::depth::stem(&frame.name))
+                    .map(Vec::as_slice)
+                    .unwrap_or_default();
+                let depth = reloc_depth::sparse::depth_from_points(observed, camera, &frame.pose);
+                MapFeatures::new_sparse(gray, camera, &frame.pose, &depth, cfg)
+            }
+            Self::Dataset | Self::Fused(..) => {
+                MapFeatures::new(gray, camera, &frame.pose, &self.depth(frame)?, cfg)
+            }
+        };
+        lifted.map_err(|e| crate::PipelineError::invalid(format!("{}: {e}", frame.name)))
+    }
+
+    /// The metric depth of map frame `frame` (not for [`MapSource::Points`]).
+    fn depth(&self, frame: &Frame) -> Result<DepthMap> {
+        match self {
+            Self::Dataset => match &frame.depth {
+                Some(_) => Ok(reloc_data::load_frame_depth(frame)?),
+                None => bail!(
+                    "map frame {} has no depth of its own: refine with the fused depth of `reloc depth` (--refine-depth DIR)",
+                    frame.name
+                ),
+            },
+            Self::Fused(dir, set) => match set.by_name.get(&frame.name).map(|&i| &set.set.frames[i]) {
                 Some(rec) => Ok(reloc_data::depth_set::load_map(dir, &set.set, rec)?),
                 None => bail!(
                     "{}: no depth map for map frame {} (was `reloc depth` run on this dataset's training split?)",
                     dir.join(reloc_data::depth_set::MANIFEST).display(),
                     frame.name
                 ),
-            }
+            },
+            Self::Points(_) => bail!("map frame {}: SfM points are not a depth map", frame.name),
         }
     }
 }
@@ -153,9 +203,8 @@ pub struct Refiner {
     queries: Vec<(String, Features, PinholeCamera)>,
     query_features_secs: f64,
     map: Vec<Option<MapFeatures>>,
-    fused: Option<FusedSet>,
-    /// With [`MapDepth::Points`]: the points each map image observes, by its name's stem.
-    points: Option<std::collections::HashMap<String, Vec<nalgebra::Vector3<f64>>>>,
+    /// `options.depth`, read.
+    source: MapSource,
 }
 
 impl Refiner {
@@ -182,8 +231,7 @@ impl Refiner {
             queries,
             query_features_secs: t0.elapsed().as_secs_f64(),
             map: Vec::new(),
-            fused: None,
-            points: None,
+            source: MapSource::Dataset,
         };
         r.set_depth(options.depth)?;
         Ok(r)
@@ -191,24 +239,7 @@ impl Refiner {
 
     /// Another depth source for the map (the map features are recomputed on demand).
     pub fn set_depth(&mut self, depth: MapDepth) -> Result<()> {
-        self.fused = match &depth {
-            MapDepth::Fused(dir) => Some(FusedSet::new(
-                reloc_data::depth_set::read(dir).with_context(|| {
-                    format!(
-                        "reading the fused depth for the refinement in {}",
-                        dir.display()
-                    )
-                })?,
-            )),
-            MapDepth::Dataset | MapDepth::Points(_) => None,
-        };
-        self.points = match &depth {
-            MapDepth::Points(spec) => match crate::depth::sparse_source(spec)? {
-                crate::depth::Sparse::Points(map) => Some(map),
-                _ => bail!("--refine-points takes nvm:FILE or colmap:DIR, not `{spec}`"),
-            },
-            _ => None,
-        };
+        self.source = MapSource::read(&depth)?;
         self.options.depth = depth;
         self.map.clear();
         Ok(())
@@ -362,31 +393,13 @@ impl Refiner {
             ),
             needed.len() as u64,
         );
-        let fused = self.fused.as_ref();
-        let points = self.points.as_ref();
-        let depth_source = &self.options.depth;
+        let source = &self.source;
         let made: Vec<(usize, MapFeatures)> = needed
             .par_iter()
             .map(|&j| {
                 let f = map_frames[j];
                 let (gray, camera) = load_gray(f, cfg.short_side)?;
-                let m = match points {
-                    Some(points) => {
-                        // The observed points rendered at the working size, lifted sparsely.
-                        let observed = points
-                            .get(&crate::depth::stem(&f.name))
-                            .map(Vec::as_slice)
-                            .unwrap_or_default();
-                        let depth =
-                            reloc_depth::sparse::depth_from_points(observed, &camera, &f.pose);
-                        MapFeatures::new_sparse(&gray, &camera, &f.pose, &depth, &cfg)
-                    }
-                    None => {
-                        let depth = map_depth(f, depth_source, fused)?;
-                        MapFeatures::new(&gray, &camera, &f.pose, &depth, &cfg)
-                    }
-                }
-                .map_err(|e| crate::PipelineError::invalid(format!("{}: {e}", f.name)))?;
+                let m = source.features(f, &gray, &camera, &cfg)?;
                 progress.inc();
                 Ok((j, m))
             })
