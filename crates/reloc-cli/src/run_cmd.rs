@@ -104,8 +104,7 @@ pub fn run(args: &RunArgs, reader: reloc_pipeline::options::SevenScenesReading) 
         reader,
     };
     let plan = reloc_pipeline::runner::RunPlan {
-        skip_bad: opened.skipped.is_some(),
-        skipped: opened.skipped.clone().unwrap_or_default(),
+        skipped: opened.skipped.clone(),
         ..dataset_run::plan_for(scene, &options)?
     };
     let out = args

@@ -193,7 +193,6 @@ pub fn plan_for(scene: &Scene, opts: &DatasetRunOptions) -> Result<RunPlan> {
             seed: opts.seed,
             ..crate::refine::config_for(scene, opts.scene_preset)?
         }),
-        skip_bad: false,
-        skipped: Vec::new(),
+        skipped: None,
     })
 }

@@ -123,8 +123,7 @@ pub fn run(
             seed: args.seed,
             ..crate::refine::config_for(&scene, None)?
         }),
-        skip_bad: false,
-        skipped: Vec::new(),
+        skipped: None,
     };
     run_plan(&scene, &plan, out, device, progress, timings)
 }

@@ -176,13 +176,11 @@ pub struct RunPlan {
     /// with the frames' own depth (where they have it) and with the fused depth. `None`: none.
     #[serde(default)]
     pub refine: Option<reloc_refine::RefineConfig>,
-    /// `--skip-bad` was given: the frames in `skipped` were left out before the run
-    /// ([`crate::screen`]); they are listed in the report and `skipped.json`, and the commands
-    /// in `commands.txt` carry the flag.
+    /// `Some` when `--skip-bad` was given: the frames left out before the run
+    /// ([`crate::screen`]), listed in the report and `skipped.json`; the commands in
+    /// `commands.txt` then carry the flag.
     #[serde(default)]
-    pub skip_bad: bool,
-    #[serde(default)]
-    pub skipped: Vec<reloc_data::Skipped>,
+    pub skipped: Option<Vec<reloc_data::Skipped>>,
 }
 
 impl RunPlan {
@@ -271,7 +269,11 @@ pub fn commands_txt(
             crate::options::SevenScenesReading::File => "",
             crate::options::SevenScenesReading::Kinect => "--seven-scenes kinect ",
         },
-        if plan.skip_bad { "--skip-bad " } else { "" }
+        if plan.skipped.is_some() {
+            "--skip-bad "
+        } else {
+            ""
+        }
     );
     let mut c = format!(
         "# The stages of this run as single reloc commands (run from the folder reloc ran in).\n\nreloc {reader}analyze {d} --out {}\n",
@@ -437,8 +439,8 @@ pub fn run_plan(
         .2
         .source_max_rotation_deg;
     fs::write_json(&out.join("plan.json"), plan)?;
-    if plan.skip_bad {
-        crate::screen::write_skipped(&out.join(crate::screen::SKIPPED_FILE), &plan.skipped)?;
+    if let Some(skipped) = &plan.skipped {
+        crate::screen::write_skipped(&out.join(crate::screen::SKIPPED_FILE), skipped)?;
     }
     fs::write(
         &out.join("commands.txt"),
@@ -1326,8 +1328,8 @@ fn report_markdown(
     } else {
         ""
     };
-    if plan.skip_bad {
-        r.push_str(&skipped_paragraph(&plan.skipped));
+    if let Some(skipped) = &plan.skipped {
+        r.push_str(&skipped_paragraph(skipped));
     }
     r.push_str(&format!("Stages: {world}pose-bias analysis, depth fusion ({}), Out-of-Distribution view synthesis, synthesis check, training (real only, In-Distribution, Out-of-Distribution; the `cpu` preset — torchvision's ImageNet MobileNetV2 frozen, the correlation-volume head — when the weights are here, `cpu-scratch` without them, `paper` with `--paper`; each model's config is in its `train-*/config.json`), localisation of the test set (the pipeline's retrieval — GeM on the ImageNet MobileNetV2, or the weight-free colour histogram without weights — + relative pose) and evaluation. Rows marked *oracle NN, diagnostic* replace retrieval by the map image a perfect retrieval would return (chosen from the test ground truth: the nearest camera centre within the synthesis source rotation limit); they are not a method, they show how much of the error is retrieval and how much regression.\n\n", depth_description(&plan.depth)));
     {
