@@ -229,10 +229,7 @@ fn step_points(curve: &ErrorCurve, x_max: f64) -> Vec<(f64, f64)> {
 pub fn cumulative_curves_png(path: &Path, panels: &[CurvePanel]) -> Result<()> {
     ensure_font();
     let n = panels.len().max(1);
-    let size: (u32, u32) = (620 * n as u32, 460);
-    let mut buf = crate::plots::canvas(size);
-    {
-        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
+    crate::plots::draw_png(path, (620 * n as u32, 460), |root| {
         root.fill(&WHITE).map_err(plot_err(path))?;
         let areas = root.split_evenly((1, n));
         for (area, panel) in areas.iter().zip(panels) {
@@ -274,9 +271,8 @@ pub fn cumulative_curves_png(path: &Path, panels: &[CurvePanel]) -> Result<()> {
                 .map_err(plot_err(path))?;
         }
         root.present().map_err(plot_err(path))?;
-    }
-    crate::plots::save_canvas(path, size, buf)?;
-    Ok(())
+        Ok(())
+    })
 }
 
 /// `error_curves.png` of a report: translation (left) and rotation (right) panels.

@@ -33,14 +33,19 @@ pub const PALETTE: [RGBColor; 12] = [
     RGBColor(0, 0, 0),
 ];
 
-/// An RGB canvas of `size` for plotters' bitmap backend (drawn in memory, then written with
-/// [`save_canvas`]: atomically, with a plain error naming the file when the write fails).
-pub(crate) fn canvas(size: (u32, u32)) -> Vec<u8> {
-    vec![0u8; size.0 as usize * size.1 as usize * 3]
-}
-
-/// Writes a drawn [`canvas`] as a PNG through [`crate::error::fs::save_image`].
-pub(crate) fn save_canvas(path: &Path, size: (u32, u32), buf: Vec<u8>) -> Result<()> {
+/// Draws a figure of `size` with `draw` on an in-memory RGB canvas and writes it to `path` as a
+/// PNG through [`crate::error::fs::save_image`] (atomically, with a plain error naming the
+/// file when the write fails).
+pub(crate) fn draw_png(
+    path: &Path,
+    size: (u32, u32),
+    draw: impl FnOnce(&DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>) -> Result<()>,
+) -> Result<()> {
+    let mut buf = vec![0u8; size.0 as usize * size.1 as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
+        draw(&root)?;
+    }
     let img =
         image::RgbImage::from_raw(size.0, size.1, buf).ok_or_else(|| PipelineError::Plot {
             path: path.to_path_buf(),
@@ -68,10 +73,7 @@ pub fn histograms_png(
     bins: usize,
 ) -> Result<()> {
     ensure_font();
-    let size: (u32, u32) = (900, 420);
-    let mut buf = crate::plots::canvas(size);
-    {
-        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
+    draw_png(path, (900, 420), |root| {
         root.fill(&WHITE).map_err(err(path))?;
         let width = (hi - lo) / bins as f64;
         let hists: Vec<Vec<f64>> = series
@@ -89,7 +91,7 @@ pub fn histograms_png(
             .fold(0.0, f64::max)
             .max(1e-6)
             * 1.1;
-        let mut chart = ChartBuilder::on(&root)
+        let mut chart = ChartBuilder::on(root)
             .caption(title, ("sans-serif", 22))
             .margin(12)
             .x_label_area_size(40)
@@ -122,9 +124,8 @@ pub fn histograms_png(
             .draw()
             .map_err(err(path))?;
         root.present().map_err(err(path))?;
-    }
-    crate::plots::save_canvas(path, size, buf)?;
-    Ok(())
+        Ok(())
+    })
 }
 
 /// One set of cameras on the bird's-eye plot: ground-plane positions and headings.
@@ -173,12 +174,9 @@ pub fn trajectory_png(path: &Path, title: &str, sets: &[CameraSet]) -> Result<()
         }
     };
     let span = span_x;
-    let size: (u32, u32) = (w_px, h_px);
-    let mut buf = crate::plots::canvas(size);
-    {
-        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
+    draw_png(path, (w_px, h_px), |root| {
         root.fill(&WHITE).map_err(err(path))?;
-        let mut chart = ChartBuilder::on(&root)
+        let mut chart = ChartBuilder::on(root)
             .caption(title, ("sans-serif", 22))
             .margin(12)
             .x_label_area_size(40)
@@ -230,9 +228,8 @@ pub fn trajectory_png(path: &Path, title: &str, sets: &[CameraSet]) -> Result<()
             .draw()
             .map_err(err(path))?;
         root.present().map_err(err(path))?;
-    }
-    crate::plots::save_canvas(path, size, buf)?;
-    Ok(())
+        Ok(())
+    })
 }
 
 /// Line plot of several `(x, y)` series.
@@ -263,12 +260,9 @@ pub fn lines_png(
         .fold((f64::MAX, f64::MIN), |a, p| (a.0.min(p.1), a.1.max(p.1)));
     let (y0, y1) = (y0.min(0.0), if y1 > y0 { y1 * 1.05 } else { y0 + 1.0 });
     let x1 = if x1 > x0 { x1 } else { x0 + 1.0 };
-    let size: (u32, u32) = (900, 480);
-    let mut buf = crate::plots::canvas(size);
-    {
-        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
+    draw_png(path, (900, 480), |root| {
         root.fill(&WHITE).map_err(err(path))?;
-        let mut chart = ChartBuilder::on(&root)
+        let mut chart = ChartBuilder::on(root)
             .caption(title, ("sans-serif", 22))
             .margin(12)
             .x_label_area_size(40)
@@ -305,9 +299,8 @@ pub fn lines_png(
             .draw()
             .map_err(err(path))?;
         root.present().map_err(err(path))?;
-    }
-    crate::plots::save_canvas(path, size, buf)?;
-    Ok(())
+        Ok(())
+    })
 }
 
 /// One method's errors for [`error_curves_png`].
@@ -346,10 +339,7 @@ pub fn error_curves_png(
         });
     }
     let (x0, x1) = (lo * 0.9, if hi > lo { hi * 1.1 } else { lo * 10.0 });
-    let size: (u32, u32) = (1200, 560);
-    let mut buf = crate::plots::canvas(size);
-    {
-        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
+    draw_png(path, (1200, 560), |root| {
         root.fill(&WHITE).map_err(err(path))?;
         let (plot_area, legend_area) = root.split_horizontally(820);
         let mut chart = ChartBuilder::on(&plot_area)
@@ -416,9 +406,8 @@ pub fn error_curves_png(
                 .map_err(err(path))?;
         }
         root.present().map_err(err(path))?;
-    }
-    crate::plots::save_canvas(path, size, buf)?;
-    Ok(())
+        Ok(())
+    })
 }
 
 /// A query on the ground plane: true `(x, y)`, predicted `(x, y)`, translation error in metres.
@@ -488,10 +477,7 @@ pub fn birdseye_predictions_png(
         title.to_string()
     };
     let w = 560 * panels.len().max(1) as u32;
-    let size: (u32, u32) = (w, 620);
-    let mut buf = crate::plots::canvas(size);
-    {
-        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
+    draw_png(path, (w, 620), |root| {
         root.fill(&WHITE).map_err(err(path))?;
         let root = root
             .titled(
@@ -544,9 +530,8 @@ pub fn birdseye_predictions_png(
                 .map_err(err(path))?;
         }
         root.present().map_err(err(path))?;
-    }
-    crate::plots::save_canvas(path, size, buf)?;
-    Ok(())
+        Ok(())
+    })
 }
 
 #[cfg(test)]
