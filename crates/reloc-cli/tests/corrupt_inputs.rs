@@ -68,13 +68,27 @@ fn bad_frame_index(w: &Path) -> usize {
         .unwrap()
 }
 
-/// A command line with `{d}` for the dataset and `{o}` for the output.
+/// A command line with `{d}` for the dataset, `{o}` for the output and `{depth}` for the good
+/// depth set `good-depth` beside the dataset.
 struct Cmd {
     args: &'static str,
     /// The file the command writes last (absent after a failure).
     artefact: &'static str,
     /// The output is a file (`skipped.json` goes beside it as `<stem>.skipped.json`).
     out_is_file: bool,
+}
+
+impl Cmd {
+    /// The command line for `dataset` and `out`.
+    fn line(&self, dataset: &Path, out: &Path) -> String {
+        self.args
+            .replace("{d}", dataset.to_str().unwrap())
+            .replace("{o}", out.to_str().unwrap())
+            .replace(
+                "{depth}",
+                dataset.with_file_name("good-depth").to_str().unwrap(),
+            )
+    }
 }
 
 const ANALYZE: Cmd = Cmd {
@@ -107,6 +121,16 @@ const LOCALIZE_PNP: Cmd = Cmd {
     artefact: "predictions.json",
     out_is_file: false,
 };
+const SYNTH: Cmd = Cmd {
+    args: "synth --dataset {d} --depth {depth} --mode out --per-image 1 --out {o}",
+    artefact: "dataset.json",
+    out_is_file: false,
+};
+const TRAIN: Cmd = Cmd {
+    args: "train --dataset {d} --depth {depth} --no-pretrained --backbone resnet18 --epochs 1 --steps 1 --out {o}",
+    artefact: "checkpoint.safetensors",
+    out_is_file: false,
+};
 const SPLIT: Cmd = Cmd {
     args: "split {d} --train 0-30 --test 31-45 --out {o}",
     artefact: "dataset.json",
@@ -124,10 +148,7 @@ fn check(dir: &Path, label: &str, dataset: &Path, cmd: &Cmd, bad_file: &str) -> 
             if skip { "-skip" } else { "" },
             if cmd.out_is_file { ".json" } else { "" }
         ));
-        let line = cmd
-            .args
-            .replace("{d}", dataset.to_str().unwrap())
-            .replace("{o}", out.to_str().unwrap());
+        let line = cmd.line(dataset, &out);
         let mut args: Vec<&str> = line.split(' ').collect();
         if skip {
             args.insert(0, "--skip-bad");
@@ -212,18 +233,7 @@ fn a_truncated_png_stops_every_reader_or_is_skipped_and_listed() {
     let bad = "frame00003.png";
     let out = check(dir.path(), "png", &w, &DEPTH, bad);
     assert!(!depth_frames(&out).contains(&BAD_FRAME.to_string()));
-    let synth = Cmd {
-        args: Box::leak(
-            format!(
-                "synth --dataset {{d}} --depth {} --mode out --per-image 1 --out {{o}}",
-                depth.display()
-            )
-            .into_boxed_str(),
-        ),
-        artefact: "dataset.json",
-        out_is_file: false,
-    };
-    check(dir.path(), "png", &w, &synth, bad);
+    check(dir.path(), "png", &w, &SYNTH, bad);
     let index = check(dir.path(), "png", &w, &INDEX, bad);
     let names = std::fs::read_to_string(&index).unwrap();
     assert!(
@@ -231,18 +241,7 @@ fn a_truncated_png_stops_every_reader_or_is_skipped_and_listed() {
         "the index lists the skipped frame"
     );
     check(dir.path(), "png", &w, &LOCALIZE, bad);
-    let train = Cmd {
-        args: Box::leak(
-            format!(
-                "train --dataset {{d}} --depth {} --no-pretrained --backbone resnet18 --epochs 1 --steps 1 --out {{o}}",
-                depth.display()
-            )
-            .into_boxed_str(),
-        ),
-        artefact: "checkpoint.safetensors",
-        out_is_file: false,
-    };
-    check(dir.path(), "png", &w, &train, bad);
+    check(dir.path(), "png", &w, &TRAIN, bad);
 }
 
 #[test]
@@ -277,10 +276,7 @@ fn a_depth_map_of_another_shape_is_refused_or_skipped() {
     // one is retrieved); with --skip-bad every map frame's depth is checked and the bad one
     // listed.
     let out = dir.path().join("depth-shape-pnp-skip");
-    let line = LOCALIZE_PNP
-        .args
-        .replace("{d}", w.to_str().unwrap())
-        .replace("{o}", out.to_str().unwrap());
+    let line = LOCALIZE_PNP.line(&w, &out);
     let mut args: Vec<&str> = line.split(' ').collect();
     args.insert(0, "--skip-bad");
     reloc(&args);

@@ -14,31 +14,22 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use common::reloc;
+use common::{paths_under, reloc};
 
 /// Every file under `root` (relative path → bytes).
 fn files(root: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
-    let mut out = BTreeMap::new();
-    let mut stack = vec![root.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap().flatten() {
-            let p = e.path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                out.insert(
-                    p.strip_prefix(root).unwrap().to_path_buf(),
-                    std::fs::read(&p).unwrap(),
-                );
-            }
-        }
-    }
-    out
+    paths_under(root)
+        .into_iter()
+        .map(|p| {
+            let bytes = std::fs::read(&p).unwrap();
+            (p.strip_prefix(root).unwrap().to_path_buf(), bytes)
+        })
+        .collect()
 }
 
-/// Starts `reloc args`, kills it as soon as `out` holds at least `files_written` files, and
-/// says whether it was still running then (a kill half way through its writing).
-fn kill_when(args: &[&str], out: &Path, files_written: usize) -> bool {
+/// Starts `reloc args`, polls `stop` until it says to kill (or the process ends), kills it
+/// (SIGKILL on Unix) and says whether it was still running then.
+fn kill_once(args: &[&str], stop: impl Fn() -> bool) -> bool {
     let mut child = Command::new(env!("CARGO_BIN_EXE_reloc"))
         .args(args)
         .stdout(Stdio::null())
@@ -49,30 +40,34 @@ fn kill_when(args: &[&str], out: &Path, files_written: usize) -> bool {
         if child.try_wait().unwrap().is_some() {
             break false;
         }
-        if out.is_dir() && count_files(out) >= files_written {
+        if stop() {
             break true;
         }
-        std::thread::sleep(Duration::from_millis(2));
+        std::thread::sleep(Duration::from_millis(1));
     };
-    let _ = child.kill(); // SIGKILL on Unix
+    let _ = child.kill();
     let _ = child.wait();
     running
 }
 
-fn count_files(root: &Path) -> usize {
-    let mut n = 0;
-    let mut stack = vec![root.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
-            let p = e.path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                n += 1;
-            }
-        }
-    }
-    n
+/// Kills `reloc args` as soon as `out` holds at least `files_written` files (a kill half way
+/// through its writing).
+fn kill_when(args: &[&str], out: &Path, files_written: usize) -> bool {
+    kill_once(args, || paths_under(out).len() >= files_written)
+}
+
+/// Kills `reloc args` after `after`.
+fn kill_after(args: &[&str], after: Duration) -> bool {
+    let start = std::time::Instant::now();
+    kill_once(args, || start.elapsed() >= after)
+}
+
+/// `args` followed by `out` as owned strings (the last argument is the output folder).
+fn with_out(args: &[&str], out: &Path) -> Vec<String> {
+    args.iter()
+        .map(|s| s.to_string())
+        .chain([out.to_str().unwrap().to_string()])
+        .collect()
 }
 
 /// The outputs of `make(out)` run whole equal those of a run killed at several moments and
@@ -121,22 +116,21 @@ fn killed_and_rerun_is_identical(label: &str, manifest: &str, make: impl Fn(&Pat
 #[test]
 fn world_generate_killed_and_rerun_is_identical() {
     killed_and_rerun_is_identical("world generate", "dataset.json", |out| {
-        [
-            "world",
-            "generate",
-            "--preset",
-            "street",
-            "--size",
-            "96x54",
-            "--frames",
-            "40,20",
-            "--overwrite",
-            "--out",
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .chain([out.to_str().unwrap().to_string()])
-        .collect()
+        with_out(
+            &[
+                "world",
+                "generate",
+                "--preset",
+                "street",
+                "--size",
+                "96x54",
+                "--frames",
+                "40,20",
+                "--overwrite",
+                "--out",
+            ],
+            out,
+        )
     });
 }
 
@@ -155,20 +149,19 @@ fn depth_killed_and_rerun_is_identical() {
     let dir = tempfile::tempdir().unwrap();
     let ws = small_world(dir.path());
     killed_and_rerun_is_identical("depth", "depth.json", |out| {
-        [
-            "depth",
-            "--dataset",
-            &ws,
-            "--sparse",
-            "simulate",
-            "--dense",
-            "densify",
-            "--out",
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .chain([out.to_str().unwrap().to_string()])
-        .collect()
+        with_out(
+            &[
+                "depth",
+                "--dataset",
+                &ws,
+                "--sparse",
+                "simulate",
+                "--dense",
+                "densify",
+                "--out",
+            ],
+            out,
+        )
     });
 }
 
@@ -189,49 +182,24 @@ fn synth_killed_and_rerun_is_identical() {
         &ds,
     ]);
     killed_and_rerun_is_identical("synth", "dataset.json", |out| {
-        [
-            "synth",
-            "--dataset",
-            &ws,
-            "--depth",
-            &ds,
-            "--mode",
-            "out",
-            "--per-image",
-            "2",
-            "--seed",
-            "3",
-            "--out",
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .chain([out.to_str().unwrap().to_string()])
-        .collect()
+        with_out(
+            &[
+                "synth",
+                "--dataset",
+                &ws,
+                "--depth",
+                &ds,
+                "--mode",
+                "out",
+                "--per-image",
+                "2",
+                "--seed",
+                "3",
+                "--out",
+            ],
+            out,
+        )
     });
-}
-
-/// Starts `reloc args`, kills it (SIGKILL) after `after`, and says whether it was still
-/// running then.
-fn kill_after(args: &[&str], after: Duration) -> bool {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_reloc"))
-        .args(args)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let start = std::time::Instant::now();
-    let running = loop {
-        if child.try_wait().unwrap().is_some() {
-            break false;
-        }
-        if start.elapsed() >= after {
-            break true;
-        }
-        std::thread::sleep(Duration::from_millis(1));
-    };
-    let _ = child.kill();
-    let _ = child.wait();
-    running
 }
 
 /// Whether two versions of file `p` hold the same: the same bytes, or for a safetensors file
@@ -407,20 +375,19 @@ fn localize_killed_and_rerun_is_identical() {
     let dir = tempfile::tempdir().unwrap();
     let ws = small_world(dir.path());
     killed_in_time_and_rerun_is_identical("localize", &[0.2, 0.5, 0.8], |out| {
-        [
-            "localize",
-            "--dataset",
-            &ws,
-            "--retrieval",
-            "histogram",
-            "--refine",
-            "pnp",
-            "--out",
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .chain([out.to_str().unwrap().to_string()])
-        .collect()
+        with_out(
+            &[
+                "localize",
+                "--dataset",
+                &ws,
+                "--retrieval",
+                "histogram",
+                "--refine",
+                "pnp",
+                "--out",
+            ],
+            out,
+        )
     });
 }
 
@@ -430,10 +397,6 @@ fn localize_killed_and_rerun_is_identical() {
 #[test]
 fn demo_killed_and_resumed_is_identical() {
     killed_in_time_and_rerun_is_identical("demo", &[0.55], |out| {
-        ["demo", "--quick", "--weight-free", "--out"]
-            .iter()
-            .map(|s| s.to_string())
-            .chain([out.to_str().unwrap().to_string()])
-            .collect()
+        with_out(&["demo", "--quick", "--weight-free", "--out"], out)
     });
 }

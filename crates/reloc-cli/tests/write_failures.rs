@@ -6,7 +6,7 @@
 
 mod common;
 
-use common::{reloc, reloc_any};
+use common::{paths_under, reloc, reloc_any};
 
 #[test]
 fn an_output_folder_that_cannot_be_created_is_one_clear_error() {
@@ -81,23 +81,6 @@ fn an_output_folder_that_cannot_be_created_is_one_clear_error() {
             .collect();
         assert_eq!(names.len(), 3, "{label}: {names:?}");
     }
-}
-
-/// Every file under `root`, relative.
-fn all_files(root: &std::path::Path) -> Vec<std::path::PathBuf> {
-    let mut out = Vec::new();
-    let mut stack = vec![root.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
-            let p = e.path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                out.push(p);
-            }
-        }
-    }
-    out
 }
 
 /// A full disk, simulated with a file size limit (`ulimit -f`, SIGXFSZ ignored, so that a write
@@ -183,7 +166,7 @@ fn a_full_disk_is_one_error_naming_the_file_and_leaves_nothing_partial() {
                 "reloc {line}: the error names no file under {}: {err}",
                 out.display()
             );
-            let files = all_files(&out);
+            let files = paths_under(&out);
             assert!(
                 !out.join(last).exists(),
                 "limit {blocks}: reloc {line}: wrote {last} though it failed"

@@ -39,3 +39,21 @@ pub fn simulated_depth(world: &str, out: &str, extra: &[&str]) -> Output {
     args.extend_from_slice(extra);
     reloc(&args)
 }
+
+/// Every file under `root` (recursively; none if it does not exist).
+pub fn paths_under(root: &std::path::Path) -> Vec<std::path::PathBuf> {
+    let mut out = Vec::new();
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.push(p);
+            }
+        }
+    }
+    out.sort();
+    out
+}
