@@ -81,6 +81,9 @@ enum Command {
     Index(index_cmd::IndexCommand),
     /// Train the relative pose regressor on real and synthetic pairs.
     Train(train_cmd::TrainArgs),
+    /// The orchestrator of a data-parallel training run across machines (`reloc train --nodes`):
+    /// start it on one machine and leave it running; stop it with Ctrl-C.
+    Orchestrator(OrchestratorArgs),
     /// Benchmarks that need a dataset (`pipeline`: loading, pair synthesis, tensors).
     #[command(subcommand)]
     Bench(bench_cmd::BenchCommand),
@@ -93,6 +96,13 @@ enum Command {
     /// torchvision ImageNet weights: where they are found, and fetching them with a checksum.
     #[command(subcommand)]
     Weights(weights_cmd::WeightsCommand),
+}
+
+#[derive(clap::Args)]
+struct OrchestratorArgs {
+    /// The port to listen on (all interfaces).
+    #[arg(long, default_value_t = 3456)]
+    port: u16,
 }
 
 fn main() -> Result<()> {
@@ -113,6 +123,13 @@ fn main() -> Result<()> {
         Command::Index(cmd) => index_cmd::run(&cmd),
         Command::Localize(args) => localize::run(&args),
         Command::Train(args) => train_cmd::run(&args).map(|_| ()),
+        Command::Orchestrator(args) => {
+            eprintln!(
+                "orchestrator: listening on port {} (ws://THIS_HOST:{0} for reloc train --orchestrator)",
+                args.port
+            );
+            Ok(reloc_train::serve_orchestrator(args.port)?)
+        }
         Command::Split(args) => split_cmd::run(&args),
         Command::Bench(cmd) => bench_cmd::run(&cmd),
         Command::World(world_cmd::WorldCommand::Generate(args)) => {

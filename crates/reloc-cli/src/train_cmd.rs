@@ -91,6 +91,57 @@ pub struct TrainArgs {
     /// `cpu` (default), `cuda[:N]` or `wgpu` (GPU backends need `--features cuda|wgpu`).
     #[arg(long, default_value = "cpu")]
     pub device: String,
+    /// Data-parallel training on several devices, e.g. `cuda:0,cuda:1`: one replica each, every
+    /// batch split between them, gradients all-reduced each step (burn-collective). Replaces
+    /// `--device`.
+    #[arg(long, value_delimiter = ',', num_args = 1..)]
+    pub devices: Vec<String>,
+    /// Data-parallel training across this many machines: each runs `reloc train` with the same
+    /// data, config and seed, its own `--node-rank`, the same `--orchestrator` (started with
+    /// `reloc orchestrator`), and its own `--node-address`.
+    #[arg(long, requires_all = ["node_rank", "orchestrator", "node_address"])]
+    pub nodes: Option<u32>,
+    /// This machine's index in `0..nodes`.
+    #[arg(long, requires = "nodes")]
+    pub node_rank: Option<u32>,
+    /// The orchestrator, `ws://HOST:PORT` (`reloc orchestrator --port PORT` on one machine).
+    #[arg(long, requires = "nodes")]
+    pub orchestrator: Option<String>,
+    /// Where the other machines reach this one, `ws://HOST:PORT` (this process listens on PORT).
+    #[arg(long, requires = "nodes")]
+    pub node_address: Option<String>,
+}
+
+impl TrainArgs {
+    /// The devices (and node) this process trains on.
+    pub fn placement(&self) -> Result<reloc_train::Placement> {
+        let names: Vec<&str> = if self.devices.is_empty() {
+            vec![self.device.as_str()]
+        } else {
+            self.devices.iter().map(|d| d.as_str()).collect()
+        };
+        let devices = names
+            .iter()
+            .map(|n| reloc_train::select_device(n))
+            .collect::<Result<Vec<_>, _>>()?;
+        let node = match (
+            self.nodes,
+            self.node_rank,
+            &self.orchestrator,
+            &self.node_address,
+        ) {
+            (Some(nodes), Some(rank), Some(orchestrator), Some(address)) => {
+                Some(reloc_train::NodeSetup {
+                    nodes,
+                    rank,
+                    orchestrator: orchestrator.clone(),
+                    address: address.clone(),
+                })
+            }
+            _ => None,
+        };
+        Ok(reloc_train::Placement { devices, node })
+    }
 }
 
 fn parse_freeze(s: &str) -> Result<Freeze, String> {
@@ -133,7 +184,7 @@ pub fn run(args: &TrainArgs) -> Result<Option<TrainOutcome>> {
         println!("{}", toml::to_string_pretty(&train::config_for(&options)?)?);
         return Ok(None);
     }
-    let device = reloc_train::select_device(&args.device)?;
+    let placement = args.placement()?;
     let opened = crate::dataset::open_for(
         &args.dataset,
         reloc_pipeline::screen::Needs::images(reloc_pipeline::options::FrameSplit::All),
@@ -143,7 +194,7 @@ pub fn run(args: &TrainArgs) -> Result<Option<TrainOutcome>> {
         &args.depth,
         &options,
         &args.out,
-        &device,
+        &placement,
         &crate::progress::Bars::default(),
     )?;
     opened.finish(&args.out, false, &[])?;

@@ -538,7 +538,8 @@ pub fn run_plan(
         let opts = plan.train_options(m.synth, m.mlp, out);
         let dir = out.join(m.name);
         run_stage(out, m.name, timings, progress, |_| {
-            let o = train::run(scene, &depth_dir, &opts, &dir, device, progress)?;
+            let placement = reloc_train::Placement::single(device.clone());
+            let o = train::run(scene, &depth_dir, &opts, &dir, &placement, progress)?;
             Ok(TrainStage {
                 real_pairs: o.real_pairs,
                 metrics: o.metrics,

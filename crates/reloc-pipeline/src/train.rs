@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use reloc_data::Scene;
 use reloc_model::Freeze;
 use reloc_synth::ScenePreset;
-use reloc_train::{train, SynthMode, TrainConfig, TrainOutcome};
+use reloc_train::{train, Placement, SynthMode, TrainConfig, TrainOutcome};
 use serde::{Deserialize, Serialize};
 
 use crate::error::Result;
@@ -212,7 +212,7 @@ pub fn run(
     depth_dir: &Path,
     args: &TrainOptions,
     out: &Path,
-    device: &burn::tensor::Device,
+    placement: &Placement,
     progress: &dyn Progress,
 ) -> Result<TrainOutcome> {
     let mut cfg = config_for(args)?;
@@ -246,7 +246,7 @@ pub fn run(
         args.synth,
         out,
         args.resume,
-        device,
+        placement,
         weights.as_deref(),
         args.feature_cache.as_deref(),
         &on_step,
@@ -342,7 +342,14 @@ pub fn estimate(
     };
     let clock = StepClock::default();
     let t = std::time::Instant::now();
-    let outcome = run(scene, depth_dir, &probe, probe_dir, device, &clock)?;
+    let outcome = run(
+        scene,
+        depth_dir,
+        &probe,
+        probe_dir,
+        &Placement::single(device.clone()),
+        &clock,
+    )?;
     let wall = t.elapsed().as_secs_f64();
     let _ = std::fs::remove_dir_all(probe_dir);
     let times = clock.times.into_inner().unwrap_or_default();

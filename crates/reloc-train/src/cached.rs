@@ -367,7 +367,16 @@ pub fn gather(
     sources: &[Source],
     device: &Device,
 ) -> Tensor<4> {
-    let rows: Vec<&[f32]> = sources
+    stack_rows(&gather_rows(real, pool, sources), real.dims, device)
+}
+
+/// The feature rows (`[C, gh, gw]` each) of `sources`.
+pub fn gather_rows<'a>(
+    real: &'a FeatureStore,
+    pool: &'a SynthPool,
+    sources: &[Source],
+) -> Vec<&'a [f32]> {
+    sources
         .iter()
         .map(|s| match *s {
             Source::Real(i) => real.row(i),
@@ -375,8 +384,7 @@ pub fn gather(
             Source::Ood(i) => pool.ood_features.row(i),
             Source::InDist(j) => pool.in_dist_features.row(j),
         })
-        .collect();
-    stack_rows(&rows, real.dims, device)
+        .collect()
 }
 
 #[cfg(test)]

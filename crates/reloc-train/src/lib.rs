@@ -6,17 +6,21 @@
 //! * [`loss`]: Eq. 3.
 //! * [`train`]: the loop (Adam, step decay, BatchNorm to eval mode after the first drop),
 //!   validation, metrics log, checkpoints written atomically from the eval-mode model.
+//! * [`parallel`]: data-parallel training over several devices and machines
+//!   (burn-collective's all-reduce).
 //! * [`predict`]: relative poses for (query, NN) image pairs with a trained model.
 
 pub mod cached;
 pub mod config;
 pub mod loss;
 pub mod pairs;
+pub mod parallel;
 pub mod predict;
 pub mod tensor;
 pub mod train;
 
 pub use config::{SynthMode, TrainConfig, TranslationFrame};
+pub use parallel::{serve_orchestrator, NodeSetup, Placement};
 pub use predict::{
     compose_prediction, descriptors, frozen_features_key, predict_relative,
     predict_relative_pooled, GemNetwork, Predictor, Take,

@@ -20,15 +20,47 @@ pub fn pose_loss(
     beta: f64,
     gamma: f64,
 ) -> (Tensor<1>, Tensor<2>, Tensor<2>) {
+    let wsum = weights.clone().sum().clamp_min(1e-6); // [1]
+    let (sum, lq, lt) = weighted_sum(t, q, t_star, q_star, weights, beta, gamma);
+    (sum / wsum, lq, lt)
+}
+
+/// Eq. 3 for a shard of a batch: the weighted sum over the shard's samples divided by
+/// `batch_weight`, the weight of the *whole* batch (floored at 1e-6 as in [`pose_loss`]), so
+/// that the shards' losses, and their gradients, add up to the whole batch's (data-parallel
+/// training, [`crate::parallel`]). Given the batch's own weight it is [`pose_loss`].
+#[allow(clippy::too_many_arguments)] // Eq. 3's operands, as pose_loss, and its normaliser
+pub fn pose_loss_over(
+    t: Tensor<2>,
+    q: Tensor<2>,
+    t_star: Tensor<2>,
+    q_star: Tensor<2>,
+    weights: Tensor<2>,
+    beta: f64,
+    gamma: f64,
+    batch_weight: f32,
+) -> (Tensor<1>, Tensor<2>, Tensor<2>) {
+    let (sum, lq, lt) = weighted_sum(t, q, t_star, q_star, weights, beta, gamma);
+    (sum.div_scalar(batch_weight.max(1e-6)), lq, lt)
+}
+
+/// Eq. 3's per-sample terms and their weighted sum `Σ w (‖q − q*‖₁ e^β + ‖t − t*‖₁ e^γ)` `[1]`.
+fn weighted_sum(
+    t: Tensor<2>,
+    q: Tensor<2>,
+    t_star: Tensor<2>,
+    q_star: Tensor<2>,
+    weights: Tensor<2>,
+    beta: f64,
+    gamma: f64,
+) -> (Tensor<1>, Tensor<2>, Tensor<2>) {
     let qn = normalise_quaternion(q); // [B, 4]
     let plus = (qn.clone() - q_star.clone()).abs().sum_dim(1); // [B, 1]
     let minus = (qn + q_star).abs().sum_dim(1); // [B, 1]
     let lq = plus.min_pair(minus); // [B, 1]
     let lt = (t - t_star).abs().sum_dim(1); // [B, 1]
     let per = lq.clone().mul_scalar(beta.exp()) + lt.clone().mul_scalar(gamma.exp()); // [B, 1]
-    let wsum = weights.clone().sum().clamp_min(1e-6); // [1]
-    let loss = (per * weights).sum() / wsum; // [1]
-    (loss, lq, lt)
+    ((per * weights).sum(), lq, lt) // [1], [B, 1], [B, 1]
 }
 
 /// Unit quaternions `[B, 4]` from raw network outputs.
@@ -74,5 +106,47 @@ mod tests {
         let (l2, _, _) = pose_loss(t, q, ts, qs, w2, 3.0, 0.0);
         let expect = 2.0 * 3f32.exp() + 27.0;
         assert!((scalar(l2) - expect).abs() < 1e-3, "{}", expect);
+    }
+
+    /// Shards normalised by the whole batch's weight add up to the batch's loss: weights
+    /// (1, 3) and per-sample terms (3.5, 27 + 2e^3 from the test above): the batch loss is
+    /// (3.5 + 3·(27 + 2e³)) / 4; the shards give 3.5 / 4 and 3·(27 + 2e³) / 4.
+    #[test]
+    fn shard_losses_sum_to_the_batch_loss() {
+        let d = Device::flex();
+        let row = |i: usize| i..i + 1;
+        let t = Tensor::<2>::from_floats([[1.0, -2.0, 0.5], [9.0, 9.0, 9.0]], &d);
+        let q = Tensor::<2>::from_floats([[2.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]], &d);
+        let ts = Tensor::<2>::zeros([2, 3], &d);
+        let qs = Tensor::<2>::from_floats([[-1.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]], &d);
+        let w = Tensor::<2>::from_floats([[1.0], [3.0]], &d);
+        let (whole_t, _, _) = pose_loss(
+            t.clone(),
+            q.clone(),
+            ts.clone(),
+            qs.clone(),
+            w.clone(),
+            3.0,
+            0.0,
+        );
+        let whole = scalar(whole_t);
+        let shard = |i: usize| {
+            let (l, _, _) = pose_loss_over(
+                t.clone().slice([row(i)]),
+                q.clone().slice([row(i)]),
+                ts.clone().slice([row(i)]),
+                qs.clone().slice([row(i)]),
+                w.clone().slice([row(i)]),
+                3.0,
+                0.0,
+                4.0,
+            );
+            scalar(l)
+        };
+        let second = 3.0 * (27.0 + 2.0 * 3f32.exp());
+        assert!((shard(0) - 3.5 / 4.0).abs() < 1e-5);
+        assert!((shard(1) - second / 4.0).abs() < 1e-3);
+        assert!((shard(0) + shard(1) - whole).abs() < 1e-3);
+        assert!((whole - (3.5 + second) / 4.0).abs() < 1e-3);
     }
 }

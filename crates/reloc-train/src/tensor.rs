@@ -11,9 +11,25 @@ pub fn images_to_tensor(
     images: &[&RgbImage],
     width: u32,
     height: u32,
-    mut jitter: Option<(f64, &mut dyn rand::RngCore)>,
+    jitter: Option<(f64, &mut dyn rand::RngCore)>,
     device: &Device,
 ) -> Tensor<4> {
+    Tensor::<4>::from_data(
+        TensorData::new(
+            images_to_data(images, width, height, jitter),
+            [images.len(), 3, height as usize, width as usize],
+        ),
+        device,
+    )
+}
+
+/// [`images_to_tensor`]'s values on the host, `[B, 3, H, W]` in row-major order.
+pub fn images_to_data(
+    images: &[&RgbImage],
+    width: u32,
+    height: u32,
+    mut jitter: Option<(f64, &mut dyn rand::RngCore)>,
+) -> Vec<f32> {
     let plane = (width * height) as usize;
     let mut data = vec![0f32; images.len() * 3 * plane];
     for (b, img) in images.iter().enumerate() {
@@ -42,10 +58,7 @@ pub fn images_to_tensor(
             }
         }
     }
-    Tensor::<4>::from_data(
-        TensorData::new(data, [images.len(), 3, height as usize, width as usize]),
-        device,
-    )
+    data
 }
 
 /// A `[B, N]` tensor from rows.

@@ -5,7 +5,7 @@ use std::time::Instant;
 
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams};
-use burn::tensor::Device;
+use burn::tensor::{Device, Tensor, TensorData};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -14,10 +14,11 @@ use reloc_model::import::{load_safetensors, save_safetensors};
 use reloc_synth::{SynthEngine, WarpBuffers};
 use serde::{Deserialize, Serialize};
 
-use crate::loss::pose_loss;
+use crate::loss::pose_loss_over;
 use crate::pairs::{draw_pairs, make_sample, pair_index, pair_targets, real_pairs, Sample};
+use crate::parallel::Placement;
 use crate::predict::{predict_relative, Predictor, Take};
-use crate::tensor::{images_to_tensor, rows_to_tensor, to_vec};
+use crate::tensor::{images_to_data, rows_to_tensor, to_vec};
 use crate::{SynthMode, TrainConfig, TrainError};
 
 /// One epoch's line of `metrics.jsonl`. Values that are not numbers (no validation pairs, a
@@ -105,9 +106,11 @@ fn io(path: &Path, e: impl std::fmt::Display) -> TrainError {
 /// moment leaves a consistent last epoch.
 /// `progress(epoch, step, steps, loss)` is called after every step.
 ///
-/// `device` is the plain (non-autodiff) device to train on: `Device::flex()` (CPU) or a GPU
-/// device from [`crate::select_device`]. `backbone_weights`: torchvision's ImageNet file for
-/// the backbone, required when `cfg.pretrained` (see `reloc_model::weights::find`).
+/// `placement` holds the plain (non-autodiff) devices to train on: `Device::flex()` (CPU) or
+/// GPU devices from [`crate::select_device`]; with several devices, or several machines, each
+/// trains a replica on its shard of every batch and the gradients are all-reduced
+/// ([`crate::parallel`]). `backbone_weights`: torchvision's ImageNet file for the backbone,
+/// required when `cfg.pretrained` (see `reloc_model::weights::find`).
 #[allow(clippy::too_many_arguments)] // one call site per front end; a struct would only rename them
 pub fn train(
     engine: &SynthEngine,
@@ -115,11 +118,12 @@ pub fn train(
     mode: SynthMode,
     out: &Path,
     resume: bool,
-    device: &Device,
+    placement: &Placement,
     backbone_weights: Option<&Path>,
     feature_cache: Option<&Path>,
     progress: &(dyn Fn(usize, usize, usize, f64) + Sync),
 ) -> Result<TrainOutcome, TrainError> {
+    placement.check(cfg.batch_size)?;
     std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
     let views = &engine.views;
     if views.len() < 2 {
@@ -139,7 +143,7 @@ pub fn train(
         &config_path,
         json_for(&(cfg, mode), &config_path)?.as_bytes(),
     )?;
-    let base_device = device.clone();
+    let base_device = placement.devices[0].clone();
     let device = base_device.clone().autodiff();
     device.seed(cfg.seed);
     let mut model = cfg.model.init(&device)?;
@@ -166,7 +170,7 @@ pub fn train(
     let ckpt = out.join("checkpoint.safetensors");
     let state_path = out.join("state.json");
     let mut warnings = Vec::new();
-    let (start_epoch, mut metrics, mut model, mut optim) = recover(
+    let (start_epoch, mut metrics, mut model, optim) = recover(
         out,
         resume,
         model,
@@ -177,6 +181,37 @@ pub fn train(
     if cfg.bn_eval_after_first_drop && start_epoch >= cfg.lr_step_epochs {
         model = refreeze(model.into_eval_mode_training());
     }
+    // Replica d > 0: replica 0's weights and optimiser state on its own device.
+    let peers = if placement.is_parallel() {
+        crate::parallel::register(placement)?
+            .into_iter()
+            .map(Some)
+            .collect()
+    } else {
+        vec![None]
+    };
+    let first_peer = placement.first_peer();
+    let mut replicas: Vec<Replica> = placement
+        .devices
+        .iter()
+        .zip(peers)
+        .enumerate()
+        .map(|(d, (dev, peer))| {
+            let device = dev.clone().autodiff();
+            Replica {
+                model: if d == 0 {
+                    model.clone()
+                } else {
+                    model.clone().fork(&device)
+                },
+                optim: optim.clone(),
+                device,
+                peer_index: first_peer + d,
+                peer,
+            }
+        })
+        .collect();
+    drop((model, optim));
     let steps = cfg.steps_for(pairs.pairs.len());
     // A frozen backbone runs once per image: real views now, synthetic views per pool.
     let cached = cfg.freeze_backbone == reloc_model::Freeze::All;
@@ -184,7 +219,7 @@ pub fn train(
         real_view_features(
             cfg,
             views,
-            &model.valid(),
+            &replicas[0].model.valid(),
             weights_used.as_ref(),
             (w, h),
             feature_cache,
@@ -198,7 +233,6 @@ pub fn train(
         cfg,
         mode,
         out,
-        device: &device,
         base_device: &base_device,
         size: (w, h),
         pairs: &pairs,
@@ -209,13 +243,22 @@ pub fn train(
     let mut pool: Option<(usize, crate::cached::SynthPool)> = None;
     for epoch in start_epoch..cfg.epochs {
         if cfg.bn_eval_after_first_drop && epoch == cfg.lr_step_epochs && epoch > 0 {
-            model = refreeze(model.into_eval_mode_training());
+            for r in &mut replicas {
+                r.model = refreeze(r.model.clone().into_eval_mode_training());
+            }
         }
         let lr = cfg.lr_at(epoch);
         let t0 = Instant::now();
         let epoch_seed = reloc_geometry::seed::mix(cfg.seed, epoch as u64 + 1);
         let mut rng = ChaCha8Rng::seed_from_u64(epoch_seed);
-        device.seed(epoch_seed.rotate_left(17)); // dropout masks of this epoch
+        for r in &replicas {
+            // Dropout masks of this epoch: replica 0 as a single-device run, the others their own.
+            let s = epoch_seed.rotate_left(17);
+            r.device.seed(match r.peer_index {
+                0 => s,
+                g => reloc_geometry::seed::mix(s, g as u64),
+            });
+        }
         if cached && pool.as_ref().map(|p| p.0) != Some(epoch / refresh) {
             let round = epoch / refresh;
             let pool_seed = reloc_geometry::seed::mix_second(cfg.seed, round as u64 + 1);
@@ -223,7 +266,7 @@ pub fn train(
                 round,
                 crate::cached::build_pool(
                     engine,
-                    &model.valid(),
+                    &replicas[0].model.valid(),
                     mode,
                     pool_seed,
                     cfg.fill_holes,
@@ -232,10 +275,10 @@ pub fn train(
                 ),
             ));
         }
-        let (m, sums) = run_epoch(
+        let (r, sums) = run_epoch(
             &ctx,
-            model,
-            &mut optim,
+            replicas,
+            placement.peers(),
             epoch,
             steps,
             lr,
@@ -243,11 +286,12 @@ pub fn train(
             pool.as_ref().map(|p| &p.1),
             &real_features,
             progress,
-        );
-        model = m;
+        )?;
+        replicas = r;
         let secs = t0.elapsed().as_secs_f64();
         // Validation on held-out real pairs: relative pose → absolute pose → errors.
-        let (vt, vr) = validate(&ctx, &model, cached.then_some(&real_features));
+        let model = &replicas[0].model;
+        let (vt, vr) = validate(&ctx, model, cached.then_some(&real_features));
         let m = EpochMetrics {
             epoch,
             lr,
@@ -262,7 +306,18 @@ pub fn train(
             val_median_rotation_deg: vr,
         };
         metrics.push(m);
-        commit(&ctx, &model, &optim, epoch, &metrics, &weights_used)?;
+        commit(
+            &ctx,
+            model,
+            &replicas[0].optim,
+            epoch,
+            &metrics,
+            &weights_used,
+        )?;
+    }
+    let peers: Vec<_> = replicas.into_iter().filter_map(|r| r.peer).collect();
+    if !peers.is_empty() {
+        crate::parallel::finish(peers)?;
     }
     Ok(TrainOutcome {
         checkpoint: ckpt,
@@ -304,8 +359,7 @@ struct Run<'a> {
     cfg: &'a TrainConfig,
     mode: SynthMode,
     out: &'a Path,
-    /// The autodiff device the model trains on, and the plain one it runs inference on.
-    device: &'a Device,
+    /// The plain device replica 0 runs inference on (validation).
     base_device: &'a Device,
     /// The network's input size.
     size: (u32, u32),
@@ -408,13 +462,65 @@ fn recover(
     Ok((start_epoch, metrics, model, optim))
 }
 
+/// One model replica on its device, with its optimiser and, in a data-parallel run, its
+/// burn-collective peer.
+struct Replica {
+    model: reloc_model::RelativePoseModel,
+    optim: burn::optim::ModuleOptimizer,
+    /// The autodiff device the replica trains on.
+    device: Device,
+    /// Its shard of every batch among all the run's peers ([`crate::parallel::shard_range`]).
+    peer_index: usize,
+    peer: Option<crate::parallel::Peer>,
+}
+
+/// One step's batch on the host: every sample's network inputs (cached features with a
+/// frozen backbone, else images), targets and loss weights. Replicas take their rows.
+struct HostBatch {
+    q: Vec<f32>, // [B, C, H, W] flattened
+    n: Vec<f32>, // [B, C, H, W] flattened
+    /// One sample's `[C, H, W]`.
+    dims: [usize; 3],
+    /// Cached backbone features (run the head alone) rather than images.
+    pooled: bool,
+    targets: Vec<([f32; 3], [f32; 4])>,
+    weights: Vec<[f32; 1]>,
+    /// Σ weights over the whole batch (Eq. 3's normaliser for every shard).
+    weight: f32,
+}
+
+impl HostBatch {
+    /// Rows `rows` of `values` as a `[rows, C, H, W]` tensor on `device`.
+    fn rows(&self, values: &[f32], rows: &std::ops::Range<usize>, device: &Device) -> Tensor<4> {
+        let [c, h, w] = self.dims;
+        let per = c * h * w;
+        Tensor::from_data(
+            TensorData::new(
+                values[rows.start * per..rows.end * per].to_vec(),
+                [rows.len(), c, h, w],
+            ),
+            device,
+        )
+    }
+}
+
+/// What one replica's shard gave: Σ over the whole run's shards of Eq. 3's weighted terms
+/// (after the all-reduce): the loss, and the weighted sums of the quaternion and translation
+/// L1 terms.
+struct StepSums {
+    loss: f64,
+    quaternion: f64,
+    translation_m: f64,
+}
+
 /// One epoch's steps: batches drawn from `rng`, on cached features when a pool is given (frozen
-/// backbone), else on synthesised images; `progress` after every step.
+/// backbone), else on synthesised images, each split over the replicas (one thread each when
+/// there are several); `progress` after every step.
 #[allow(clippy::too_many_arguments)]
 fn run_epoch(
     ctx: &Run,
-    mut model: reloc_model::RelativePoseModel,
-    optim: &mut burn::optim::ModuleOptimizer,
+    mut replicas: Vec<Replica>,
+    peers: usize,
     epoch: usize,
     steps: usize,
     lr: f64,
@@ -422,12 +528,11 @@ fn run_epoch(
     pool: Option<&crate::cached::SynthPool>,
     real_features: &crate::cached::FeatureStore,
     progress: &(dyn Fn(usize, usize, usize, f64) + Sync),
-) -> (reloc_model::RelativePoseModel, EpochSums) {
+) -> Result<(Vec<Replica>, EpochSums), TrainError> {
     let Run {
         engine,
         cfg,
         mode,
-        device,
         pairs,
         size: (w, h),
         ..
@@ -435,9 +540,9 @@ fn run_epoch(
     let mut sums = EpochSums::default();
     for step in 0..steps {
         let chosen = draw_pairs(&pairs.pairs, cfg.batch_size, rng);
-        // Predictions of the batch and, per sample, (query pose, NN pose, weight, synthetic):
-        // on cached features with a frozen backbone, else on images.
-        let (preds, labels) = if let Some(pool) = pool {
+        // Inputs of the batch and, per sample, (query pose, NN pose, weight, synthetic): cached
+        // features with a frozen backbone, else images.
+        let (q, n, dims, labels) = if let Some(pool) = pool {
             let samples: Vec<crate::cached::CachedSample> = chosen
                 .iter()
                 .map(|(pair, s)| {
@@ -449,13 +554,13 @@ fn run_epoch(
                 .collect();
             let qs: Vec<_> = samples.iter().map(|s| s.query).collect();
             let ns: Vec<_> = samples.iter().map(|s| s.nn).collect();
-            let q = crate::cached::gather(real_features, pool, &qs, device); // [B, C, gh, gw]
-            let n = crate::cached::gather(real_features, pool, &ns, device); // [B, C, gh, gw]
+            let q = crate::cached::gather_rows(real_features, pool, &qs).concat(); // [B, C, gh, gw]
+            let n = crate::cached::gather_rows(real_features, pool, &ns).concat(); // [B, C, gh, gw]
             let labels: Vec<Label> = samples
                 .iter()
                 .map(|s| (s.query_pose, s.nn_pose, s.weight, s.synthetic))
                 .collect();
-            (model.forward_pooled(q, n), labels)
+            (q, n, real_features.dims, labels)
         } else {
             let samples: Vec<Sample> = chosen
                 .par_iter()
@@ -475,30 +580,135 @@ fn run_epoch(
                 .collect();
             let qi: Vec<&image::RgbImage> = samples.iter().map(|s| &s.query).collect();
             let ni: Vec<&image::RgbImage> = samples.iter().map(|s| &s.nn).collect();
-            let q = images_to_tensor(&qi, w, h, Some((cfg.colour_jitter, &mut *rng)), device); // [B, 3, H, W]
-            let n = images_to_tensor(&ni, w, h, Some((cfg.colour_jitter, &mut *rng)), device); // [B, 3, H, W]
+            let q = images_to_data(&qi, w, h, Some((cfg.colour_jitter, &mut *rng))); // [B, 3, H, W]
+            let n = images_to_data(&ni, w, h, Some((cfg.colour_jitter, &mut *rng))); // [B, 3, H, W]
             let labels: Vec<Label> = samples
                 .iter()
                 .map(|s| (s.query_pose, s.nn_pose, s.weight, s.synthetic))
                 .collect();
-            (model.forward(q, n), labels)
+            (q, n, [3, h as usize, w as usize], labels)
         };
-        let targets: Vec<([f32; 3], [f32; 4])> = labels
-            .iter()
-            .map(|(qp, np, _, _)| pair_targets(qp, np, cfg.translation_frame))
-            .collect();
         let weights: Vec<[f32; 1]> = labels.iter().map(|l| [l.2]).collect();
-        let (m, lv, mq, mt) = step_on(model, optim, lr, preds, &targets, &weights, cfg, device);
-        model = m;
-        sums.loss += lv;
-        sums.quaternion += mq;
-        sums.translation_m += mt;
+        let batch = HostBatch {
+            q,
+            n,
+            dims,
+            pooled: pool.is_some(),
+            targets: labels
+                .iter()
+                .map(|(qp, np, _, _)| pair_targets(qp, np, cfg.translation_frame))
+                .collect(),
+            weight: weights.iter().map(|w| w[0]).sum(),
+            weights,
+        };
+        let (r, got) = step_replicas(replicas, &batch, peers, lr, cfg)?;
+        replicas = r;
+        let wsum = batch.weight.max(1e-6) as f64;
+        sums.loss += got.loss;
+        sums.quaternion += got.quaternion / wsum;
+        sums.translation_m += got.translation_m / wsum;
         sums.synthetic += labels.iter().filter(|l| l.3).count();
         sums.usable += labels.iter().filter(|l| l.2 > 0.0).count();
         sums.samples += labels.len();
-        progress(epoch, step + 1, steps, lv);
+        progress(epoch, step + 1, steps, got.loss);
     }
-    (model, sums)
+    Ok((replicas, sums))
+}
+
+/// One step of every replica on its shard of `batch` (in its own thread when there are
+/// several); the sums are the whole run's (all-reduced), the same on every replica.
+fn step_replicas(
+    replicas: Vec<Replica>,
+    batch: &HostBatch,
+    peers: usize,
+    lr: f64,
+    cfg: &TrainConfig,
+) -> Result<(Vec<Replica>, StepSums), TrainError> {
+    let results: Vec<Result<(Replica, StepSums), TrainError>> = if replicas.len() == 1 {
+        replicas
+            .into_iter()
+            .map(|r| step_on(r, batch, peers, lr, cfg))
+            .collect()
+    } else {
+        std::thread::scope(|s| {
+            let handles: Vec<_> = replicas
+                .into_iter()
+                .map(|r| s.spawn(move || step_on(r, batch, peers, lr, cfg)))
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| {
+                    h.join().unwrap_or_else(|_| {
+                        Err(TrainError::Invalid("a training replica panicked".into()))
+                    })
+                })
+                .collect()
+        })
+    };
+    let mut replicas = Vec::with_capacity(results.len());
+    let mut sums = None;
+    for r in results {
+        let (replica, s) = r?;
+        sums.get_or_insert(s);
+        replicas.push(replica);
+    }
+    let sums = sums.ok_or_else(|| TrainError::Invalid("no training replica".into()))?;
+    Ok((replicas, sums))
+}
+
+/// One replica's step: the loss (Eq. 3, normalised by the whole batch's weight) of its shard's
+/// predictions, backward pass, gradients summed over the run's peers, Adam step (skipped when
+/// every sample of the batch has weight 0).
+fn step_on(
+    mut r: Replica,
+    batch: &HostBatch,
+    peers: usize,
+    lr: f64,
+    cfg: &TrainConfig,
+) -> Result<(Replica, StepSums), TrainError> {
+    let rows = crate::parallel::shard_range(batch.targets.len(), peers, r.peer_index);
+    let device = &r.device;
+    let q = batch.rows(&batch.q, &rows, device); // [b, C, H, W]
+    let n = batch.rows(&batch.n, &rows, device); // [b, C, H, W]
+    let (t_pred, q_pred) = if batch.pooled {
+        r.model.forward_pooled(q, n)
+    } else {
+        r.model.forward(q, n)
+    };
+    let targets = &batch.targets[rows.clone()];
+    let t_star = rows_to_tensor(&targets.iter().map(|t| t.0).collect::<Vec<_>>(), device); // [b, 3]
+    let q_star = rows_to_tensor(&targets.iter().map(|t| t.1).collect::<Vec<_>>(), device); // [b, 4]
+    let wts = rows_to_tensor(&batch.weights[rows.clone()], device); // [b, 1]
+    let (loss, lq, lt) = pose_loss_over(
+        t_pred,
+        q_pred,
+        t_star,
+        q_star,
+        wts,
+        cfg.beta,
+        cfg.gamma,
+        batch.weight,
+    );
+    let lv = to_vec(loss.clone())[0];
+    let wv = batch.weights[rows].iter().map(|w| w[0]);
+    let weighted = |v: Vec<f32>| v.iter().zip(wv.clone()).map(|(a, b)| a * b).sum::<f32>();
+    let mut local = vec![lv, weighted(to_vec(lq)), weighted(to_vec(lt))];
+    if batch.weights.iter().any(|w| w[0] > 0.0) {
+        let mut grads = GradientsParams::from_grads(loss.backward(), &r.model);
+        if let Some(peer) = &r.peer {
+            grads = peer.all_reduce_grads(&r.model, grads)?;
+        }
+        r.model = r.optim.step(lr, r.model, grads);
+    }
+    if let Some(peer) = &r.peer {
+        local = peer.all_reduce_sum(local)?;
+    }
+    let sums = StepSums {
+        loss: local[0] as f64,
+        quaternion: local[1] as f64,
+        translation_m: local[2] as f64,
+    };
+    Ok((r, sums))
 }
 
 /// Validation on the held-out real pairs: median translation and rotation error of the
@@ -611,37 +821,6 @@ fn commit(
 
 /// A training sample's labels: query pose, NN pose, loss weight, synthetic.
 type Label = (reloc_geometry::Pose, reloc_geometry::Pose, f32, bool);
-
-/// Loss (Eq. 3) of one batch's predictions, backward pass and Adam step (skipped when every
-/// sample has weight 0); returns the loss and the weighted mean quaternion and translation L1.
-#[allow(clippy::too_many_arguments)]
-fn step_on(
-    model: reloc_model::RelativePoseModel,
-    optim: &mut burn::optim::ModuleOptimizer,
-    lr: f64,
-    (t_pred, q_pred): (burn::tensor::Tensor<2>, burn::tensor::Tensor<2>),
-    targets: &[([f32; 3], [f32; 4])],
-    weights: &[[f32; 1]],
-    cfg: &TrainConfig,
-    device: &Device,
-) -> (reloc_model::RelativePoseModel, f64, f64, f64) {
-    let t_star = rows_to_tensor(&targets.iter().map(|t| t.0).collect::<Vec<_>>(), device); // [B, 3]
-    let q_star = rows_to_tensor(&targets.iter().map(|t| t.1).collect::<Vec<_>>(), device); // [B, 4]
-    let wts = rows_to_tensor(weights, device); // [B, 1]
-    let (loss, lq, lt) = pose_loss(t_pred, q_pred, t_star, q_star, wts, cfg.beta, cfg.gamma);
-    let lv = to_vec(loss.clone())[0] as f64;
-    let wv: Vec<f32> = weights.iter().map(|w| w[0]).collect();
-    let wsum: f32 = wv.iter().sum::<f32>().max(1e-6);
-    let mq: f32 = to_vec(lq).iter().zip(&wv).map(|(a, b)| a * b).sum::<f32>() / wsum;
-    let mt: f32 = to_vec(lt).iter().zip(&wv).map(|(a, b)| a * b).sum::<f32>() / wsum;
-    let model = if wv.iter().any(|x| *x > 0.0) {
-        let grads = GradientsParams::from_grads(loss.backward(), &model);
-        optim.step(lr, model, grads)
-    } else {
-        model
-    };
-    (model, lv, mq as f64, mt as f64)
-}
 
 /// Write the inference checkpoint atomically (temporary sibling, flushed to disk, then
 /// renamed), as [`reloc_data::reloc_layout::write_atomic`] does for the JSON files.
