@@ -98,6 +98,18 @@ enum Command {
     Weights(weights_cmd::WeightsCommand),
 }
 
+/// Warnings and errors of the networking crates (burn-collective, burn-communication) on
+/// stderr; `RELOC_LOG` (e.g. `info`) sets another filter. Installed first, so that
+/// burn-communication's own subscriber (every transfer at INFO, on stdout) is not.
+fn network_logs() {
+    let filter = tracing_subscriber::EnvFilter::try_from_env("RELOC_LOG")
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
+}
+
 #[derive(clap::Args)]
 struct OrchestratorArgs {
     /// The port to listen on (all interfaces).
@@ -122,8 +134,14 @@ fn main() -> Result<()> {
         Command::Eval(args) => eval_cmd::run(&args),
         Command::Index(cmd) => index_cmd::run(&cmd),
         Command::Localize(args) => localize::run(&args),
-        Command::Train(args) => train_cmd::run(&args).map(|_| ()),
+        Command::Train(args) => {
+            if args.nodes.is_some() {
+                network_logs();
+            }
+            train_cmd::run(&args).map(|_| ())
+        }
         Command::Orchestrator(args) => {
+            network_logs();
             eprintln!(
                 "orchestrator: listening on port {} (ws://THIS_HOST:{0} for reloc train --orchestrator)",
                 args.port

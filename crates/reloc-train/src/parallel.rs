@@ -324,6 +324,35 @@ pub fn serve_orchestrator(port: u16) -> Result<(), TrainError> {
     Ok(())
 }
 
+/// Milliseconds of `iters` all-reduces of `floats` values between `peers` local peers (one
+/// thread each, the time of the slowest), as one data-parallel step exchanges its gradients
+/// (`examples/bench_all_reduce.rs`).
+pub fn bench_all_reduce(floats: usize, peers: usize, iters: usize) -> Result<Vec<f64>, TrainError> {
+    let placement = Placement {
+        devices: vec![Device::flex(); peers.max(1)],
+        node: None,
+    };
+    let registered = register(&placement)?;
+    let mut times = Vec::with_capacity(iters);
+    for _ in 0..iters {
+        let t0 = std::time::Instant::now();
+        std::thread::scope(|s| {
+            let handles: Vec<_> = registered
+                .iter()
+                .map(|p| s.spawn(move || p.all_reduce_sum(vec![1.0; floats]).map(|v| v.len())))
+                .collect();
+            for h in handles {
+                h.join()
+                    .map_err(|_| TrainError::Invalid("all-reduce thread panicked".into()))??;
+            }
+            Ok::<(), TrainError>(())
+        })?;
+        times.push(t0.elapsed().as_secs_f64() * 1e3);
+    }
+    finish(registered)?;
+    Ok(times)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
