@@ -94,7 +94,7 @@ pub struct TrainArgs {
     /// Data-parallel training on several devices, e.g. `cuda:0,cuda:1`: one replica each, every
     /// batch split between them, gradients all-reduced each step (burn-collective). Replaces
     /// `--device`.
-    #[arg(long, value_delimiter = ',', num_args = 1..)]
+    #[arg(long, value_delimiter = ',', num_args = 1.., conflicts_with = "device")]
     pub devices: Vec<String>,
     /// Data-parallel training across this many machines: each runs `reloc train` with the same
     /// data, config and seed, its own `--node-rank`, the same `--orchestrator` (started with

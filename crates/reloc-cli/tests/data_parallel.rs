@@ -116,6 +116,20 @@ impl Scene {
 /// `cpu-scratch` (ResNet-18 at width 0.25 from random weights, fine-tuned end to end, a
 /// Transformer head) with 1 epoch of 6 steps at batch 8, BatchNorm frozen and dropout off.
 fn scene() -> Scene {
+    scene_with(
+        "cpu-scratch",
+        &[
+            ("epochs = 12\n", "epochs = 1\n"),
+            ("steps_per_epoch = 40\n", "steps_per_epoch = 6\n"),
+            ("batch_size = 16\n", "batch_size = 8\n"),
+            ("lr_step_epochs = 8\n", "lr_step_epochs = 0\n"),
+            ("dropout = 0.1\n", "dropout = 0.0\n"),
+        ],
+    )
+}
+
+/// The street and `preset`'s config with `edits` (each must apply).
+fn scene_with(preset: &str, edits: &[(&str, &str)]) -> Scene {
     let dir = tempfile::tempdir().unwrap();
     let root = dir.path().to_path_buf();
     let p = |s: &str| root.join(s).to_str().unwrap().to_string();
@@ -141,18 +155,12 @@ fn scene() -> Scene {
         "--out",
         "z",
         "--preset",
-        "cpu-scratch",
+        preset,
         "--print-config",
     ]);
     let mut toml = String::from_utf8(printed.stdout).unwrap();
-    for (from, to) in [
-        ("epochs = 12\n", "epochs = 1\n"),
-        ("steps_per_epoch = 40\n", "steps_per_epoch = 6\n"),
-        ("batch_size = 16\n", "batch_size = 8\n"),
-        ("lr_step_epochs = 8\n", "lr_step_epochs = 0\n"),
-        ("dropout = 0.1\n", "dropout = 0.0\n"),
-    ] {
-        assert!(toml.contains(from), "cpu-scratch's config has `{from}`");
+    for (from, to) in edits {
+        assert!(toml.contains(from), "{preset}'s config has `{from}`");
         toml = toml.replace(from, to);
     }
     let config = p("config.toml");
@@ -345,4 +353,40 @@ fn two_devices_resume_after_a_kill_exactly() {
             .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["loss"].clone())
             .collect::<Vec<_>>()
     );
+}
+
+/// The `cpu` preset's path: the ImageNet MobileNetV2 frozen, the head trained on cached
+/// features and a pool of synthetic views' features (the replicas take rows of the cached
+/// features instead of images); dropout off.
+#[test]
+fn frozen_backbone_on_two_devices_equals_one_device() {
+    let dir = std::env::var_os("RELOC_WEIGHTS")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/weights"));
+    if !dir.join("mobilenet_v2-b0353104.pth").is_file() {
+        println!(
+            "SKIP frozen_backbone_on_two_devices_equals_one_device: no mobilenet_v2-b0353104.pth in {} (set RELOC_WEIGHTS)",
+            dir.display()
+        );
+        return;
+    }
+    let s = scene_with(
+        "cpu",
+        &[
+            ("epochs = 8\n", "epochs = 1\n"),
+            ("steps_per_epoch = 250\n", "steps_per_epoch = 6\n"),
+            ("batch_size = 16\n", "batch_size = 8\n"),
+            ("dropout = 0.1\n", "dropout = 0.0\n"),
+        ],
+    );
+    let weights = dir.join("mobilenet_v2-b0353104.pth");
+    let w = weights.to_str().unwrap();
+    let (one, two) = (s.p("one"), s.p("two"));
+    for (out, devices) in [(&one, "cpu"), (&two, "cpu,cpu")] {
+        let a = s.train_args(out, &["--devices", devices, "--backbone-weights", w]);
+        reloc(&a.iter().map(|x| x.as_str()).collect::<Vec<_>>());
+    }
+    println!("frozen backbone, two devices vs one:");
+    let worst = difference(Path::new(&one), Path::new(&two));
+    assert!(worst < TOLERANCE, "{worst}");
 }
