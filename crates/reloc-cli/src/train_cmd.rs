@@ -89,8 +89,8 @@ pub struct TrainArgs {
     #[arg(long)]
     pub print_config: bool,
     /// `cpu` (default), `cuda[:N]` or `wgpu` (GPU backends need `--features cuda|wgpu`).
-    #[arg(long, default_value = "cpu")]
-    pub device: String,
+    #[arg(long)]
+    pub device: Option<String>,
     /// Data-parallel training on several devices, e.g. `cuda:0,cuda:1`: one replica each, every
     /// batch split between them, gradients all-reduced each step (burn-collective). Replaces
     /// `--device`.
@@ -116,7 +116,7 @@ impl TrainArgs {
     /// The devices (and node) this process trains on.
     pub fn placement(&self) -> Result<reloc_train::Placement> {
         let names: Vec<&str> = if self.devices.is_empty() {
-            vec![self.device.as_str()]
+            vec![self.device.as_deref().unwrap_or("cpu")]
         } else {
             self.devices.iter().map(|d| d.as_str()).collect()
         };
