@@ -360,16 +360,6 @@ pub fn stack_rows(rows: &[&[f32]], dims: [usize; 3], device: &Device) -> Tensor<
     Tensor::from_data(TensorData::new(data, [rows.len(), c, gh, gw]), device)
 }
 
-/// The features of `sources` as one `[B, C, gh, gw]` tensor on `device`.
-pub fn gather(
-    real: &FeatureStore,
-    pool: &SynthPool,
-    sources: &[Source],
-    device: &Device,
-) -> Tensor<4> {
-    stack_rows(&gather_rows(real, pool, sources), real.dims, device)
-}
-
 /// The feature rows (`[C, gh, gw]` each) of `sources`.
 pub fn gather_rows<'a>(
     real: &'a FeatureStore,
