@@ -175,21 +175,9 @@ pub(crate) fn register(placement: &Placement) -> Result<Vec<Peer>, TrainError> {
     let ids: Vec<PeerId> = (0..placement.devices.len())
         .map(|d| PeerId::from(first + d))
         .collect();
-    std::thread::scope(|s| {
-        let handles: Vec<_> = ids
-            .iter()
-            .map(|id| {
-                let cfg = cfg.clone();
-                let id = *id;
-                s.spawn(move || burn_collective::register::<Staging>(id, Default::default(), cfg))
-            })
-            .collect();
-        for h in handles {
-            h.join()
-                .map_err(|_| TrainError::Invalid("burn-collective register panicked".into()))?
-                .map_err(|e| collective_error("register", e))?;
-        }
-        Ok::<(), TrainError>(())
+    on_every_peer(&ids, "register", |id| {
+        burn_collective::register::<Staging>(*id, Default::default(), cfg.clone())
+            .map_err(|e| collective_error("register", e))
     })?;
     Ok(ids.into_iter().map(|id| Peer { id }).collect())
 }
@@ -197,17 +185,30 @@ pub(crate) fn register(placement: &Placement) -> Result<Vec<Peer>, TrainError> {
 /// Unregister every peer (at the end of a run; across machines, each node leaves the
 /// orchestrator).
 pub(crate) fn finish(peers: Vec<Peer>) -> Result<(), TrainError> {
+    on_every_peer(&peers, "finish", |p| {
+        burn_collective::finish_collective::<Staging>(p.id)
+            .map_err(|e| collective_error("finish", e))
+    })?;
+    Ok(())
+}
+
+/// `f` on every item at once, one thread each (a collective operation returns only when every
+/// local peer has called it), and the results in order; a thread that panics is an error
+/// naming `what`.
+fn on_every_peer<I: Sync, T: Send>(
+    items: &[I],
+    what: &str,
+    f: impl Fn(&I) -> Result<T, TrainError> + Sync,
+) -> Result<Vec<T>, TrainError> {
     std::thread::scope(|s| {
-        let handles: Vec<_> = peers
-            .iter()
-            .map(|p| s.spawn(move || burn_collective::finish_collective::<Staging>(p.id)))
-            .collect();
-        for h in handles {
-            h.join()
-                .map_err(|_| TrainError::Invalid("burn-collective finish panicked".into()))?
-                .map_err(|e| collective_error("finish", e))?;
-        }
-        Ok(())
+        let handles: Vec<_> = items.iter().map(|i| s.spawn(|| f(i))).collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .map_err(|_| TrainError::Invalid(format!("burn-collective {what} panicked")))?
+            })
+            .collect()
     })
 }
 
@@ -336,16 +337,8 @@ pub fn bench_all_reduce(floats: usize, peers: usize, iters: usize) -> Result<Vec
     let mut times = Vec::with_capacity(iters);
     for _ in 0..iters {
         let t0 = std::time::Instant::now();
-        std::thread::scope(|s| {
-            let handles: Vec<_> = registered
-                .iter()
-                .map(|p| s.spawn(move || p.all_reduce_sum(vec![1.0; floats]).map(|v| v.len())))
-                .collect();
-            for h in handles {
-                h.join()
-                    .map_err(|_| TrainError::Invalid("all-reduce thread panicked".into()))??;
-            }
-            Ok::<(), TrainError>(())
+        on_every_peer(&registered, "all-reduce", |p| {
+            p.all_reduce_sum(vec![1.0; floats])
         })?;
         times.push(t0.elapsed().as_secs_f64() * 1e3);
     }
