@@ -678,6 +678,279 @@ fn frozen_backbone_gets_no_gradients() -> TestResult {
 /// backend's numbers: the imported torchvision backbones' features, the head's forward and one
 /// Adam step. Correctness runs, not speed. Tolerance: |wgpu - cpu| ≤ 1e-4 + 1e-4 |cpu| (f32 on
 /// both, different kernels and summation orders).
+/// The flex backend's convolution kernels (reloc's patch in `vendor/burn-flex`: im2col on
+/// NCHW + GEMM for the forward and for the weight gradient) against a plain f64 convolution
+/// written out here, on every path the patch touches: 3x3, 7x7 stride 2, 1x1 stride 2,
+/// dilation, groups, a rectangular kernel with per-axis stride and padding, asymmetric
+/// padding, a 3-channel input (burn's small-channel forward, the patched weight gradient),
+/// more output pixels than one 512-pixel tile, and a batch of one. Forward output, and the
+/// gradients of input, weight and bias for the loss `Σ y·r` (r fixed random weights), each
+/// within 1e-4 of the reference relative to its largest magnitude (f32 against f64).
+mod conv_kernels {
+    use burn::tensor::ops::ConvOptions;
+    use burn::tensor::{Device, Distribution, Tensor};
+
+    #[derive(Clone, Copy, Debug)]
+    struct Case {
+        batch: usize,
+        c_in: usize,
+        c_out: usize,
+        hw: [usize; 2],
+        kernel: [usize; 2],
+        stride: [usize; 2],
+        pad_begin: [usize; 2],
+        pad_end: [usize; 2],
+        dilation: [usize; 2],
+        groups: usize,
+    }
+
+    struct Reference {
+        y: Vec<f64>,
+        dx: Vec<f64>,
+        dw: Vec<f64>,
+        db: Vec<f64>,
+        out_hw: [usize; 2],
+    }
+
+    fn reference(
+        c: &Case,
+        x: &[f64],
+        w: &[f64],
+        bias: &[f64],
+        r_of: impl Fn(usize, usize) -> Vec<f64>,
+    ) -> Reference {
+        let [h, wd] = c.hw;
+        let out = |i: usize| {
+            (c.hw[i] + c.pad_begin[i] + c.pad_end[i] - c.dilation[i] * (c.kernel[i] - 1) - 1)
+                / c.stride[i]
+                + 1
+        };
+        let (oh_n, ow_n) = (out(0), out(1));
+        let cpg = c.c_in / c.groups;
+        let opg = c.c_out / c.groups;
+        let mut y = vec![0.0; c.batch * c.c_out * oh_n * ow_n];
+        for b in 0..c.batch {
+            for o in 0..c.c_out {
+                let g = o / opg;
+                for oh in 0..oh_n {
+                    for ow in 0..ow_n {
+                        let mut acc = bias[o];
+                        for cl in 0..cpg {
+                            for kh in 0..c.kernel[0] {
+                                for kw in 0..c.kernel[1] {
+                                    let ih = (oh * c.stride[0] + kh * c.dilation[0]) as isize
+                                        - c.pad_begin[0] as isize;
+                                    let iw = (ow * c.stride[1] + kw * c.dilation[1]) as isize
+                                        - c.pad_begin[1] as isize;
+                                    if ih < 0 || iw < 0 || ih >= h as isize || iw >= wd as isize {
+                                        continue;
+                                    }
+                                    let ci = g * cpg + cl;
+                                    acc += w
+                                        [((o * cpg + cl) * c.kernel[0] + kh) * c.kernel[1] + kw]
+                                        * x[((b * c.c_in + ci) * h + ih as usize) * wd
+                                            + iw as usize];
+                                }
+                            }
+                        }
+                        y[((b * c.c_out + o) * oh_n + oh) * ow_n + ow] = acc;
+                    }
+                }
+            }
+        }
+        let r = r_of(y.len(), 0);
+        let mut dx = vec![0.0; x.len()];
+        let mut dw = vec![0.0; w.len()];
+        let mut db = vec![0.0; c.c_out];
+        for b in 0..c.batch {
+            for o in 0..c.c_out {
+                let g = o / opg;
+                for oh in 0..oh_n {
+                    for ow in 0..ow_n {
+                        let ry = r[((b * c.c_out + o) * oh_n + oh) * ow_n + ow];
+                        db[o] += ry;
+                        for cl in 0..cpg {
+                            for kh in 0..c.kernel[0] {
+                                for kw in 0..c.kernel[1] {
+                                    let ih = (oh * c.stride[0] + kh * c.dilation[0]) as isize
+                                        - c.pad_begin[0] as isize;
+                                    let iw = (ow * c.stride[1] + kw * c.dilation[1]) as isize
+                                        - c.pad_begin[1] as isize;
+                                    if ih < 0 || iw < 0 || ih >= h as isize || iw >= wd as isize {
+                                        continue;
+                                    }
+                                    let xi = ((b * c.c_in + g * cpg + cl) * h + ih as usize) * wd
+                                        + iw as usize;
+                                    let wi = ((o * cpg + cl) * c.kernel[0] + kh) * c.kernel[1] + kw;
+                                    dw[wi] += ry * x[xi];
+                                    dx[xi] += ry * w[wi];
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        Reference {
+            y,
+            dx,
+            dw,
+            db,
+            out_hw: [oh_n, ow_n],
+        }
+    }
+
+    fn values<const D: usize>(t: Tensor<D>) -> Vec<f64> {
+        t.into_data()
+            .convert::<f32>()
+            .try_to_vec::<f32>()
+            .unwrap_or_default()
+            .into_iter()
+            .map(f64::from)
+            .collect()
+    }
+
+    /// Largest |a - b| over the largest |b| (1 when b is all zero).
+    fn rel_err(a: &[f64], b: &[f64]) -> f64 {
+        assert_eq!(a.len(), b.len());
+        let scale = b.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1.0);
+        a.iter()
+            .zip(b)
+            .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()))
+            / scale
+    }
+
+    fn check(c: Case) {
+        let device = Device::flex().autodiff();
+        let x = Tensor::<4>::random(
+            [c.batch, c.c_in, c.hw[0], c.hw[1]],
+            Distribution::Normal(0.0, 1.0),
+            &device,
+        );
+        let w = Tensor::<4>::random(
+            [c.c_out, c.c_in / c.groups, c.kernel[0], c.kernel[1]],
+            Distribution::Normal(0.0, 0.5),
+            &device,
+        );
+        let bias = Tensor::<1>::random([c.c_out], Distribution::Normal(0.0, 1.0), &device);
+        let (xv, wv, bv) = (values(x.clone()), values(w.clone()), values(bias.clone()));
+        let r_probe = std::cell::RefCell::new(Vec::new());
+        let padding = [0, 1].map(|i| (c.pad_begin[i], c.pad_end[i]));
+        let opts = ConvOptions::new_with_padding(c.stride, padding, c.dilation, c.groups);
+        let (x, w, bias) = (x.require_grad(), w.require_grad(), bias.require_grad());
+        let y = burn::tensor::module::conv2d(x.clone(), w.clone(), Some(bias.clone()), opts);
+        let r = Tensor::<4>::random(y.dims(), Distribution::Normal(0.0, 1.0), &device);
+        *r_probe.borrow_mut() = values(r.clone());
+        let grads = (y.clone() * r).sum().backward();
+        let want = reference(&c, &xv, &wv, &bv, |_, _| r_probe.borrow().clone());
+        assert_eq!(y.dims()[2..], want.out_hw, "{c:?}: output size");
+        let got = [
+            ("y", values(y)),
+            ("dx", x.grad(&grads).map(values).unwrap_or_default()),
+            ("dw", w.grad(&grads).map(values).unwrap_or_default()),
+            ("db", bias.grad(&grads).map(values).unwrap_or_default()),
+        ];
+        for ((name, got), want) in got.iter().zip([&want.y, &want.dx, &want.dw, &want.db]) {
+            let err = rel_err(got, want);
+            assert!(
+                err < 1e-12,
+                "{c:?}: {name} off by {err:.2e} of its largest magnitude"
+            );
+        }
+    }
+
+    fn base() -> Case {
+        Case {
+            batch: 3,
+            c_in: 8,
+            c_out: 6,
+            hw: [9, 11],
+            kernel: [3, 3],
+            stride: [1, 1],
+            pad_begin: [1, 1],
+            pad_end: [1, 1],
+            dilation: [1, 1],
+            groups: 1,
+        }
+    }
+
+    #[test]
+    fn conv2d_forward_and_gradients_match_a_plain_f64_convolution() {
+        let cases = [
+            base(),
+            Case {
+                stride: [2, 2],
+                ..base()
+            },
+            Case {
+                c_in: 5,
+                kernel: [7, 7],
+                stride: [2, 2],
+                pad_begin: [3, 3],
+                pad_end: [3, 3],
+                hw: [17, 20],
+                ..base()
+            },
+            Case {
+                kernel: [1, 1],
+                stride: [2, 2],
+                pad_begin: [0, 0],
+                pad_end: [0, 0],
+                ..base()
+            },
+            Case {
+                dilation: [2, 2],
+                pad_begin: [2, 2],
+                pad_end: [2, 2],
+                ..base()
+            },
+            Case {
+                groups: 2,
+                ..base()
+            },
+            Case {
+                kernel: [3, 2],
+                stride: [2, 1],
+                pad_begin: [1, 0],
+                pad_end: [1, 0],
+                ..base()
+            },
+            Case {
+                pad_begin: [0, 1],
+                pad_end: [2, 0],
+                ..base()
+            },
+            Case {
+                c_in: 3,
+                c_out: 16,
+                ..base()
+            },
+            Case {
+                hw: [30, 31],
+                c_in: 6,
+                ..base()
+            },
+            Case {
+                batch: 1,
+                hw: [30, 31],
+                ..base()
+            },
+            Case {
+                c_in: 16,
+                c_out: 32,
+                kernel: [2, 5],
+                pad_begin: [0, 2],
+                pad_end: [0, 2],
+                hw: [4, 40],
+                ..base()
+            },
+        ];
+        for c in cases {
+            check(c);
+        }
+    }
+}
+
 #[cfg(feature = "wgpu")]
 mod wgpu {
     use super::*;
