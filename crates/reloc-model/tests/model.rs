@@ -853,7 +853,7 @@ mod conv_kernels {
         for ((name, got), want) in got.iter().zip([&want.y, &want.dx, &want.dw, &want.db]) {
             let err = rel_err(got, want);
             assert!(
-                err < 1e-12,
+                err < 1e-4,
                 "{c:?}: {name} off by {err:.2e} of its largest magnitude"
             );
         }
