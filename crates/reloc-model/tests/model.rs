@@ -859,6 +859,70 @@ mod conv_kernels {
         }
     }
 
+    /// The patched one-pass inference BatchNorm against `(x - μ) / sqrt(σ² + ε) · γ + β` in
+    /// f64: a plain input, a shared one (the input must stay unchanged), a transposed view,
+    /// and a 2-D `[B, C]` input; within 1e-5 of the largest magnitude.
+    #[test]
+    fn inference_batch_norm_matches_its_formula() {
+        let device = Device::flex();
+        let c = 5;
+        let vec_of = |t: Tensor<1>| values(t);
+        let gamma = Tensor::<1>::random([c], Distribution::Normal(1.0, 0.5), &device);
+        let beta = Tensor::<1>::random([c], Distribution::Normal(0.0, 1.0), &device);
+        let mean = Tensor::<1>::random([c], Distribution::Normal(0.0, 1.0), &device);
+        let var = Tensor::<1>::random([c], Distribution::Uniform(0.1, 2.0), &device);
+        let (g, b, m, v) = (
+            vec_of(gamma.clone()),
+            vec_of(beta.clone()),
+            vec_of(mean.clone()),
+            vec_of(var.clone()),
+        );
+        let eps = 1e-5;
+        let expect = |xv: &[f64], channel_of: &dyn Fn(usize) -> usize| -> Vec<f64> {
+            xv.iter()
+                .enumerate()
+                .map(|(i, x)| {
+                    let k = channel_of(i);
+                    (x - m[k]) / (v[k] + eps).sqrt() * g[k] + b[k]
+                })
+                .collect()
+        };
+        let bn = |x: Tensor<4>| {
+            burn::tensor::module::batch_norm(
+                x,
+                gamma.clone(),
+                beta.clone(),
+                mean.clone(),
+                var.clone(),
+                eps,
+            )
+        };
+        // [2, 5, 3, 7], plain and shared.
+        let x = Tensor::<4>::random([2, c, 3, 7], Distribution::Normal(0.0, 2.0), &device);
+        let xv = values(x.clone());
+        let want = expect(&xv, &|i| (i / 21) % c);
+        let kept = x.clone();
+        assert!(rel_err(&values(bn(x)), &want) < 1e-5);
+        assert_eq!(values(kept), xv, "a shared input must stay unchanged");
+        // A transposed view: [2, 3, 5, 7] swapped to [2, 5, 3, 7].
+        let xt = Tensor::<4>::random([2, 3, c, 7], Distribution::Normal(0.0, 2.0), &device);
+        let swapped = xt.swap_dims(1, 2);
+        let sv = values(swapped.clone());
+        assert!(rel_err(&values(bn(swapped)), &expect(&sv, &|i| (i / 21) % c)) < 1e-5);
+        // [B, C] (BatchNorm1d on embeddings).
+        let x2 = Tensor::<2>::random([4, c], Distribution::Normal(0.0, 2.0), &device);
+        let x2v = values(x2.clone());
+        let y2 = burn::tensor::module::batch_norm(
+            x2,
+            gamma.clone(),
+            beta.clone(),
+            mean.clone(),
+            var.clone(),
+            eps,
+        );
+        assert!(rel_err(&values(y2), &expect(&x2v, &|i| i % c)) < 1e-5);
+    }
+
     fn base() -> Case {
         Case {
             batch: 3,
