@@ -1,0 +1,169 @@
+//! The Rust side of `bench/run_all.sh`'s comparisons with PyTorch
+//! (`bench/pytorch/bench_compare.py` times the same work): one JSON line per comparison,
+//! `{"what": ..., "reloc_ms": ...}`, the median of ITERS timed iterations after one warm-up.
+//!
+//! * `mobilenet_v2_infer_b16`, `resnet34_infer_b16`: the backbone's last feature map
+//!   (evaluation mode) of 16 random 3x180x240 images.
+//! * `train_step_finetuned_16_pairs`: one step of the paper model (ResNet-34 + RPR
+//!   Transformer) on 16 pairs: both images through the backbone, the L1 loss (β = 3, γ = 0),
+//!   backward, Adam.
+//! * `train_step_frozen_16_pairs`: the same with the backbone frozen: its embeddings of the 32
+//!   images in evaluation mode without gradients, then the head's forward, backward and Adam.
+//! * `head_step_16_pairs`: the paper head alone (pre-processing MLP, Transformer, regressors)
+//!   from random 512-d embeddings of 16 pairs: forward, backward, Adam.
+//! * `localize_cpu_preset_16_queries`: whole localisation of 16 query images (3x90x160, the
+//!   demo's views) with the `cpu` preset's model (ImageNet-architecture MobileNetV2 frozen,
+//!   3x5 tokens, the CPU Transformer): one backbone pass per query, its GeM descriptor
+//!   against a map of 1600 descriptors (dot products, arg max), the NN's cached pooled
+//!   features gathered, the head on both. Random weights: speed does not depend on them.
+//!
+//! Run: `cargo run --release -p reloc-model --example bench_compare [-- ITERS [WHAT,...]]`.
+
+use std::time::Instant;
+
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::tensor::{Device, Distribution, Int, Tensor};
+use reloc_model::{l2_normalize, BackboneConfig, ModelConfig};
+
+/// Median milliseconds of `iters` runs of `f` after one warm-up run.
+fn median_ms(iters: usize, mut f: impl FnMut()) -> f64 {
+    f();
+    let mut ms: Vec<f64> = (0..iters.max(1))
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    ms.sort_by(f64::total_cmp);
+    ms[ms.len() / 2]
+}
+
+fn report(what: &str, ms: f64, extra: &str) {
+    println!("{{\"what\":\"{what}\",\"reloc_ms\":{ms:.1}{extra}}}");
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let mut args = std::env::args().skip(1);
+    let iters: usize = args.next().map(|s| s.parse()).transpose()?.unwrap_or(5);
+    let only: Option<Vec<String>> = args
+        .next()
+        .map(|s| s.split(',').map(str::to_owned).collect());
+    let wanted = |what: &str| only.as_ref().is_none_or(|o| o.iter().any(|w| w == what));
+    let (h, w) = (180, 240);
+    let beta = 3f32.exp();
+    let device = Device::flex();
+
+    for (what, config) in [
+        ("mobilenet_v2_infer_b16", BackboneConfig::mobilenet_v2()),
+        ("resnet34_infer_b16", BackboneConfig::resnet(34)),
+    ] {
+        if !wanted(what) {
+            continue;
+        }
+        let net = config.build(&device)?.valid();
+        let images = Tensor::<4>::random([16, 3, h, w], Distribution::Normal(0.0, 1.0), &device);
+        let ms = median_ms(iters, || {
+            let _ = net.features(images.clone()).into_data(); // [16, C, h, w]
+        });
+        report(what, ms, "");
+    }
+
+    let pairs = 16;
+    let ad = Device::flex().autodiff();
+    let loss_of = |t: Tensor<2>, q: Tensor<2>, t_star: &Tensor<2>, q_star: &Tensor<2>| {
+        (q - q_star.clone()).abs().sum_dim(1).mean() * beta
+            + (t - t_star.clone()).abs().sum_dim(1).mean()
+    };
+    let t_star = Tensor::<2>::random([pairs, 3], Distribution::Normal(0.0, 1.0), &ad);
+    let q_star = Tensor::<2>::random([pairs, 4], Distribution::Normal(0.0, 1.0), &ad);
+
+    if wanted("train_step_finetuned_16_pairs") {
+        let mut model = ModelConfig::paper().init(&ad)?;
+        let mut optim = AdamConfig::new().init();
+        let query = Tensor::<4>::random([pairs, 3, h, w], Distribution::Normal(0.0, 1.0), &ad);
+        let nn = Tensor::<4>::random([pairs, 3, h, w], Distribution::Normal(0.0, 1.0), &ad);
+        let ms = median_ms(iters, || {
+            let (t, q) = model.forward(query.clone(), nn.clone()); // [B, 3], [B, 4]
+            let grads =
+                GradientsParams::from_grads(loss_of(t, q, &t_star, &q_star).backward(), &model);
+            model = optim.step(1e-4, model.clone(), grads);
+            if let Some(r) = model.backbone.as_resnet() {
+                let _ = r.conv1.weight.val().sum().into_data(); // synchronise
+            }
+        });
+        report("train_step_finetuned_16_pairs", ms, "");
+    }
+
+    if wanted("train_step_frozen_16_pairs") {
+        let backbone = BackboneConfig::resnet(34).build(&device)?.valid();
+        let mut head = ModelConfig::paper().head.init(&ad)?;
+        let mut optim = AdamConfig::new().init();
+        let images = Tensor::<4>::random(
+            [2 * pairs, 3, h, w],
+            Distribution::Normal(0.0, 1.0),
+            &device,
+        );
+        let ms = median_ms(iters, || {
+            // [2B, 512] from the frozen backbone, onto the autodiff device as data.
+            let emb = Tensor::<2>::from_data(backbone.forward(images.clone()).into_data(), &ad);
+            let (t, q) = head.forward(emb.clone().narrow(0, 0, pairs), emb.narrow(0, pairs, pairs));
+            let grads =
+                GradientsParams::from_grads(loss_of(t, q, &t_star, &q_star).backward(), &head);
+            head = optim.step(1e-4, head.clone(), grads);
+        });
+        report("train_step_frozen_16_pairs", ms, "");
+    }
+
+    if wanted("head_step_16_pairs") {
+        let mut head = ModelConfig::paper().head.init(&ad)?;
+        let mut optim = AdamConfig::new().init();
+        let emb = Tensor::<2>::random([2 * pairs, 512], Distribution::Normal(0.0, 1.0), &ad);
+        let ms = median_ms(iters, || {
+            let (t, q) = head.forward(
+                emb.clone().narrow(0, 0, pairs),
+                emb.clone().narrow(0, pairs, pairs),
+            );
+            let grads =
+                GradientsParams::from_grads(loss_of(t, q, &t_star, &q_star).backward(), &head);
+            head = optim.step(1e-4, head.clone(), grads);
+        });
+        report("head_step_16_pairs", ms, "");
+    }
+
+    if wanted("localize_cpu_preset_16_queries") {
+        let (qh, qw, map_len, queries) = (90, 160, 1600, 16);
+        let model = ModelConfig::cpu_imagenet().init(&device)?.valid();
+        let c = model.backbone.embedding_dim();
+        let map_desc = l2_normalize(Tensor::<2>::random(
+            [map_len, c],
+            Distribution::Normal(0.0, 1.0),
+            &device,
+        )); // [N, C]
+        let map_pooled = Tensor::<4>::random([map_len, c, 3, 5], Distribution::Default, &device); // [N, C, 3, 5]
+        let images = Tensor::<4>::random(
+            [queries, 3, qh, qw],
+            Distribution::Normal(0.0, 1.0),
+            &device,
+        );
+        let ms = median_ms(iters, || {
+            let features = model.backbone.features(images.clone()); // [Q, C, 3, 5]
+            let pooled = model.pool_for_head(features.clone()); // [Q, C, 3, 5]
+            let desc = l2_normalize(model.gem.forward(features)); // [Q, C]
+            let nn: Tensor<1, Int> = desc
+                .matmul(map_desc.clone().transpose())
+                .argmax(1)
+                .reshape([queries]); // [Q]
+            let nn_pooled = map_pooled.clone().select(0, nn); // [Q, C, 3, 5]
+            let (t, q) = model.forward_pooled(pooled, nn_pooled); // [Q, 3], [Q, 4]
+            let _ = (t.into_data(), q.into_data());
+        });
+        report(
+            "localize_cpu_preset_16_queries",
+            ms,
+            &format!(",\"images_per_s\":{:.1}", queries as f64 * 1e3 / ms),
+        );
+    }
+    Ok(())
+}
