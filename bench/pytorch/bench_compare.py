@@ -12,9 +12,8 @@ crates/reloc-model/examples/bench_compare.rs, one JSON line per comparison,
       forward, backward, Adam;
   localize_cpu_preset_16_queries: 16 query images 3x90x160 through MobileNetV2 (eval), the
       map pooled to the 3x5 token grid, a GeM (p = 3) descriptor, L2-normalised, against 1600
-      map descriptors (matmul, argmax), the NN's cached pooled features gathered, a 1x1
-      convolution to 128-channel tokens and the CPU Transformer head (2 layers, 4 heads,
-      ff 256, 128 + 32 channels, mean over the 30 tokens), as reloc's `cpu` preset.
+      map descriptors (matmul, argmax), the NN's cached pooled map gathered and the
+      correlation head of reloc's `cpu` preset (class CorrelationHead below).
 """
 
 from __future__ import annotations
@@ -27,7 +26,7 @@ import torch
 from torch import nn
 import torchvision
 
-from model import PreProcessing, RelativePoseModel, Regressor, RprTransformer, pose_loss
+from model import RelativePoseModel, RprTransformer, pose_loss
 
 
 def median_ms(fn, iters: int) -> float:
@@ -41,38 +40,29 @@ def median_ms(fn, iters: int) -> float:
     return ms[len(ms) // 2]
 
 
-class TokenHead(nn.Module):
-    """reloc's `cpu` preset head on pooled features: 1x1 conv to tokens, RPR Transformer."""
+class CorrelationHead(nn.Module):
+    """reloc's `cpu` preset head (`reloc_model::CorrelationHead`, `CorrelationConfig::cpu`):
+    a 1x1 projection of each cell of both 3x5 maps to 128 channels, unit cells, the scaled
+    (x5) cosine volume [B, 15 * 15], an MLP 225 -> 512 -> 512 (ReLU, dropout) -> t (3), q (4)."""
 
-    def __init__(self, channels: int = 1280, grid=(3, 5)):
+    def __init__(self, channels: int = 1280, proj: int = 128, cells: int = 15):
         super().__init__()
-        embed, pos, heads, layers, ff, hidden = 128, 32, 4, 2, 256, 160
-        self.t = grid[0] * grid[1]
-        self.proj = nn.Conv2d(channels, embed, 1)
-        self.pre = PreProcessing(embed, 512)
-        self.pos_encoding = nn.Embedding(2 * self.t, pos)
-        layer = nn.TransformerEncoderLayer(
-            d_model=embed + pos,
-            nhead=heads,
-            dim_feedforward=ff,
-            dropout=0.1,
-            batch_first=True,
+        self.proj = nn.Conv2d(channels, proj, 1)
+        self.mlp = nn.Sequential(
+            nn.Linear(cells * cells, 512), nn.ReLU(), nn.Dropout(0.1),
+            nn.Linear(512, 512), nn.ReLU(), nn.Dropout(0.1),
         )
-        self.encoder = nn.TransformerEncoder(layer, num_layers=layers, enable_nested_tensor=False)
-        self.translation = Regressor(embed + pos, hidden, 3)
-        self.rotation = Regressor(embed + pos, hidden, 4)
+        self.translation = nn.Linear(512, 3)
+        self.rotation = nn.Linear(512, 4)
+
+    def unit_cells(self, maps: torch.Tensor) -> torch.Tensor:
+        x = self.proj(maps).flatten(2)  # [B, D, T]
+        return x / x.norm(dim=1, keepdim=True).clamp(min=1e-12)
 
     def forward(self, query: torch.Tensor, nn_pooled: torch.Tensor):
-        b = query.shape[0]
-        x = self.proj(torch.cat([query, nn_pooled], 0))  # [2B, D, 3, 5]
-        n, d = x.shape[:2]
-        tokens = x.reshape(n, d, self.t).transpose(1, 2)  # [2B, T, D]
-        x = self.pre(tokens.reshape(n * self.t, d))  # [2B*T, D]
-        x = x.reshape(2, b, self.t, d).transpose(0, 1).reshape(b, 2 * self.t, d)  # [B, 2T, D]
-        ids = torch.arange(2 * self.t).unsqueeze(0).expand(b, -1)
-        out = self.encoder(torch.cat([x, self.pos_encoding(ids)], 2))  # [B, 2T, D + P]
-        pooled = out.mean(1)
-        return self.translation(pooled), self.rotation(pooled)
+        corr = self.unit_cells(query).transpose(1, 2) @ self.unit_cells(nn_pooled) * 5.0
+        x = self.mlp(corr.flatten(1))  # [B, 512]
+        return self.translation(x), self.rotation(x) + torch.tensor([1.0, 0.0, 0.0, 0.0])
 
 
 def main() -> None:
@@ -156,7 +146,7 @@ def main() -> None:
     if wanted("localize_cpu_preset_16_queries"):
         queries, map_len = 16, 1600
         net = torchvision.models.mobilenet_v2().features.eval()
-        head = TokenHead().eval()
+        head = CorrelationHead().eval()
         map_desc = torch.nn.functional.normalize(torch.randn(map_len, 1280), dim=1)
         map_pooled = torch.rand(map_len, 1280, 3, 5)
         images = torch.randn(queries, 3, 90, 160)

@@ -12,10 +12,11 @@
 //! * `head_step_16_pairs`: the paper head alone (pre-processing MLP, Transformer, regressors)
 //!   from random 512-d embeddings of 16 pairs: forward, backward, Adam.
 //! * `localize_cpu_preset_16_queries`: whole localisation of 16 query images (3x90x160, the
-//!   demo's views) with the `cpu` preset's model (ImageNet-architecture MobileNetV2 frozen,
-//!   3x5 tokens, the CPU Transformer): one backbone pass per query, its GeM descriptor
-//!   against a map of 1600 descriptors (dot products, arg max), the NN's cached pooled
-//!   features gathered, the head on both. Random weights: speed does not depend on them.
+//!   demo's views) with the `cpu` preset's model (`ModelConfig::cpu_correlation`: the
+//!   ImageNet-architecture MobileNetV2 frozen, the correlation head on its 3x5 map): one
+//!   backbone pass per query, its GeM descriptor against a map of 1600 descriptors (dot
+//!   products, arg max), the NN's cached pooled map gathered, the head on both. Random
+//!   weights: speed does not depend on them. Pose composition (a few flops) is left out.
 //!
 //! Run: `cargo run --release -p reloc-model --example bench_compare [-- ITERS [WHAT,...]]`.
 
@@ -134,7 +135,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 
     if wanted("localize_cpu_preset_16_queries") {
         let (qh, qw, map_len, queries) = (90, 160, 1600, 16);
-        let model = ModelConfig::cpu_imagenet().init(&device)?.valid();
+        let model = ModelConfig::cpu_correlation().init(&device)?.valid();
         let c = model.backbone.embedding_dim();
         let map_desc = l2_normalize(Tensor::<2>::random(
             [map_len, c],
