@@ -74,6 +74,10 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     only = set(s for s in args.only.split(",") if s)
+    names = {"mobilenet_v2_infer_b16", "resnet34_infer_b16", "train_step_finetuned_16_pairs",
+             "train_step_frozen_16_pairs", "head_step_16_pairs", "localize_cpu_preset_16_queries"}
+    if only - names:
+        ap.error(f"unknown comparison(s) {sorted(only - names)}; one of {sorted(names)}")
     wanted = lambda what: not only or what in only  # noqa: E731
     h, w, pairs = 180, 240, 16
 

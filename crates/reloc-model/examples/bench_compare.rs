@@ -47,10 +47,30 @@ fn report(what: &str, ms: f64, extra: &str) {
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
-    let iters: usize = args.next().map(|s| s.parse()).transpose()?.unwrap_or(5);
+    let iters: usize = match args.next() {
+        Some(s) => s
+            .parse()
+            .map_err(|e| format!("ITERS `{s}`: expected a whole number ({e})"))?,
+        None => 5,
+    };
     let only: Option<Vec<String>> = args
         .next()
         .map(|s| s.split(',').map(str::to_owned).collect());
+    const NAMES: [&str; 6] = [
+        "mobilenet_v2_infer_b16",
+        "resnet34_infer_b16",
+        "train_step_finetuned_16_pairs",
+        "train_step_frozen_16_pairs",
+        "head_step_16_pairs",
+        "localize_cpu_preset_16_queries",
+    ];
+    if let Some(unknown) = only.iter().flatten().find(|w| !NAMES.contains(&w.as_str())) {
+        return Err(format!(
+            "unknown comparison `{unknown}`; one of {}",
+            NAMES.join(", ")
+        )
+        .into());
+    }
     let wanted = |what: &str| only.as_ref().is_none_or(|o| o.iter().any(|w| w == what));
     let (h, w) = (180, 240);
     let beta = 3f32.exp();

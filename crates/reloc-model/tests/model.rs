@@ -712,84 +712,69 @@ mod conv_kernels {
         out_hw: [usize; 2],
     }
 
-    fn reference(
-        c: &Case,
-        x: &[f64],
-        w: &[f64],
-        bias: &[f64],
-        r_of: impl Fn(usize, usize) -> Vec<f64>,
-    ) -> Reference {
-        let [h, wd] = c.hw;
-        let out = |i: usize| {
+    fn out_hw(c: &Case) -> [usize; 2] {
+        [0, 1].map(|i| {
             (c.hw[i] + c.pad_begin[i] + c.pad_end[i] - c.dilation[i] * (c.kernel[i] - 1) - 1)
                 / c.stride[i]
                 + 1
-        };
-        let (oh_n, ow_n) = (out(0), out(1));
+        })
+    }
+
+    /// Calls `f(y_index, x_index, w_index)` for every output element and every kernel tap
+    /// that falls inside the input (the padding contributes nothing).
+    fn for_each_tap(c: &Case, mut f: impl FnMut(usize, usize, usize)) {
+        let [h, wd] = c.hw;
+        let [oh_n, ow_n] = out_hw(c);
         let cpg = c.c_in / c.groups;
         let opg = c.c_out / c.groups;
-        let mut y = vec![0.0; c.batch * c.c_out * oh_n * ow_n];
+        let inside = |o: usize, k: usize, i: usize, n: usize| {
+            let v = (o * c.stride[i] + k * c.dilation[i]) as isize - c.pad_begin[i] as isize;
+            (v >= 0 && v < n as isize).then_some(v as usize)
+        };
         for b in 0..c.batch {
             for o in 0..c.c_out {
-                let g = o / opg;
+                let ci0 = (o / opg) * cpg;
                 for oh in 0..oh_n {
                     for ow in 0..ow_n {
-                        let mut acc = bias[o];
+                        let yi = ((b * c.c_out + o) * oh_n + oh) * ow_n + ow;
                         for cl in 0..cpg {
                             for kh in 0..c.kernel[0] {
+                                let Some(ih) = inside(oh, kh, 0, h) else {
+                                    continue;
+                                };
                                 for kw in 0..c.kernel[1] {
-                                    let ih = (oh * c.stride[0] + kh * c.dilation[0]) as isize
-                                        - c.pad_begin[0] as isize;
-                                    let iw = (ow * c.stride[1] + kw * c.dilation[1]) as isize
-                                        - c.pad_begin[1] as isize;
-                                    if ih < 0 || iw < 0 || ih >= h as isize || iw >= wd as isize {
+                                    let Some(iw) = inside(ow, kw, 1, wd) else {
                                         continue;
-                                    }
-                                    let ci = g * cpg + cl;
-                                    acc += w
-                                        [((o * cpg + cl) * c.kernel[0] + kh) * c.kernel[1] + kw]
-                                        * x[((b * c.c_in + ci) * h + ih as usize) * wd
-                                            + iw as usize];
+                                    };
+                                    let xi = ((b * c.c_in + ci0 + cl) * h + ih) * wd + iw;
+                                    let wi = ((o * cpg + cl) * c.kernel[0] + kh) * c.kernel[1] + kw;
+                                    f(yi, xi, wi);
                                 }
                             }
                         }
-                        y[((b * c.c_out + o) * oh_n + oh) * ow_n + ow] = acc;
                     }
                 }
             }
         }
-        let r = r_of(y.len(), 0);
+    }
+
+    /// The convolution and its gradients for the loss `Σ y·r`, in f64.
+    fn reference(c: &Case, x: &[f64], w: &[f64], bias: &[f64], r: &[f64]) -> Reference {
+        let [oh_n, ow_n] = out_hw(c);
+        let plane = oh_n * ow_n;
+        let mut y: Vec<f64> = (0..c.batch * c.c_out * plane)
+            .map(|yi| bias[(yi / plane) % c.c_out])
+            .collect();
         let mut dx = vec![0.0; x.len()];
         let mut dw = vec![0.0; w.len()];
+        for_each_tap(c, |yi, xi, wi| {
+            y[yi] += w[wi] * x[xi];
+            dw[wi] += r[yi] * x[xi];
+            dx[xi] += r[yi] * w[wi];
+        });
         let mut db = vec![0.0; c.c_out];
-        for b in 0..c.batch {
-            for o in 0..c.c_out {
-                let g = o / opg;
-                for oh in 0..oh_n {
-                    for ow in 0..ow_n {
-                        let ry = r[((b * c.c_out + o) * oh_n + oh) * ow_n + ow];
-                        db[o] += ry;
-                        for cl in 0..cpg {
-                            for kh in 0..c.kernel[0] {
-                                for kw in 0..c.kernel[1] {
-                                    let ih = (oh * c.stride[0] + kh * c.dilation[0]) as isize
-                                        - c.pad_begin[0] as isize;
-                                    let iw = (ow * c.stride[1] + kw * c.dilation[1]) as isize
-                                        - c.pad_begin[1] as isize;
-                                    if ih < 0 || iw < 0 || ih >= h as isize || iw >= wd as isize {
-                                        continue;
-                                    }
-                                    let xi = ((b * c.c_in + g * cpg + cl) * h + ih as usize) * wd
-                                        + iw as usize;
-                                    let wi = ((o * cpg + cl) * c.kernel[0] + kh) * c.kernel[1] + kw;
-                                    dw[wi] += ry * x[xi];
-                                    dx[xi] += ry * w[wi];
-                                }
-                            }
-                        }
-                    }
-                }
-            }
+        for (yi, ry) in r.iter().enumerate() {
+            db[(yi / plane) % c.c_out] += ry;
         }
         Reference {
             y,
@@ -834,15 +819,14 @@ mod conv_kernels {
         );
         let bias = Tensor::<1>::random([c.c_out], Distribution::Normal(0.0, 1.0), &device);
         let (xv, wv, bv) = (values(x.clone()), values(w.clone()), values(bias.clone()));
-        let r_probe = std::cell::RefCell::new(Vec::new());
         let padding = [0, 1].map(|i| (c.pad_begin[i], c.pad_end[i]));
         let opts = ConvOptions::new_with_padding(c.stride, padding, c.dilation, c.groups);
         let (x, w, bias) = (x.require_grad(), w.require_grad(), bias.require_grad());
         let y = burn::tensor::module::conv2d(x.clone(), w.clone(), Some(bias.clone()), opts);
         let r = Tensor::<4>::random(y.dims(), Distribution::Normal(0.0, 1.0), &device);
-        *r_probe.borrow_mut() = values(r.clone());
+        let rv = values(r.clone());
         let grads = (y.clone() * r).sum().backward();
-        let want = reference(&c, &xv, &wv, &bv, |_, _| r_probe.borrow().clone());
+        let want = reference(&c, &xv, &wv, &bv, &rv);
         assert_eq!(y.dims()[2..], want.out_hw, "{c:?}: output size");
         let got = [
             ("y", values(y)),
