@@ -27,7 +27,8 @@ fn main() {
             .map(|&j| {
                 let (mg, mc) = load(map[j]);
                 let d = reloc_data::load_depth(map[j].depth.as_ref().unwrap()).unwrap();
-                MapFeatures::new(&mg, &mc, &map[j].pose, &d, &cfg).unwrap()
+                MapFeatures::new(&mg, &mc, &map[j].pose, &d, cfg.depth_edge_tolerance, &cfg)
+                    .unwrap()
             })
             .collect();
         let refs: Vec<&MapFeatures> = mf.iter().collect();

@@ -147,9 +147,22 @@ impl MapSource {
                 let depth = reloc_depth::sparse::depth_from_points(observed, camera, &frame.pose);
                 MapFeatures::new_sparse(gray, camera, &frame.pose, &depth, cfg)
             }
-            Self::Dataset | Self::Fused(..) => {
-                MapFeatures::new(gray, camera, &frame.pose, &self.depth(frame)?, cfg)
-            }
+            Self::Dataset => MapFeatures::new(
+                gray,
+                camera,
+                &frame.pose,
+                &self.depth(frame)?,
+                cfg.depth_edge_tolerance,
+                cfg,
+            ),
+            Self::Fused(..) => MapFeatures::new(
+                gray,
+                camera,
+                &frame.pose,
+                &self.depth(frame)?,
+                cfg.fused_depth_edge_tolerance,
+                cfg,
+            ),
         };
         lifted.map_err(|e| crate::PipelineError::invalid(format!("{}: {e}", frame.name)))
     }
@@ -285,35 +298,43 @@ impl Refiner {
             &map_frames,
             &first,
             &fallbacks,
-            None,
+            &vec![None; fallbacks.len()],
             0,
             &mut timing,
             progress,
         )?;
-        // Round 2: the map images nearest each refined pose.
+        // Round 2: the map images nearest each refined pose, and nearest each near miss
+        // ([`reloc_refine::second_round`]).
         if cfg.rounds >= 2 {
             let map_poses: Vec<reloc_geometry::Pose> = map_frames.iter().map(|f| f.pose).collect();
-            let second: Vec<Vec<usize>> = results
+            let plan: Vec<Option<reloc_refine::SecondRound>> = results
                 .iter()
-                .map(|r| {
-                    if r.refined {
-                        reloc_refine::pose_neighbours(
-                            &r.pose,
-                            &map_poses,
-                            k,
-                            cfg.pose_max_rotation_deg,
-                        )
-                    } else {
-                        Vec::new()
-                    }
+                .map(|r| reloc_refine::second_round(r, &cfg))
+                .collect();
+            let second: Vec<Vec<usize>> = plan
+                .iter()
+                .map(|p| match p {
+                    Some(p) => reloc_refine::pose_neighbours(
+                        &p.from,
+                        &map_poses,
+                        k,
+                        cfg.pose_max_rotation_deg,
+                    ),
+                    None => Vec::new(),
                 })
                 .collect();
+            let guides: Vec<Option<reloc_geometry::Pose>> = plan
+                .iter()
+                .map(|p| p.filter(|p| p.guided).map(|p| p.from))
+                .collect();
+            // Round 2's own fallbacks are never kept (round 1's answer stays unless round 2
+            // refines).
             let starts: Vec<reloc_geometry::Pose> = results.iter().map(|r| r.pose).collect();
             let again = self.round(
                 &map_frames,
                 &second,
                 &starts,
-                Some(&starts),
+                &guides,
                 1,
                 &mut timing,
                 progress,
@@ -361,8 +382,8 @@ impl Refiner {
 
 impl Refiner {
     /// One round: every query against its map images `lists` (an empty list gives a fallback
-    /// without a solve), with `fallbacks` as the poses kept, matches guided by `guides` when
-    /// given; map features computed for the
+    /// without a solve), with `fallbacks` as the poses kept, matches guided by `guides` where
+    /// given (one per query); map features computed for the
     /// images not ready yet (their time into `timing`).
     #[allow(clippy::too_many_arguments)]
     fn round(
@@ -370,7 +391,7 @@ impl Refiner {
         map_frames: &[&Frame],
         lists: &[Vec<usize>],
         fallbacks: &[reloc_geometry::Pose],
-        guides: Option<&[reloc_geometry::Pose]>,
+        guides: &[Option<reloc_geometry::Pose>],
         round: u64,
         timing: &mut RefineTiming,
         progress: &dyn Progress,
@@ -432,7 +453,7 @@ impl Refiner {
                     camera,
                     &maps,
                     *fallback,
-                    guides.map(|g| &g[qi]),
+                    guides.get(qi).and_then(Option::as_ref),
                     &cfg,
                     round * n + qi as u64,
                 );

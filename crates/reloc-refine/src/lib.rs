@@ -45,6 +45,11 @@ pub struct RefineConfig {
     pub rounds: usize,
     /// Round 2: the largest rotation (°) between the refined pose and a map image.
     pub pose_max_rotation_deg: f64,
+    /// Round 2 also starts from a round-1 pose that fell short of the rule but has at least this
+    /// many inliers (0: only from refined poses); the answer of round 2 must pass the whole rule.
+    /// A near miss is often right with too few matches: the map images nearest it, matched
+    /// guided by it, give the inliers it lacked, while a wrong one finds few.
+    pub retry_min_inliers: usize,
     /// Round 2 matches guided by the round-1 pose: each lifted map point is projected into the
     /// query and matched to the query keypoints within this radius (px; 0 = unguided
     /// matching as in round 1).
@@ -59,8 +64,12 @@ pub struct RefineConfig {
     /// ORB: largest Hamming distance (bits of 256) of a match.
     pub max_hamming: u32,
     /// A map keypoint whose 3x3 depth neighbourhood varies by more than this fraction is on a
-    /// depth edge and not lifted.
+    /// depth edge and not lifted: for measured depth (RGB-D, a built-in world's exact depth).
     pub depth_edge_tolerance: f64,
+    /// The same test for depth fused by `reloc depth` (sparse MVS + an aligned dense prior): it
+    /// is smooth across the scene's edges and noisy on flat surfaces, so a tolerance made for
+    /// measured depth rejects most of its keypoints (BENCHMARKS.md, issue 15).
+    pub fused_depth_edge_tolerance: f64,
     /// With sparse 3-D (SfM points rendered into the map image, [`MapFeatures::new_sparse`]):
     /// a map keypoint takes the point observed nearest to it within this radius (px).
     pub sparse_radius_px: f64,
@@ -86,8 +95,9 @@ impl Default for RefineConfig {
 
 impl RefineConfig {
     /// Indoor scenes (7-Scenes: 640x480 RGB-D frames, metres of depth): ORB against the top 3
-    /// (on real redkitchen ORB refined more queries than SIFT, as precisely, in half the time:
-    /// BENCHMARKS.md).
+    /// (on real redkitchen ORB refined more queries than SIFT, as precisely, in half the time;
+    /// round 2 from near misses of 10 inliers took it from 6.87 cm / 3.01° to 6.41 cm / 2.85°,
+    /// 251 to 276 of 300 refined: BENCHMARKS.md).
     pub fn indoor() -> Self {
         Self {
             top_k: 3,
@@ -100,6 +110,8 @@ impl RefineConfig {
             ratio: 0.85,
             max_hamming: 80,
             depth_edge_tolerance: 0.05,
+            fused_depth_edge_tolerance: 0.05,
+            retry_min_inliers: 10,
             sparse_radius_px: 2.0,
             reproj_threshold_px: 4.0,
             ransac_iterations: 2000,
@@ -116,13 +128,16 @@ impl RefineConfig {
     /// off): SIFT against the top 10 (on the built-in street SIFT's refined poses were 3x more
     /// precise than ORB's, and the top 3 too few to find an overlapping image: BENCHMARKS.md),
     /// more keypoints for the wider frame, a looser depth-edge test (far depth is noisier in
-    /// relative terms).
+    /// relative terms; fused depth far looser: 0.5 against 0.1 took the street's fused rows from
+    /// 3.12 m / 11.3° to 1.09 m / 3.46°), and round 2 from near misses of 10 inliers (0.95 m /
+    /// 2.97° to 0.70 m / 2.32° with exact depth, 1.09 m / 3.46° to 0.72 m / 2.55° with fused).
     pub fn outdoor() -> Self {
         Self {
             top_k: 10,
             detector: Detector::Sift,
             max_features: 3000,
             depth_edge_tolerance: 0.1,
+            fused_depth_edge_tolerance: 0.5,
             sparse_radius_px: 2.0,
             ..Self::indoor()
         }
@@ -161,16 +176,19 @@ pub struct MapFeatures {
 
 impl MapFeatures {
     /// Features of a map image `gray` (taken by `camera`, at `gray`'s size, posed at `pose`)
-    /// lifted with `depth` (any size covering the image's field of view).
+    /// lifted with `depth` (any size covering the image's field of view), keypoints on depth
+    /// edges dropped with `edge_tolerance` ([`lift::depth_at`]; `cfg.depth_edge_tolerance` for
+    /// measured depth, `cfg.fused_depth_edge_tolerance` for fused depth).
     pub fn new(
         gray: &GrayImage,
         camera: &PinholeCamera,
         pose: &Pose,
         depth: &DepthMap,
+        edge_tolerance: f64,
         cfg: &RefineConfig,
     ) -> Result<Self, RefineError> {
         Self::lifted(gray, camera, pose, cfg, |x, y| {
-            lift::depth_at(depth, camera, x, y, cfg.depth_edge_tolerance).map(|z| (x, y, z))
+            lift::depth_at(depth, camera, x, y, edge_tolerance).map(|z| (x, y, z))
         })
     }
 
@@ -231,6 +249,9 @@ pub struct Refinement {
     pub inliers: usize,
     #[serde(with = "reloc_geometry::json_f64")]
     pub rmse_px: f64,
+    /// The pose PnP found, kept or not (`None` where the solve failed); not saved.
+    #[serde(skip)]
+    pub solved: Option<Pose>,
     #[serde(with = "reloc_geometry::json_f64")]
     pub matching_secs: f64,
     #[serde(with = "reloc_geometry::json_f64")]
@@ -260,6 +281,36 @@ pub fn pose_neighbours(
     near.sort_by(|a, b| a.0.total_cmp(&b.0));
     far.sort_by(|a, b| a.0.total_cmp(&b.0));
     near.into_iter().chain(far).take(k).map(|x| x.1).collect()
+}
+
+/// Where round 2 starts for a query, after round 1 gave `first`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SecondRound {
+    /// The pose whose nearest map images round 2 matches.
+    pub from: Pose,
+    /// Whether round 2's matches are guided by `from`: only for a refined pose. Matches guided
+    /// by a pose not yet trusted agree with it whether it is right or not.
+    pub guided: bool,
+}
+
+/// Round 2's start after round 1 gave `first` (`None`: no round 2): the refined pose; or a near
+/// miss, the solved pose of a fallback with at least `cfg.retry_min_inliers` inliers (when that
+/// is above 0), matched unguided.
+pub fn second_round(first: &Refinement, cfg: &RefineConfig) -> Option<SecondRound> {
+    if cfg.rounds < 2 {
+        return None;
+    }
+    if first.refined {
+        return Some(SecondRound {
+            from: first.pose,
+            guided: true,
+        });
+    }
+    let near_miss = cfg.retry_min_inliers > 0 && first.inliers >= cfg.retry_min_inliers;
+    first.solved.filter(|_| near_miss).map(|from| SecondRound {
+        from,
+        guided: false,
+    })
 }
 
 /// The 2D–3D matches of a query (features `query`) against map images.
@@ -464,6 +515,7 @@ pub fn refine_query_guided(
         matches: corr.len(),
         inliers,
         rmse_px,
+        solved: solution.as_ref().ok().map(|s| s.pose),
         matching_secs,
         pnp_secs,
         refinement_secs,
@@ -508,6 +560,107 @@ mod tests {
         assert_eq!(part.top_k, 5);
         assert_eq!(part.min_inliers, RefineConfig::default().min_inliers);
         assert!(serde_json::from_str::<RefineConfig>(r#"{"topk": 5}"#).is_err());
+    }
+
+    fn refinement(refined: bool, inliers: usize, solved: Option<Pose>) -> Refinement {
+        Refinement {
+            pose: Pose::new(
+                reloc_geometry::UnitQuaternion::identity(),
+                Vector3::new(1.0, 0.0, 0.0),
+            ),
+            refined,
+            reason: (!refined).then(|| "few inliers".into()),
+            matches: 40,
+            inliers,
+            rmse_px: 1.0,
+            solved,
+            matching_secs: 0.0,
+            pnp_secs: 0.0,
+            refinement_secs: 0.0,
+        }
+    }
+
+    /// Round 2's start by hand: a refined pose, guided; a near miss from its solved pose,
+    /// unguided, only with `retry_min_inliers` above 0 and reached; nothing with one round.
+    #[test]
+    fn second_round_by_hand() {
+        let solved = Pose::new(
+            reloc_geometry::UnitQuaternion::identity(),
+            Vector3::new(0.0, 2.0, 0.0),
+        );
+        let cfg = RefineConfig {
+            retry_min_inliers: 10,
+            ..RefineConfig::outdoor()
+        };
+        let refined = refinement(true, 30, Some(solved));
+        assert_eq!(
+            second_round(&refined, &cfg),
+            Some(SecondRound {
+                from: refined.pose,
+                guided: true
+            })
+        );
+        assert_eq!(
+            second_round(&refinement(false, 10, Some(solved)), &cfg),
+            Some(SecondRound {
+                from: solved,
+                guided: false
+            })
+        );
+        assert_eq!(
+            second_round(&refinement(false, 9, Some(solved)), &cfg),
+            None
+        );
+        assert_eq!(second_round(&refinement(false, 20, None), &cfg), None);
+        let no_retry = RefineConfig {
+            retry_min_inliers: 0,
+            ..cfg.clone()
+        };
+        assert_eq!(
+            second_round(&refinement(false, 20, Some(solved)), &no_retry),
+            None
+        );
+        let one_round = RefineConfig { rounds: 1, ..cfg };
+        assert_eq!(second_round(&refined, &one_round), None);
+    }
+
+    /// A near miss: 20 exact matches (distinct ORB descriptors, the query's keypoints the
+    /// projections of the map's points) against a rule that asks for 25 inliers. The answer is
+    /// the fallback, and the solved pose (kept for round 2) is the true one to 1e-3 m.
+    #[test]
+    fn a_near_miss_falls_back_and_keeps_its_solved_pose() {
+        let cam = PinholeCamera::new(640, 480, 500.0, 500.0, 319.5, 239.5).unwrap();
+        let truth = Pose::new(
+            reloc_geometry::UnitQuaternion::from_euler_angles(0.1, -0.3, 0.2),
+            Vector3::new(4.0, -1.0, 2.0),
+        );
+        let (mut query, mut map) = (Features::default(), MapFeatures::default());
+        let (mut dq, mut dm) = (Vec::new(), Vec::new());
+        for i in 0..20u8 {
+            // A 5x4 grid of pixels at depths 3-6 m.
+            let (u, v) = (80.0 + 110.0 * (i % 5) as f64, 60.0 + 110.0 * (i / 5) as f64);
+            let depth = 3.0 + (i % 4) as f64;
+            map.world
+                .push(truth.world_from_cam_point(&cam.unproject(u, v, depth)));
+            query.keypoints_xy.push([u as f32, v as f32]);
+            map.features.keypoints_xy.push([0.0, 0.0]);
+            // Descriptor i: byte i set to 0xff, the rest 0 (8 bits from every other one).
+            let mut d = [0u8; 32];
+            d[i as usize] = 0xff;
+            dq.push(d);
+            dm.push(d);
+        }
+        query.descriptors = Descriptors::Orb(dq);
+        map.features.descriptors = Descriptors::Orb(dm);
+        let fallback = Pose::new(reloc_geometry::UnitQuaternion::identity(), Vector3::zeros());
+        let r = refine_query(&query, &cam, &[&map], fallback, &RefineConfig::indoor(), 0);
+        assert!(!r.refined);
+        assert_eq!(r.pose, fallback);
+        assert_eq!((r.matches, r.inliers), (20, 20));
+        let solved = r.solved.expect("a solved pose");
+        let t = reloc_geometry::translation_error_m(&solved, &truth);
+        assert!(t < 1e-3, "{t} m");
+        assert!(r.reason.unwrap().contains("at least 25 needed"));
     }
 
     /// No features at all: the fallback, and the reason says how many matches there were.
