@@ -41,6 +41,27 @@ fn median_ms(iters: usize, mut f: impl FnMut()) -> f64 {
     ms[ms.len() / 2]
 }
 
+/// One Adam step (lr 1e-4) of the module in `slot`, moved into the optimiser as the training
+/// loop does (not cloned: the update of unshared tensors needs no copies).
+fn step_moved<M: burn::module::Module>(
+    optim: &mut burn::optim::ModuleOptimizer,
+    slot: &mut Option<M>,
+    grads: GradientsParams,
+) {
+    if let Some(m) = slot.take() {
+        *slot = Some(optim.step(1e-4, m, grads));
+    }
+}
+
+/// The optimiser of the steps: reloc's fused Adam, or burn's with `RELOC_BURN_ADAM=1`.
+fn adam() -> burn::optim::ModuleOptimizer {
+    if std::env::var_os("RELOC_BURN_ADAM").is_some() {
+        AdamConfig::new().init()
+    } else {
+        reloc_model::optim::FusedAdam::module_optimizer()
+    }
+}
+
 fn report(what: &str, ms: f64, extra: &str) {
     println!("{{\"what\":\"{what}\",\"reloc_ms\":{ms:.1}{extra}}}");
 }
@@ -101,16 +122,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let q_star = Tensor::<2>::random([pairs, 4], Distribution::Normal(0.0, 1.0), &ad);
 
     if wanted("train_step_finetuned_16_pairs") {
-        let mut model = ModelConfig::paper().init(&ad)?;
-        let mut optim = AdamConfig::new().init();
+        let mut slot = Some(ModelConfig::paper().init(&ad)?);
+        let mut optim = adam();
         let query = Tensor::<4>::random([pairs, 3, h, w], Distribution::Normal(0.0, 1.0), &ad);
         let nn = Tensor::<4>::random([pairs, 3, h, w], Distribution::Normal(0.0, 1.0), &ad);
         let ms = median_ms(iters, || {
+            let Some(model) = &slot else { return };
             let (t, q) = model.forward(query.clone(), nn.clone()); // [B, 3], [B, 4]
             let grads =
-                GradientsParams::from_grads(loss_of(t, q, &t_star, &q_star).backward(), &model);
-            model = optim.step(1e-4, model.clone(), grads);
-            if let Some(r) = model.backbone.as_resnet() {
+                GradientsParams::from_grads(loss_of(t, q, &t_star, &q_star).backward(), model);
+            step_moved(&mut optim, &mut slot, grads);
+            if let Some(r) = slot.as_ref().and_then(|m| m.backbone.as_resnet()) {
                 let _ = r.conv1.weight.val().sum().into_data(); // synchronise
             }
         });
@@ -119,8 +141,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 
     if wanted("train_step_frozen_16_pairs") {
         let backbone = BackboneConfig::resnet(34).build(&device)?.valid();
-        let mut head = ModelConfig::paper().head.init(&ad)?;
-        let mut optim = AdamConfig::new().init();
+        let mut slot = Some(ModelConfig::paper().head.init(&ad)?);
+        let mut optim = adam();
         let images = Tensor::<4>::random(
             [2 * pairs, 3, h, w],
             Distribution::Normal(0.0, 1.0),
@@ -129,26 +151,28 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let ms = median_ms(iters, || {
             // [2B, 512] from the frozen backbone, onto the autodiff device as data.
             let emb = Tensor::<2>::from_data(backbone.forward(images.clone()).into_data(), &ad);
+            let Some(head) = &slot else { return };
             let (t, q) = head.forward(emb.clone().narrow(0, 0, pairs), emb.narrow(0, pairs, pairs));
             let grads =
-                GradientsParams::from_grads(loss_of(t, q, &t_star, &q_star).backward(), &head);
-            head = optim.step(1e-4, head.clone(), grads);
+                GradientsParams::from_grads(loss_of(t, q, &t_star, &q_star).backward(), head);
+            step_moved(&mut optim, &mut slot, grads);
         });
         report("train_step_frozen_16_pairs", ms, "");
     }
 
     if wanted("head_step_16_pairs") {
-        let mut head = ModelConfig::paper().head.init(&ad)?;
-        let mut optim = AdamConfig::new().init();
+        let mut slot = Some(ModelConfig::paper().head.init(&ad)?);
+        let mut optim = adam();
         let emb = Tensor::<2>::random([2 * pairs, 512], Distribution::Normal(0.0, 1.0), &ad);
         let ms = median_ms(iters, || {
+            let Some(head) = &slot else { return };
             let (t, q) = head.forward(
                 emb.clone().narrow(0, 0, pairs),
                 emb.clone().narrow(0, pairs, pairs),
             );
             let grads =
-                GradientsParams::from_grads(loss_of(t, q, &t_star, &q_star).backward(), &head);
-            head = optim.step(1e-4, head.clone(), grads);
+                GradientsParams::from_grads(loss_of(t, q, &t_star, &q_star).backward(), head);
+            step_moved(&mut optim, &mut slot, grads);
         });
         report("head_step_16_pairs", ms, "");
     }

@@ -39,6 +39,7 @@ pub mod mlp;
 pub mod mobilenet;
 pub mod model;
 pub mod normalize;
+pub mod optim;
 pub mod pooling;
 pub mod rpr;
 pub mod weights;

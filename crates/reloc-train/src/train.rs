@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams};
+use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -174,7 +174,8 @@ pub fn train(
         out,
         resume,
         model,
-        AdamConfig::new().init(),
+        // burn's Adam, fused into one pass per parameter on the CPU (`reloc_model::optim`).
+        reloc_model::optim::FusedAdam::module_optimizer(),
         cfg.freeze_backbone,
         &mut warnings,
     )?;

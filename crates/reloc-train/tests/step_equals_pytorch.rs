@@ -8,7 +8,7 @@
 use std::collections::HashMap;
 
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams};
+use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor, TensorData};
 use reloc_model::{BackboneConfig, GemConfig, HeadConfig, ModelConfig, RprConfig};
 use reloc_train::loss::pose_loss;
@@ -129,7 +129,8 @@ fn one_training_step_equals_pytorch() -> TestResult {
         "loss {got_loss} vs {want_loss}"
     );
     let grads = GradientsParams::from_grads(loss.backward(), &model);
-    let mut optim = AdamConfig::new().init();
+    // The training's optimiser: burn's Adam fused on the CPU.
+    let mut optim = reloc_model::optim::FusedAdam::module_optimizer();
     let lr = 1e-3;
     let model = optim.step(lr, model, grads);
     let after = dir.path().join("after.safetensors");
