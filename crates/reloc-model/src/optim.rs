@@ -3,9 +3,10 @@
 //! burn's [`Adam`] composes each step from whole-tensor operations: for one parameter about a
 //! dozen passes over its elements (moments, square, bias corrections, square root, division,
 //! the update), several of them into fresh allocations, each on one thread. On the flex (CPU)
-//! backend that is most of a head-only training step (`BENCHMARKS.md`, issue 14). [`FusedAdam`]
+//! backend that is a third or more of a head-only training step (`BENCHMARKS.md`, issue 14). [`FusedAdam`]
 //! computes the same update in one multi-threaded pass over the parameter, its gradient and
-//! its two moments, the way PyTorch's fused Adam does.
+//! its two moments, the way PyTorch's fused Adam does, with the same f32 operations in the same
+//! order as burn's: the parameters and moments are burn's to the bit.
 //!
 //! The state is burn's [`AdamState`], so optimiser files saved by either load into the other;
 //! on any other device, or for a non-f32 parameter, the step is burn's own. No weight decay,
@@ -58,8 +59,8 @@ impl FusedAdam {
 
 /// One Adam step on slices: `p -= lr · m̂ / (√v̂ + ε)` with `m = β₁m + (1−β₁)g`,
 /// `v = β₂v + (1−β₂)g²`, `m̂ = m / (1−β₁ᵗ)`, `v̂ = v / (1−β₂ᵗ)` (PyTorch's Adam), written as
-/// burn's Adam computes it: `p -= lr · m·c / (√v + ε·b)` with `b = √(1−β₂ᵗ)`, `c = b / (1−β₁ᵗ)`,
-/// the factors in f32.
+/// burn's Adam computes it, operation for operation (so the result is the same to the bit):
+/// `p -= (m·c / (√v + ε·b))·lr` with `b = √(1−β₂ᵗ)`, `c = b / (1−β₁ᵗ)`, the factors in f32.
 #[allow(clippy::too_many_arguments)] // the step's operands
 pub fn adam_step_slices(
     param: &mut [f32],
@@ -85,7 +86,7 @@ pub fn adam_step_slices(
             for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
                 *m = beta_1 * *m + a1 * g;
                 *v = beta_2 * *v + a2 * (g * g);
-                *p -= lr * (*m * c) / (v.sqrt() + eps);
+                *p -= (*m * c) / (v.sqrt() + eps) * lr;
             }
         });
 }
@@ -162,11 +163,12 @@ mod tests {
         t.clone().into_data().try_into_vec::<f32>().unwrap()
     }
 
-    /// `a` equals `b` to 1e-6 of `b`'s largest magnitude.
+    /// `a` equals `b` bit for bit.
     fn check(a: &[f32], b: &[f32], what: &str) {
-        let scale = b.iter().fold(0f32, |m, x| m.max(x.abs())).max(1e-30);
-        let worst = a.iter().zip(b).fold(0f32, |m, (x, y)| m.max((x - y).abs()));
-        assert!(worst <= 1e-6 * scale, "{what}: {worst} of {scale}");
+        assert_eq!(a.len(), b.len(), "{what}");
+        if let Some(i) = (0..a.len()).find(|&i| a[i].to_bits() != b[i].to_bits()) {
+            panic!("{what}[{i}]: fused {} vs burn {}", a[i], b[i]);
+        }
     }
 
     /// Five steps of both optimisers from one parameter of `shape`, compared after each.
@@ -197,10 +199,10 @@ mod tests {
         }
     }
 
-    /// Five steps of the fused Adam equal burn's Adam: the parameters and both moments, on a
-    /// tensor spanning several chunks of the parallel pass and a small 2-D one, with gradients
-    /// of changing scale and sign. Tolerance 1e-6 of the largest magnitude (both compute the
-    /// same f32 expression; with ε unscaled by √(1−β₂ᵗ) it failed at 7e-4 of it).
+    /// Five steps of the fused Adam equal burn's Adam bit for bit: the parameters and both
+    /// moments, on a tensor spanning several chunks of the parallel pass and a small 2-D one,
+    /// with gradients of changing scale and sign (the same f32 operations in the same order;
+    /// with ε unscaled by √(1−β₂ᵗ) it failed at 7e-4 of the largest parameter).
     #[test]
     fn five_steps_equal_burns_adam() {
         five_steps([3 * CHUNK + 17]);
