@@ -27,15 +27,29 @@ def errors(a, b):
     return t, r
 
 
+def read_json(path):
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except (OSError, ValueError) as e:
+        sys.exit(f"{path}: {e}")
+
+
 def poses(path):
-    return {p["name"]: p for p in json.load(open(path))["predictions"]}
+    try:
+        return {p["name"]: p for p in read_json(path)["predictions"]}
+    except (KeyError, TypeError) as e:
+        sys.exit(f"{path}: not reloc-json predictions (no {e})")
 
 
 def main():
     if len(sys.argv) < 3:
         sys.exit(__doc__)
-    dataset = json.load(open(f"{sys.argv[1]}/dataset.json"))
-    truth = {f["name"]: matrix(f["world_from_cam"]) for f in dataset["frames"]}
+    dataset = read_json(f"{sys.argv[1]}/dataset.json")
+    try:
+        truth = {f["name"]: matrix(f["world_from_cam"]) for f in dataset["frames"]}
+    except (KeyError, TypeError) as e:
+        sys.exit(f"{sys.argv[1]}/dataset.json: not a reloc dataset (no {e})")
     preds = poses(sys.argv[2])
     base = poses(sys.argv[3]) if len(sys.argv) > 3 else None
     all_e, refined_e, gross, worse = [], [], 0, 0
