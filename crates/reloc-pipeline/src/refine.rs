@@ -339,22 +339,12 @@ impl Refiner {
                 &mut timing,
                 progress,
             )?;
-            for ((r, a), list) in results.iter_mut().zip(again).zip(&second) {
-                if !list.is_empty() && a.refined {
-                    // The times of both rounds count.
-                    let (m, p, l) = (r.matching_secs, r.pnp_secs, r.refinement_secs);
-                    *r = reloc_refine::Refinement {
-                        matching_secs: a.matching_secs + m,
-                        pnp_secs: a.pnp_secs + p,
-                        refinement_secs: a.refinement_secs + l,
-                        ..a
-                    };
-                } else {
-                    r.matching_secs += a.matching_secs;
-                    r.pnp_secs += a.pnp_secs;
-                    r.refinement_secs += a.refinement_secs;
-                }
-            }
+            results = results
+                .into_iter()
+                .zip(again)
+                .zip(&plan)
+                .map(|((r, a), p)| reloc_refine::merge_rounds(r, a, p.as_ref()))
+                .collect();
         }
         for ((l, r), (name, _, _)) in loc.iter_mut().zip(results).zip(&self.queries) {
             if l.name != *name {

@@ -313,6 +313,36 @@ pub fn second_round(first: &Refinement, cfg: &RefineConfig) -> Option<SecondRoun
     })
 }
 
+/// The answer after both rounds, with both rounds' times: round 2's where it ran (`plan`, from
+/// [`second_round`]) and refined, else round 1's; a near miss whose round 2 fell short too says
+/// so after round 1's reason.
+pub fn merge_rounds(
+    first: Refinement,
+    second: Refinement,
+    plan: Option<&SecondRound>,
+) -> Refinement {
+    let (m, p, l) = (
+        first.matching_secs + second.matching_secs,
+        first.pnp_secs + second.pnp_secs,
+        first.refinement_secs + second.refinement_secs,
+    );
+    let mut out = match plan {
+        Some(_) if second.refined => second,
+        Some(SecondRound { guided: false, .. }) => Refinement {
+            reason: first.reason.map(|why| {
+                format!(
+                    "{why}; round 2 from this near miss: {}",
+                    second.reason.as_deref().unwrap_or("not refined")
+                )
+            }),
+            ..first
+        },
+        _ => first,
+    };
+    (out.matching_secs, out.pnp_secs, out.refinement_secs) = (m, p, l);
+    out
+}
+
 /// The 2D–3D matches of a query (features `query`) against map images.
 pub fn correspondences(
     query: &Features,
@@ -622,6 +652,54 @@ mod tests {
         );
         let one_round = RefineConfig { rounds: 1, ..cfg };
         assert_eq!(second_round(&refined, &one_round), None);
+    }
+
+    /// Merging the rounds by hand: round 2 refined replaces round 1; a near miss whose round 2
+    /// fell short keeps round 1's pose and says so; without round 2, round 1 stays; the times
+    /// of both rounds add up in every case.
+    #[test]
+    fn merge_rounds_by_hand() {
+        let timed = |refined, inliers, secs| Refinement {
+            matching_secs: secs,
+            pnp_secs: secs,
+            refinement_secs: secs,
+            ..refinement(refined, inliers, None)
+        };
+        let near_miss = SecondRound {
+            from: refinement(false, 0, None).pose,
+            guided: false,
+        };
+        let refined_plan = SecondRound {
+            guided: true,
+            ..near_miss
+        };
+        let mut second = timed(true, 40, 2.0);
+        second.pose.centre_world.x = 9.0;
+        let won = merge_rounds(timed(false, 12, 1.0), second.clone(), Some(&near_miss));
+        assert!(won.refined && won.inliers == 40 && won.pose.centre_world.x == 9.0);
+        assert_eq!(
+            (won.matching_secs, won.pnp_secs, won.refinement_secs),
+            (3.0, 3.0, 3.0)
+        );
+        let lost = merge_rounds(
+            timed(false, 12, 1.0),
+            timed(false, 15, 2.0),
+            Some(&near_miss),
+        );
+        assert!(!lost.refined && lost.inliers == 12 && lost.matching_secs == 3.0);
+        assert_eq!(
+            lost.reason.as_deref(),
+            Some("few inliers; round 2 from this near miss: few inliers")
+        );
+        // A refined round 1 whose round 2 fell short: round 1, its reason untouched (none).
+        let kept = merge_rounds(
+            timed(true, 30, 1.0),
+            timed(false, 5, 2.0),
+            Some(&refined_plan),
+        );
+        assert!(kept.refined && kept.reason.is_none() && kept.inliers == 30);
+        let alone = merge_rounds(timed(false, 3, 1.0), timed(false, 0, 0.0), None);
+        assert_eq!(alone.reason.as_deref(), Some("few inliers"));
     }
 
     /// A near miss: 20 exact matches (distinct ORB descriptors, the query's keypoints the
