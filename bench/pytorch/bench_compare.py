@@ -116,6 +116,13 @@ def main() -> None:
         report("train_step_finetuned_16_pairs", median_ms(step, args.iters))
         del model, optim
 
+    def head_update(head, optim, emb):
+        """One Adam step of the head on stacked embeddings `emb` [2B, 512] (Eq. 3, beta 3)."""
+        optim.zero_grad(set_to_none=True)
+        t, q = head.forward_stacked(emb)
+        pose_loss(t, q, t_star, q_star, beta=3.0, gamma=0.0).backward()
+        optim.step()
+
     if wanted("train_step_frozen_16_pairs"):
         backbone = torchvision.models.resnet34()
         backbone.fc = nn.Identity()
@@ -127,10 +134,7 @@ def main() -> None:
         def frozen_step():
             with torch.no_grad():
                 emb = backbone(images)  # [2B, 512]
-            optim.zero_grad(set_to_none=True)
-            t, q = head.forward_stacked(emb)
-            pose_loss(t, q, t_star, q_star, beta=3.0, gamma=0.0).backward()
-            optim.step()
+            head_update(head, optim, emb)
 
         report("train_step_frozen_16_pairs", median_ms(frozen_step, args.iters))
 
@@ -140,10 +144,7 @@ def main() -> None:
         emb = torch.randn(2 * pairs, 512)
 
         def head_step():
-            optim.zero_grad(set_to_none=True)
-            t, q = head.forward_stacked(emb)
-            pose_loss(t, q, t_star, q_star, beta=3.0, gamma=0.0).backward()
-            optim.step()
+            head_update(head, optim, emb)
 
         report("head_step_16_pairs", median_ms(head_step, args.iters))
 
