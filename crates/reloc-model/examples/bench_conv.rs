@@ -1,0 +1,104 @@
+//! ResNet-34's convolutions one by one (batch 16, 3x180x240 input, as `bench_compare`'s
+//! `resnet34_infer_b16`): forward time and GFLOP/s of each distinct shape, times how often
+//! the network uses it, so a change to the convolution kernels shows where it helps.
+//! One JSON line per shape, then the total.
+//!
+//! Run: `cargo run --release -p reloc-model --example bench_conv [-- ITERS [BATCH]]`.
+
+use std::time::Instant;
+
+use burn::tensor::module::conv2d;
+use burn::tensor::ops::ConvOptions;
+use burn::tensor::{Device, Distribution, Tensor};
+
+/// One convolution of the network: input `[B, c_in, h, w]`, `c_out` filters of `k`x`k`,
+/// `stride`, padding `k / 2`; `uses` how many of it the network has.
+struct Shape {
+    name: &'static str,
+    c_in: usize,
+    c_out: usize,
+    hw: [usize; 2],
+    k: usize,
+    stride: usize,
+    uses: usize,
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let mut args = std::env::args().skip(1);
+    let iters: usize = args.next().map(|s| s.parse()).transpose()?.unwrap_or(5);
+    let batch: usize = args.next().map(|s| s.parse()).transpose()?.unwrap_or(16);
+    #[rustfmt::skip]
+    let shapes = [
+        Shape { name: "conv1 7x7/2 3-64", c_in: 3, c_out: 64, hw: [180, 240], k: 7, stride: 2, uses: 1 },
+        Shape { name: "layer1 3x3 64-64", c_in: 64, c_out: 64, hw: [45, 60], k: 3, stride: 1, uses: 6 },
+        Shape { name: "layer2 3x3/2 64-128", c_in: 64, c_out: 128, hw: [45, 60], k: 3, stride: 2, uses: 1 },
+        Shape { name: "layer2 1x1/2 64-128", c_in: 64, c_out: 128, hw: [45, 60], k: 1, stride: 2, uses: 1 },
+        Shape { name: "layer2 3x3 128-128", c_in: 128, c_out: 128, hw: [23, 30], k: 3, stride: 1, uses: 7 },
+        Shape { name: "layer3 3x3/2 128-256", c_in: 128, c_out: 256, hw: [23, 30], k: 3, stride: 2, uses: 1 },
+        Shape { name: "layer3 1x1/2 128-256", c_in: 128, c_out: 256, hw: [23, 30], k: 1, stride: 2, uses: 1 },
+        Shape { name: "layer3 3x3 256-256", c_in: 256, c_out: 256, hw: [12, 15], k: 3, stride: 1, uses: 11 },
+        Shape { name: "layer4 3x3/2 256-512", c_in: 256, c_out: 512, hw: [12, 15], k: 3, stride: 2, uses: 1 },
+        Shape { name: "layer4 1x1/2 256-512", c_in: 256, c_out: 512, hw: [12, 15], k: 1, stride: 2, uses: 1 },
+        Shape { name: "layer4 3x3 512-512", c_in: 512, c_out: 512, hw: [6, 8], k: 3, stride: 1, uses: 5 },
+    ];
+    let device = Device::flex();
+    let (mut total_ms, mut total_gflop) = (0.0, 0.0);
+    for s in &shapes {
+        let x = Tensor::<4>::random(
+            [batch, s.c_in, s.hw[0], s.hw[1]],
+            Distribution::Normal(0.0, 1.0),
+            &device,
+        );
+        let w = Tensor::<4>::random(
+            [s.c_out, s.c_in, s.k, s.k],
+            Distribution::Normal(0.0, 0.1),
+            &device,
+        );
+        let pad = s.k / 2;
+        let options = ConvOptions::new([s.stride; 2], [pad; 2], [1, 1], 1);
+        let run = || conv2d(x.clone(), w.clone(), None, options.clone());
+        let out = run();
+        let [_, _, oh, ow] = out.dims();
+        let gflop = 2.0 * (batch * s.c_out * oh * ow * s.c_in * s.k * s.k) as f64 * 1e-9;
+        let ab = std::env::var_os("AB_TOGGLE").is_some();
+        let mut ms_ab: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
+        for i in 0..iters.max(1) * if ab { 2 } else { 1 } {
+            if ab {
+                if i % 2 == 0 {
+                    std::env::remove_var("BURN_FLEX_NO_DIRECT_CONV")
+                } else {
+                    std::env::set_var("BURN_FLEX_NO_DIRECT_CONV", "1")
+                }
+            }
+            let t = Instant::now();
+            let y = run();
+            let _ = y.into_data();
+            ms_ab[i % 2 * ab as usize].push(t.elapsed().as_secs_f64() * 1e3);
+        }
+        for v in &mut ms_ab {
+            v.sort_by(f64::total_cmp);
+        }
+        if ab {
+            println!(
+                "AB new {:.2} old {:.2}",
+                ms_ab[0][ms_ab[0].len() / 2],
+                ms_ab[1][ms_ab[1].len() / 2]
+            );
+        }
+        let ms = &ms_ab[0];
+        let median = ms[ms.len() / 2];
+        total_ms += median * s.uses as f64;
+        total_gflop += gflop * s.uses as f64;
+        println!(
+            "{{\"conv\":\"{}\",\"out\":[{oh},{ow}],\"uses\":{},\"ms\":{median:.2},\"gflop_per_s\":{:.1}}}",
+            s.name,
+            s.uses,
+            gflop / median * 1e3
+        );
+    }
+    println!(
+        "{{\"conv\":\"all of ResNet-34\",\"ms\":{total_ms:.1},\"gflop_per_s\":{:.1}}}",
+        total_gflop / total_ms * 1e3
+    );
+    Ok(())
+}
