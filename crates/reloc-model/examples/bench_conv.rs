@@ -1,7 +1,9 @@
 //! ResNet-34's convolutions one by one (batch 16, 3x180x240 input, as `bench_compare`'s
 //! `resnet34_infer_b16`): forward time and GFLOP/s of each distinct shape, times how often
 //! the network uses it, so a change to the convolution kernels shows where it helps.
-//! One JSON line per shape, then the total.
+//! One JSON line per shape, then the total. `RELOC_AB_VAR=NAME` alternates the runs between
+//! the environment variable `NAME` unset (`ms`) and set (`ms_b`), e.g.
+//! `RELOC_AB_VAR=BURN_FLEX_NO_DIRECT_CONV` for the patch's direct kernel against im2col.
 //!
 //! Run: `cargo run --release -p reloc-model --example bench_conv [-- ITERS [BATCH]]`.
 
@@ -60,37 +62,35 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let out = run();
         let [_, _, oh, ow] = out.dims();
         let gflop = 2.0 * (batch * s.c_out * oh * ow * s.c_in * s.k * s.k) as f64 * 1e-9;
-        let ab = std::env::var_os("AB_TOGGLE").is_some();
+        let ab = std::env::var("RELOC_AB_VAR").ok();
         let mut ms_ab: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
-        for i in 0..iters.max(1) * if ab { 2 } else { 1 } {
-            if ab {
-                if i % 2 == 0 {
-                    std::env::remove_var("BURN_FLEX_NO_DIRECT_CONV")
+        for i in 0..iters.max(1) * if ab.is_some() { 2 } else { 1 } {
+            let side = i % 2 * usize::from(ab.is_some());
+            if let Some(var) = &ab {
+                if side == 0 {
+                    std::env::remove_var(var);
                 } else {
-                    std::env::set_var("BURN_FLEX_NO_DIRECT_CONV", "1")
+                    std::env::set_var(var, "1");
                 }
             }
             let t = Instant::now();
             let y = run();
             let _ = y.into_data();
-            ms_ab[i % 2 * ab as usize].push(t.elapsed().as_secs_f64() * 1e3);
+            ms_ab[side].push(t.elapsed().as_secs_f64() * 1e3);
         }
         for v in &mut ms_ab {
             v.sort_by(f64::total_cmp);
         }
-        if ab {
-            println!(
-                "AB new {:.2} old {:.2}",
-                ms_ab[0][ms_ab[0].len() / 2],
-                ms_ab[1][ms_ab[1].len() / 2]
-            );
-        }
+        let b = ms_ab[1]
+            .get(ms_ab[1].len() / 2)
+            .map(|b| format!(",\"ms_b\":{b:.2}"))
+            .unwrap_or_default();
         let ms = &ms_ab[0];
         let median = ms[ms.len() / 2];
         total_ms += median * s.uses as f64;
         total_gflop += gflop * s.uses as f64;
         println!(
-            "{{\"conv\":\"{}\",\"out\":[{oh},{ow}],\"uses\":{},\"ms\":{median:.2},\"gflop_per_s\":{:.1}}}",
+            "{{\"conv\":\"{}\",\"out\":[{oh},{ow}],\"uses\":{},\"ms\":{median:.2}{b},\"gflop_per_s\":{:.1}}}",
             s.name,
             s.uses,
             gflop / median * 1e3
