@@ -19,8 +19,12 @@
 //!   weights: speed does not depend on them. Pose composition (a few flops) is left out.
 //!
 //! Run: `cargo run --release -p reloc-model --example bench_compare [-- ITERS [WHAT,...]]`.
+//! `RELOC_AB_VAR=NAME` alternates the iterations between the environment variable `NAME`
+//! unset (`reloc_ms`) and set (`reloc_ms_b`), e.g. `BURN_FLEX_NO_DIRECT_CONV`: two code
+//! paths timed at the same moments of a noisy machine.
 
-use std::time::Instant;
+#[path = "shared/ab_timing.rs"]
+mod ab_timing;
 
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams};
@@ -30,41 +34,15 @@ use reloc_model::{l2_normalize, BackboneConfig, ModelConfig};
 /// The B side's median of the last `median_ms` in A/B mode (see `median_ms`).
 static AB_MEDIAN: std::sync::Mutex<Option<f64>> = std::sync::Mutex::new(None);
 
-/// Median milliseconds of `iters` runs of `f` after one warm-up run.
-///
-/// A/B mode, for a noisy machine: with `RELOC_AB_VAR=NAME`, the runs alternate between the
-/// environment variable `NAME` unset (A, the reported `reloc_ms`) and set to 1 (B,
-/// `reloc_ms_b`), `iters` of each, so that both sides see the same moments of the machine.
-/// For switches the code reads at every call, e.g. `BURN_FLEX_NO_DIRECT_CONV`.
+/// Median milliseconds of `iters` runs of `f` after one warm-up run (and, in A/B mode,
+/// `RELOC_AB_VAR`, the B side's median in `AB_MEDIAN` for `report`).
 fn median_ms(iters: usize, mut f: impl FnMut()) -> f64 {
-    let ab = std::env::var("RELOC_AB_VAR").ok();
     f();
-    let mut ms: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
-    for i in 0..iters.max(1) * if ab.is_some() { 2 } else { 1 } {
-        let side = i % 2 * usize::from(ab.is_some());
-        if let Some(var) = &ab {
-            if side == 0 {
-                std::env::remove_var(var);
-            } else {
-                std::env::set_var(var, "1");
-            }
-        }
-        let t = Instant::now();
-        f();
-        ms[side].push(t.elapsed().as_secs_f64() * 1e3);
-    }
-    if let Some(var) = &ab {
-        std::env::remove_var(var);
-    }
-    let median = |v: &mut Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v.get(v.len() / 2).copied()
-    };
-    let [a, b] = &mut ms;
+    let (a, b) = ab_timing::ab_medians_ms(iters, f);
     if let Ok(mut slot) = AB_MEDIAN.lock() {
-        *slot = median(b);
+        *slot = b;
     }
-    median(a).unwrap_or(0.0)
+    a
 }
 
 /// One Adam step (lr 1e-4) of the module in `slot`, moved into the optimiser as the training

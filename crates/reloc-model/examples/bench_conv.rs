@@ -7,7 +7,8 @@
 //!
 //! Run: `cargo run --release -p reloc-model --example bench_conv [-- ITERS [BATCH]]`.
 
-use std::time::Instant;
+#[path = "shared/ab_timing.rs"]
+mod ab_timing;
 
 use burn::tensor::module::conv2d;
 use burn::tensor::ops::ConvOptions;
@@ -62,31 +63,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let out = run();
         let [_, _, oh, ow] = out.dims();
         let gflop = 2.0 * (batch * s.c_out * oh * ow * s.c_in * s.k * s.k) as f64 * 1e-9;
-        let ab = std::env::var("RELOC_AB_VAR").ok();
-        let mut ms_ab: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
-        for i in 0..iters.max(1) * if ab.is_some() { 2 } else { 1 } {
-            let side = i % 2 * usize::from(ab.is_some());
-            if let Some(var) = &ab {
-                if side == 0 {
-                    std::env::remove_var(var);
-                } else {
-                    std::env::set_var(var, "1");
-                }
-            }
-            let t = Instant::now();
-            let y = run();
-            let _ = y.into_data();
-            ms_ab[side].push(t.elapsed().as_secs_f64() * 1e3);
-        }
-        for v in &mut ms_ab {
-            v.sort_by(f64::total_cmp);
-        }
-        let b = ms_ab[1]
-            .get(ms_ab[1].len() / 2)
-            .map(|b| format!(",\"ms_b\":{b:.2}"))
-            .unwrap_or_default();
-        let ms = &ms_ab[0];
-        let median = ms[ms.len() / 2];
+        let (median, b) = ab_timing::ab_medians_ms(iters, || {
+            let _ = run().into_data();
+        });
+        let b = b.map(|b| format!(",\"ms_b\":{b:.2}")).unwrap_or_default();
         total_ms += median * s.uses as f64;
         total_gflop += gflop * s.uses as f64;
         println!(
