@@ -1148,3 +1148,140 @@ mod wgpu {
         Ok(())
     }
 }
+
+/// The patched f32 max pool without indices (burn-flex `pool::max_pool2d_f32`, row by row)
+/// against a plain f64 reference written from PyTorch's definition.
+mod max_pool_kernel {
+    use burn::tensor::module::max_pool2d;
+    use burn::tensor::ops::MaxPoolOptions;
+    use burn::tensor::{Device, Tensor, TensorData};
+
+    /// PyTorch's output size, with ceil mode's rule that the last window must start inside
+    /// the input or its leading padding.
+    fn out_size(input: usize, k: usize, s: usize, p: usize, d: usize, ceil: bool) -> usize {
+        let span = input + 2 * p - d * (k - 1) - 1;
+        let mut out = if ceil { span.div_ceil(s) } else { span / s } + 1;
+        if ceil && (out - 1) * s >= input + p {
+            out -= 1;
+        }
+        out
+    }
+
+    /// `x` is `[planes, h, w]`; every window's maximum over its taps inside the input, NaN
+    /// where any of them is NaN, `-inf` where none is inside.
+    fn reference(
+        x: &[f32],
+        [planes, h, w]: [usize; 3],
+        k: [usize; 2],
+        s: [usize; 2],
+        p: [usize; 2],
+        d: [usize; 2],
+        ceil: bool,
+    ) -> (Vec<f64>, [usize; 2]) {
+        let oh_n = out_size(h, k[0], s[0], p[0], d[0], ceil);
+        let ow_n = out_size(w, k[1], s[1], p[1], d[1], ceil);
+        let mut out = Vec::new();
+        for pl in 0..planes {
+            for oh in 0..oh_n {
+                for ow in 0..ow_n {
+                    let mut m = f64::NEG_INFINITY;
+                    for a in 0..k[0] {
+                        for b in 0..k[1] {
+                            let ih = (oh * s[0] + a * d[0]) as isize - p[0] as isize;
+                            let iw = (ow * s[1] + b * d[1]) as isize - p[1] as isize;
+                            if ih < 0 || iw < 0 || ih >= h as isize || iw >= w as isize {
+                                continue;
+                            }
+                            let v = x[(pl * h + ih as usize) * w + iw as usize] as f64;
+                            if v.is_nan() || m.is_nan() {
+                                m = f64::NAN;
+                            } else {
+                                m = m.max(v);
+                            }
+                        }
+                    }
+                    out.push(m);
+                }
+            }
+        }
+        (out, [oh_n, ow_n])
+    }
+
+    /// A hand-worked window: 2x2, stride 1 over 1..9 gives the lower-right of each window.
+    #[test]
+    fn a_two_by_two_window_over_one_to_nine() {
+        let device = Device::flex();
+        let x = Tensor::<4>::from_data(
+            TensorData::new((1..=9).map(|v| v as f32).collect::<Vec<_>>(), [1, 1, 3, 3]),
+            &device,
+        );
+        let y = max_pool2d(x, MaxPoolOptions::new([2, 2]).with_stride([1, 1]));
+        assert_eq!(y.dims(), [1, 1, 2, 2]);
+        let got = super::to_vec(y);
+        assert_eq!(got, vec![5.0, 6.0, 8.0, 9.0]);
+    }
+
+    /// Exact equality (a maximum is one of its inputs) over ResNet's stem pool, strides
+    /// below and above the kernel, dilation, asymmetric kernels and ceil mode, on values with
+    /// NaNs, infinities and ties (many zeros, as after a ReLU).
+    #[test]
+    fn matches_the_f64_reference_with_nan_ties_and_ceil_mode() {
+        let device = Device::flex();
+        // (batch, channels, h, w, kernel, stride, padding, dilation, ceil)
+        type Case = (
+            usize,
+            usize,
+            usize,
+            usize,
+            [usize; 2],
+            [usize; 2],
+            [usize; 2],
+            [usize; 2],
+            bool,
+        );
+        let cases: [Case; 7] = [
+            (2, 3, 17, 24, [3, 3], [2, 2], [1, 1], [1, 1], false), // the ResNet stem pool
+            (1, 2, 9, 11, [2, 2], [2, 2], [0, 0], [1, 1], false),
+            (1, 2, 9, 11, [3, 3], [1, 1], [1, 1], [1, 1], false),
+            (1, 1, 13, 10, [3, 2], [2, 3], [1, 0], [2, 1], false),
+            (2, 1, 10, 10, [3, 3], [2, 2], [1, 1], [1, 1], true),
+            (1, 2, 8, 7, [2, 3], [3, 2], [0, 1], [1, 2], true),
+            (1, 1, 4, 5, [5, 5], [1, 1], [2, 2], [1, 1], false),
+        ];
+        let mut state = 12345u64;
+        for (batch, ch, h, w, k, s, p, d, ceil) in cases {
+            let n = batch * ch * h * w;
+            let x: Vec<f32> = (0..n)
+                .map(|i| {
+                    state = state
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
+                    let u = (state >> 40) as f32 / (1u64 << 24) as f32; // [0, 1)
+                    match i % 37 {
+                        5 => f32::NAN,
+                        11 => f32::NEG_INFINITY,
+                        17 => f32::INFINITY,
+                        _ if u < 0.4 => 0.0,
+                        _ => u * 4.0 - 2.0,
+                    }
+                })
+                .collect();
+            let (want, [oh, ow]) = reference(&x, [batch * ch, h, w], k, s, p, d, ceil);
+            let options = MaxPoolOptions::new(k)
+                .with_stride(s)
+                .with_padding(p)
+                .with_dilation(d)
+                .with_ceil_mode(ceil);
+            let t = Tensor::<4>::from_data(TensorData::new(x, [batch, ch, h, w]), &device);
+            let y = max_pool2d(t, options);
+            let case = format!("{batch}x{ch}x{h}x{w}, k {k:?} s {s:?} p {p:?} d {d:?} ceil {ceil}");
+            assert_eq!(y.dims(), [batch, ch, oh, ow], "{case}");
+            let got = super::to_vec(y);
+            assert_eq!(got.len(), want.len(), "{case}");
+            for (i, (&g, &e)) in got.iter().zip(&want).enumerate() {
+                let same = (g.is_nan() && e.is_nan()) || g as f64 == e;
+                assert!(same, "{case}: output {i} is {g}, expected {e}");
+            }
+        }
+    }
+}
