@@ -3,17 +3,19 @@
 //! `{"what": ..., "reloc_ms": ...}`, the median of ITERS timed iterations after one warm-up.
 //!
 //! * `mobilenet_v2_infer_b16`, `resnet34_infer_b16`: the backbone's last feature map
-//!   (evaluation mode) of 16 random 3x180x240 images.
+//!   (evaluation mode, BatchNorm folded into the convolutions as reloc's inference paths run
+//!   it) of 16 random 3x180x240 images.
 //! * `train_step_finetuned_16_pairs`: one step of the paper model (ResNet-34 + RPR
 //!   Transformer) on 16 pairs: both images through the backbone, the L1 loss (β = 3, γ = 0),
 //!   backward, Adam.
 //! * `train_step_frozen_16_pairs`: the same with the backbone frozen: its embeddings of the 32
-//!   images in evaluation mode without gradients, then the head's forward, backward and Adam.
+//!   images in evaluation mode (folded) without gradients, then the head's forward, backward
+//!   and Adam.
 //! * `head_step_16_pairs`: the paper head alone (pre-processing MLP, Transformer, regressors)
 //!   from random 512-d embeddings of 16 pairs: forward, backward, Adam.
 //! * `localize_cpu_preset_16_queries`: whole localisation of 16 query images (3x90x160, the
 //!   demo's views) with the `cpu` preset's model (`ModelConfig::cpu_correlation`: the
-//!   ImageNet-architecture MobileNetV2 frozen, the correlation head on its 3x5 map): one
+//!   ImageNet-architecture MobileNetV2 frozen and folded, the correlation head on its 3x5 map): one
 //!   backbone pass per query, its GeM descriptor against a map of 1600 descriptors (dot
 //!   products, arg max), the NN's cached pooled map gathered, the head on both. Random
 //!   weights: speed does not depend on them. Pose composition (a few flops) is left out.
@@ -21,7 +23,9 @@
 //! Run: `cargo run --release -p reloc-model --example bench_compare [-- ITERS [WHAT,...]]`.
 //! `RELOC_AB_VAR=NAME` alternates the iterations between the environment variable `NAME`
 //! unset (`reloc_ms`) and set (`reloc_ms_b`), e.g. `BURN_FLEX_NO_DIRECT_CONV`: two code
-//! paths timed at the same moments of a noisy machine.
+//! paths timed at the same moments of a noisy machine. `RELOC_BENCH_UNFOLDED` set runs the
+//! backbones with their BatchNorm layers (not folded), so `RELOC_AB_VAR=RELOC_BENCH_UNFOLDED`
+//! times what folding saves.
 
 #[path = "shared/ab_timing.rs"]
 mod ab_timing;
@@ -30,6 +34,12 @@ use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Distribution, Int, Tensor};
 use reloc_model::{l2_normalize, BackboneConfig, ModelConfig};
+
+/// Whether to run the backbones unfolded (`RELOC_BENCH_UNFOLDED` set; read at every
+/// iteration, for A/B mode).
+fn unfolded() -> bool {
+    std::env::var_os("RELOC_BENCH_UNFOLDED").is_some()
+}
 
 /// The B side's median of the last `median_ms` in A/B mode (see `median_ms`).
 static AB_MEDIAN: std::sync::Mutex<Option<f64>> = std::sync::Mutex::new(None);
@@ -113,8 +123,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             continue;
         }
         let net = config.build(&device)?.valid();
+        let folded = net.fold_batchnorm();
         let images = Tensor::<4>::random([16, 3, h, w], Distribution::Normal(0.0, 1.0), &device);
         let ms = median_ms(iters, || {
+            let net = if unfolded() { &net } else { &folded };
             let _ = net.features(images.clone()).into_data(); // [16, C, h, w]
         });
         report(what, ms, "");
@@ -149,6 +161,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 
     if wanted("train_step_frozen_16_pairs") {
         let backbone = BackboneConfig::resnet(34).build(&device)?.valid();
+        let folded = backbone.fold_batchnorm();
         let mut slot = Some(ModelConfig::paper().head.init(&ad)?);
         let mut optim = adam();
         let images = Tensor::<4>::random(
@@ -158,7 +171,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         );
         let ms = median_ms(iters, || {
             // [2B, 512] from the frozen backbone, onto the autodiff device as data.
-            let emb = Tensor::<2>::from_data(backbone.forward(images.clone()).into_data(), &ad);
+            let net = if unfolded() { &backbone } else { &folded };
+            let emb = Tensor::<2>::from_data(net.forward(images.clone()).into_data(), &ad);
             let Some(head) = &slot else { return };
             let (t, q) = head.forward(emb.clone().narrow(0, 0, pairs), emb.narrow(0, pairs, pairs));
             let grads =
@@ -187,8 +201,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 
     if wanted("localize_cpu_preset_16_queries") {
         let (qh, qw, map_len, queries) = (90, 160, 1600, 16);
-        let model = ModelConfig::cpu_correlation().init(&device)?.valid();
-        let c = model.backbone.embedding_dim();
+        let unfolded_model = ModelConfig::cpu_correlation().init(&device)?.valid();
+        let folded = unfolded_model.fold_batchnorm();
+        let c = folded.backbone.embedding_dim();
         let map_desc = l2_normalize(Tensor::<2>::random(
             [map_len, c],
             Distribution::Normal(0.0, 1.0),
@@ -200,7 +215,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             Distribution::Normal(0.0, 1.0),
             &device,
         );
+        let model = &folded;
         let ms = median_ms(iters, || {
+            let model = if unfolded() { &unfolded_model } else { model };
             let features = model.backbone.features(images.clone()); // [Q, C, 3, 5]
             let pooled = model.pool_for_head(features.clone()); // [Q, C, 3, 5]
             let desc = l2_normalize(model.gem.forward(features)); // [Q, C]

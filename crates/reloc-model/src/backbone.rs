@@ -444,6 +444,11 @@ pub enum Backbone {
     Resnet(ResNet),
     /// torchvision MobileNetV2.
     MobilenetV2(crate::mobilenet::MobileNetV2),
+    /// A ResNet for inference only, its BatchNorms folded into its convolutions
+    /// ([`Backbone::fold_batchnorm`]).
+    ResnetFolded(crate::fold::FoldedResNet),
+    /// A MobileNetV2 for inference only, its BatchNorms folded into its convolutions.
+    MobilenetV2Folded(crate::fold::FoldedMobileNetV2),
 }
 
 impl Backbone {
@@ -452,7 +457,31 @@ impl Backbone {
         match self {
             Backbone::Resnet(r) => r.features(images),
             Backbone::MobilenetV2(m) => m.features(images),
+            Backbone::ResnetFolded(r) => r.features(images),
+            Backbone::MobilenetV2Folded(m) => m.features(images),
         }
+    }
+
+    /// The evaluation-mode network with every BatchNorm folded into the convolution before it
+    /// ([`crate::fold`]): the same features (to rounding) without a normalisation pass per
+    /// layer. For inference only: a folded backbone has no BatchNorm to train, cannot load
+    /// weights and is not meant to be saved. A folded backbone is returned as it is.
+    pub fn fold_batchnorm(&self) -> Self {
+        match self {
+            Backbone::Resnet(r) => Backbone::ResnetFolded(crate::fold::FoldedResNet::new(r)),
+            Backbone::MobilenetV2(m) => {
+                Backbone::MobilenetV2Folded(crate::fold::FoldedMobileNetV2::new(m))
+            }
+            folded => folded.clone(),
+        }
+    }
+
+    /// Whether this is a folded inference network ([`Backbone::fold_batchnorm`]).
+    pub fn is_folded(&self) -> bool {
+        matches!(
+            self,
+            Backbone::ResnetFolded(_) | Backbone::MobilenetV2Folded(_)
+        )
     }
 
     /// Global-average-pooled embedding: `[B, 3, H, W] -> [B, C]`.
@@ -460,19 +489,19 @@ impl Backbone {
         global_avg_pool(self.features(images))
     }
 
-    /// The ResNet, if this is one.
+    /// The ResNet, if this is one (not folded).
     pub fn as_resnet(&self) -> Option<&ResNet> {
         match self {
             Backbone::Resnet(r) => Some(r),
-            Backbone::MobilenetV2(_) => None,
+            _ => None,
         }
     }
 
-    /// The MobileNetV2, if this is one.
+    /// The MobileNetV2, if this is one (not folded).
     pub fn as_mobilenet(&self) -> Option<&crate::mobilenet::MobileNetV2> {
         match self {
             Backbone::MobilenetV2(m) => Some(m),
-            Backbone::Resnet(_) => None,
+            _ => None,
         }
     }
 
@@ -481,6 +510,8 @@ impl Backbone {
         match self {
             Backbone::Resnet(r) => r.embedding_dim(),
             Backbone::MobilenetV2(m) => m.embedding_dim(),
+            Backbone::ResnetFolded(r) => r.embedding_dim(),
+            Backbone::MobilenetV2Folded(m) => m.embedding_dim(),
         }
     }
 
@@ -493,6 +524,7 @@ impl Backbone {
             Freeze::Stages(k) => match self {
                 Backbone::Resnet(r) => Backbone::Resnet(r.freeze_stages(k)),
                 Backbone::MobilenetV2(m) => Backbone::MobilenetV2(m.freeze_stages(k)),
+                folded => folded.freeze(),
             },
         }
     }

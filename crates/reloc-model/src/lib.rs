@@ -34,6 +34,7 @@
 
 pub mod backbone;
 pub mod correlation;
+pub mod fold;
 pub mod import;
 pub mod mlp;
 pub mod mobilenet;
@@ -49,6 +50,7 @@ pub use backbone::{
     ResNet,
 };
 pub use correlation::{CorrelationConfig, CorrelationHead};
+pub use fold::{fold_conv_bn, FoldedMobileNetV2, FoldedResNet};
 pub use import::{load_torchvision, ImportReport};
 pub use mlp::{MlpHead, MlpHeadConfig};
 pub use mobilenet::MobileNetV2;

@@ -400,6 +400,16 @@ impl RelativePoseModel {
         }
     }
 
+    /// The inference network of this model: evaluation mode ([`Module::valid`]) with the
+    /// backbone's BatchNorms folded into its convolutions ([`Backbone::fold_batchnorm`]). The
+    /// same outputs as `self.valid()` to rounding, faster; it cannot train, load weights or be
+    /// saved as a checkpoint of this configuration.
+    pub fn fold_batchnorm(&self) -> Self {
+        let mut m = self.valid();
+        m.backbone = m.backbone.fold_batchnorm();
+        m
+    }
+
     /// [`eval_mode_training`] for this model, keeping a non-learnable GeM exponent fixed.
     pub fn into_eval_mode_training(self) -> Self {
         let gem_trainable = self.gem.p.is_require_grad();

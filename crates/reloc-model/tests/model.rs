@@ -121,7 +121,7 @@ fn check_torchvision_fixture(
 
     let features = backbone.features(x.clone()); // [2, C, 1, 2]
     assert_eq!(features.dims().to_vec(), feat_shape);
-    let emb = backbone.forward(x); // [2, C]
+    let emb = backbone.forward(x.clone()); // [2, C]
     assert_eq!(emb.dims().to_vec(), emb_shape);
     assert_close(
         &to_vec(features),
@@ -129,6 +129,17 @@ fn check_torchvision_fixture(
         &format!("{weights} features"),
     );
     assert_close(&to_vec(emb), &want_emb, &format!("{weights} embedding"));
+
+    // The inference network with the (random, non-trivial) BatchNorms folded into the
+    // convolutions gives PyTorch's features too.
+    let folded = reloc_model::Backbone::Resnet(backbone).fold_batchnorm();
+    assert!(folded.is_folded() && folded.as_resnet().is_none());
+    assert_eq!(folded.embedding_dim(), embedding_dim);
+    assert_close(
+        &to_vec(folded.features(x)),
+        &want_feat,
+        &format!("{weights} features, BatchNorm folded"),
+    );
     Ok(())
 }
 
@@ -476,6 +487,19 @@ fn mobilenet_import_matches_pytorch() -> TestResult {
         let got = net.features(x.clone()); // [2, 1280, 2, 3]
         assert_eq!(got.dims().to_vec(), want_shape, "{file}");
         assert_close(&to_vec(got), &want, file);
+        // BatchNorm folded into the convolutions (random statistics): PyTorch's features.
+        let folded = net.fold_batchnorm();
+        assert!(folded.is_folded() && folded.as_mobilenet().is_none());
+        assert_eq!(folded.embedding_dim(), 1280);
+        let got = to_vec(folded.features(x.clone()));
+        assert_close(&got, &want, &format!("{file}, BatchNorm folded"));
+        // A folded network cannot take weights.
+        let mut folded = folded;
+        let err = import::load_torchvision_backbone(&mut folded, fixture(file))
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(err.contains("folded") && err.contains(file), "{err}");
     }
     // A ResNet file into a MobileNetV2 is an error naming the keys.
     let mut net = config.build(&device)?;
@@ -511,8 +535,8 @@ fn pattern(device: &Device) -> Tensor<4> {
 
 /// torchvision's ImageNet MobileNetV2 file itself (`$RELOC_WEIGHTS`, default
 /// `../shared/weights`): loaded here, its pooled features of a fixed input equal PyTorch's
-/// within 1e-4 + 1e-3·|torch| (17 blocks of f32 vs a float64 reference). Skips with a message
-/// when the file is absent.
+/// within 1e-4 + 1e-3·|torch| (17 blocks of f32 vs a float64 reference), as loaded and with its
+/// BatchNorms folded into the convolutions. Skips with a message when the file is absent.
 #[test]
 fn mobilenet_imagenet_file_matches_pytorch() -> TestResult {
     let dir = std::env::var_os("RELOC_WEIGHTS")
@@ -537,22 +561,28 @@ fn mobilenet_imagenet_file_matches_pytorch() -> TestResult {
     let report = import::load_torchvision_backbone(&mut net, &path)?;
     assert_eq!(report.applied.len(), 312 - 52); // 314 tensors - classifier (2) - 52 num_batches_tracked
     let net = net.valid();
-    let got = to_vec(net.forward(pattern(&device))); // [2, 1280]
     let (want, shape) = read_io_from("mobilenet_io.safetensors", "imagenet.pooled")?;
     assert_eq!(shape, vec![2, 1280]);
-    let mut worst = 0.0f32;
-    for (i, (&b, &t)) in got.iter().zip(&want).enumerate() {
-        let err = (b - t).abs();
-        assert!(
-            err <= 1e-4 + 1e-3 * t.abs(),
-            "pooled[{i}]: burn {b} vs torch {t}"
+    // As trained (BatchNorm layers), then as `reloc localize` runs it (BatchNorm folded).
+    for (what, net) in [
+        ("", net.clone()),
+        (", BatchNorm folded", net.fold_batchnorm()),
+    ] {
+        let got = to_vec(net.forward(pattern(&device))); // [2, 1280]
+        let mut worst = 0.0f32;
+        for (i, (&b, &t)) in got.iter().zip(&want).enumerate() {
+            let err = (b - t).abs();
+            assert!(
+                err <= 1e-4 + 1e-3 * t.abs(),
+                "pooled[{i}]{what}: burn {b} vs torch {t}"
+            );
+            worst = worst.max(err);
+        }
+        println!(
+            "ImageNet MobileNetV2{what}: max |burn - torch| = {worst:e} over {} values",
+            got.len()
         );
-        worst = worst.max(err);
     }
-    println!(
-        "ImageNet MobileNetV2: max |burn - torch| = {worst:e} over {} values",
-        got.len()
-    );
     Ok(())
 }
 
@@ -672,18 +702,14 @@ fn frozen_backbone_gets_no_gradients() -> TestResult {
     Ok(())
 }
 
-/// The GPU path proven without a GPU (issue 13): with `--features wgpu`, burn's wgpu backend on
-/// whatever adapter wgpu finds — on these machines Mesa's lavapipe, a CPU Vulkan driver
-/// (`apt-get install mesa-vulkan-drivers`; `.ci/run` installs it) — must give the CPU
-/// backend's numbers: the imported torchvision backbones' features, the head's forward and one
-/// Adam step. Correctness runs, not speed. Tolerance: |wgpu - cpu| ≤ 1e-4 + 1e-4 |cpu| (f32 on
-/// both, different kernels and summation orders).
 /// The flex backend's convolution kernels (reloc's patch in `vendor/burn-flex`: im2col on
 /// NCHW + GEMM for the forward and for the weight gradient) against a plain f64 convolution
 /// written out here, on every path the patch touches: 3x3, 7x7 stride 2, 1x1 stride 2,
 /// dilation, groups, a rectangular kernel with per-axis stride and padding, asymmetric
 /// padding, a 3-channel input (burn's small-channel forward, the patched weight gradient),
-/// more output pixels than one 512-pixel tile, and a batch of one. Forward output, and the
+/// more output pixels than one 512-pixel tile, a batch of one, the 1x1 stride-1 GEMM and
+/// depthwise paths, and a small-channel output large enough for the parallel bias pass (the
+/// bias is written before the GEMMs accumulate onto it). Forward output, and the
 /// gradients of input, weight and bias for the loss `Σ y·r` (r fixed random weights), each
 /// within 1e-4 of the reference relative to its largest magnitude (f32 against f64).
 mod conv_kernels {
@@ -992,6 +1018,28 @@ mod conv_kernels {
                 hw: [4, 40],
                 ..base()
             },
+            // The 1x1 stride-1 GEMM path (bias written before the GEMM accumulates).
+            Case {
+                kernel: [1, 1],
+                pad_begin: [0, 0],
+                pad_end: [0, 0],
+                ..base()
+            },
+            // Depthwise.
+            Case {
+                c_in: 8,
+                c_out: 8,
+                groups: 8,
+                ..base()
+            },
+            // The small-channel path with an output large enough for the parallel bias pass.
+            Case {
+                batch: 2,
+                c_in: 3,
+                c_out: 16,
+                hw: [64, 70],
+                ..base()
+            },
         ];
         for c in cases {
             check(c);
@@ -1046,6 +1094,12 @@ mod conv_kernels {
     }
 }
 
+/// The GPU path proven without a GPU (issue 13): with `--features wgpu`, burn's wgpu backend on
+/// whatever adapter wgpu finds — on these machines Mesa's lavapipe, a CPU Vulkan driver
+/// (`apt-get install mesa-vulkan-drivers`; `.ci/run` installs it) — must give the CPU
+/// backend's numbers: the imported torchvision backbones' features, the head's forward and one
+/// Adam step. Correctness runs, not speed. Tolerance: |wgpu - cpu| ≤ 1e-4 + 1e-4 |cpu| (f32 on
+/// both, different kernels and summation orders).
 #[cfg(feature = "wgpu")]
 mod wgpu {
     use super::*;

@@ -10,7 +10,9 @@ use serde::{Deserialize, Serialize};
 use crate::tensor::{images_to_tensor, to_vec};
 use crate::TranslationFrame;
 
-/// A trained model ready for inference (eval mode, plain device) and its input size.
+/// A trained model ready for inference (eval mode, plain device; built by [`crate::load_predictor`]
+/// with its backbone's BatchNorms folded, [`RelativePoseModel::fold_batchnorm`]) and its input
+/// size.
 pub struct Predictor {
     pub model: RelativePoseModel,
     pub width: u32,
@@ -198,7 +200,8 @@ fn batched_rows(
 
 /// An off-the-shelf retrieval network: a torchvision ResNet (ResNet-50 in the paper's GeM
 /// retrieval) or MobileNetV2 loaded from ImageNet weights, GeM-pooled with a fixed exponent and
-/// L2-normalised. The classification layer of the file is ignored.
+/// L2-normalised. The classification layer of the file is ignored; the backbone runs with its
+/// BatchNorms folded into its convolutions ([`reloc_model::Backbone::fold_batchnorm`]).
 pub struct GemNetwork {
     pub backbone: reloc_model::Backbone,
     /// GeM exponent (3 in GeM).
@@ -236,7 +239,7 @@ impl GemNetwork {
         let mut backbone = config.build(&device)?;
         reloc_model::import::load_torchvision_backbone(&mut backbone, weights)?;
         Ok(Self {
-            backbone: backbone.valid(),
+            backbone: backbone.valid().fold_batchnorm(),
             p,
             width,
             height,

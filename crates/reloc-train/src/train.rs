@@ -220,7 +220,7 @@ pub fn train(
         real_view_features(
             cfg,
             views,
-            &replicas[0].model.valid(),
+            &replicas[0].model.fold_batchnorm(),
             weights_used.as_ref(),
             (w, h),
             feature_cache,
@@ -267,7 +267,7 @@ pub fn train(
                 round,
                 crate::cached::build_pool(
                     engine,
-                    &replicas[0].model.valid(),
+                    &replicas[0].model.fold_batchnorm(),
                     mode,
                     pool_seed,
                     cfg.fill_holes,
@@ -732,7 +732,7 @@ fn validate(
         (f64::NAN, f64::NAN)
     } else {
         let pred = Predictor {
-            model: model.valid(),
+            model: model.fold_batchnorm(),
             width: w,
             height: h,
             device: base_device.clone(),
@@ -899,7 +899,7 @@ fn predictor_from_state(
     let mut model = st.config.model.init(&device)?;
     load_safetensors(&mut model, dir.join("checkpoint.safetensors"))?;
     Ok(Predictor {
-        model: model.valid(),
+        model: model.fold_batchnorm(),
         width,
         height,
         device,
