@@ -1,10 +1,16 @@
 #!/usr/bin/env bash
 # Every side-by-side benchmark of BENCHMARKS.md in one run, reloc against PyTorch on this CPU
 # (2 threads each). Prints one JSON line per comparison:
-#   {"what": ..., "reloc_ms": ..., "pytorch_ms": ..., "ratio": reloc_ms / pytorch_ms}
+#   {"what": ..., "reloc_ms": ..., "pytorch_ms": ..., "ratio": ..., "round_ratios": [...]}
 # (the localisation line adds both sides' images/s), then the forward-warping comparisons.
 #
-#   bench/run_all.sh [ITERS]      (default 5 timed iterations, the median reported)
+#   bench/run_all.sh [ITERS] [ROUNDS]   (default 5 timed iterations, the median reported;
+#                                        3 rounds)
+#
+# A round runs reloc's side, then PyTorch's; `ratio` is the median over the rounds of each
+# round's reloc_ms / pytorch_ms, and reloc_ms / pytorch_ms are each side's median over the
+# rounds. A shared machine's speed drifts within minutes, so a ratio is taken from two
+# processes run back to back, and the median of several such ratios resists one slow spell.
 #
 # Builds the release examples it needs and, where bench/pytorch/.venv is missing, creates it
 # from bench/pytorch/requirements.txt (PyPI; about 1.5 min and 5 GB). Run on a quiet machine:
@@ -13,6 +19,12 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ITERS="${1:-5}"
+ROUNDS="${2:-3}"
+for n in "$ITERS" "$ROUNDS"; do
+  case "$n" in
+    ""|*[!0-9]*|0) echo "usage: bench/run_all.sh [ITERS] [ROUNDS] (whole numbers from 1): got \`$n'" >&2; exit 2 ;;
+  esac
+done
 T="${CARGO_TARGET_DIR:-target}/release/examples"
 VENV=bench/pytorch/.venv
 PY="$VENV/bin/python"
@@ -26,25 +38,34 @@ if [ ! -x "$PY" ]; then
 fi
 
 echo "# $(date -u +%FT%TZ) $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs); load: $(cut -d' ' -f1-3 /proc/loadavg)" >&2
-RELOC_OUT=$(mktemp)
-TORCH_OUT=$(mktemp)
-trap 'rm -f "$RELOC_OUT" "$TORCH_OUT"' EXIT
+OUT=$(mktemp -d)
+trap 'rm -rf "$OUT"' EXIT
 # RAYON_NUM_THREADS=2 and torch.set_num_threads(2): the same two threads on each side.
-RAYON_NUM_THREADS=2 "$T/bench_compare" "$ITERS" > "$RELOC_OUT"
-(cd bench/pytorch && "../../$PY" bench_compare.py --threads 2 --iters "$ITERS") > "$TORCH_OUT"
-"$PY" - "$RELOC_OUT" "$TORCH_OUT" <<'EOF'
-import json, sys
-reloc = {r["what"]: r for r in map(json.loads, open(sys.argv[1]))}
-torch = {r["what"]: r for r in map(json.loads, open(sys.argv[2]))}
-for what, r in reloc.items():
-    t = torch.get(what)
-    if t is None:
+for r in $(seq 1 "$ROUNDS"); do
+  echo "# round $r of $ROUNDS" >&2
+  RAYON_NUM_THREADS=2 "$T/bench_compare" "$ITERS" > "$OUT/reloc.$r"
+  (cd bench/pytorch && "../../$PY" bench_compare.py --threads 2 --iters "$ITERS") > "$OUT/torch.$r"
+done
+"$PY" - "$OUT" "$ROUNDS" <<'EOF'
+import json, statistics, sys
+out, rounds = sys.argv[1], int(sys.argv[2])
+def read(side, r):
+    return {x["what"]: x for x in map(json.loads, open(f"{out}/{side}.{r}"))}
+reloc = [read("reloc", r) for r in range(1, rounds + 1)]
+torch = [read("torch", r) for r in range(1, rounds + 1)]
+for what in reloc[0]:
+    pairs = [(a[what], b[what]) for a, b in zip(reloc, torch) if what in a and what in b]
+    if not pairs:
         continue
-    line = {"what": what, "reloc_ms": r["reloc_ms"], "pytorch_ms": t["pytorch_ms"],
-            "ratio": round(r["reloc_ms"] / t["pytorch_ms"], 3)}
-    if "images_per_s" in r:
-        line["reloc_images_per_s"] = r["images_per_s"]
-        line["pytorch_images_per_s"] = t["images_per_s"]
+    ratios = [a["reloc_ms"] / b["pytorch_ms"] for a, b in pairs]
+    line = {"what": what,
+            "reloc_ms": round(statistics.median(a["reloc_ms"] for a, _ in pairs), 1),
+            "pytorch_ms": round(statistics.median(b["pytorch_ms"] for _, b in pairs), 1),
+            "ratio": round(statistics.median(ratios), 3),
+            "round_ratios": [round(x, 3) for x in ratios]}
+    if "images_per_s" in pairs[0][0]:
+        line["reloc_images_per_s"] = round(statistics.median(a["images_per_s"] for a, _ in pairs), 1)
+        line["pytorch_images_per_s"] = round(statistics.median(b["images_per_s"] for _, b in pairs), 1)
     print(json.dumps(line))
 EOF
 

@@ -28,8 +28,16 @@ struct Shape {
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
-    let iters: usize = args.next().map(|s| s.parse()).transpose()?.unwrap_or(5);
-    let batch: usize = args.next().map(|s| s.parse()).transpose()?.unwrap_or(16);
+    let mut whole = |name: &str, default: usize| -> Result<usize, String> {
+        match args.next() {
+            Some(s) => s
+                .parse()
+                .map_err(|e| format!("{name} `{s}`: expected a whole number ({e})")),
+            None => Ok(default),
+        }
+    };
+    let iters = whole("ITERS", 5)?;
+    let batch = whole("BATCH", 16)?;
     #[rustfmt::skip]
     let shapes = [
         Shape { name: "conv1 7x7/2 3-64", c_in: 3, c_out: 64, hw: [180, 240], k: 7, stride: 2, uses: 1 },
