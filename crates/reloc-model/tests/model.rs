@@ -1203,10 +1203,11 @@ mod wgpu {
     }
 }
 
-/// The patched f32 max pool without indices (burn-flex `pool::max_pool2d_f32`, row by row)
-/// against a plain f64 reference written from PyTorch's definition.
+/// The patched f32 max pools (burn-flex `pool::max_pool2d_f32`, row by row, and
+/// `pool::max_pool2d_with_indices_f32`) against a plain f64 reference written from PyTorch's
+/// definition, values and indices.
 mod max_pool_kernel {
-    use burn::tensor::module::max_pool2d;
+    use burn::tensor::module::{max_pool2d, max_pool2d_with_indices};
     use burn::tensor::ops::MaxPoolOptions;
     use burn::tensor::{Device, Tensor, TensorData};
 
@@ -1222,7 +1223,9 @@ mod max_pool_kernel {
     }
 
     /// `x` is `[planes, h, w]`; every window's maximum over its taps inside the input, NaN
-    /// where any of them is NaN, `-inf` where none is inside.
+    /// where any of them is NaN, `-inf` where none is inside; and its index in the plane
+    /// (`ih·w + iw`): PyTorch's, the first maximum in row-major window order, the last NaN,
+    /// -1 for an empty window.
     fn reference(
         x: &[f32],
         [planes, h, w]: [usize; 3],
@@ -1231,14 +1234,16 @@ mod max_pool_kernel {
         p: [usize; 2],
         d: [usize; 2],
         ceil: bool,
-    ) -> (Vec<f64>, [usize; 2]) {
+    ) -> (Vec<f64>, Vec<i64>, [usize; 2]) {
         let oh_n = out_size(h, k[0], s[0], p[0], d[0], ceil);
         let ow_n = out_size(w, k[1], s[1], p[1], d[1], ceil);
         let mut out = Vec::new();
+        let mut index = Vec::new();
         for pl in 0..planes {
             for oh in 0..oh_n {
                 for ow in 0..ow_n {
                     let mut m = f64::NEG_INFINITY;
+                    let mut at = -1i64;
                     for a in 0..k[0] {
                         for b in 0..k[1] {
                             let ih = (oh * s[0] + a * d[0]) as isize - p[0] as isize;
@@ -1247,18 +1252,20 @@ mod max_pool_kernel {
                                 continue;
                             }
                             let v = x[(pl * h + ih as usize) * w + iw as usize] as f64;
-                            if v.is_nan() || m.is_nan() {
-                                m = f64::NAN;
-                            } else {
-                                m = m.max(v);
+                            let here = ih as i64 * w as i64 + iw as i64;
+                            if v.is_nan() {
+                                (m, at) = (f64::NAN, here);
+                            } else if at < 0 || (!m.is_nan() && v > m) {
+                                (m, at) = (v, here);
                             }
                         }
                     }
                     out.push(m);
+                    index.push(at);
                 }
             }
         }
-        (out, [oh_n, ow_n])
+        (out, index, [oh_n, ow_n])
     }
 
     /// A hand-worked window: 2x2, stride 1 over 1..9 gives the lower-right of each window.
@@ -1320,22 +1327,33 @@ mod max_pool_kernel {
                     }
                 })
                 .collect();
-            let (want, [oh, ow]) = reference(&x, [batch * ch, h, w], k, s, p, d, ceil);
+            let (want, want_at, [oh, ow]) = reference(&x, [batch * ch, h, w], k, s, p, d, ceil);
             let options = MaxPoolOptions::new(k)
                 .with_stride(s)
                 .with_padding(p)
                 .with_dilation(d)
                 .with_ceil_mode(ceil);
             let t = Tensor::<4>::from_data(TensorData::new(x, [batch, ch, h, w]), &device);
-            let y = max_pool2d(t, options);
             let case = format!("{batch}x{ch}x{h}x{w}, k {k:?} s {s:?} p {p:?} d {d:?} ceil {ceil}");
-            assert_eq!(y.dims(), [batch, ch, oh, ow], "{case}");
-            let got = super::to_vec(y);
-            assert_eq!(got.len(), want.len(), "{case}");
-            for (i, (&g, &e)) in got.iter().zip(&want).enumerate() {
-                let same = (g.is_nan() && e.is_nan()) || g as f64 == e;
-                assert!(same, "{case}: output {i} is {g}, expected {e}");
-            }
+            let check = |y: Tensor<4>, what: &str| {
+                assert_eq!(y.dims(), [batch, ch, oh, ow], "{case} {what}");
+                let got = super::to_vec(y);
+                assert_eq!(got.len(), want.len(), "{case} {what}");
+                for (i, (&g, &e)) in got.iter().zip(&want).enumerate() {
+                    let same = (g.is_nan() && e.is_nan()) || g as f64 == e;
+                    assert!(same, "{case} {what}: output {i} is {g}, expected {e}");
+                }
+            };
+            // Inference (no indices) and training (with indices, the backward's routing).
+            check(max_pool2d(t.clone(), options.clone()), "max_pool2d");
+            let (y, at) = max_pool2d_with_indices(t, options);
+            check(y, "max_pool2d_with_indices");
+            let at: Vec<i64> = at
+                .into_data()
+                .convert::<i64>()
+                .try_to_vec()
+                .unwrap_or_default();
+            assert_eq!(at, want_at, "{case}: indices");
         }
     }
 }
