@@ -16,7 +16,7 @@ use burn::nn::{BatchNorm, Relu};
 use burn::tensor::Tensor;
 
 use crate::backbone::{ResBlock, ResNet};
-use crate::mobilenet::{ConvBn, InvertedResidual, MobileNetV2};
+use crate::mobilenet::{relu6_if, residual_if, ConvBn, InvertedResidual, MobileNetV2};
 
 /// `conv` followed by `bn` in evaluation mode as one convolution with a bias:
 /// `W' = W·s`, `b' = (b − μ)·s + β`, with `s = γ / √(σ² + ε)` per output channel (γ, β the
@@ -162,12 +162,7 @@ impl FoldedConv {
 
     /// [`ConvBn::forward`] in evaluation mode.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let y = self.conv.forward(x);
-        if self.relu6 {
-            y.clamp(0.0, 6.0)
-        } else {
-            y
-        }
+        relu6_if(self.conv.forward(x), self.relu6)
     }
 }
 
@@ -196,16 +191,13 @@ impl FoldedInvertedResidual {
 
     /// [`InvertedResidual::forward`] in evaluation mode.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let mut y = x.clone();
-        if let Some(e) = &self.expand {
-            y = e.forward(y);
-        }
-        let y = self.project.forward(self.dw.forward(y));
-        if self.residual {
-            y + x
-        } else {
-            y
-        }
+        residual_if(x, self.residual, |y| {
+            let y = match &self.expand {
+                Some(e) => e.forward(y),
+                None => y,
+            };
+            self.project.forward(self.dw.forward(y))
+        })
     }
 }
 

@@ -95,12 +95,31 @@ impl ConvBn {
 
     /// `[B, C_in, H, W] -> [B, C_out, H/s, W/s]`.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let y = self.bn.forward(self.conv.forward(x));
-        if self.relu6 {
-            y.clamp(0.0, 6.0)
-        } else {
-            y
-        }
+        relu6_if(self.bn.forward(self.conv.forward(x)), self.relu6)
+    }
+}
+
+/// ReLU6 (`clamp(0, 6)`) where `on`, else `y` itself.
+pub(crate) fn relu6_if(y: Tensor<4>, on: bool) -> Tensor<4> {
+    if on {
+        y.clamp(0.0, 6.0)
+    } else {
+        y
+    }
+}
+
+/// An inverted residual's data flow: `layers` (expansion, depthwise, projection) on `x`,
+/// plus `x` where `residual`.
+pub(crate) fn residual_if(
+    x: Tensor<4>,
+    residual: bool,
+    layers: impl FnOnce(Tensor<4>) -> Tensor<4>,
+) -> Tensor<4> {
+    let y = layers(x.clone());
+    if residual {
+        y + x
+    } else {
+        y
     }
 }
 
@@ -120,16 +139,13 @@ pub struct InvertedResidual {
 impl InvertedResidual {
     /// `[B, C_in, H, W] -> [B, C_out, H/s, W/s]`.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let mut y = x.clone();
-        if let Some(e) = &self.expand {
-            y = e.forward(y);
-        }
-        let y = self.project.forward(self.dw.forward(y));
-        if self.residual {
-            y + x
-        } else {
-            y
-        }
+        residual_if(x, self.residual, |y| {
+            let y = match &self.expand {
+                Some(e) => e.forward(y),
+                None => y,
+            };
+            self.project.forward(self.dw.forward(y))
+        })
     }
 }
 
