@@ -16,7 +16,7 @@ use burn::nn::{BatchNorm, Relu};
 use burn::tensor::Tensor;
 
 use crate::backbone::{ResBlock, ResNet};
-use crate::mobilenet::{relu6_if, residual_if, ConvBn, InvertedResidual, MobileNetV2};
+use crate::mobilenet::{inverted_residual, relu6_if, ConvBn, InvertedResidual, MobileNetV2};
 
 /// `conv` followed by `bn` in evaluation mode as one convolution with a bias:
 /// `W' = W·s`, `b' = (b − μ)·s + β`, with `s = γ / √(σ² + ε)` per output channel (γ, β the
@@ -191,13 +191,8 @@ impl FoldedInvertedResidual {
 
     /// [`InvertedResidual::forward`] in evaluation mode.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        residual_if(x, self.residual, |y| {
-            let y = match &self.expand {
-                Some(e) => e.forward(y),
-                None => y,
-            };
-            self.project.forward(self.dw.forward(y))
-        })
+        let layers = [self.expand.as_ref(), Some(&self.dw), Some(&self.project)];
+        inverted_residual(x, self.residual, layers, FoldedConv::forward)
     }
 }
 

@@ -108,14 +108,18 @@ pub(crate) fn relu6_if(y: Tensor<4>, on: bool) -> Tensor<4> {
     }
 }
 
-/// An inverted residual's data flow: `layers` (expansion, depthwise, projection) on `x`,
-/// plus `x` where `residual`.
-pub(crate) fn residual_if(
+/// An inverted residual's data flow, for MobileNetV2 and its folded copy: `expand` (where
+/// present), `dw` and `project` (each run by `forward`) on `x`, plus `x` where `residual`.
+pub(crate) fn inverted_residual<L>(
     x: Tensor<4>,
     residual: bool,
-    layers: impl FnOnce(Tensor<4>) -> Tensor<4>,
+    [expand, dw, project]: [Option<&L>; 3],
+    forward: impl Fn(&L, Tensor<4>) -> Tensor<4>,
 ) -> Tensor<4> {
-    let y = layers(x.clone());
+    let mut y = x.clone();
+    for layer in [expand, dw, project].into_iter().flatten() {
+        y = forward(layer, y);
+    }
     if residual {
         y + x
     } else {
@@ -139,13 +143,8 @@ pub struct InvertedResidual {
 impl InvertedResidual {
     /// `[B, C_in, H, W] -> [B, C_out, H/s, W/s]`.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        residual_if(x, self.residual, |y| {
-            let y = match &self.expand {
-                Some(e) => e.forward(y),
-                None => y,
-            };
-            self.project.forward(self.dw.forward(y))
-        })
+        let layers = [self.expand.as_ref(), Some(&self.dw), Some(&self.project)];
+        inverted_residual(x, self.residual, layers, ConvBn::forward)
     }
 }
 
