@@ -1046,22 +1046,28 @@ mod conv_kernels {
         }
     }
 
-    /// The patch's direct stride-1 kernel (`burn_flex::ops::conv_direct`), forced on for this
-    /// thread so that AVX-512 machines, which default to im2col, test it too: forward and,
-    /// through the stride-1 transposed convolution, the input gradient. Input channels
-    /// below, at and across the 32-channel pass (16, 33, 40), output channels that leave a
-    /// partial 6-channel block (17, 20), 3x3, 5x5, 3x5 and 2x2 kernels, asymmetric padding,
-    /// a batch of one (split across the cores by channel). Each case must take the path
-    /// twice (forward and input gradient), counted by the patch.
+    /// The patch's direct stride-1 kernels (`burn_flex::ops::conv_direct`), each forced on
+    /// for this thread in turn where the CPU has it (AVX2's on AVX-512 machines too, which
+    /// default to AVX-512's): forward and, through the stride-1 transposed convolution, the
+    /// input gradient. Input channels below, at and across the 32-channel pass (16, 33, 40),
+    /// output channels that leave partial 6- and 8-channel blocks (17, 20), 3x3, 5x5, 3x5 and
+    /// 2x2 kernels, asymmetric padding, a batch of one (split across the cores by channel),
+    /// flat outputs whose last block is 16, 32 and 48 pixels wide (the AVX-512 kernel's three
+    /// widths). Each case must take the path twice (forward and input gradient), counted by
+    /// the patch.
     #[test]
     fn direct_stride_one_kernel_matches_a_plain_f64_convolution() {
-        let on_this_cpu =
-            std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma");
-        if !on_this_cpu {
-            println!("skipped: the direct kernel needs AVX2 and FMA");
-            return;
-        }
-        burn_flex::ops::conv_direct::set_direct_conv(Some(true));
+        use burn_flex::ops::conv_direct::{set_direct_conv, DirectChoice, DirectKernel};
+        let kernels: Vec<DirectKernel> = [DirectKernel::Avx2, DirectKernel::Avx512]
+            .into_iter()
+            .filter(|k| {
+                let ok = k.supported();
+                if !ok {
+                    println!("skipped the {k:?} kernel: this CPU lacks its features");
+                }
+                ok
+            })
+            .collect();
         let direct = |c_in, c_out, hw, kernel, pad_begin: [usize; 2], pad_end, batch| Case {
             batch,
             c_in,
@@ -1080,17 +1086,21 @@ mod conv_kernels {
             direct(33, 17, [14, 44], [3, 5], [1, 2], [1, 2], 2),
             direct(16, 16, [12, 40], [3, 3], [0, 1], [2, 0], 2),
             direct(16, 16, [15, 41], [2, 2], [0, 0], [0, 0], 2),
+            direct(24, 20, [10, 30], [3, 3], [1, 1], [1, 1], 2),
         ];
-        for c in cases {
-            let before = burn_flex::ops::conv_direct::direct_conv_calls();
-            check(c);
-            let calls = burn_flex::ops::conv_direct::direct_conv_calls() - before;
-            assert!(
-                calls >= 2,
-                "{c:?}: the direct kernel ran {calls} times, not 2"
-            );
+        for &kernel in &kernels {
+            set_direct_conv(DirectChoice::Kernel(kernel));
+            for &c in &cases {
+                let before = burn_flex::ops::conv_direct::direct_conv_calls();
+                check(c);
+                let calls = burn_flex::ops::conv_direct::direct_conv_calls() - before;
+                assert!(
+                    calls >= 2,
+                    "{kernel:?}, {c:?}: the direct kernel ran {calls} times, not 2"
+                );
+            }
         }
-        burn_flex::ops::conv_direct::set_direct_conv(None);
+        set_direct_conv(DirectChoice::Default);
     }
 }
 
