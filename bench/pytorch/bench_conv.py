@@ -2,7 +2,10 @@
 by one (batch 16, 3x180x240 input), forward time and GFLOP/s of each distinct shape, one JSON
 line each, then the total weighted by how often the network uses each shape.
 
-    python bench_conv.py [--threads 2] [--iters 5] [--batch 16]
+    python bench_conv.py [--threads 2] [--iters 5] [--batch 16] [--pass forward]
+
+`--pass input_grad` / `weight_grad` time the input's or the weight's gradient given the
+output's (`aten.convolution_backward` with one output), as the Rust side's PASS.
 """
 import argparse
 import json
@@ -31,6 +34,8 @@ def main():
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--iters", type=int, default=5)
     ap.add_argument("--batch", type=int, default=16)
+    ap.add_argument("--pass", dest="pass_", default="forward",
+                    choices=["forward", "input_grad", "weight_grad"])
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     total_ms = total_gflop = 0.0
@@ -38,9 +43,16 @@ def main():
         for name, c_in, c_out, (h, w), k, stride, uses in SHAPES:
             x = torch.randn(a.batch, c_in, h, w)
             wt = torch.randn(c_out, c_in, k, k) * 0.1
-            run = lambda: F.conv2d(x, wt, None, stride, k // 2)
-            y = run()
+            y = F.conv2d(x, wt, None, stride, k // 2)
             oh, ow = y.shape[2:]
+            dy = torch.randn_like(y)
+            mask = [a.pass_ == "input_grad", a.pass_ == "weight_grad", False]
+            if a.pass_ == "forward":
+                run = lambda: F.conv2d(x, wt, None, stride, k // 2)
+            else:
+                run = lambda: torch.ops.aten.convolution_backward(
+                    dy, x, wt, None, [stride] * 2, [k // 2] * 2, [1, 1], False, [0, 0], 1, mask)
+            run()
             gflop = 2.0 * a.batch * c_out * oh * ow * c_in * k * k * 1e-9
             ms = []
             for _ in range(a.iters):
@@ -50,9 +62,9 @@ def main():
             med = sorted(ms)[len(ms) // 2]
             total_ms += med * uses
             total_gflop += gflop * uses
-            print(json.dumps({"conv": name, "out": [oh, ow], "uses": uses, "ms": round(med, 2),
+            print(json.dumps({"conv": name, "pass": a.pass_, "out": [oh, ow], "uses": uses, "ms": round(med, 2),
                               "gflop_per_s": round(gflop / med * 1e3, 1)}))
-    print(json.dumps({"conv": "all of ResNet-34", "ms": round(total_ms, 1),
+    print(json.dumps({"conv": "all of ResNet-34", "pass": a.pass_, "ms": round(total_ms, 1),
                       "gflop_per_s": round(total_gflop / total_ms * 1e3, 1)}))
 
 

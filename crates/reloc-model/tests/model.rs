@@ -933,6 +933,127 @@ mod conv_kernels {
         assert!(rel_err(&values(y2), &expect(&x2v, &|i| i % c)) < 1e-5);
     }
 
+    /// The patched training BatchNorm (batch statistics, output, and the gradients of input,
+    /// γ and β for the loss `Σ y·r`) against the formulas in f64: a hand-worked channel, planes
+    /// that are not a multiple of the kernels' eight lanes, a batch of one, a channel whose
+    /// mean is 10⁴ times its spread (the variance must be of deviations), a transposed view and
+    /// a 2-D `[B, C]` input (one value per plane); within 1e-5 of each tensor's largest
+    /// magnitude, the statistics within 1e-5 relative.
+    #[test]
+    fn training_batch_norm_and_its_gradients_match_an_f64_reference() {
+        let device = Device::flex().autodiff();
+        let eps = 1e-5;
+        // Hand-worked: one channel holding 1 and 3 (B = 2): μ = 2, σ² = 1, γ = 2, β = 1,
+        // ε = 0, so y = (x − 2)·2 + 1 = [−1, 3].
+        let x = Tensor::<2>::from_floats([[1.0], [3.0]], &device);
+        let out = burn::tensor::module::batch_norm_train(
+            x,
+            Tensor::from_floats([2.0], &device),
+            Tensor::from_floats([1.0], &device),
+            0.0,
+        );
+        assert_eq!(values(out.output), [-1.0, 3.0]);
+        assert_eq!(values(out.mean), [2.0]);
+        assert_eq!(values(out.variance), [1.0]);
+
+        let check = |x: Tensor<4>, what: &str| {
+            let [b, c, h, w] = x.dims();
+            let xv = values(x.clone());
+            let plane = h * w;
+            let channel_of = |i: usize| (i / plane) % c;
+            let gamma = Tensor::<1>::random([c], Distribution::Normal(1.0, 0.5), &device);
+            let beta = Tensor::<1>::random([c], Distribution::Normal(0.0, 1.0), &device);
+            let (g, be) = (values(gamma.clone()), values(beta.clone()));
+            let (x, gamma, beta) = (x.require_grad(), gamma.require_grad(), beta.require_grad());
+            let out =
+                burn::tensor::module::batch_norm_train(x.clone(), gamma.clone(), beta.clone(), eps);
+            let r = Tensor::<4>::random([b, c, h, w], Distribution::Normal(0.0, 1.0), &device);
+            let rv = values(r.clone());
+            let grads = (out.output.clone() * r).sum().backward();
+            // The reference, per channel.
+            let n = (b * plane) as f64;
+            let mut mean = vec![0.0; c];
+            for (i, v) in xv.iter().enumerate() {
+                mean[channel_of(i)] += v / n;
+            }
+            let mut var = vec![0.0; c];
+            for (i, v) in xv.iter().enumerate() {
+                var[channel_of(i)] += (v - mean[channel_of(i)]).powi(2) / n;
+            }
+            let sd: Vec<f64> = var.iter().map(|v| (v + eps).sqrt()).collect();
+            let xhat: Vec<f64> = xv
+                .iter()
+                .enumerate()
+                .map(|(i, v)| (v - mean[channel_of(i)]) / sd[channel_of(i)])
+                .collect();
+            let y: Vec<f64> = xhat
+                .iter()
+                .enumerate()
+                .map(|(i, v)| v * g[channel_of(i)] + be[channel_of(i)])
+                .collect();
+            let (mut db, mut dg) = (vec![0.0; c], vec![0.0; c]);
+            for i in 0..xv.len() {
+                db[channel_of(i)] += rv[i];
+                dg[channel_of(i)] += rv[i] * xhat[i];
+            }
+            let dx: Vec<f64> = (0..xv.len())
+                .map(|i| {
+                    let k = channel_of(i);
+                    g[k] / sd[k] * (rv[i] - db[k] / n - xhat[i] * dg[k] / n)
+                })
+                .collect();
+            let stat_err = |got: Vec<f64>, want: &[f64]| {
+                got.iter().zip(want).fold(0.0f64, |m, (a, b)| {
+                    m.max((a - b).abs() / b.abs().max(1e-12))
+                })
+            };
+            let mean_err = stat_err(values(out.mean), &mean);
+            let var_err = stat_err(values(out.variance), &var);
+            assert!(mean_err < 1e-5, "{what}: mean off by {mean_err:.2e}");
+            assert!(var_err < 1e-5, "{what}: variance off by {var_err:.2e}");
+            let got = [
+                ("y", values(out.output)),
+                ("dx", x.grad(&grads).map(values).unwrap_or_default()),
+                ("dgamma", gamma.grad(&grads).map(values).unwrap_or_default()),
+                ("dbeta", beta.grad(&grads).map(values).unwrap_or_default()),
+            ];
+            for ((name, got), want) in got.iter().zip([&y, &dx, &dg, &db]) {
+                let err = rel_err(got, want);
+                assert!(
+                    err < 1e-5,
+                    "{what}: {name} off by {err:.2e} of its largest magnitude"
+                );
+            }
+        };
+        let normal =
+            |shape: [usize; 4]| Tensor::<4>::random(shape, Distribution::Normal(0.0, 2.0), &device);
+        check(normal([3, 5, 7, 9]).add_scalar(0.5), "[3, 5, 7, 9]");
+        check(normal([1, 4, 6, 10]), "a batch of one");
+        check(
+            normal([2, 3, 20, 30]).mul_scalar(1e-4).add_scalar(1.0),
+            "mean 10^4 spreads",
+        );
+        check(
+            normal([2, 6, 5, 4]).add_scalar(-1.0).swap_dims(1, 2),
+            "a transposed view",
+        );
+        check(normal([8, 6, 1, 1]), "one value per plane");
+        let x2 = Tensor::<2>::random([8, 6], Distribution::Normal(0.0, 2.0), &device);
+        let out2 = burn::tensor::module::batch_norm_train(
+            x2.clone(),
+            Tensor::ones([6], &device),
+            Tensor::zeros([6], &device),
+            eps,
+        );
+        let via4 = burn::tensor::module::batch_norm_train(
+            x2.reshape([8, 6, 1, 1]),
+            Tensor::ones([6], &device),
+            Tensor::zeros([6], &device),
+            eps,
+        );
+        assert_eq!(values(out2.output), values(via4.output), "[B, C] input");
+    }
+
     fn base() -> Case {
         Case {
             batch: 3,
