@@ -80,10 +80,15 @@ pub struct LocalizeArgs {
     /// `colmap:DIR` (the points each map image observes; a map keypoint takes the nearest one).
     #[arg(long, value_parser = refine_points_parser)]
     pub refine_points: Option<SparseSource>,
-    /// Local features for `--refine pnp`: `sift` or `orb` (default: the preset's; `orb` indoor,
-    /// `sift` outdoor).
-    #[arg(long, value_parser = ["sift", "orb"])]
+    /// Local features for `--refine pnp`: `xfeat` (the learned XFeat network, its `xfeat.pt`
+    /// found as `reloc weights` finds it or given with `--refine-weights`), `sift` or `orb`
+    /// (default: the preset's).
+    #[arg(long, value_parser = reloc_refine::Detector::NAMES)]
     pub refine_features: Option<String>,
+    /// The weights of `--refine-features xfeat` (default: `xfeat.pt` in `$RELOC_WEIGHTS` or
+    /// reloc's cache, where `reloc weights fetch xfeat` puts it).
+    #[arg(long)]
+    pub refine_weights: Option<PathBuf>,
     /// Refinement settings preset: `indoor` or `outdoor` (default: detected from the training
     /// poses, as for synthesis).
     #[arg(long, value_parser = crate::scene_preset_parser())]
@@ -181,7 +186,11 @@ fn refine_options(
         (Some(dir), None) => reloc_pipeline::refine::MapDepth::Fused(dir.clone()),
         (None, None) => reloc_pipeline::refine::default_map_depth(scene, &args.dataset)?,
     };
-    Ok(reloc_pipeline::refine::RefineOptions { config, depth })
+    Ok(reloc_pipeline::refine::RefineOptions {
+        config,
+        depth,
+        weights: args.refine_weights.clone(),
+    })
 }
 
 /// `--refine-points`: an SfM model, `nvm:FILE` or `colmap:DIR`.

@@ -188,6 +188,10 @@ pub struct PoseSet {
     /// Later occurrences of duplicate names that were dropped (the first occurrence is used),
     /// filled by [`PoseSet::drop_duplicates`]; each is also one of the `warnings`.
     pub duplicates: Vec<DuplicateName>,
+    /// `(line, norm)` of the rows whose quaternion was off unit length by more than
+    /// [`NON_UNIT_TOLERANCE`] and was normalised (hloc files; each is also one of the
+    /// `warnings`).
+    pub non_unit_quaternions: Vec<(usize, f64)>,
 }
 
 /// Poses whose centres are closer than this (metres) and rotations closer than
@@ -263,6 +267,7 @@ impl PoseSet {
             scene_name: None,
             extra_columns: Vec::new(),
             duplicates: Vec::new(),
+            non_unit_quaternions: Vec::new(),
         }
     }
 
@@ -438,6 +443,7 @@ pub fn parse_hloc(text: &str, source: &str) -> Result<PoseSet, DataError> {
                 "{source}:{line_no}: {}: quaternion norm {:.4}, normalised",
                 tokens[0], q.input_norm
             ));
+            set.non_unit_quaternions.push((line_no, q.input_norm));
         }
         let pose = Pose::from_cam_from_world(q.quaternion, Vector3::new(v[4], v[5], v[6]));
         set.entries.push(PoseEntry {

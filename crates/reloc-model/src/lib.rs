@@ -44,6 +44,7 @@ pub mod optim;
 pub mod pooling;
 pub mod rpr;
 pub mod weights;
+pub mod xfeat;
 
 pub use backbone::{
     global_avg_pool, Arch, Backbone, BackboneConfig, BlockKind, Downsample, Freeze, ResBlock,

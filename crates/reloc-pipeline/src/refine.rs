@@ -5,10 +5,10 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use image::GrayImage;
+use image::RgbImage;
 use reloc_data::{Frame, Scene, Split};
 use reloc_geometry::{DepthMap, PinholeCamera};
-use reloc_refine::{Features, MapFeatures, RefineConfig};
+use reloc_refine::{Descriptors, Detector, Features, MapFeatures, RefineConfig};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{bail, Context, Result};
@@ -45,6 +45,124 @@ impl MapDepth {
 pub struct RefineOptions {
     pub config: RefineConfig,
     pub depth: MapDepth,
+    /// The weights of learned features (`xfeat.pt` for `config.detector = xfeat`); `None`:
+    /// searched as `reloc weights` finds them (`$RELOC_WEIGHTS`, reloc's cache).
+    #[serde(default)]
+    pub weights: Option<PathBuf>,
+}
+
+impl RefineOptions {
+    /// The options with `config` and `depth`, learned-feature weights searched.
+    pub fn new(config: RefineConfig, depth: MapDepth) -> Self {
+        Self {
+            config,
+            depth,
+            weights: None,
+        }
+    }
+}
+
+/// What computes the local features of an image at the refinement's size: kornia-imgproc's
+/// ORB or SIFT on the grey image, or the XFeat network (burn, the CPU backend) on the RGB image
+/// as its reference reads it.
+pub enum Extractor {
+    Kornia(Detector),
+    Xfeat {
+        net: Box<reloc_model::xfeat::XFeatModel>,
+        device: burn::tensor::Device,
+    },
+}
+
+impl Extractor {
+    /// The extractor of `detector`: for XFeat its network from `weights` or, without it, the
+    /// `xfeat.pt` found in the weights search path; BatchNorm folded.
+    pub fn new(detector: Detector, weights: Option<&Path>) -> Result<Self> {
+        if !detector.is_learned() {
+            return Ok(Self::Kornia(detector));
+        }
+        let path = reloc_model::weights::find("xfeat", weights, &reloc_model::weights::process_env)
+            .map_err(|e| crate::PipelineError::invalid(e.to_string()))?;
+        let device = burn::tensor::Device::flex();
+        let net = reloc_model::xfeat::load(&path, &device)
+            .map_err(|e| crate::PipelineError::invalid(e.to_string()))?
+            .fold_batchnorm();
+        Ok(Self::Xfeat {
+            net: Box::new(net),
+            device,
+        })
+    }
+
+    /// Whether [`Extractor::extract`] may run on several images at once (the network runs one
+    /// image at a time and uses every core itself).
+    fn parallel(&self) -> bool {
+        matches!(self, Self::Kornia(_))
+    }
+
+    /// Up to `max_features` features of `rgb` (pixel coordinates of `rgb`).
+    pub fn extract(&self, rgb: &RgbImage, max_features: usize) -> Result<Features> {
+        match self {
+            Self::Kornia(d) => {
+                let gray = image::DynamicImage::ImageRgb8(rgb.clone()).into_luma8();
+                reloc_refine::extract(&gray, *d, max_features)
+                    .map_err(|e| crate::PipelineError::invalid(e.to_string()))
+            }
+            Self::Xfeat { net, device } => {
+                let (w, h) = rgb.dimensions();
+                let grey = reloc_model::xfeat::detect::grey_from_rgb(rgb.as_raw());
+                let cfg = reloc_model::xfeat::DetectConfig {
+                    top_k: max_features,
+                    ..Default::default()
+                };
+                let k =
+                    reloc_model::xfeat::detect(net, &grey, w as usize, h as usize, &cfg, device)
+                        .map_err(|e| crate::PipelineError::invalid(e.to_string()))?;
+                Ok(Features {
+                    keypoints_xy: k.xy,
+                    descriptors: Descriptors::Xfeat(k.descriptors),
+                })
+            }
+        }
+    }
+
+    /// The features of `frames` at the refinement size (`short_side`), with the camera at that
+    /// size, in order: images loaded and described in parallel for kornia's detectors; loaded
+    /// in parallel in chunks and described one after another for a network.
+    fn features_of(
+        &self,
+        frames: &[&Frame],
+        short_side: u32,
+        max_features: usize,
+        progress: &dyn Progress,
+    ) -> Result<Vec<(Features, PinholeCamera)>> {
+        use rayon::prelude::*;
+        let one = |f: &Frame, rgb: &RgbImage| {
+            self.extract(rgb, max_features)
+                .map_err(|e| crate::PipelineError::invalid(format!("{}: {e}", f.name)))
+        };
+        if self.parallel() {
+            return frames
+                .par_iter()
+                .map(|f| {
+                    let (rgb, camera) = load_rgb(f, short_side)?;
+                    let feats = one(f, &rgb)?;
+                    progress.inc();
+                    Ok((feats, camera))
+                })
+                .collect();
+        }
+        let mut out = Vec::with_capacity(frames.len());
+        for chunk in frames.chunks(16) {
+            let loaded: Vec<(RgbImage, PinholeCamera)> = chunk
+                .par_iter()
+                .map(|f| load_rgb(f, short_side))
+                .collect::<Result<_>>()?;
+            for (f, (rgb, camera)) in chunk.iter().zip(loaded) {
+                out.push((one(f, &rgb)?, camera));
+                progress.inc();
+            }
+        }
+        Ok(out)
+    }
 }
 
 /// Times and counts of one refinement pass (the refinement part of the throughput report).
@@ -88,16 +206,19 @@ impl RefineTiming {
     }
 }
 
-/// A frame's image in grey at the refinement size (never enlarged) and the camera at that size.
-fn load_gray(frame: &Frame, short_side: u32) -> Result<(GrayImage, PinholeCamera)> {
+/// A frame's image at the refinement size (never enlarged) and the camera at that size.
+fn load_rgb(frame: &Frame, short_side: u32) -> Result<(RgbImage, PinholeCamera)> {
     let stored = frame.camera.width.min(frame.camera.height);
     let short = if short_side == 0 {
         stored
     } else {
         short_side.min(stored)
     };
-    let (rgb, camera) = reloc_data::load_rgb_resized(&frame.image_path, &frame.camera, short)?;
-    Ok((image::DynamicImage::ImageRgb8(rgb).into_luma8(), camera))
+    Ok(reloc_data::load_rgb_resized(
+        &frame.image_path,
+        &frame.camera,
+        short,
+    )?)
 }
 
 /// What [`MapDepth`] names, read: the fused depth set, or the SfM points each map image
@@ -129,42 +250,39 @@ impl MapSource {
         })
     }
 
-    /// Map frame `frame`'s features at the working size (`gray`, `camera`), lifted to 3-D with
-    /// its metric depth, or with the SfM points it observes (rendered at the working size).
-    fn features(
+    /// Map frame `frame`'s features `all` (at the working size of `camera`), lifted to 3-D
+    /// with its metric depth, or with the SfM points it observes (rendered at the working size).
+    fn lift(
         &self,
         frame: &Frame,
-        gray: &GrayImage,
+        all: Features,
         camera: &PinholeCamera,
         cfg: &RefineConfig,
     ) -> Result<MapFeatures> {
-        let lifted = match self {
+        Ok(match self {
             Self::Points(points) => {
                 let observed = points
                     .get(&crate::depth::stem(&frame.name))
                     .map(Vec::as_slice)
                     .unwrap_or_default();
                 let depth = reloc_depth::sparse::depth_from_points(observed, camera, &frame.pose);
-                MapFeatures::new_sparse(gray, camera, &frame.pose, &depth, cfg)
+                MapFeatures::from_sparse(all, camera, &frame.pose, &depth, cfg.sparse_radius_px)
             }
-            Self::Dataset => MapFeatures::new(
-                gray,
+            Self::Dataset => MapFeatures::from_dense(
+                all,
                 camera,
                 &frame.pose,
                 &self.depth(frame)?,
                 cfg.depth_edge_tolerance,
-                cfg,
             ),
-            Self::Fused(..) => MapFeatures::new(
-                gray,
+            Self::Fused(..) => MapFeatures::from_dense(
+                all,
                 camera,
                 &frame.pose,
                 &self.depth(frame)?,
                 cfg.fused_depth_edge_tolerance,
-                cfg,
             ),
-        };
-        lifted.map_err(|e| crate::PipelineError::invalid(format!("{}: {e}", frame.name)))
+        })
     }
 
     /// The metric depth of map frame `frame` (not for [`MapSource::Points`]).
@@ -218,33 +336,34 @@ pub struct Refiner {
     map: Vec<Option<MapFeatures>>,
     /// `options.depth`, read.
     source: MapSource,
+    extractor: Extractor,
 }
 
 impl Refiner {
     /// Loads the scene's test frames and computes their features.
     pub fn new(scene: &Scene, options: RefineOptions, progress: &dyn Progress) -> Result<Self> {
-        use rayon::prelude::*;
         let test: Vec<&Frame> = scene.split(Split::Test).collect();
         let cfg = &options.config;
-        progress.start("refinement: query features", test.len() as u64);
+        let extractor = Extractor::new(cfg.detector, options.weights.as_deref())?;
+        progress.start(
+            &format!("refinement: query features ({})", cfg.detector.label()),
+            test.len() as u64,
+        );
         let t0 = Instant::now();
-        let queries: Vec<(String, Features, PinholeCamera)> = test
-            .par_iter()
-            .map(|f| {
-                let (gray, camera) = load_gray(f, cfg.short_side)?;
-                let feats = reloc_refine::extract(&gray, cfg.detector, cfg.max_features)
-                    .map_err(|e| crate::PipelineError::invalid(format!("{}: {e}", f.name)))?;
-                progress.inc();
-                Ok((f.name.clone(), feats, camera))
-            })
-            .collect::<Result<_>>()?;
+        let feats = extractor.features_of(&test, cfg.short_side, cfg.max_features, progress)?;
         progress.finish();
+        let queries: Vec<(String, Features, PinholeCamera)> = test
+            .iter()
+            .zip(feats)
+            .map(|(f, (feats, camera))| (f.name.clone(), feats, camera))
+            .collect();
         let mut r = Self {
             options: options.clone(),
             queries,
             query_features_secs: t0.elapsed().as_secs_f64(),
             map: Vec::new(),
             source: MapSource::Dataset,
+            extractor,
         };
         r.set_depth(options.depth)?;
         Ok(r)
@@ -405,15 +524,15 @@ impl Refiner {
             needed.len() as u64,
         );
         let source = &self.source;
+        let frames: Vec<&Frame> = needed.iter().map(|&j| map_frames[j]).collect();
+        let feats =
+            self.extractor
+                .features_of(&frames, cfg.short_side, cfg.max_features, progress)?;
         let made: Vec<(usize, MapFeatures)> = needed
             .par_iter()
-            .map(|&j| {
-                let f = map_frames[j];
-                let (gray, camera) = load_gray(f, cfg.short_side)?;
-                let m = source.features(f, &gray, &camera, &cfg)?;
-                progress.inc();
-                Ok((j, m))
-            })
+            .zip(frames.par_iter())
+            .zip(feats.into_par_iter())
+            .map(|((&j, f), (all, camera))| Ok((j, source.lift(f, all, &camera, &cfg)?)))
             .collect::<Result<_>>()?;
         progress.finish();
         timing.map_images += made.len();

@@ -778,10 +778,7 @@ fn localize_and_evaluate(
         sources.push(crate::refine::MapDepth::Fused(out.join("depth")));
         let mut refiner = crate::refine::Refiner::new(
             scene,
-            crate::refine::RefineOptions {
-                config: cfg.clone(),
-                depth: sources[0].clone(),
-            },
+            crate::refine::RefineOptions::new(cfg.clone(), sources[0].clone()),
             progress,
         )?;
         for source in sources {
@@ -1216,10 +1213,7 @@ fn refinement_section(plan: &RunPlan, rows: &[ResultRow]) -> String {
     if refined.is_empty() {
         return String::new();
     }
-    let features = match cfg.detector {
-        reloc_refine::Detector::Sift => "SIFT",
-        reloc_refine::Detector::Orb => "ORB",
-    };
+    let features = cfg.detector.label();
     let rounds = match (cfg.rounds >= 2, cfg.retry_min_inliers) {
         (false, _) => "one round".to_string(),
         (true, 0) => format!("a second round matches the {} map images nearest the refined pose, guided by it", cfg.top_k),

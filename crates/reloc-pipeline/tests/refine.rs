@@ -38,7 +38,25 @@ fn refinement_recovers_world_poses_with_exact_depth() {
         .split(reloc_data::Split::Test)
         .map(|f| (f.name.clone(), f.pose))
         .collect();
-    for detector in [Detector::Sift, Detector::Orb] {
+    // XFeat's weights: `$RELOC_WEIGHTS` (default ../shared/weights); required under CI.
+    let xfeat = std::env::var_os("RELOC_WEIGHTS")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| {
+            std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/weights")
+        })
+        .join("xfeat.pt");
+    let mut detectors = vec![Detector::Sift, Detector::Orb];
+    if xfeat.is_file() {
+        detectors.push(Detector::Xfeat);
+    } else {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "{} missing under CI",
+            xfeat.display()
+        );
+        println!("SKIP the XFeat case: {} not found", xfeat.display());
+    }
+    for detector in detectors {
         let out = dir.path().join(format!("loc-{detector:?}"));
         let (loc, speed) = localize::run(
             &scene,
@@ -47,11 +65,14 @@ fn refinement_recovers_world_poses_with_exact_depth() {
                 retrieval: Retrieval::Oracle,
                 short_side: 90,
                 refine: Some(RefineOptions {
-                    config: RefineConfig {
-                        detector,
-                        ..RefineConfig::indoor()
-                    },
-                    depth: MapDepth::Dataset,
+                    weights: Some(xfeat.clone()),
+                    ..RefineOptions::new(
+                        RefineConfig {
+                            detector,
+                            ..RefineConfig::indoor()
+                        },
+                        MapDepth::Dataset,
+                    )
                 }),
                 ..LocalizeOptions::default()
             },
@@ -85,9 +106,10 @@ fn refinement_recovers_world_poses_with_exact_depth() {
             .map(|l| reloc_geometry::rotation_error_deg(&l.pose, &truth[&l.name]))
             .collect();
         // ORB's keypoints are located less precisely (pyramid levels, no sub-pixel step).
+        // XFeat's keypoints are whole pixels of the full-resolution score map.
         let (max_m, max_deg) = match detector {
             Detector::Sift => (0.05, 0.5),
-            Detector::Orb => (0.08, 1.5),
+            Detector::Orb | Detector::Xfeat => (0.08, 1.5),
         };
         assert!(
             median(t.clone()) < max_m && median(r.clone()) < max_deg,
@@ -146,10 +168,10 @@ fn a_map_without_depth_is_an_error_that_says_what_to_pass() {
         &LocalizeOptions {
             retrieval: Retrieval::Histogram,
             short_side: 36,
-            refine: Some(RefineOptions {
-                config: RefineConfig::default(),
-                depth: MapDepth::Dataset,
-            }),
+            refine: Some(RefineOptions::new(
+                RefineConfig::default(),
+                MapDepth::Dataset,
+            )),
             ..LocalizeOptions::default()
         },
         &dir.path().join("loc"),

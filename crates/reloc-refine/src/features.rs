@@ -1,6 +1,8 @@
-//! Local features and their matching, from kornia-imgproc: ORB (oriented FAST + rotated BRIEF,
-//! 256-bit descriptors, Hamming distance) or SIFT (128-float descriptors, L2 distance), matched
-//! by mutual nearest neighbours with Lowe's ratio test.
+//! Local features and their matching: ORB (oriented FAST + rotated BRIEF, 256-bit descriptors,
+//! Hamming distance) or SIFT (128-float descriptors, L2 distance) from kornia-imgproc, or XFeat
+//! (64-float unit descriptors of a learned network; computed by `reloc_model::xfeat` and passed
+//! in as [`Descriptors::Xfeat`]), matched by mutual nearest neighbours with Lowe's ratio test
+//! (and, for XFeat, a least cosine similarity).
 
 use image::GrayImage;
 use serde::{Deserialize, Serialize};
@@ -15,15 +17,37 @@ pub enum Detector {
     Orb,
     /// SIFT: slower, more distinctive and more precisely located.
     Sift,
+    /// XFeat (Potje et al., CVPR 2024): learned keypoints and 64-d descriptors, built for
+    /// CPUs; its network runs outside this crate (`reloc_model::xfeat`).
+    Xfeat,
 }
 
 impl Detector {
+    /// The names `--refine-features` takes.
+    pub const NAMES: [&'static str; 3] = ["orb", "sift", "xfeat"];
+
     pub fn parse(s: &str) -> Option<Self> {
         match s {
             "orb" => Some(Self::Orb),
             "sift" => Some(Self::Sift),
+            "xfeat" => Some(Self::Xfeat),
             _ => None,
         }
+    }
+
+    /// The name for tables and messages (`ORB`, `SIFT`, `XFeat`).
+    pub fn label(self) -> &'static str {
+        match self {
+            Self::Orb => "ORB",
+            Self::Sift => "SIFT",
+            Self::Xfeat => "XFeat",
+        }
+    }
+
+    /// Whether the features come from a network outside this crate ([`extract`] cannot make
+    /// them).
+    pub fn is_learned(self) -> bool {
+        matches!(self, Self::Xfeat)
     }
 }
 
@@ -34,6 +58,8 @@ pub enum Descriptors {
     Orb(Vec<[u8; 32]>),
     /// `[N * 128]`, row-major.
     Sift(Vec<f32>),
+    /// `[N * 64]` unit vectors, row-major.
+    Xfeat(Vec<f32>),
 }
 
 impl Default for Descriptors {
@@ -57,6 +83,15 @@ pub const SIFT_DOUBLE_BELOW_PX: u32 = 240;
 /// SIFT's descriptor length.
 pub const SIFT_LEN: usize = kornia_imgproc::features::DESCR_LEN;
 
+/// XFeat's descriptor length.
+pub const XFEAT_LEN: usize = 64;
+
+fn rows(d: &[f32], len: usize, keep: &[usize]) -> Vec<f32> {
+    keep.iter()
+        .flat_map(|&i| d[i * len..(i + 1) * len].iter().copied())
+        .collect()
+}
+
 impl Features {
     pub fn len(&self) -> usize {
         self.keypoints_xy.len()
@@ -72,11 +107,8 @@ impl Features {
             keypoints_xy: keep.iter().map(|&i| self.keypoints_xy[i]).collect(),
             descriptors: match &self.descriptors {
                 Descriptors::Orb(d) => Descriptors::Orb(keep.iter().map(|&i| d[i]).collect()),
-                Descriptors::Sift(d) => Descriptors::Sift(
-                    keep.iter()
-                        .flat_map(|&i| d[i * SIFT_LEN..(i + 1) * SIFT_LEN].iter().copied())
-                        .collect(),
-                ),
+                Descriptors::Sift(d) => Descriptors::Sift(rows(d, SIFT_LEN, keep)),
+                Descriptors::Xfeat(d) => Descriptors::Xfeat(rows(d, XFEAT_LEN, keep)),
             },
         }
     }
@@ -100,6 +132,9 @@ pub fn extract(
     match detector {
         Detector::Orb => orb(gray, max_features),
         Detector::Sift => sift(gray, max_features),
+        Detector::Xfeat => Err(RefineError::Features(
+            "XFeat features come from its network (reloc_model::xfeat::detect), not from a grey image here: compute them and use MapFeatures::from_dense / from_sparse".into(),
+        )),
     }
 }
 
@@ -192,18 +227,28 @@ pub fn distance(a: &Features, i: usize, b: &Features, j: usize) -> Option<f32> {
             )
             .sqrt(),
         ),
+        (Descriptors::Xfeat(da), Descriptors::Xfeat(db)) => Some(
+            da[i * XFEAT_LEN..(i + 1) * XFEAT_LEN]
+                .iter()
+                .zip(&db[j * XFEAT_LEN..(j + 1) * XFEAT_LEN])
+                .map(|(a, b)| (a - b) * (a - b))
+                .sum::<f32>()
+                .sqrt(),
+        ),
         _ => None,
     }
 }
 
 /// Matches `(i, j)` between `a` and `b`: `j` is `i`'s nearest descriptor in `b` and `i` is
 /// `j`'s in `a` (mutual), and the nearest is closer than `ratio` times the second nearest; for
-/// ORB also at most `max_hamming` bits (of 256) apart. Features of different kinds do not match.
+/// ORB also at most `max_hamming` bits (of 256) apart, for XFeat at least `min_cosine` similar.
+/// Features of different kinds do not match.
 pub fn match_mutual(
     a: &Features,
     b: &Features,
     ratio: f32,
     max_hamming: u32,
+    min_cosine: f32,
 ) -> Vec<(usize, usize)> {
     match (&a.descriptors, &b.descriptors) {
         (Descriptors::Orb(da), Descriptors::Orb(db)) => {
@@ -229,8 +274,56 @@ pub fn match_mutual(
             .map(|m| (m[0] as usize, m[1] as usize))
             .collect()
         }
+        (Descriptors::Xfeat(da), Descriptors::Xfeat(db)) => {
+            match_unit_vectors(da, db, XFEAT_LEN, ratio, min_cosine)
+        }
         _ => Vec::new(),
     }
+}
+
+/// Mutual nearest neighbours of unit vectors (`[N * len]`, `[M * len]`) by cosine similarity
+/// (one matrix product), with Lowe's ratio on their L2 distances `√(2 − 2·cos)` and a least
+/// similarity; in `a`'s order.
+fn match_unit_vectors(
+    da: &[f32],
+    db: &[f32],
+    len: usize,
+    ratio: f32,
+    min_cosine: f32,
+) -> Vec<(usize, usize)> {
+    let (n, m) = (da.len() / len, db.len() / len);
+    if n == 0 || m == 0 {
+        return Vec::new();
+    }
+    let a = nalgebra::DMatrix::<f32>::from_row_slice(n, len, &da[..n * len]);
+    let b = nalgebra::DMatrix::<f32>::from_row_slice(m, len, &db[..m * len]);
+    let sim = &a * b.transpose(); // [n, m], column-major
+                                  // Per row: best and second best similarity and the best column; per column: best row.
+    let mut row_best = vec![(f32::NEG_INFINITY, f32::NEG_INFINITY, usize::MAX); n];
+    let mut col_best = vec![(f32::NEG_INFINITY, usize::MAX); m];
+    for (j, col) in sim.column_iter().enumerate() {
+        for (i, &c) in col.iter().enumerate() {
+            let r = &mut row_best[i];
+            if c > r.0 {
+                *r = (c, r.0, j);
+            } else if c > r.1 {
+                r.1 = c;
+            }
+            if c > col_best[j].0 {
+                col_best[j] = (c, i);
+            }
+        }
+    }
+    let dist = |c: f32| (2.0 - 2.0 * c).max(0.0).sqrt();
+    row_best
+        .iter()
+        .enumerate()
+        .filter_map(|(i, &(c1, c2, j))| {
+            let mutual = j != usize::MAX && col_best[j].1 == i;
+            let distinct = m < 2 || dist(c1) < ratio * dist(c2);
+            (mutual && distinct && c1 >= min_cosine).then_some((i, j))
+        })
+        .collect()
 }
 
 #[cfg(test)]
@@ -263,13 +356,54 @@ mod tests {
         // a: [far, zero, ff]; b: [one, far, near_a, near_b]
         let a = feat(&[far, z, ff]);
         let b = feat(&[one, far, near_a, near_b]);
-        let m = match_mutual(&a, &b, 0.8, 64);
+        let m = match_mutual(&a, &b, 0.8, 64, 0.0);
         assert_eq!(m, vec![(0, 1), (1, 0)]);
         // No ratio test: a2's nearest (b2, 4 bits; b3 ties) is mutual.
-        let m = match_mutual(&a, &b, 1.0, 64);
+        let m = match_mutual(&a, &b, 1.0, 64, 0.0);
         assert_eq!(m, vec![(0, 1), (1, 0), (2, 2)]);
         // A distance cap of 0 bits keeps only the exact match.
-        assert_eq!(match_mutual(&a, &b, 0.8, 0), vec![(0, 1)]);
+        assert_eq!(match_mutual(&a, &b, 0.8, 0, 0.0), vec![(0, 1)]);
+    }
+
+    /// Unit vectors by hand: a0 = b1 exactly (cos 1), a1 is near b0 (cos 0.8) and b2 (cos 0.6),
+    /// a2 = (b2 + b3)/|·| ties between them. Mutual NN keeps (0, 1), (1, 0); the ratio test on
+    /// L2 distances √(2 − 2·cos) drops the tie; a least cosine of 0.9 keeps only the exact match.
+    #[test]
+    fn unit_vector_matching_by_hand() {
+        let e = |k: usize| {
+            let mut v = vec![0.0f32; XFEAT_LEN];
+            v[k] = 1.0;
+            v
+        };
+        let mix = |p: &[f32], q: &[f32], a: f32, b: f32| -> Vec<f32> {
+            p.iter().zip(q).map(|(x, y)| a * x + b * y).collect()
+        };
+        let s = std::f32::consts::FRAC_1_SQRT_2;
+        let (b0, b1, b2, b3) = (e(0), e(1), e(2), e(3));
+        let a0 = b1.clone();
+        let a1 = mix(&mix(&b0, &b2, 0.8, 0.6), &e(4), 1.0, 0.0); // cos 0.8 with b0, 0.6 with b2
+        let a2 = mix(&b2, &b3, s, s);
+        let feats = |v: Vec<Vec<f32>>| Features {
+            keypoints_xy: v.iter().map(|_| [0.0, 0.0]).collect(),
+            descriptors: Descriptors::Xfeat(v.concat()),
+        };
+        let a = feats(vec![a0, a1, a2]);
+        let b = feats(vec![b0, b1, b2, b3]);
+        assert_eq!(match_mutual(&a, &b, 0.9, 0, -1.0), vec![(0, 1), (1, 0)]);
+        // Without the ratio test the tie goes to the first column (b2), which a2 is mutual with.
+        assert_eq!(
+            match_mutual(&a, &b, 1.01, 0, -1.0),
+            vec![(0, 1), (1, 0), (2, 2)]
+        );
+        assert_eq!(match_mutual(&a, &b, 0.9, 0, 0.9), vec![(0, 1)]);
+        // Distances: |a1 - b0| = √(2 − 1.6).
+        assert!((distance(&a, 1, &b, 0).unwrap() - 0.4f32.sqrt()).abs() < 1e-6);
+        // An empty side, and kinds that differ, give no matches.
+        assert!(match_mutual(&a, &feats(vec![]), 0.9, 0, -1.0).is_empty());
+        assert!(match_mutual(&a, &feat(&[[0u8; 32]]), 0.9, 64, -1.0).is_empty());
+        // XFeat features are not extracted here.
+        let g = GrayImage::from_pixel(100, 100, image::Luma([9]));
+        assert!(extract(&g, Detector::Xfeat, 10).is_err());
     }
 
     #[test]
@@ -311,7 +445,7 @@ mod tests {
         for d in [Detector::Orb, Detector::Sift] {
             let fa = extract(&a, d, 1000).unwrap();
             let fb = extract(&b, d, 1000).unwrap();
-            let m = match_mutual(&fa, &fb, 0.8, 64);
+            let m = match_mutual(&fa, &fb, 0.8, 64, 0.0);
             assert!(m.len() >= 30, "{d:?}: {} matches", m.len());
             let off: Vec<f32> = m
                 .iter()
@@ -323,7 +457,7 @@ mod tests {
             // ORB's keypoints sit on the pixel grid of their pyramid level (1.2^level px in this
             // image); SIFT's are sub-pixel.
             let tolerance_px = match d {
-                Detector::Orb => 2.5,
+                Detector::Orb | Detector::Xfeat => 2.5,
                 Detector::Sift => 1.0,
             };
             let good = off.iter().filter(|e| **e <= tolerance_px).count();
@@ -343,13 +477,13 @@ mod tests {
                 100,
             )
             .unwrap();
-            assert!(match_mutual(&fa, &other, 0.8, 64).is_empty());
+            assert!(match_mutual(&fa, &other, 0.8, 64, 0.0).is_empty());
             let sub = fa.select(&[2, 0]);
             assert_eq!(
                 sub.keypoints_xy,
                 vec![fa.keypoints_xy[2], fa.keypoints_xy[0]]
             );
-            assert_eq!(match_mutual(&sub, &fa, 0.99, 256)[0], (0, 2));
+            assert_eq!(match_mutual(&sub, &fa, 0.99, 256, 0.0)[0], (0, 2));
         }
     }
 }

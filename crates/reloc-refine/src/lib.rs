@@ -25,7 +25,7 @@ pub use pnp::{solve, Correspondence, Solution, SolveFailure, SolveSettings};
 
 #[derive(Debug, thiserror::Error)]
 pub enum RefineError {
-    #[error("ORB features: {0}")]
+    #[error("local features: {0}")]
     Features(String),
 }
 
@@ -63,6 +63,8 @@ pub struct RefineConfig {
     pub ratio: f32,
     /// ORB: largest Hamming distance (bits of 256) of a match.
     pub max_hamming: u32,
+    /// XFeat: least cosine similarity of a match (the reference's matcher uses 0.82).
+    pub min_cosine: f32,
     /// A map keypoint whose 3x3 depth neighbourhood varies by more than this fraction is on a
     /// depth edge and not lifted: for measured depth (RGB-D, a built-in world's exact depth).
     pub depth_edge_tolerance: f64,
@@ -109,6 +111,7 @@ impl RefineConfig {
             max_features: 2000,
             ratio: 0.85,
             max_hamming: 80,
+            min_cosine: 0.82,
             depth_edge_tolerance: 0.05,
             fused_depth_edge_tolerance: 0.05,
             retry_min_inliers: 10,
@@ -187,7 +190,25 @@ impl MapFeatures {
         edge_tolerance: f64,
         cfg: &RefineConfig,
     ) -> Result<Self, RefineError> {
-        Self::lifted(gray, camera, pose, cfg, |x, y| {
+        Ok(Self::from_dense(
+            extract(gray, cfg.detector, cfg.max_features)?,
+            camera,
+            pose,
+            depth,
+            edge_tolerance,
+        ))
+    }
+
+    /// [`MapFeatures::new`] of features already computed (`all`, at the size of `camera`):
+    /// the learned features of another crate (XFeat) enter here.
+    pub fn from_dense(
+        all: Features,
+        camera: &PinholeCamera,
+        pose: &Pose,
+        depth: &DepthMap,
+        edge_tolerance: f64,
+    ) -> Self {
+        Self::lifted(all, camera, pose, |x, y| {
             lift::depth_at(depth, camera, x, y, edge_tolerance).map(|z| (x, y, z))
         })
     }
@@ -204,21 +225,37 @@ impl MapFeatures {
         depth: &DepthMap,
         cfg: &RefineConfig,
     ) -> Result<Self, RefineError> {
-        Self::lifted(gray, camera, pose, cfg, |x, y| {
-            lift::sparse_point_near(depth, camera, x, y, cfg.sparse_radius_px)
+        Ok(Self::from_sparse(
+            extract(gray, cfg.detector, cfg.max_features)?,
+            camera,
+            pose,
+            depth,
+            cfg.sparse_radius_px,
+        ))
+    }
+
+    /// [`MapFeatures::new_sparse`] of features already computed (`all`, at the size of
+    /// `camera`), each taking the SfM point observed nearest it within `radius_px`.
+    pub fn from_sparse(
+        all: Features,
+        camera: &PinholeCamera,
+        pose: &Pose,
+        depth: &DepthMap,
+        radius_px: f64,
+    ) -> Self {
+        Self::lifted(all, camera, pose, |x, y| {
+            lift::sparse_point_near(depth, camera, x, y, radius_px)
         })
     }
 
-    /// The features of `gray`, each kept where `lift_point(x, y)` gives the pixel and depth of its
+    /// The features `all`, each kept where `lift_point(x, y)` gives the pixel and depth of its
     /// world point.
     fn lifted(
-        gray: &GrayImage,
+        all: Features,
         camera: &PinholeCamera,
         pose: &Pose,
-        cfg: &RefineConfig,
         lift_point: impl Fn(f64, f64) -> Option<(f64, f64, f64)>,
-    ) -> Result<Self, RefineError> {
-        let all = extract(gray, cfg.detector, cfg.max_features)?;
+    ) -> Self {
         let mut keep = Vec::new();
         let mut world = Vec::new();
         for (i, xy) in all.keypoints_xy.iter().enumerate() {
@@ -227,11 +264,11 @@ impl MapFeatures {
                 world.push(lift::world_point(camera, pose, px, py, z));
             }
         }
-        Ok(MapFeatures {
+        MapFeatures {
             features: all.select(&keep),
             world,
             detected: all.len(),
-        })
+        }
     }
 }
 
@@ -351,7 +388,13 @@ pub fn correspondences(
 ) -> Vec<Correspondence> {
     let mut out = Vec::new();
     for m in maps {
-        for (qi, mi) in match_mutual(query, &m.features, cfg.ratio, cfg.max_hamming) {
+        for (qi, mi) in match_mutual(
+            query,
+            &m.features,
+            cfg.ratio,
+            cfg.max_hamming,
+            cfg.min_cosine,
+        ) {
             let xy = query.keypoints_xy[qi];
             out.push(Correspondence {
                 pixel: Vector2::new(xy[0] as f64, xy[1] as f64),
@@ -393,6 +436,8 @@ pub fn guided_correspondences(
     let max_d = match query.descriptors {
         Descriptors::Orb(_) => cfg.max_hamming as f32,
         Descriptors::Sift(_) => f32::INFINITY,
+        // Unit vectors at least `min_cosine` similar: at most √(2 − 2·min_cosine) apart.
+        Descriptors::Xfeat(_) => (2.0 - 2.0 * cfg.min_cosine).max(0.0).sqrt(),
     };
     let mut out = Vec::new();
     for m in maps {
