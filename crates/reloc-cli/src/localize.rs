@@ -28,12 +28,14 @@ pub struct LocalizeArgs {
     /// Use a random map image as NN instead of retrieval (supplementary Table 5).
     #[arg(long)]
     pub random_nn: bool,
-    /// Retrieval: `gem` (GeM on the trained backbone, default), `imagenet` (GeM on torchvision's
-    /// ImageNet MobileNetV2, found as for `reloc train`, fed at `--gem-scale` times the working
-    /// size), `histogram` or `thumbnail` (weight-free), or `oracle` (diagnostic: the NN chosen
-    /// from the test ground truth, see the docs of `NnChoice::Oracle`).
-    #[arg(long, value_enum, default_value_t = Retrieval::Gem)]
-    pub retrieval: Retrieval,
+    /// Retrieval: `gem` (GeM on the trained backbone of `--model`), `imagenet` (GeM on
+    /// torchvision's ImageNet MobileNetV2, found as for `reloc train`, fed at `--gem-scale` times
+    /// the working size), `histogram` or `thumbnail` (weight-free), or `oracle` (diagnostic: the
+    /// NN chosen from the test ground truth, see the docs of `NnChoice::Oracle`). Default: `gem`
+    /// with `--model`; without one `imagenet` when its weights are found, else `histogram` (it
+    /// says which).
+    #[arg(long, value_enum)]
+    pub retrieval: Option<Retrieval>,
     /// What of the predicted relative pose the answer takes: `both` (the paper), `rotation`
     /// (predicted rotation, NN's centre) or `translation` (predicted centre, NN's rotation).
     #[arg(long, default_value = "both", value_parser = crate::take_parser())]
@@ -101,12 +103,46 @@ pub struct LocalizeArgs {
     pub out: PathBuf,
 }
 
+/// The retrieval of `args`: the one asked for, else the default that runs (see `--retrieval`).
+pub fn retrieval_of(args: &LocalizeArgs) -> Retrieval {
+    if let Some(r) = args.retrieval {
+        return r;
+    }
+    if args.model.is_some() {
+        return Retrieval::Gem;
+    }
+    if args.imagenet_weights.is_some() {
+        return Retrieval::Imagenet;
+    }
+    let found = reloc_model::weights::find(
+        "mobilenet_v2",
+        args.imagenet_weights.as_deref(),
+        &reloc_model::weights::process_env,
+    );
+    let r = if found.is_ok() {
+        Retrieval::Imagenet
+    } else {
+        Retrieval::Histogram
+    };
+    if args.gem_weights.is_none() && !args.random_nn {
+        eprintln!(
+            "[reloc] retrieval: {} (no --model; {})",
+            if found.is_ok() { "imagenet" } else { "histogram" },
+            match &found {
+                Ok(p) => format!("ImageNet MobileNetV2 found at {}", p.display()),
+                Err(_) => "no ImageNet MobileNetV2 found: `reloc weights fetch mobilenet_v2` for GeM on it".into(),
+            }
+        );
+    }
+    r
+}
+
 pub fn run(args: &LocalizeArgs) -> Result<()> {
     let options = LocalizeOptions {
         model: args.model.clone(),
         short_side: args.short_side,
         random_nn: args.random_nn,
-        retrieval: args.retrieval,
+        retrieval: retrieval_of(args),
         take: args.take,
         gem_scale: args.gem_scale,
         imagenet_weights: args.imagenet_weights.clone(),
@@ -145,9 +181,15 @@ pub fn run(args: &LocalizeArgs) -> Result<()> {
         &crate::progress::Bars::default(),
     )?;
     opened.finish(&args.out, false, &[])?;
+    // Without a model there is no regression (its rate is NaN): say so instead of "NaN".
+    let regression = if speed.regression_images_per_sec.is_finite() {
+        format!("regression {:.1} images/s", speed.regression_images_per_sec)
+    } else {
+        "no regression (no --model)".to_string()
+    };
     eprintln!(
-        "localize: {} queries; retrieval {:.0} images/s, regression {:.1} images/s, total {:.1} images/s; predictions in {}/predictions{{.json,_hloc.txt,_cambridge.txt}}",
-        speed.queries, speed.retrieval_images_per_sec, speed.regression_images_per_sec, speed.total_images_per_sec, args.out.display()
+        "localize: {} queries; retrieval {:.0} images/s, {regression}, total {:.1} images/s; predictions in {}/predictions{{.json,_hloc.txt,_cambridge.txt}}",
+        speed.queries, speed.retrieval_images_per_sec, speed.total_images_per_sec, args.out.display()
     );
     if let Some(r) = &speed.refine {
         let [f, m, p, l] = r.per_query_ms();
@@ -174,7 +216,9 @@ fn refine_options(
         .as_deref()
         .and_then(reloc_refine::Detector::parse)
     {
+        // Features asked for by name are used or the command fails: no fallback.
         config.detector = d;
+        config.fallback_detector = None;
     }
     if let Some(k) = args.refine_top_k {
         anyhow::ensure!(k >= 1, "--refine-top-k must be at least 1");

@@ -9,16 +9,7 @@ use std::path::PathBuf;
 use std::process::Command;
 
 fn data_dir() -> Option<PathBuf> {
-    let dir = reloc_data::real_data_dir();
-    if dir.is_dir() {
-        Some(dir)
-    } else {
-        eprintln!(
-            "skipping: real data not found at {} (set RELOC_DATA)",
-            dir.display()
-        );
-        None
-    }
+    reloc_testdata::data("", module_path!())
 }
 
 fn analyze(dataset: &std::path::Path, out: &std::path::Path) -> serde_json::Value {

@@ -360,16 +360,13 @@ fn two_devices_resume_after_a_kill_exactly() {
 /// features instead of images); dropout off.
 #[test]
 fn frozen_backbone_on_two_devices_equals_one_device() {
-    let dir = std::env::var_os("RELOC_WEIGHTS")
-        .map(std::path::PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/weights"));
-    if !dir.join("mobilenet_v2-b0353104.pth").is_file() {
-        println!(
-            "SKIP frozen_backbone_on_two_devices_equals_one_device: no mobilenet_v2-b0353104.pth in {} (set RELOC_WEIGHTS)",
-            dir.display()
-        );
+    let Some(file) = reloc_testdata::weights(
+        "mobilenet_v2-b0353104.pth",
+        "frozen_backbone_on_two_devices_equals_one_device",
+    ) else {
         return;
-    }
+    };
+    let dir = file.parent().map(Path::to_path_buf).unwrap_or_default();
     let s = scene_with(
         "cpu",
         &[

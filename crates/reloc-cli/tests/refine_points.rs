@@ -13,11 +13,9 @@ use common::reloc;
 
 #[test]
 fn each_maupertuis_image_is_found_from_the_other_three_by_their_sfm_points() {
-    let data = reloc_data::real_data_dir().join("colmap/maupertuis");
-    if !data.is_dir() {
-        println!("SKIP: {} not found (set RELOC_DATA)", data.display());
+    let Some(data) = reloc_testdata::data("colmap/maupertuis", "refine_points maupertuis") else {
         return;
-    }
+    };
     let model = data.join("reconstruction");
     let dir = tempfile::tempdir().unwrap();
     let mut worst = (0.0f64, 0.0f64);

@@ -13,12 +13,8 @@ use common::{reloc, reloc_any};
 
 /// The ImageNet MobileNetV2 of RELOC_WEIGHTS (default ../shared/weights), when it is there.
 fn weights() -> Option<PathBuf> {
-    let dir = std::env::var_os("RELOC_WEIGHTS")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/weights"));
-    dir.join("mobilenet_v2-b0353104.pth")
-        .is_file()
-        .then_some(dir)
+    let file = reloc_testdata::weights("mobilenet_v2-b0353104.pth", "run_cmd imagenet weights")?;
+    file.parent().map(Path::to_path_buf)
 }
 
 /// A world written in `format` with only that format's files (reloc's own manifest removed, so
@@ -170,14 +166,10 @@ fn run_on_a_world_in_the_cambridge_layout() {
 
 #[test]
 fn run_on_real_redkitchen_frames() {
-    let data = reloc_data::real_data_dir().join("7scenes/redkitchen");
-    if !data.is_dir() {
-        println!(
-            "SKIP run_on_real_redkitchen_frames: no {} (set RELOC_DATA)",
-            data.display()
-        );
+    let Some(data) = reloc_testdata::data("7scenes/redkitchen", "run_on_real_redkitchen_frames")
+    else {
         return;
-    }
+    };
     let dir = tempfile::tempdir().unwrap();
     let split = dir.path().join("split");
     reloc(&[

@@ -65,11 +65,12 @@ fn split_view_of_a_world_and_errors() {
 
 #[test]
 fn split_of_redkitchen_keeps_the_kinect_registration() {
-    let scene = reloc_data::real_data_dir().join("7scenes/redkitchen");
-    if !scene.is_dir() {
-        eprintln!("skipped: {} not found (set RELOC_DATA)", scene.display());
+    let Some(scene) = reloc_testdata::data(
+        "7scenes/redkitchen",
+        "split_of_redkitchen_keeps_the_kinect_registration",
+    ) else {
         return;
-    }
+    };
     let dir = tempfile::tempdir().unwrap();
     let v = dir.path().join("view");
     reloc(&[
@@ -220,20 +221,13 @@ fn split_with_poses_from_a_file() {
 /// centimetres (not metres: the same world frame).
 #[test]
 fn split_of_redkitchen_with_the_sfm_pseudo_ground_truth() {
-    let data = reloc_data::real_data_dir();
-    let (scene, pgt) = (
-        data.join("7scenes/redkitchen"),
-        data.join("7scenes/pgt/redkitchen_seq-01_sfm.txt"),
-    );
-    if !scene.is_dir() || !pgt.is_file() {
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "{} missing under CI",
-            pgt.display()
-        );
-        eprintln!("skipped: {} not found (set RELOC_DATA)", pgt.display());
+    let test = "split_of_redkitchen_with_the_sfm_pseudo_ground_truth";
+    let (Some(scene), Some(pgt)) = (
+        reloc_testdata::data("7scenes/redkitchen", test),
+        reloc_testdata::data("7scenes/pgt/redkitchen_seq-01_sfm.txt", test),
+    ) else {
         return;
-    }
+    };
     let dir = tempfile::tempdir().unwrap();
     let (plain, with) = (dir.path().join("plain"), dir.path().join("sfm"));
     for (out, poses) in [(&plain, None), (&with, Some(pgt.to_str().unwrap()))] {

@@ -7,12 +7,10 @@ use std::process::Command;
 
 #[test]
 fn warp_beats_copy_on_redkitchen() {
-    let dir = reloc_data::real_data_dir();
-    let scene = dir.join("7scenes/redkitchen");
-    if !scene.is_dir() {
-        eprintln!("skipping: {} not found (set RELOC_DATA)", scene.display());
+    let Some(scene) = reloc_testdata::data("7scenes/redkitchen", "warp_beats_copy_on_redkitchen")
+    else {
         return;
-    }
+    };
     let out = Command::new(env!("CARGO_BIN_EXE_reloc"))
         .args([
             "synth-check",

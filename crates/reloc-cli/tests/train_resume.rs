@@ -71,16 +71,13 @@ fn train_writes_its_outputs_and_resume_after_sigkill_is_exact() {
 /// Skips with a message when the weights are not on this machine.
 #[test]
 fn imagenet_frozen_training_resumes_exactly() {
-    let dir = std::env::var_os("RELOC_WEIGHTS")
-        .map(std::path::PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/weights"));
-    if !dir.join("mobilenet_v2-b0353104.pth").is_file() {
-        println!(
-            "SKIP imagenet_frozen_training_resumes_exactly: no mobilenet_v2-b0353104.pth in {} (set RELOC_WEIGHTS)",
-            dir.display()
-        );
+    let Some(file) = reloc_testdata::weights(
+        "mobilenet_v2-b0353104.pth",
+        "imagenet_frozen_training_resumes_exactly",
+    ) else {
         return;
-    }
+    };
+    let dir = file.parent().map(Path::to_path_buf).unwrap_or_default();
     std::env::set_var("RELOC_WEIGHTS", &dir);
     train_and_resume("cpu");
 }

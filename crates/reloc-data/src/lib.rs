@@ -23,7 +23,8 @@ pub mod text;
 pub use error::DataError;
 
 /// Where the shared real data lives: `$RELOC_DATA`, else `../shared/data` beside the repository
-/// (the project's layout). Tests call this and skip, with a message, when what they need is absent.
+/// (the project's layout); examples read it (tests use `reloc-testdata`, which fails under CI
+/// when a file is missing).
 pub fn real_data_dir() -> std::path::PathBuf {
     std::env::var_os("RELOC_DATA")
         .map(std::path::PathBuf::from)

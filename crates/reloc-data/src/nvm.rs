@@ -601,17 +601,7 @@ mod tests {
     use reloc_geometry::{quaternion_to_wxyz, PinholeCamera};
 
     fn real_file() -> Option<std::path::PathBuf> {
-        let root = crate::real_data_dir();
-        let p = Path::new(&root).join("nvm/aachen-sample/aachen_cvpr2018_db.nvm");
-        if p.is_file() {
-            Some(p)
-        } else {
-            eprintln!(
-                "skipping: real NVM file {} not found (set RELOC_DATA)",
-                p.display()
-            );
-            None
-        }
+        reloc_testdata::data("nvm/aachen-sample/aachen_cvpr2018_db.nvm", "nvm real file")
     }
 
     const TINY: &str = "NVM_V3\n\n2\n\

@@ -8,16 +8,7 @@ use std::path::PathBuf;
 use reloc_data::{cambridge, sevenscenes, Split};
 
 fn data_dir() -> Option<PathBuf> {
-    let dir = reloc_data::real_data_dir();
-    if dir.is_dir() {
-        Some(dir)
-    } else {
-        eprintln!(
-            "skipping: real data not found at {} (set RELOC_DATA)",
-            dir.display()
-        );
-        None
-    }
+    reloc_testdata::data("", module_path!())
 }
 
 const SCENES: [(&str, usize, usize); 6] = [

@@ -11,12 +11,7 @@ use reloc_eval::Units;
 
 #[test]
 fn cambridge_in_metres_seven_scenes_in_centimetres() {
-    let data = reloc_data::real_data_dir();
-    if !data.is_dir() {
-        eprintln!(
-            "skipping: real data not found at {} (set RELOC_DATA)",
-            data.display()
-        );
+    if reloc_testdata::data("", "real_units").is_none() {
         return;
     }
     let mut checked = 0;
@@ -35,11 +30,9 @@ fn cambridge_in_metres_seven_scenes_in_centimetres() {
         ),
     ];
     for (scene, split, want) in scenes {
-        let dir = data.join(scene);
-        if !dir.is_dir() {
-            eprintln!("skipping {scene}: not in {}", data.display());
+        let Some(dir) = reloc_testdata::data(scene, "real_units") else {
             continue;
-        }
+        };
         let set = read_poses(&dir, None, split).unwrap_or_else(|e| panic!("{scene}: {e}"));
         let poses: Vec<_> = set.entries.iter().map(|e| e.pose).collect();
         let extent = ground_extent_m(&poses).unwrap();

@@ -539,19 +539,12 @@ fn pattern(device: &Device) -> Tensor<4> {
 /// BatchNorms folded into the convolutions. Skips with a message when the file is absent.
 #[test]
 fn mobilenet_imagenet_file_matches_pytorch() -> TestResult {
-    let dir = std::env::var_os("RELOC_WEIGHTS")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/weights")
-        });
-    let path = dir.join("mobilenet_v2-b0353104.pth");
-    if !path.is_file() {
-        println!(
-            "SKIP mobilenet_imagenet_file_matches_pytorch: {} not found (set RELOC_WEIGHTS)",
-            path.display()
-        );
+    let Some(path) = reloc_testdata::weights(
+        "mobilenet_v2-b0353104.pth",
+        "mobilenet_imagenet_file_matches_pytorch",
+    ) else {
         return Ok(());
-    }
+    };
     assert_eq!(
         reloc_model::weights::verify("mobilenet_v2", &path)?,
         "b03531047ffacf1e2488318dcd2aba1126cde36e3bfe1aa5cb07700aeeee9889"

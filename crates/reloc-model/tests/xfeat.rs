@@ -23,33 +23,17 @@ use reloc_model::xfeat::{self, detect::grey_from_rgb, DetectConfig, Keypoints};
 
 type TestResult = Result<(), Box<dyn std::error::Error>>;
 
-fn shared(var: &str, default: &str) -> PathBuf {
-    std::env::var_os(var)
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(default))
-}
-
-/// `Some(path)` when the file exists; else SKIP (panics under CI, where it must exist).
+/// `Some(path)` when the file exists; else SKIP (a failure under CI: `reloc_testdata`).
 fn require(path: PathBuf, test: &str) -> Option<PathBuf> {
-    if path.is_file() {
-        return Some(path);
-    }
-    assert!(
-        std::env::var_os("CI").is_none(),
-        "{test}: {} not found under CI (set RELOC_WEIGHTS / RELOC_DATA)",
-        path.display()
-    );
-    println!("SKIP {test}: {} not found", path.display());
-    None
+    reloc_testdata::require(path, test, "RELOC_WEIGHTS / RELOC_DATA")
 }
 
 fn weights() -> PathBuf {
-    shared("RELOC_WEIGHTS", "../../../shared/weights").join("xfeat.pt")
+    reloc_testdata::weights_dir().join("xfeat.pt")
 }
 
 fn frame() -> PathBuf {
-    shared("RELOC_DATA", "../../../shared/data")
-        .join("7scenes/redkitchen-png/seq-01/frame-000150.color.png")
+    reloc_testdata::data_dir().join("7scenes/redkitchen-png/seq-01/frame-000150.color.png")
 }
 
 fn fixture(name: &str) -> PathBuf {

@@ -70,13 +70,15 @@ pub enum Extractor {
     Xfeat {
         net: Box<reloc_model::xfeat::XFeatModel>,
         device: burn::tensor::Device,
+        /// Images with a shorter short side are upscaled to it first (`RefineConfig::xfeat_short_side`).
+        min_short_side: u32,
     },
 }
 
 impl Extractor {
     /// The extractor of `detector`: for XFeat its network from `weights` or, without it, the
     /// `xfeat.pt` found in the weights search path; BatchNorm folded.
-    pub fn new(detector: Detector, weights: Option<&Path>) -> Result<Self> {
+    pub fn new(detector: Detector, weights: Option<&Path>, min_short_side: u32) -> Result<Self> {
         if !detector.is_learned() {
             return Ok(Self::Kornia(detector));
         }
@@ -89,6 +91,7 @@ impl Extractor {
         Ok(Self::Xfeat {
             net: Box::new(net),
             device,
+            min_short_side,
         })
     }
 
@@ -106,8 +109,35 @@ impl Extractor {
                 reloc_refine::extract(&gray, *d, max_features)
                     .map_err(|e| crate::PipelineError::invalid(e.to_string()))
             }
-            Self::Xfeat { net, device } => {
+            Self::Xfeat {
+                net,
+                device,
+                min_short_side,
+            } => {
+                // XFeat reads 8x8 cells: a small image (the 160x90 demo views: a 20x11 grid)
+                // gives few, coarse keypoints, so it is upscaled first and the keypoints scaled
+                // back (sub-pixel in the stored image).
+                let (w0, h0) = rgb.dimensions();
+                let short = w0.min(h0).max(1);
+                let up;
+                let rgb = if *min_short_side > short {
+                    let s = f64::from(*min_short_side) / f64::from(short);
+                    let (nw, nh) = (
+                        (f64::from(w0) * s).round() as u32,
+                        (f64::from(h0) * s).round() as u32,
+                    );
+                    up = image::imageops::resize(
+                        rgb,
+                        nw,
+                        nh,
+                        image::imageops::FilterType::CatmullRom,
+                    );
+                    &up
+                } else {
+                    rgb
+                };
                 let (w, h) = rgb.dimensions();
+                let (sx, sy) = (f64::from(w0) / f64::from(w), f64::from(h0) / f64::from(h));
                 let grey = reloc_model::xfeat::detect::grey_from_rgb(rgb.as_raw());
                 let cfg = reloc_model::xfeat::DetectConfig {
                     top_k: max_features,
@@ -116,8 +146,21 @@ impl Extractor {
                 let k =
                     reloc_model::xfeat::detect(net, &grey, w as usize, h as usize, &cfg, device)
                         .map_err(|e| crate::PipelineError::invalid(e.to_string()))?;
+                // Pixel centres map as (x + 0.5) * s - 0.5 between the two sizes.
+                let keypoints_xy = if (sx, sy) == (1.0, 1.0) {
+                    k.xy
+                } else {
+                    k.xy.iter()
+                        .map(|&[x, y]| {
+                            [
+                                ((f64::from(x) + 0.5) * sx - 0.5) as f32,
+                                ((f64::from(y) + 0.5) * sy - 0.5) as f32,
+                            ]
+                        })
+                        .collect()
+                };
                 Ok(Features {
-                    keypoints_xy: k.xy,
+                    keypoints_xy,
                     descriptors: Descriptors::Xfeat(k.descriptors),
                 })
             }
@@ -168,6 +211,10 @@ impl Extractor {
 /// Times and counts of one refinement pass (the refinement part of the throughput report).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct RefineTiming {
+    /// The local features used (`XFeat`, `SIFT`, `ORB`): the configured ones, or their
+    /// fallback where a learned detector's weights were not found.
+    #[serde(default)]
+    pub features: String,
     pub queries: usize,
     pub refined: usize,
     pub fallback: usize,
@@ -341,10 +388,31 @@ pub struct Refiner {
 
 impl Refiner {
     /// Loads the scene's test frames and computes their features.
-    pub fn new(scene: &Scene, options: RefineOptions, progress: &dyn Progress) -> Result<Self> {
+    pub fn new(scene: &Scene, mut options: RefineOptions, progress: &dyn Progress) -> Result<Self> {
         let test: Vec<&Frame> = scene.split(Split::Test).collect();
+        let extractor = {
+            let cfg = &options.config;
+            match Extractor::new(
+                cfg.detector,
+                options.weights.as_deref(),
+                cfg.xfeat_short_side,
+            ) {
+                Ok(e) => e,
+                // The preset's learned features without their weights: its fallback, said.
+                Err(e) if options.weights.is_none() && cfg.fallback_detector.is_some() => {
+                    let f = cfg.fallback_detector.unwrap_or(cfg.detector);
+                    progress.message(&format!(
+                        "refinement: {e}; using {} instead (`reloc weights fetch xfeat` for {})",
+                        f.label(),
+                        cfg.detector.label()
+                    ));
+                    options.config.detector = f;
+                    Extractor::new(f, None, 0)?
+                }
+                Err(e) => return Err(e),
+            }
+        };
         let cfg = &options.config;
-        let extractor = Extractor::new(cfg.detector, options.weights.as_deref())?;
         progress.start(
             &format!("refinement: query features ({})", cfg.detector.label()),
             test.len() as u64,
@@ -403,6 +471,7 @@ impl Refiner {
             self.map = vec![None; map_frames.len()];
         }
         let mut timing = RefineTiming {
+            features: self.options.config.detector.label().to_string(),
             queries: loc.len(),
             query_features_secs: self.query_features_secs,
             ..Default::default()

@@ -39,22 +39,10 @@ fn refinement_recovers_world_poses_with_exact_depth() {
         .map(|f| (f.name.clone(), f.pose))
         .collect();
     // XFeat's weights: `$RELOC_WEIGHTS` (default ../shared/weights); required under CI.
-    let xfeat = std::env::var_os("RELOC_WEIGHTS")
-        .map(std::path::PathBuf::from)
-        .unwrap_or_else(|| {
-            std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/weights")
-        })
-        .join("xfeat.pt");
+    let xfeat = reloc_testdata::weights("xfeat.pt", "refine XFeat case");
     let mut detectors = vec![Detector::Sift, Detector::Orb];
-    if xfeat.is_file() {
+    if xfeat.is_some() {
         detectors.push(Detector::Xfeat);
-    } else {
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "{} missing under CI",
-            xfeat.display()
-        );
-        println!("SKIP the XFeat case: {} not found", xfeat.display());
     }
     for detector in detectors {
         let out = dir.path().join(format!("loc-{detector:?}"));
@@ -65,7 +53,7 @@ fn refinement_recovers_world_poses_with_exact_depth() {
                 retrieval: Retrieval::Oracle,
                 short_side: 90,
                 refine: Some(RefineOptions {
-                    weights: Some(xfeat.clone()),
+                    weights: xfeat.clone(),
                     ..RefineOptions::new(
                         RefineConfig {
                             detector,

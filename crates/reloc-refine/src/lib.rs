@@ -36,8 +36,12 @@ pub enum RefineError {
 pub struct RefineConfig {
     /// Map images matched per query: the top K of the retrieval.
     pub top_k: usize,
-    /// The local features: `sift` or `orb`.
+    /// The local features: `xfeat`, `sift` or `orb`.
     pub detector: Detector,
+    /// When `detector` is learned and its weights are not found (and none were given): these
+    /// features instead, said in a message (`None`: an error). `reloc localize
+    /// --refine-features` sets none: features asked for by name are not swapped.
+    pub fallback_detector: Option<Detector>,
     /// Rounds: 1 matches the retrieved map images only; 2 then matches the `top_k` map images
     /// nearest the refined pose (their camera centres, within `pose_max_rotation_deg` of its
     /// rotation) and keeps that answer when it passes the rule — the retrieved images often
@@ -65,6 +69,10 @@ pub struct RefineConfig {
     pub max_hamming: u32,
     /// XFeat: least cosine similarity of a match (the reference's matcher uses 0.82).
     pub min_cosine: f32,
+    /// XFeat: an image whose short side is below this (px) is upscaled to it before the network
+    /// and its keypoints scaled back (XFeat reads 8x8 cells; the 160x90 demo views would give a
+    /// 20x11 grid); 0 never upscales.
+    pub xfeat_short_side: u32,
     /// A map keypoint whose 3x3 depth neighbourhood varies by more than this fraction is on a
     /// depth edge and not lifted: for measured depth (RGB-D, a built-in world's exact depth).
     pub depth_edge_tolerance: f64,
@@ -104,6 +112,7 @@ impl RefineConfig {
         Self {
             top_k: 3,
             detector: Detector::Orb,
+            fallback_detector: None,
             rounds: 2,
             pose_max_rotation_deg: 30.0,
             guided_radius_px: 8.0,
@@ -112,6 +121,7 @@ impl RefineConfig {
             ratio: 0.85,
             max_hamming: 80,
             min_cosine: 0.82,
+            xfeat_short_side: 360,
             depth_edge_tolerance: 0.05,
             fused_depth_edge_tolerance: 0.05,
             retry_min_inliers: 10,
@@ -128,17 +138,21 @@ impl RefineConfig {
     }
 
     /// Outdoor scenes (Cambridge-like: wide 16:9 frames, far structure, retrieval often metres
-    /// off): SIFT against the top 10 (on the built-in street SIFT's refined poses were 3x more
-    /// precise than ORB's, and the top 3 too few to find an overlapping image: BENCHMARKS.md),
-    /// more keypoints for the wider frame, a looser depth-edge test (far depth is noisier in
-    /// relative terms; fused depth far looser: 0.5 against 0.1 took the street's fused rows from
-    /// 3.12 m / 11.3° to 1.09 m / 3.46°), and round 2 from near misses of 10 inliers (0.95 m /
-    /// 2.97° to 0.70 m / 2.32° with exact depth, 1.09 m / 3.46° to 0.72 m / 2.55° with fused).
+    /// off): XFeat against the top 10, the images upscaled to a 360 px short side for it, 1,500
+    /// keypoints; SIFT where XFeat's weights are not found. On the built-in street (the default
+    /// demo's world, 160x90 views) XFeat gave 0.20 m / 0.50° with exact depth and 0.20 / 0.61
+    /// with fused depth where SIFT gave 0.70 / 2.32 and 0.72 / 2.55 (3,000 keypoints: 0.21 /
+    /// 0.52 at twice the matching time; SIFT is the same at 1,500 and 3,000: BENCHMARKS.md). The
+    /// top 10, not 3: the street's retrieved image often shows another stretch of the facades. A
+    /// looser depth-edge test (far depth is noisier in relative terms; fused depth far looser:
+    /// 0.5 against 0.1 took SIFT's fused rows from 3.12 m / 11.3° to 1.09 m / 3.46°), and round 2
+    /// from near misses of 10 inliers.
     pub fn outdoor() -> Self {
         Self {
             top_k: 10,
-            detector: Detector::Sift,
-            max_features: 3000,
+            detector: Detector::Xfeat,
+            fallback_detector: Some(Detector::Sift),
+            max_features: 1500,
             depth_edge_tolerance: 0.1,
             fused_depth_edge_tolerance: 0.5,
             sparse_radius_px: 2.0,

@@ -2,22 +2,16 @@
 //! images, one point) and the folder of the real model under `RELOC_DATA`.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use super::{parse_cameras_txt, parse_images_txt, parse_points3d_txt, ColmapModel};
 
 pub(super) fn data_dir() -> Option<PathBuf> {
-    let root = crate::real_data_dir();
-    let p = Path::new(&root).join("colmap/maupertuis");
-    if p.join("reconstruction/cameras.txt").is_file() {
-        Some(p)
-    } else {
-        eprintln!(
-            "skipping: real COLMAP model {} not found (set RELOC_DATA)",
-            p.display()
-        );
-        None
-    }
+    reloc_testdata::data(
+        "colmap/maupertuis/reconstruction/cameras.txt",
+        "colmap real model",
+    )?;
+    reloc_testdata::data("colmap/maupertuis", "colmap real model")
 }
 
 pub(super) const CAMERAS: &str = "# comment\n\
