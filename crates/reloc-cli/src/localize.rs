@@ -26,7 +26,7 @@ pub struct LocalizeArgs {
     #[arg(long, default_value_t = 90)]
     pub short_side: u32,
     /// Use a random map image as NN instead of retrieval (supplementary Table 5).
-    #[arg(long)]
+    #[arg(long, conflicts_with_all = ["retrieval", "gem_weights"])]
     pub random_nn: bool,
     /// Retrieval: `gem` (GeM on the trained backbone of `--model`), `imagenet` (GeM on
     /// torchvision's ImageNet MobileNetV2, found as for `reloc train`, fed at `--gem-scale` times
@@ -49,7 +49,7 @@ pub struct LocalizeArgs {
     pub imagenet_weights: Option<PathBuf>,
     /// Off-the-shelf GeM retrieval (the paper's): torchvision ResNet weights (`.pth` or
     /// `.safetensors`); takes the place of `--retrieval`.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "retrieval")]
     pub gem_weights: Option<PathBuf>,
     /// The ResNet depth of `--gem-weights`.
     #[arg(long, default_value_t = 50)]

@@ -68,7 +68,7 @@ pub struct TrainArgs {
     #[arg(long)]
     pub steps: Option<usize>,
     /// Use the MLP head of the ablation instead of the Transformer (= `--head mlp`).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "head")]
     pub mlp: bool,
     /// The head: `transformer` (the paper's), `mlp` (the ablation's) or `correlation` (beyond
     /// the paper: an MLP on the correlation volume of the two feature maps). Default: the

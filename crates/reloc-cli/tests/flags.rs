@@ -194,3 +194,48 @@ fn bad_flags_fail_before_any_work() {
         assert!(!err.contains("opening"), "{args:?} opened a dataset: {err}");
     }
 }
+
+/// Flags that contradict each other are refused by the parser, naming both, instead of one
+/// silently winning.
+#[test]
+fn conflicting_flags_are_refused() {
+    let cases: &[&[&str]] = &[
+        &["demo", "--quick", "--paper", "--out", "/no/o"],
+        &[
+            "train",
+            "--dataset",
+            "/no/such",
+            "--out",
+            "/no/o",
+            "--mlp",
+            "--head",
+            "correlation",
+        ],
+        &[
+            "localize",
+            "--dataset",
+            "/no/such",
+            "--out",
+            "/no/o",
+            "--random-nn",
+            "--retrieval",
+            "histogram",
+        ],
+        &[
+            "localize",
+            "--dataset",
+            "/no/such",
+            "--out",
+            "/no/o",
+            "--gem-weights",
+            "/no/w.pth",
+            "--retrieval",
+            "imagenet",
+        ],
+    ];
+    for args in cases {
+        let (code, err) = reloc(args);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert!(err.contains("cannot be used with"), "{args:?}: {err}");
+    }
+}

@@ -52,6 +52,7 @@ fn localize_without_a_model_or_retrieval_flag_runs_and_says_which_retrieval() {
         .lines()
         .filter(|l| !l.trim().is_empty() && !l.starts_with('#'))
         .count();
-    assert_eq!(n, 6, "{hloc}");
+    // `--frames 24,6`: two test sequences of 6 frames.
+    assert_eq!(n, 12, "{hloc}");
     assert!(out.join("refine_config.json").is_file());
 }

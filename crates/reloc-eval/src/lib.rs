@@ -29,9 +29,9 @@ pub mod units;
 
 pub use formats::{DuplicateName, ExtraColumns, PoseEntry, PoseFormat, PoseSet, RefineNote};
 pub use metrics::{
-    error_curves, evaluate, evaluate_detailed, median, normalise_name, summarize, summarize_with,
-    ErrorCurve, ErrorCurves, Evaluation, PoseErrors, Summary, DEFAULT_THRESHOLDS,
-    FAILED_ROTATION_DEG,
+    error_curves, evaluate, evaluate_detailed, median, normalise_name, report_thresholds,
+    summarize, summarize_with, thresholds_for, ErrorCurve, ErrorCurves, Evaluation, PoseErrors,
+    Summary, DEFAULT_THRESHOLDS, FAILED_ROTATION_DEG,
 };
 pub use report::{evaluate_sets, EvalReport, MethodResult, SourceInfo, Unmatched, UnmatchedNames};
 pub use table::{format_cell, format_value, ResultsTable, Row, RowAverage};

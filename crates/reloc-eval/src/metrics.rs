@@ -13,6 +13,26 @@ pub const FAILED_ROTATION_DEG: f64 = 180.0;
 /// coarse bins of the long-term localisation benchmarks (5 cm/5°, 25 cm/2°, 50 cm/5°, 5 m/10°).
 pub const DEFAULT_THRESHOLDS: [(f64, f64); 4] = [(0.05, 5.0), (0.25, 2.0), (0.5, 5.0), (5.0, 10.0)];
 
+/// The report columns of a scene in `units`, `(metres, degrees)`: outdoor 5 m, 10° / 0.5 m, 5° /
+/// 0.25 m, 2°; indoor (centimetres) the 7-Scenes convention 5 cm, 5° / 10 cm, 10° / 2 cm, 2°.
+pub fn report_thresholds(units: crate::Units) -> [(f64, f64); 3] {
+    match units {
+        crate::Units::Metres => [(5.0, 10.0), (0.5, 5.0), (0.25, 2.0)],
+        crate::Units::Centimetres => [(0.05, 5.0), (0.10, 10.0), (0.02, 2.0)],
+    }
+}
+
+/// [`DEFAULT_THRESHOLDS`] and the [`report_thresholds`] of `units` that it lacks, in that order.
+pub fn thresholds_for(units: crate::Units) -> Vec<(f64, f64)> {
+    let mut t = DEFAULT_THRESHOLDS.to_vec();
+    for r in report_thresholds(units) {
+        if !t.contains(&r) {
+            t.push(r);
+        }
+    }
+    t
+}
+
 /// The errors of one query (one ground-truth image).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PoseErrors {
@@ -541,5 +561,30 @@ mod tests {
         let empty: Summary =
             serde_json::from_str(&serde_json::to_string(&summarize(&[])).unwrap()).unwrap();
         assert!(empty.median_translation_m.is_nan());
+    }
+
+    /// The report's columns by units, and the summary thresholds that include them: metres keep
+    /// the long-term benchmark's four; centimetres add 10 cm, 10° and 2 cm, 2° after them.
+    #[test]
+    fn report_thresholds_by_units() {
+        use crate::Units;
+        assert_eq!(
+            report_thresholds(Units::Metres),
+            [(5.0, 10.0), (0.5, 5.0), (0.25, 2.0)]
+        );
+        assert_eq!(thresholds_for(Units::Metres), DEFAULT_THRESHOLDS.to_vec());
+        let cm = thresholds_for(Units::Centimetres);
+        assert_eq!(&cm[..4], &DEFAULT_THRESHOLDS[..]);
+        assert_eq!(&cm[4..], &[(0.10, 10.0), (0.02, 2.0)]);
+        // A query 3 cm / 1° off is within 5 cm, 5° and 10 cm, 10° but not 2 cm, 2°.
+        let e = PoseErrors {
+            name: "q".into(),
+            translation_m: 0.03,
+            rotation_deg: 1.0,
+            prediction: Some("q".into()),
+        };
+        let s = summarize_with(&[e], &report_thresholds(Units::Centimetres));
+        let within: Vec<f64> = s.within.iter().map(|t| t.2).collect();
+        assert_eq!(within, vec![1.0, 1.0, 0.0]);
     }
 }

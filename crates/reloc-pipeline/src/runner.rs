@@ -101,6 +101,10 @@ pub struct ResultRow {
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Results {
     pub queries: usize,
+    /// The units of the report's table (centimetres for an indoor scene: `Units::for_poses` of
+    /// the test poses) and with them its recall columns (`reloc_eval::report_thresholds`).
+    #[serde(default)]
+    pub units: reloc_eval::Units,
     pub rows: Vec<ResultRow>,
     pub pipeline_retrieval: String,
     pub nn_label: String,
@@ -595,6 +599,8 @@ fn localize_and_evaluate(
     }
     let truth: Vec<(String, reloc_geometry::Pose)> =
         test.iter().map(|f| (f.name.clone(), f.pose)).collect();
+    let units = reloc_eval::Units::for_poses(&test.iter().map(|f| f.pose).collect::<Vec<_>>());
+    let thresholds = reloc_eval::thresholds_for(units);
     let mut rows = Vec::new();
     let mut curves: Vec<(String, Vec<f64>, Vec<f64>)> = Vec::new();
     // Rows with a retrieved NN: (label, median translation, predictions) for the bird's-eye
@@ -816,7 +822,7 @@ fn localize_and_evaluate(
             let preds: Vec<(String, reloc_geometry::Pose)> =
                 loc.iter().map(|l| (l.name.clone(), l.pose)).collect();
             let errors = reloc_eval::evaluate(&preds, &truth);
-            let summary = reloc_eval::summarize(&errors);
+            let summary = reloc_eval::summarize_with(&errors, &thresholds);
             // The curves: every row but the rotation-only readings (their translation is the
             // NN's, their rotation the row above's).
             if !label.ends_with(", rotation only") && !label.contains("oracle") {
@@ -940,6 +946,7 @@ fn localize_and_evaluate(
     )?;
     let v = Results {
         queries: queries.len(),
+        units,
         rows,
         pipeline_retrieval: pipeline_label,
         nn_label: nn_label.to_string(),
@@ -1349,7 +1356,21 @@ fn report_markdown(
     {
         let rows = &res.rows;
         r.push_str(&format!("## Results on the {} test images (median translation / rotation error; recall at thresholds)\n\n", res.queries));
-        r.push_str("| method | median m | median ° | 5 m, 10° | 0.5 m, 5° | 0.25 m, 2° | images/s |\n|---|---|---|---|---|---|---|\n");
+        // Units and recall columns by the scene: metres and 5 m / 0.5 m / 0.25 m outdoors,
+        // centimetres and 5 cm, 5° / 10 cm, 10° / 2 cm, 2° indoors (7-Scenes' convention).
+        let (unit, scale) = match res.units {
+            reloc_eval::Units::Metres => ("m", 1.0),
+            reloc_eval::Units::Centimetres => ("cm", 100.0),
+        };
+        let columns = reloc_eval::report_thresholds(res.units);
+        let column =
+            |(m, d): (f64, f64)| format!("{} {unit}, {d:.0}°", (m * scale * 1e6).round() / 1e6);
+        r.push_str(&format!(
+            "| method | median {unit} | median ° | {} | {} | {} | images/s |\n|---|---|---|---|---|---|---|\n",
+            column(columns[0]),
+            column(columns[1]),
+            column(columns[2])
+        ));
         for row in rows {
             let s = &row.summary;
             let within = |m: f64, d: f64| -> String {
@@ -1362,11 +1383,11 @@ fn report_markdown(
             r.push_str(&format!(
                 "| {} | {:.2} | {:.2} | {} | {} | {} | {:.0} |\n",
                 row.method,
-                s.median_translation_m,
+                s.median_translation_m * scale,
                 s.median_rotation_deg,
-                within(5.0, 10.0),
-                within(0.5, 5.0),
-                within(0.25, 2.0),
+                within(columns[0].0, columns[0].1),
+                within(columns[1].0, columns[1].1),
+                within(columns[2].0, columns[2].1),
                 row.throughput.total_images_per_sec
             ));
         }
