@@ -69,7 +69,8 @@ fn record(test: &str) {
             .append(true)
             .open(log)
         {
-            let _ = writeln!(f, "{test}");
+            // One write per line: tests on several threads append to the same file.
+            let _ = f.write_all(format!("{test}\n").as_bytes());
         }
     }
 }
@@ -81,13 +82,16 @@ mod tests {
     #[test]
     fn an_existing_path_is_returned() {
         let here = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-        assert_eq!(require(here.clone(), "t", "X"), Some(here));
+        assert_eq!(
+            require(here.clone(), "reloc-testdata self-test", "X"),
+            Some(here)
+        );
     }
 
     #[test]
     fn a_missing_path_skips_or_fails_by_the_rule() {
         let missing = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("no-such-file");
-        let got = std::panic::catch_unwind(|| require(missing, "t", "X"));
+        let got = std::panic::catch_unwind(|| require(missing, "reloc-testdata self-test", "X"));
         if required() {
             assert!(got.is_err(), "under CI a missing file must fail");
         } else {
