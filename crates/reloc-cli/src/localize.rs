@@ -114,27 +114,25 @@ pub fn retrieval_of(args: &LocalizeArgs) -> Retrieval {
     if args.imagenet_weights.is_some() {
         return Retrieval::Imagenet;
     }
-    let found = reloc_model::weights::find(
-        "mobilenet_v2",
-        args.imagenet_weights.as_deref(),
-        &reloc_model::weights::process_env,
-    );
-    let r = if found.is_ok() {
+    // No explicit file here (that returned above): the search path decides.
+    let found =
+        reloc_model::weights::find("mobilenet_v2", None, &reloc_model::weights::process_env);
+    if args.gem_weights.is_none() && !args.random_nn {
+        match &found {
+            Ok(p) => eprintln!(
+                "[reloc] retrieval: imagenet (no --model; ImageNet MobileNetV2 found at {})",
+                p.display()
+            ),
+            Err(_) => eprintln!(
+                "[reloc] retrieval: histogram (no --model; no ImageNet MobileNetV2 found: `reloc weights fetch mobilenet_v2` for GeM on it)"
+            ),
+        }
+    }
+    if found.is_ok() {
         Retrieval::Imagenet
     } else {
         Retrieval::Histogram
-    };
-    if args.gem_weights.is_none() && !args.random_nn {
-        eprintln!(
-            "[reloc] retrieval: {} (no --model; {})",
-            if found.is_ok() { "imagenet" } else { "histogram" },
-            match &found {
-                Ok(p) => format!("ImageNet MobileNetV2 found at {}", p.display()),
-                Err(_) => "no ImageNet MobileNetV2 found: `reloc weights fetch mobilenet_v2` for GeM on it".into(),
-            }
-        );
     }
-    r
 }
 
 pub fn run(args: &LocalizeArgs) -> Result<()> {
