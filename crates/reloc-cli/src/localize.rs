@@ -83,12 +83,14 @@ pub struct LocalizeArgs {
     #[arg(long, value_parser = refine_points_parser)]
     pub refine_points: Option<SparseSource>,
     /// Local features for `--refine pnp`: `xfeat` (the learned XFeat network, its `xfeat.pt`
-    /// found as `reloc weights` finds it or given with `--refine-weights`), `sift` or `orb`
-    /// (default: the preset's).
+    /// found as `reloc weights` finds it or given with `--refine-weights`), `xfeat-lighterglue`
+    /// (XFeat matched by the LighterGlue attention matcher, `xfeat-lighterglue.pt`), `sift` or
+    /// `orb` (default: the preset's).
     #[arg(long, value_parser = reloc_refine::Detector::NAMES)]
     pub refine_features: Option<String>,
-    /// The weights of `--refine-features xfeat` (default: `xfeat.pt` in `$RELOC_WEIGHTS` or
-    /// reloc's cache, where `reloc weights fetch xfeat` puts it).
+    /// The weights of `--refine-features xfeat` or `xfeat-lighterglue` (default: `xfeat.pt` or
+    /// `xfeat-lighterglue.pt` in `$RELOC_WEIGHTS` or reloc's cache, where `reloc weights fetch
+    /// xfeat xfeat-lighterglue` puts them).
     #[arg(long)]
     pub refine_weights: Option<PathBuf>,
     /// Refinement settings preset: `indoor` or `outdoor` (default: detected from the training
@@ -162,7 +164,11 @@ pub fn run(args: &LocalizeArgs) -> Result<()> {
     let scene = &opened.scene;
     let options = LocalizeOptions {
         refine: match args.refine.as_deref() {
-            Some(_) => Some(refine_options(args, scene)?),
+            // The fallback resolved here, so that refine_config.json says what runs.
+            Some(_) => Some(reloc_pipeline::refine::resolve_features(
+                refine_options(args, scene)?,
+                &crate::progress::Bars::default(),
+            )),
             None => None,
         },
         ..options
@@ -216,7 +222,7 @@ fn refine_options(
     {
         // Features asked for by name are used or the command fails: no fallback.
         config.detector = d;
-        config.fallback_detector = None;
+        config.fallback = None;
     }
     if let Some(k) = args.refine_top_k {
         anyhow::ensure!(k >= 1, "--refine-top-k must be at least 1");

@@ -8,6 +8,8 @@
 //!   keypoint logits and heatmap.
 //! * `xfeat_detect_640x480_top4096`: the whole sparse extraction (`detectAndCompute`,
 //!   top_k = 4096): the network, the score map, NMS, scoring, top-k and the bicubic descriptors.
+//! * `lighterglue_640x480_top{512,1024,2048}`: LighterGlue (`xfeat-lighterglue.pt`, pruning on
+//!   as the reference runs it) matching the top N XFeat keypoints of frames 150 and 170.
 //!
 //! Run: `cargo run --release -p reloc-model --example bench_xfeat [-- ITERS]`.
 
@@ -71,5 +73,39 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     println!(
         "{{\"what\": \"xfeat_detect_640x480_top4096\", \"reloc_ms\": {ms:.2}, \"keypoints\": {n}}}"
     );
+    let lg_path = weights.with_file_name("xfeat-lighterglue.pt");
+    let lg = xfeat::lighterglue::load(&lg_path, &device)?;
+    let other = image::open(frame.with_file_name("frame-000170.color.png"))?.into_rgb8();
+    let grey1 = grey_from_rgb(other.as_raw());
+    for top_k in [512, 1024, 2048] {
+        let cfg = DetectConfig {
+            top_k,
+            ..DetectConfig::default()
+        };
+        let k0 = xfeat::detect(&net, &grey, w as usize, h as usize, &cfg, &device)?;
+        let k1 = xfeat::detect(&net, &grey1, w as usize, h as usize, &cfg, &device)?;
+        fn side(k: &xfeat::Keypoints, size_px: [u32; 2]) -> xfeat::lighterglue::Side<'_> {
+            xfeat::lighterglue::Side {
+                keypoints_xy: &k.xy,
+                descriptors: &k.descriptors,
+                size_px,
+            }
+        }
+        let mut n = 0;
+        let ms = median_ms(iters, || {
+            n = lg
+                .match_pair(
+                    side(&k0, [w, h]),
+                    side(&k1, [w, h]),
+                    &Default::default(),
+                    &device,
+                )
+                .map(|m| m.pairs.len())
+                .unwrap_or(0);
+        });
+        println!(
+            "{{\"what\": \"lighterglue_640x480_top{top_k}\", \"reloc_ms\": {ms:.2}, \"matches\": {n}}}"
+        );
+    }
     Ok(())
 }

@@ -88,11 +88,13 @@ pub fn known(model: &str) -> Option<&'static KnownWeights> {
 #[derive(Debug, thiserror::Error)]
 pub enum WeightsError {
     /// Nothing found anywhere.
-    #[error("no ImageNet weights for {model} found; looked at:\n{looked}\nget them with `reloc weights fetch {model}` (or put torchvision's `{file}` in one of those folders, or pass --backbone-weights FILE)")]
+    #[error("no weights for {model} found; looked at:\n{looked}\nget them with `reloc weights fetch {model}` (or put `{file}` in one of those folders, or pass {flag} FILE)")]
     NotFound {
-        /// torchvision model name.
+        /// The model's name (torchvision's, or `xfeat`, `xfeat-lighterglue`).
         model: String,
-        /// torchvision's file name.
+        /// The command-line flag that names the file instead.
+        flag: &'static str,
+        /// The checkpoint's file name.
         file: String,
         /// The places looked at, one per line.
         looked: String,
@@ -201,6 +203,11 @@ pub fn find(
     }
     Err(WeightsError::NotFound {
         model: model.to_string(),
+        flag: if model.starts_with("xfeat") {
+            "--refine-weights"
+        } else {
+            "--backbone-weights"
+        },
         file,
         looked: dirs
             .iter()

@@ -10,7 +10,7 @@ fn main() {
     let k: usize = args.get(2).map(|s| s.parse().unwrap()).unwrap_or(3);
     let cfg = RefineConfig {
         detector: Detector::Orb,
-        ..RefineConfig::indoor()
+        ..RefineConfig::indoor_orb()
     };
     let map: Vec<_> = scene.split(Split::Train).collect();
     let poses: Vec<_> = map.iter().map(|f| f.pose).collect();

@@ -72,7 +72,44 @@ pub enum Extractor {
         device: burn::tensor::Device,
         /// Images with a shorter short side are upscaled to it first (`RefineConfig::xfeat_short_side`).
         min_short_side: u32,
+        /// LighterGlue, for `xfeat-lighterglue` (its file holds both networks).
+        matcher: Option<Box<LighterGlueMatcher>>,
     },
+}
+
+/// LighterGlue ([`reloc_model::xfeat::lighterglue`]) as the refinement's
+/// [`reloc_refine::PairMatcher`].
+pub struct LighterGlueMatcher {
+    pub net: reloc_model::xfeat::lighterglue::LighterGlue,
+    pub config: reloc_model::xfeat::lighterglue::MatchConfig,
+    pub device: burn::tensor::Device,
+}
+
+impl reloc_refine::PairMatcher for LighterGlueMatcher {
+    fn match_pair(
+        &self,
+        query: &Features,
+        query_size_px: [u32; 2],
+        map: &Features,
+        map_size_px: [u32; 2],
+    ) -> std::result::Result<Vec<(usize, usize)>, String> {
+        use reloc_model::xfeat::lighterglue::Side;
+        fn side(f: &Features, size_px: [u32; 2]) -> std::result::Result<Side<'_>, String> {
+            match &f.descriptors {
+                Descriptors::Xfeat(d) => Ok(Side {
+                    keypoints_xy: &f.keypoints_xy,
+                    descriptors: d,
+                    size_px,
+                }),
+                _ => Err("LighterGlue matches XFeat descriptors only".to_string()),
+            }
+        }
+        let (a, b) = (side(query, query_size_px)?, side(map, map_size_px)?);
+        self.net
+            .match_pair(a, b, &self.config, &self.device)
+            .map(|m| m.pairs)
+            .map_err(|e| e.to_string())
+    }
 }
 
 impl Extractor {
@@ -82,17 +119,43 @@ impl Extractor {
         if !detector.is_learned() {
             return Ok(Self::Kornia(detector));
         }
-        let path = reloc_model::weights::find("xfeat", weights, &reloc_model::weights::process_env)
-            .map_err(|e| crate::PipelineError::invalid(e.to_string()))?;
+        let invalid = |e: reloc_model::ModelError| crate::PipelineError::invalid(e.to_string());
+        // `xfeat-lighterglue.pt` holds the XFeat network too.
+        let path = reloc_model::weights::find(
+            detector.name(),
+            weights,
+            &reloc_model::weights::process_env,
+        )
+        .map_err(|e| crate::PipelineError::invalid(e.to_string()))?;
         let device = burn::tensor::Device::flex();
         let net = reloc_model::xfeat::load(&path, &device)
-            .map_err(|e| crate::PipelineError::invalid(e.to_string()))?
+            .map_err(invalid)?
             .fold_batchnorm();
+        let matcher = if detector.learned_matcher() {
+            Some(Box::new(LighterGlueMatcher {
+                net: reloc_model::xfeat::lighterglue::load(&path, &device).map_err(invalid)?,
+                config: Default::default(),
+                device: device.clone(),
+            }))
+        } else {
+            None
+        };
         Ok(Self::Xfeat {
             net: Box::new(net),
             device,
             min_short_side,
+            matcher,
         })
+    }
+
+    /// The learned matcher of these features, if they have one.
+    pub fn matcher(&self) -> Option<&dyn reloc_refine::PairMatcher> {
+        match self {
+            Self::Xfeat {
+                matcher: Some(m), ..
+            } => Some(m.as_ref()),
+            _ => None,
+        }
     }
 
     /// Whether [`Extractor::extract`] may run on several images at once (the network runs one
@@ -113,6 +176,7 @@ impl Extractor {
                 net,
                 device,
                 min_short_side,
+                ..
             } => {
                 // XFeat reads 8x8 cells: a small image (the 160x90 demo views: a 20x11 grid)
                 // gives few, coarse keypoints, so it is upscaled first and the keypoints scaled
@@ -373,6 +437,34 @@ impl FusedSet {
     }
 }
 
+/// `options` with its config's fallback taken (said through `progress`) where the config's
+/// learned features have no weights: none given and none found where `reloc weights` looks.
+/// Called before the config is saved beside an artefact, so that the saved config is the one
+/// that runs ([`Refiner::new`] calls it too).
+pub fn resolve_features(mut options: RefineOptions, progress: &dyn Progress) -> RefineOptions {
+    let cfg = &options.config;
+    if !cfg.detector.is_learned() || options.weights.is_some() {
+        return options;
+    }
+    let Some(f) = cfg.fallen_back() else {
+        return options;
+    };
+    if let Err(e) = reloc_model::weights::find(
+        cfg.detector.name(),
+        None,
+        &reloc_model::weights::process_env,
+    ) {
+        progress.message(&format!(
+            "refinement: {e}; using {} instead (`reloc weights fetch {}` for {})",
+            f.detector.label(),
+            cfg.detector.name(),
+            cfg.detector.label()
+        ));
+        options.config = f;
+    }
+    options
+}
+
 /// Refinement of queries against a scene's map: the queries' features are computed once, the
 /// map images' features on demand and kept (per depth source) for the next pass.
 pub struct Refiner {
@@ -390,27 +482,14 @@ impl Refiner {
     /// Loads the scene's test frames and computes their features.
     pub fn new(scene: &Scene, mut options: RefineOptions, progress: &dyn Progress) -> Result<Self> {
         let test: Vec<&Frame> = scene.split(Split::Test).collect();
+        options = resolve_features(options, progress);
         let extractor = {
             let cfg = &options.config;
-            match Extractor::new(
+            Extractor::new(
                 cfg.detector,
                 options.weights.as_deref(),
                 cfg.xfeat_short_side,
-            ) {
-                Ok(e) => e,
-                // The preset's learned features without their weights: its fallback, said.
-                Err(e) if options.weights.is_none() && cfg.fallback_detector.is_some() => {
-                    let f = cfg.fallback_detector.unwrap_or(cfg.detector);
-                    progress.message(&format!(
-                        "refinement: {e}; using {} instead (`reloc weights fetch xfeat` for {})",
-                        f.label(),
-                        cfg.detector.label()
-                    ));
-                    options.config.detector = f;
-                    Extractor::new(f, None, 0)?
-                }
-                Err(e) => return Err(e),
-            }
+            )?
         };
         let cfg = &options.config;
         progress.start(
@@ -614,6 +693,7 @@ impl Refiner {
             lists.len() as u64,
         );
         let map = &self.map;
+        let matcher = self.extractor.matcher();
         let n = self.queries.len() as u64;
         let results: Vec<reloc_refine::Refinement> = self
             .queries
@@ -632,6 +712,7 @@ impl Refiner {
                     &maps,
                     *fallback,
                     guides.get(qi).and_then(Option::as_ref),
+                    matcher,
                     &cfg,
                     round * n + qi as u64,
                 );

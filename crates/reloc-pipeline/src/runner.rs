@@ -1234,15 +1234,19 @@ fn refinement_section(plan: &RunPlan, rows: &[ResultRow]) -> String {
     } else {
         format!("short side {} px", cfg.short_side)
     };
+    let matching = if cfg.detector.learned_matcher() && features == cfg.detector.label() {
+        "LighterGlue".to_string()
+    } else {
+        format!("mutual nearest neighbours, ratio {:.2}", cfg.ratio)
+    };
     let rounds = match (cfg.rounds >= 2, cfg.retry_min_inliers) {
         (false, _) => "one round".to_string(),
         (true, 0) => format!("a second round matches the {} map images nearest the refined pose, guided by it", cfg.top_k),
         (true, n) => format!("a second round matches the {} map images nearest the refined pose, guided by it, or nearest a near miss (a solve with at least {n} inliers that fell short of the rule; unguided)", cfg.top_k),
     };
     let mut s = format!(
-        "\n**Geometric refinement (beyond the paper).** Rows marked *+ PnP* refine the row above them: {features} features of the query ({size}) matched with its top {} retrieved map images (mutual nearest neighbours, ratio {:.2}), lifted to 3-D with the map depth — *dataset depth* is each frame's own (the exact rendered depth on a built-in world, RGB-D on 7-Scenes), *fused depth* the `depth/` stage's (keypoints whose 3x3 depth neighbourhood varies by more than {:.0}% of dataset depth, {:.0}% of fused depth, are on a depth edge and dropped) — then PnP + RANSAC ({:.0} px) and a Levenberg–Marquardt finish; {rounds}. A query keeps the row's pose (fallback) unless at least {} inliers, {:.0}% of its matches, agree with an RMSE of at most {:.1} px; `results/predictions_*PnP*.json` say which, and why, per query. Rows of one retrieval and depth share one solve (the matching never reads the fallback pose), so they share its times.\n\n| row | refined | fell back | ms / query: features | matching | PnP | LM | map features (s) |\n|---|---|---|---|---|---|---|---|\n",
+        "\n**Geometric refinement (beyond the paper).** Rows marked *+ PnP* refine the row above them: {features} features of the query ({size}) matched with its top {} retrieved map images ({matching}), lifted to 3-D with the map depth — *dataset depth* is each frame's own (the exact rendered depth on a built-in world, RGB-D on 7-Scenes), *fused depth* the `depth/` stage's (keypoints whose 3x3 depth neighbourhood varies by more than {:.0}% of dataset depth, {:.0}% of fused depth, are on a depth edge and dropped) — then PnP + RANSAC ({:.0} px) and a Levenberg–Marquardt finish; {rounds}. A query keeps the row's pose (fallback) unless at least {} inliers, {:.0}% of its matches, agree with an RMSE of at most {:.1} px; `results/predictions_*PnP*.json` say which, and why, per query. Rows of one retrieval and depth share one solve (the matching never reads the fallback pose), so they share its times.\n\n| row | refined | fell back | ms / query: features | matching | PnP | LM | map features (s) |\n|---|---|---|---|---|---|---|---|\n",
         cfg.top_k,
-        cfg.ratio,
         100.0 * cfg.depth_edge_tolerance,
         100.0 * cfg.fused_depth_edge_tolerance,
         cfg.reproj_threshold_px,

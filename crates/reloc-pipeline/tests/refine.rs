@@ -38,13 +38,18 @@ fn refinement_recovers_world_poses_with_exact_depth() {
         .split(reloc_data::Split::Test)
         .map(|f| (f.name.clone(), f.pose))
         .collect();
-    // XFeat's weights: `$RELOC_WEIGHTS` (default ../shared/weights); required under CI.
-    let xfeat = reloc_testdata::weights("xfeat.pt", "refine XFeat case");
-    let mut detectors = vec![Detector::Sift, Detector::Orb];
-    if xfeat.is_some() {
-        detectors.push(Detector::Xfeat);
+    // XFeat's and LighterGlue's weights: `$RELOC_WEIGHTS` (default ../shared/weights);
+    // required under CI.
+    let mut detectors = vec![(Detector::Sift, None), (Detector::Orb, None)];
+    for (d, file) in [
+        (Detector::Xfeat, "xfeat.pt"),
+        (Detector::XfeatLighterglue, "xfeat-lighterglue.pt"),
+    ] {
+        if let Some(w) = reloc_testdata::weights(file, "refine learned-features case") {
+            detectors.push((d, Some(w)));
+        }
     }
-    for detector in detectors {
+    for (detector, weights) in detectors {
         let out = dir.path().join(format!("loc-{detector:?}"));
         let (loc, speed) = localize::run(
             &scene,
@@ -53,11 +58,11 @@ fn refinement_recovers_world_poses_with_exact_depth() {
                 retrieval: Retrieval::Oracle,
                 short_side: 90,
                 refine: Some(RefineOptions {
-                    weights: xfeat.clone(),
+                    weights,
                     ..RefineOptions::new(
                         RefineConfig {
                             detector,
-                            ..RefineConfig::indoor()
+                            ..RefineConfig::indoor_orb()
                         },
                         MapDepth::Dataset,
                     )
@@ -97,7 +102,7 @@ fn refinement_recovers_world_poses_with_exact_depth() {
         // XFeat's keypoints are whole pixels of the full-resolution score map.
         let (max_m, max_deg) = match detector {
             Detector::Sift => (0.05, 0.5),
-            Detector::Orb | Detector::Xfeat => (0.08, 1.5),
+            Detector::Orb | Detector::Xfeat | Detector::XfeatLighterglue => (0.08, 1.5),
         };
         assert!(
             median(t.clone()) < max_m && median(r.clone()) < max_deg,

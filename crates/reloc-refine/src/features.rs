@@ -20,34 +20,57 @@ pub enum Detector {
     /// XFeat (Potje et al., CVPR 2024): learned keypoints and 64-d descriptors, built for
     /// CPUs; its network runs outside this crate (`reloc_model::xfeat`).
     Xfeat,
+    /// XFeat's features matched by LighterGlue (a small LightGlue trained on them: attention
+    /// over both keypoint sets) instead of nearest neighbours; outside this crate too
+    /// (`reloc_model::xfeat::lighterglue`, through [`crate::PairMatcher`]).
+    #[serde(rename = "xfeat-lighterglue")]
+    XfeatLighterglue,
 }
 
 impl Detector {
     /// The names `--refine-features` takes.
-    pub const NAMES: [&'static str; 3] = ["orb", "sift", "xfeat"];
+    pub const NAMES: [&'static str; 4] = ["orb", "sift", "xfeat", "xfeat-lighterglue"];
 
     pub fn parse(s: &str) -> Option<Self> {
         match s {
             "orb" => Some(Self::Orb),
             "sift" => Some(Self::Sift),
             "xfeat" => Some(Self::Xfeat),
+            "xfeat-lighterglue" => Some(Self::XfeatLighterglue),
             _ => None,
         }
     }
 
-    /// The name for tables and messages (`ORB`, `SIFT`, `XFeat`).
+    /// The name for tables and messages (`ORB`, `SIFT`, `XFeat`, `XFeat+LighterGlue`).
     pub fn label(self) -> &'static str {
         match self {
             Self::Orb => "ORB",
             Self::Sift => "SIFT",
             Self::Xfeat => "XFeat",
+            Self::XfeatLighterglue => "XFeat+LighterGlue",
         }
+    }
+
+    /// The name `--refine-features` takes (`orb`, …, `xfeat-lighterglue`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Orb => "orb",
+            Self::Sift => "sift",
+            Self::Xfeat => "xfeat",
+            Self::XfeatLighterglue => "xfeat-lighterglue",
+        }
+    }
+
+    /// Whether the features are matched by a learned matcher ([`crate::PairMatcher`]) rather
+    /// than by nearest neighbours.
+    pub fn learned_matcher(self) -> bool {
+        matches!(self, Self::XfeatLighterglue)
     }
 
     /// Whether the features come from a network outside this crate ([`extract`] cannot make
     /// them).
     pub fn is_learned(self) -> bool {
-        matches!(self, Self::Xfeat)
+        matches!(self, Self::Xfeat | Self::XfeatLighterglue)
     }
 }
 
@@ -132,7 +155,7 @@ pub fn extract(
     match detector {
         Detector::Orb => orb(gray, max_features),
         Detector::Sift => sift(gray, max_features),
-        Detector::Xfeat => Err(RefineError::Features(
+        Detector::Xfeat | Detector::XfeatLighterglue => Err(RefineError::Features(
             "XFeat features come from its network (reloc_model::xfeat::detect), not from a grey image here: compute them and use MapFeatures::from_dense / from_sparse".into(),
         )),
     }
@@ -457,7 +480,7 @@ mod tests {
             // ORB's keypoints sit on the pixel grid of their pyramid level (1.2^level px in this
             // image); SIFT's are sub-pixel.
             let tolerance_px = match d {
-                Detector::Orb | Detector::Xfeat => 2.5,
+                Detector::Orb | Detector::Xfeat | Detector::XfeatLighterglue => 2.5,
                 Detector::Sift => 1.0,
             };
             let good = off.iter().filter(|e| **e <= tolerance_px).count();

@@ -36,12 +36,15 @@ pub enum RefineError {
 pub struct RefineConfig {
     /// Map images matched per query: the top K of the retrieval.
     pub top_k: usize,
-    /// The local features: `xfeat`, `sift` or `orb`.
+    /// The local features: `xfeat-lighterglue`, `xfeat`, `sift` or `orb`.
     pub detector: Detector,
     /// When `detector` is learned and its weights are not found (and none were given): these
-    /// features instead, said in a message (`None`: an error). `reloc localize
-    /// --refine-features` sets none: features asked for by name are not swapped.
-    pub fallback_detector: Option<Detector>,
+    /// settings instead (their own features and keypoint budget, with this config's `top_k`
+    /// and `seed`), said in a message; `None`: an error. `reloc localize --refine-features`
+    /// sets none: features asked for by name are not swapped. Absent from a file: none (not
+    /// the default preset's).
+    #[serde(default)]
+    pub fallback: Option<Box<RefineConfig>>,
     /// Rounds: 1 matches the retrieved map images only; 2 then matches the `top_k` map images
     /// nearest the refined pose (their camera centres, within `pose_max_rotation_deg` of its
     /// rotation) and keeps that answer when it passes the rule — the retrieved images often
@@ -56,7 +59,8 @@ pub struct RefineConfig {
     pub retry_min_inliers: usize,
     /// Round 2 matches guided by the round-1 pose: each lifted map point is projected into the
     /// query and matched to the query keypoints within this radius (px; 0 = unguided
-    /// matching as in round 1).
+    /// matching as in round 1, the right choice with a learned matcher: on redkitchen guided
+    /// nearest neighbours in round 2 took LighterGlue from 91.3% to 79.7% within 5 cm, 5°).
     pub guided_radius_px: f64,
     /// Short side (px) query and map images are resized to for the features; 0 keeps them as
     /// stored.
@@ -104,15 +108,32 @@ impl Default for RefineConfig {
 }
 
 impl RefineConfig {
-    /// Indoor scenes (7-Scenes: 640x480 RGB-D frames, metres of depth): ORB against the top 3
-    /// (on real redkitchen ORB refined more queries than SIFT, as precisely, in half the time;
-    /// round 2 from near misses of 10 inliers took it from 6.87 cm / 3.01° to 6.41 cm / 2.85°,
-    /// 251 to 276 of 300 refined: BENCHMARKS.md).
+    /// Indoor scenes (7-Scenes: 640x480 RGB-D frames, metres of depth): XFeat matched by
+    /// LighterGlue against the top 3, 1,024 keypoints, round 2 unguided (LighterGlue again,
+    /// on the map images nearest the refined pose); ORB ([`RefineConfig::indoor_orb`]) where
+    /// `xfeat-lighterglue.pt` is not found. On real redkitchen (map 0–599, test 700–999, the
+    /// SfM pseudo ground truth) this gave 1.47 cm / 0.42° and 91.3% within 5 cm, 5°, where ORB
+    /// gave 1.82 / 0.49 and 76.3%, XFeat with nearest neighbours 2.16 / 0.58 and 74.0%
+    /// (BENCHMARKS.md).
     pub fn indoor() -> Self {
+        Self {
+            detector: Detector::XfeatLighterglue,
+            fallback: Some(Box::new(Self::indoor_orb())),
+            max_features: 1024,
+            guided_radius_px: 0.0,
+            ..Self::indoor_orb()
+        }
+    }
+
+    /// Indoor scenes without learned features: ORB against the top 3 (on real redkitchen ORB
+    /// refined more queries than SIFT, as precisely, in half the time; round 2 from near misses
+    /// of 10 inliers took it from 6.87 cm / 3.01° to 6.41 cm / 2.85°, 251 to 276 of 300
+    /// refined, against the KinectFusion poses: BENCHMARKS.md).
+    pub fn indoor_orb() -> Self {
         Self {
             top_k: 3,
             detector: Detector::Orb,
-            fallback_detector: None,
+            fallback: None,
             rounds: 2,
             pose_max_rotation_deg: 30.0,
             guided_radius_px: 8.0,
@@ -148,22 +169,37 @@ impl RefineConfig {
     /// 0.5 against 0.1 took SIFT's fused rows from 3.12 m / 11.3° to 1.09 m / 3.46°), and round 2
     /// from near misses of 10 inliers.
     pub fn outdoor() -> Self {
-        Self {
+        let sift = Self {
             top_k: 10,
-            detector: Detector::Xfeat,
-            fallback_detector: Some(Detector::Sift),
+            detector: Detector::Sift,
             max_features: 1500,
             depth_edge_tolerance: 0.1,
             fused_depth_edge_tolerance: 0.5,
             sparse_radius_px: 2.0,
-            ..Self::indoor()
+            ..Self::indoor_orb()
+        };
+        Self {
+            detector: Detector::Xfeat,
+            fallback: Some(Box::new(sift.clone())),
+            ..sift
         }
     }
 
-    /// The preset by its name (`indoor`, `outdoor`).
+    /// The settings to run where this config's learned features have no weights: its
+    /// `fallback` with this config's `top_k` and `seed` (`None` without a fallback).
+    pub fn fallen_back(&self) -> Option<Self> {
+        self.fallback.as_deref().map(|f| Self {
+            top_k: self.top_k,
+            seed: self.seed,
+            ..f.clone()
+        })
+    }
+
+    /// The preset by its name (`indoor`, `indoor-orb`, `outdoor`).
     pub fn preset(name: &str) -> Option<Self> {
         match name {
             "indoor" => Some(Self::indoor()),
+            "indoor-orb" => Some(Self::indoor_orb()),
             "outdoor" => Some(Self::outdoor()),
             _ => None,
         }
@@ -189,6 +225,22 @@ pub struct MapFeatures {
     pub world: Vec<Vector3<f64>>,
     /// Keypoints found before dropping those without depth.
     pub detected: usize,
+    /// `(width, height)` of the image the keypoints are in (a learned matcher normalises
+    /// keypoints by it).
+    pub size_px: [u32; 2],
+}
+
+/// A learned matcher of two feature sets (LighterGlue), run outside this crate since it needs a
+/// network: the `(i, j)` pairs of `query`'s and `map`'s features, each set with the size (px)
+/// of the image its keypoints are in. `Err` says why a pair could not be matched.
+pub trait PairMatcher: Sync {
+    fn match_pair(
+        &self,
+        query: &Features,
+        query_size_px: [u32; 2],
+        map: &Features,
+        map_size_px: [u32; 2],
+    ) -> Result<Vec<(usize, usize)>, String>;
 }
 
 impl MapFeatures {
@@ -282,6 +334,7 @@ impl MapFeatures {
             features: all.select(&keep),
             world,
             detected: all.len(),
+            size_px: [camera.width, camera.height],
         }
     }
 }
@@ -394,29 +447,43 @@ pub fn merge_rounds(
     out
 }
 
-/// The 2D–3D matches of a query (features `query`) against map images.
+/// The 2D–3D matches of a query (features `query`, in an image of `query_size_px`) against map
+/// images: by `matcher` where given, else by mutual nearest neighbours ([`match_mutual`]).
 pub fn correspondences(
     query: &Features,
+    query_size_px: [u32; 2],
     maps: &[&MapFeatures],
+    matcher: Option<&dyn PairMatcher>,
     cfg: &RefineConfig,
-) -> Vec<Correspondence> {
+) -> Result<Vec<Correspondence>, String> {
     let mut out = Vec::new();
     for m in maps {
-        for (qi, mi) in match_mutual(
-            query,
-            &m.features,
-            cfg.ratio,
-            cfg.max_hamming,
-            cfg.min_cosine,
-        ) {
-            let xy = query.keypoints_xy[qi];
+        let pairs = match matcher {
+            Some(matcher) => matcher.match_pair(query, query_size_px, &m.features, m.size_px)?,
+            None => match_mutual(
+                query,
+                &m.features,
+                cfg.ratio,
+                cfg.max_hamming,
+                cfg.min_cosine,
+            ),
+        };
+        for (qi, mi) in pairs {
+            // A matcher's indices are checked, not trusted.
+            let (Some(xy), Some(world)) = (query.keypoints_xy.get(qi), m.world.get(mi)) else {
+                return Err(format!(
+                    "the matcher gave the pair ({qi}, {mi}) for {} and {} features",
+                    query.keypoints_xy.len(),
+                    m.world.len()
+                ));
+            };
             out.push(Correspondence {
                 pixel: Vector2::new(xy[0] as f64, xy[1] as f64),
-                world: m.world[mi],
+                world: *world,
             });
         }
     }
-    out
+    Ok(out)
 }
 
 /// 2D–3D matches guided by a pose `estimate` of the query (taken by `camera`): each map point
@@ -560,28 +627,48 @@ pub fn refine_query(
     cfg: &RefineConfig,
     stream: u64,
 ) -> Refinement {
-    refine_query_guided(query, camera, maps, fallback, None, cfg, stream)
+    refine_query_guided(query, camera, maps, fallback, None, None, cfg, stream)
 }
 
 /// [`refine_query`] with the matches guided by `guide` (a pose estimate of the query, see
-/// [`guided_correspondences`]) when given and `cfg.guided_radius_px > 0`.
+/// [`guided_correspondences`]) when given and `cfg.guided_radius_px > 0`, else made by
+/// `matcher` where given ([`correspondences`]).
+#[allow(clippy::too_many_arguments)]
 pub fn refine_query_guided(
     query: &Features,
     camera: &PinholeCamera,
     maps: &[&MapFeatures],
     fallback: Pose,
     guide: Option<&Pose>,
+    matcher: Option<&dyn PairMatcher>,
     cfg: &RefineConfig,
     stream: u64,
 ) -> Refinement {
     let t0 = Instant::now();
     let corr = match guide {
         Some(g) if cfg.guided_radius_px > 0.0 => {
-            guided_correspondences(query, camera, g, maps, cfg)
+            Ok(guided_correspondences(query, camera, g, maps, cfg))
         }
-        _ => correspondences(query, maps, cfg),
+        _ => correspondences(query, [camera.width, camera.height], maps, matcher, cfg),
     };
     let matching_secs = t0.elapsed().as_secs_f64();
+    let corr = match corr {
+        Ok(c) => c,
+        Err(why) => {
+            return Refinement {
+                pose: fallback,
+                refined: false,
+                reason: Some(format!("matching: {why}")),
+                matches: 0,
+                inliers: 0,
+                rmse_px: f64::NAN,
+                solved: None,
+                matching_secs,
+                pnp_secs: 0.0,
+                refinement_secs: 0.0,
+            }
+        }
+    };
     let solution = pnp::solve(
         camera,
         &corr,
@@ -649,6 +736,24 @@ mod tests {
         assert_eq!(part.top_k, 5);
         assert_eq!(part.min_inliers, RefineConfig::default().min_inliers);
         assert!(serde_json::from_str::<RefineConfig>(r#"{"topk": 5}"#).is_err());
+        // The fallback: its own features and budget, this config's top K and seed.
+        let mut indoor = RefineConfig::indoor();
+        (indoor.top_k, indoor.seed) = (7, 42);
+        let f = indoor.fallen_back().unwrap();
+        assert_eq!(
+            (f.detector, f.max_features, f.guided_radius_px),
+            (Detector::Orb, 2000, 8.0)
+        );
+        assert_eq!((f.top_k, f.seed, f.fallback), (7, 42, None));
+        assert_eq!(
+            RefineConfig::outdoor().fallen_back().unwrap().detector,
+            Detector::Sift
+        );
+        assert_eq!(RefineConfig::indoor_orb().fallen_back(), None);
+        for c in [RefineConfig::indoor(), RefineConfig::indoor_orb()] {
+            let text = toml::to_string(&c).unwrap();
+            assert_eq!(toml::from_str::<RefineConfig>(&text).unwrap(), c, "{text}");
+        }
     }
 
     fn refinement(refined: bool, inliers: usize, solved: Option<Pose>) -> Refinement {
@@ -790,7 +895,14 @@ mod tests {
         query.descriptors = Descriptors::Orb(dq);
         map.features.descriptors = Descriptors::Orb(dm);
         let fallback = Pose::new(reloc_geometry::UnitQuaternion::identity(), Vector3::zeros());
-        let r = refine_query(&query, &cam, &[&map], fallback, &RefineConfig::indoor(), 0);
+        let r = refine_query(
+            &query,
+            &cam,
+            &[&map],
+            fallback,
+            &RefineConfig::indoor_orb(),
+            0,
+        );
         assert!(!r.refined);
         assert_eq!(r.pose, fallback);
         assert_eq!((r.matches, r.inliers), (20, 20));

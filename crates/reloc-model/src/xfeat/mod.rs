@@ -20,6 +20,7 @@
 //! `fine_matcher.{0..3}.bn.`.
 
 pub mod detect;
+pub mod lighterglue;
 
 use std::path::Path;
 
