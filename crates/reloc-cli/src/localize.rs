@@ -90,7 +90,7 @@ pub struct LocalizeArgs {
     pub refine_features: Option<String>,
     /// The weights of `--refine-features xfeat` or `xfeat-lighterglue` (default: `xfeat.pt` or
     /// `xfeat-lighterglue.pt` in `$RELOC_WEIGHTS` or reloc's cache, where `reloc weights fetch
-    /// xfeat xfeat-lighterglue` puts them).
+    /// xfeat` / `xfeat-lighterglue` puts them).
     #[arg(long)]
     pub refine_weights: Option<PathBuf>,
     /// Refinement settings preset: `indoor` or `outdoor` (default: detected from the training
@@ -222,7 +222,7 @@ fn refine_options(
     {
         // Features asked for by name are used or the command fails: no fallback.
         config.detector = d;
-        config.fallback = None;
+        config.fallback_detector = None;
     }
     if let Some(k) = args.refine_top_k {
         anyhow::ensure!(k >= 1, "--refine-top-k must be at least 1");

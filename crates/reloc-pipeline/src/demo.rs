@@ -119,11 +119,26 @@ pub fn run(
         seed: args.seed,
         confirm: None,
         reader: Default::default(),
-        refine: Some(reloc_refine::RefineConfig {
-            seed: args.seed,
-            ..crate::refine::config_for(&scene, None)?
-        }),
+        refine: Some(demo_refine_config(&scene, args)?),
         skipped: None,
     };
     run_plan(&scene, &plan, out, device, progress, timings)
+}
+
+/// The demo's refinement: the scene's preset; the weight-free variant (no ImageNet weights, not
+/// `--paper`) takes the preset's non-learned fallback (SIFT outdoors, ORB indoors), so that it
+/// reads no weights at all and gives the same answer on every machine.
+fn demo_refine_config(
+    scene: &reloc_data::Scene,
+    args: &DemoOptions,
+) -> Result<reloc_refine::RefineConfig> {
+    let preset = reloc_refine::RefineConfig {
+        seed: args.seed,
+        ..crate::refine::config_for(scene, None)?
+    };
+    Ok(if args.imagenet_weights.is_none() && !args.paper {
+        preset.fallen_back().unwrap_or(preset)
+    } else {
+        preset
+    })
 }

@@ -92,19 +92,31 @@ impl reloc_refine::PairMatcher for LighterGlueMatcher {
         query_size_px: [u32; 2],
         map: &Features,
         map_size_px: [u32; 2],
+        max_keypoints: usize,
     ) -> std::result::Result<Vec<(usize, usize)>, String> {
-        use reloc_model::xfeat::lighterglue::Side;
-        fn side(f: &Features, size_px: [u32; 2]) -> std::result::Result<Side<'_>, String> {
+        use reloc_model::xfeat::lighterglue::{Side, INPUT_DIM};
+        // The first `max` keypoints (XFeat's come best first).
+        fn side(
+            f: &Features,
+            size_px: [u32; 2],
+            max: usize,
+        ) -> std::result::Result<Side<'_>, String> {
             match &f.descriptors {
-                Descriptors::Xfeat(d) => Ok(Side {
-                    keypoints_xy: &f.keypoints_xy,
-                    descriptors: d,
-                    size_px,
-                }),
+                Descriptors::Xfeat(d) => {
+                    let n = f.keypoints_xy.len().min(d.len() / INPUT_DIM).min(max);
+                    Ok(Side {
+                        keypoints_xy: &f.keypoints_xy[..n],
+                        descriptors: &d[..n * INPUT_DIM],
+                        size_px,
+                    })
+                }
                 _ => Err("LighterGlue matches XFeat descriptors only".to_string()),
             }
         }
-        let (a, b) = (side(query, query_size_px)?, side(map, map_size_px)?);
+        let (a, b) = (
+            side(query, query_size_px, max_keypoints)?,
+            side(map, map_size_px, max_keypoints)?,
+        );
         self.net
             .match_pair(a, b, &self.config, &self.device)
             .map(|m| m.pairs)

@@ -39,12 +39,11 @@ pub struct RefineConfig {
     /// The local features: `xfeat-lighterglue`, `xfeat`, `sift` or `orb`.
     pub detector: Detector,
     /// When `detector` is learned and its weights are not found (and none were given): these
-    /// settings instead (their own features and keypoint budget, with this config's `top_k`
-    /// and `seed`), said in a message; `None`: an error. `reloc localize --refine-features`
-    /// sets none: features asked for by name are not swapped. Absent from a file: none (not
-    /// the default preset's).
+    /// features instead, said in a message (`None`: an error). `reloc localize
+    /// --refine-features` sets none: features asked for by name are not swapped. Absent from a
+    /// file: none (not the default preset's).
     #[serde(default)]
-    pub fallback: Option<Box<RefineConfig>>,
+    pub fallback_detector: Option<Detector>,
     /// Rounds: 1 matches the retrieved map images only; 2 then matches the `top_k` map images
     /// nearest the refined pose (their camera centres, within `pose_max_rotation_deg` of its
     /// rotation) and keeps that answer when it passes the rule — the retrieved images often
@@ -59,14 +58,19 @@ pub struct RefineConfig {
     pub retry_min_inliers: usize,
     /// Round 2 matches guided by the round-1 pose: each lifted map point is projected into the
     /// query and matched to the query keypoints within this radius (px; 0 = unguided
-    /// matching as in round 1, the right choice with a learned matcher: on redkitchen guided
-    /// nearest neighbours in round 2 took LighterGlue from 91.3% to 79.7% within 5 cm, 5°).
+    /// matching as in round 1). Not with a learned matcher, which matches round 2 unguided
+    /// (on redkitchen guided nearest neighbours in round 2 took LighterGlue from 91.3% to
+    /// 79.7% within 5 cm, 5°).
     pub guided_radius_px: f64,
     /// Short side (px) query and map images are resized to for the features; 0 keeps them as
     /// stored.
     pub short_side: u32,
     /// Keypoints per image at most.
     pub max_features: usize,
+    /// A learned matcher (LighterGlue) reads at most this many of each image's keypoints, the
+    /// best by score: its attention grows with the square of the count (1,024 with 1,024:
+    /// 0.3 s a pair on 2 cores; 2,048: 1.0 s).
+    pub matcher_max_keypoints: usize,
     /// Lowe's ratio: the nearest descriptor closer than this times the second nearest.
     pub ratio: f32,
     /// ORB: largest Hamming distance (bits of 256) of a match.
@@ -109,18 +113,16 @@ impl Default for RefineConfig {
 
 impl RefineConfig {
     /// Indoor scenes (7-Scenes: 640x480 RGB-D frames, metres of depth): XFeat matched by
-    /// LighterGlue against the top 3, 1,024 keypoints, round 2 unguided (LighterGlue again,
-    /// on the map images nearest the refined pose); ORB ([`RefineConfig::indoor_orb`]) where
-    /// `xfeat-lighterglue.pt` is not found. On real redkitchen (map 0–599, test 700–999, the
-    /// SfM pseudo ground truth) this gave 1.47 cm / 0.42° and 91.3% within 5 cm, 5°, where ORB
-    /// gave 1.82 / 0.49 and 76.3%, XFeat with nearest neighbours 2.16 / 0.58 and 74.0%
-    /// (BENCHMARKS.md).
+    /// LighterGlue (its best 1,024 keypoints) against the top 3, round 2 unguided (LighterGlue
+    /// again, on the map images nearest the refined pose); otherwise [`RefineConfig::indoor_orb`],
+    /// whose ORB is also the fallback where `xfeat-lighterglue.pt` is not found. On real
+    /// redkitchen (map 0–599, test 700–999, the SfM pseudo ground truth) this gave 1.47 cm /
+    /// 0.42° and 91.3% within 5 cm, 5°, where ORB gave 1.82 / 0.49 and 76.3%, XFeat with
+    /// nearest neighbours 2.16 / 0.58 and 74.0% (BENCHMARKS.md).
     pub fn indoor() -> Self {
         Self {
             detector: Detector::XfeatLighterglue,
-            fallback: Some(Box::new(Self::indoor_orb())),
-            max_features: 1024,
-            guided_radius_px: 0.0,
+            fallback_detector: Some(Detector::Orb),
             ..Self::indoor_orb()
         }
     }
@@ -133,12 +135,13 @@ impl RefineConfig {
         Self {
             top_k: 3,
             detector: Detector::Orb,
-            fallback: None,
+            fallback_detector: None,
             rounds: 2,
             pose_max_rotation_deg: 30.0,
             guided_radius_px: 8.0,
             short_side: 480,
             max_features: 2000,
+            matcher_max_keypoints: 1024,
             ratio: 0.85,
             max_hamming: 80,
             min_cosine: 0.82,
@@ -169,30 +172,32 @@ impl RefineConfig {
     /// 0.5 against 0.1 took SIFT's fused rows from 3.12 m / 11.3° to 1.09 m / 3.46°), and round 2
     /// from near misses of 10 inliers.
     pub fn outdoor() -> Self {
-        let sift = Self {
+        Self {
             top_k: 10,
-            detector: Detector::Sift,
+            detector: Detector::Xfeat,
+            fallback_detector: Some(Detector::Sift),
             max_features: 1500,
             depth_edge_tolerance: 0.1,
             fused_depth_edge_tolerance: 0.5,
             sparse_radius_px: 2.0,
             ..Self::indoor_orb()
-        };
-        Self {
-            detector: Detector::Xfeat,
-            fallback: Some(Box::new(sift.clone())),
-            ..sift
         }
     }
 
-    /// The settings to run where this config's learned features have no weights: its
-    /// `fallback` with this config's `top_k` and `seed` (`None` without a fallback).
+    /// The settings to run where this config's learned features have no weights: the
+    /// `fallback_detector` in their place (`None` without one).
     pub fn fallen_back(&self) -> Option<Self> {
-        self.fallback.as_deref().map(|f| Self {
-            top_k: self.top_k,
-            seed: self.seed,
-            ..f.clone()
+        self.fallback_detector.map(|d| Self {
+            detector: d,
+            fallback_detector: None,
+            ..self.clone()
         })
+    }
+
+    /// Whether round 2 matches guided by round 1's pose: with a radius and nearest-neighbour
+    /// matching (a learned matcher matches round 2 unguided).
+    pub fn guided_second_round(&self) -> bool {
+        self.guided_radius_px > 0.0 && !self.detector.learned_matcher()
     }
 
     /// The preset by its name (`indoor`, `indoor-orb`, `outdoor`).
@@ -232,7 +237,8 @@ pub struct MapFeatures {
 
 /// A learned matcher of two feature sets (LighterGlue), run outside this crate since it needs a
 /// network: the `(i, j)` pairs of `query`'s and `map`'s features, each set with the size (px)
-/// of the image its keypoints are in. `Err` says why a pair could not be matched.
+/// of the image its keypoints are in, reading at most the first `max_keypoints` of each (the
+/// best: keypoints come in score order). `Err` says why a pair could not be matched.
 pub trait PairMatcher: Sync {
     fn match_pair(
         &self,
@@ -240,6 +246,7 @@ pub trait PairMatcher: Sync {
         query_size_px: [u32; 2],
         map: &Features,
         map_size_px: [u32; 2],
+        max_keypoints: usize,
     ) -> Result<Vec<(usize, usize)>, String>;
 }
 
@@ -459,7 +466,13 @@ pub fn correspondences(
     let mut out = Vec::new();
     for m in maps {
         let pairs = match matcher {
-            Some(matcher) => matcher.match_pair(query, query_size_px, &m.features, m.size_px)?,
+            Some(matcher) => matcher.match_pair(
+                query,
+                query_size_px,
+                &m.features,
+                m.size_px,
+                cfg.matcher_max_keypoints,
+            )?,
             None => match_mutual(
                 query,
                 &m.features,
@@ -631,8 +644,8 @@ pub fn refine_query(
 }
 
 /// [`refine_query`] with the matches guided by `guide` (a pose estimate of the query, see
-/// [`guided_correspondences`]) when given and `cfg.guided_radius_px > 0`, else made by
-/// `matcher` where given ([`correspondences`]).
+/// [`guided_correspondences`]) when given and [`RefineConfig::guided_second_round`], else made
+/// by `matcher` where given ([`correspondences`]).
 #[allow(clippy::too_many_arguments)]
 pub fn refine_query_guided(
     query: &Features,
@@ -646,7 +659,7 @@ pub fn refine_query_guided(
 ) -> Refinement {
     let t0 = Instant::now();
     let corr = match guide {
-        Some(g) if cfg.guided_radius_px > 0.0 => {
+        Some(g) if cfg.guided_second_round() => {
             Ok(guided_correspondences(query, camera, g, maps, cfg))
         }
         _ => correspondences(query, [camera.width, camera.height], maps, matcher, cfg),
@@ -736,20 +749,24 @@ mod tests {
         assert_eq!(part.top_k, 5);
         assert_eq!(part.min_inliers, RefineConfig::default().min_inliers);
         assert!(serde_json::from_str::<RefineConfig>(r#"{"topk": 5}"#).is_err());
-        // The fallback: its own features and budget, this config's top K and seed.
+        // The fallback: the ORB preset, the other settings kept.
         let mut indoor = RefineConfig::indoor();
-        (indoor.top_k, indoor.seed) = (7, 42);
-        let f = indoor.fallen_back().unwrap();
+        indoor.top_k = 7;
         assert_eq!(
-            (f.detector, f.max_features, f.guided_radius_px),
-            (Detector::Orb, 2000, 8.0)
+            indoor.fallen_back().unwrap(),
+            RefineConfig {
+                top_k: 7,
+                ..RefineConfig::indoor_orb()
+            }
         );
-        assert_eq!((f.top_k, f.seed, f.fallback), (7, 42, None));
         assert_eq!(
             RefineConfig::outdoor().fallen_back().unwrap().detector,
             Detector::Sift
         );
         assert_eq!(RefineConfig::indoor_orb().fallen_back(), None);
+        // Round 2 is guided for nearest neighbours only.
+        assert!(RefineConfig::indoor_orb().guided_second_round());
+        assert!(!RefineConfig::indoor().guided_second_round());
         for c in [RefineConfig::indoor(), RefineConfig::indoor_orb()] {
             let text = toml::to_string(&c).unwrap();
             assert_eq!(toml::from_str::<RefineConfig>(&text).unwrap(), c, "{text}");
