@@ -28,6 +28,7 @@ pub enum BenchCommand {
 
 #[derive(Args, Debug)]
 pub struct PipelineArgs {
+    /// Dataset folder (any layout reloc reads).
     #[arg(long)]
     pub dataset: PathBuf,
     /// Fused depth folder from `reloc depth` (fixes the working resolution).
@@ -39,6 +40,7 @@ pub struct PipelineArgs {
     /// `outdoor` or `indoor` synthesis values (default by scene size).
     #[arg(long, value_parser = crate::scene_preset_parser())]
     pub scene_preset: Option<reloc_synth::ScenePreset>,
+    /// Seed of every random choice: the same seed gives the same output.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Print the JSON line only.

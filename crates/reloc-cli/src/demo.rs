@@ -19,8 +19,10 @@ pub struct DemoArgs {
     /// The paper's sizes (for a GPU): full-size images and frame counts.
     #[arg(long)]
     pub paper: bool,
+    /// Output folder: every stage's artefacts and `report.md` / `report.html`.
     #[arg(long, default_value = "reloc-out/demo")]
     pub out: PathBuf,
+    /// Seed of every random choice: the same seed gives the same output.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Also train the MLP head of the ablation (paper Table 3) on Out-of-Distribution pairs.

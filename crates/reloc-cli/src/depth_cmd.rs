@@ -25,6 +25,7 @@ pub struct DepthArgs {
     /// 384x384 and ImageNet normalisation unless given), `none` (sparse only).
     #[arg(long, default_value = "densify")]
     pub dense: DenseSource,
+    /// Output folder: the fused depth maps and their manifest.
     #[arg(long)]
     pub out: PathBuf,
     /// Working resolution: short side in pixels (default: the images' own).
@@ -33,6 +34,7 @@ pub struct DepthArgs {
     /// Which frames: `train` (default: what synthesis and training read), `test` or `all`.
     #[arg(long, value_enum, default_value_t = FrameSplit::Train)]
     pub split: FrameSplit,
+    /// Seed of every random choice: the same seed gives the same output.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
 }

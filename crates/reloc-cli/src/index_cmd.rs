@@ -17,6 +17,7 @@ pub enum IndexCommand {
 
 #[derive(Args, Debug)]
 pub struct BuildArgs {
+    /// Dataset folder: its training split is the map.
     pub dataset: PathBuf,
     /// Images are resized to this short side before describing.
     #[arg(long, default_value_t = 90)]
@@ -43,9 +44,12 @@ pub struct BuildArgs {
 
 #[derive(Args, Debug)]
 pub struct QueryArgs {
+    /// Dataset folder: its training split is the map.
     pub dataset: PathBuf,
+    /// The database written by `reloc index build`.
     #[arg(long)]
     pub index: PathBuf,
+    /// Neighbours listed per test image.
     #[arg(long, default_value_t = 5)]
     pub k: usize,
     /// Write the neighbour lists here (JSON) instead of printing.

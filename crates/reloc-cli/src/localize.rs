@@ -61,6 +61,7 @@ pub struct LocalizeArgs {
     /// For `--retrieval oracle`: the largest rotation (°) between query and oracle NN.
     #[arg(long, default_value_t = 30.0)]
     pub oracle_max_rotation_deg: f64,
+    /// Seed of every random choice: the same seed gives the same output.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Geometric refinement of every answer (beyond the paper): `pnp` matches ORB features of
@@ -101,6 +102,7 @@ pub struct LocalizeArgs {
     /// preset's values); `--refine-top-k` still applies on top.
     #[arg(long)]
     pub refine_config: Option<PathBuf>,
+    /// Output folder: predictions (reloc JSON, hloc, Cambridge), throughput, the refinement's config.
     #[arg(long)]
     pub out: PathBuf,
 }

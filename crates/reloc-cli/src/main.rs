@@ -93,7 +93,8 @@ enum Command {
     /// Built-in procedural worlds rendered with exact depth.
     #[command(subcommand)]
     World(world_cmd::WorldCommand),
-    /// torchvision ImageNet weights: where they are found, and fetching them with a checksum.
+    /// Pretrained weights (torchvision ImageNet backbones, XFeat, XFeat + LighterGlue): where they
+    /// are found, and fetching them with a checksum.
     #[command(subcommand)]
     Weights(weights_cmd::WeightsCommand),
 }

@@ -60,6 +60,7 @@ pub struct RunArgs {
     /// `cpu` (default), `cuda[:N]` or `wgpu` (needs `--features cuda|wgpu`).
     #[arg(long, default_value = "cpu")]
     pub device: String,
+    /// Seed of every random choice: the same seed gives the same output.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Output folder (default `reloc-out/run/<scene>`).

@@ -12,6 +12,7 @@ use reloc_synth::ScenePreset;
 
 #[derive(Args, Debug, Clone)]
 pub struct SynthArgs {
+    /// Dataset folder: views are synthesised around its training frames.
     #[arg(long)]
     pub dataset: PathBuf,
     /// Folder written by `reloc depth`.
@@ -27,8 +28,10 @@ pub struct SynthArgs {
     /// `outdoor` or `indoor` paper values (default: outdoor when the scene spans > 20 m).
     #[arg(long, value_parser = crate::scene_preset_parser())]
     pub preset: Option<ScenePreset>,
+    /// Output folder: the synthetic views, masks, poses and a contact sheet.
     #[arg(long)]
     pub out: PathBuf,
+    /// Seed of every random choice: the same seed gives the same output.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
 }

@@ -12,6 +12,7 @@ use reloc_train::{SynthMode, TrainOutcome};
 
 #[derive(Args, Debug, Clone)]
 pub struct TrainArgs {
+    /// Dataset folder: its training split is the training set.
     #[arg(long)]
     pub dataset: PathBuf,
     /// Fused depth folder from `reloc depth` (its maps fix the working resolution).
@@ -78,11 +79,13 @@ pub struct TrainArgs {
     /// `outdoor` or `indoor` synthesis values (default by scene size).
     #[arg(long, value_parser = crate::scene_preset_parser())]
     pub scene_preset: Option<ScenePreset>,
+    /// Output folder: the checkpoint, `state.json`, the training config and curves.
     #[arg(long)]
     pub out: PathBuf,
     /// Continue from the last completed epoch in `--out`.
     #[arg(long)]
     pub resume: bool,
+    /// Seed of every random choice: the same seed gives the same output.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Print the resolved training config as TOML and exit.

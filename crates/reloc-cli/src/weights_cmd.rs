@@ -93,11 +93,8 @@ fn fetch_from(model: &str, to: Option<&Path>, from: &str) -> Result<PathBuf> {
         };
         match got.and_then(|()| weights::verify(model, &tmp).map_err(Into::into)) {
             Ok(sha) => {
-                std::fs::File::open(&tmp)
-                    .and_then(|f| f.sync_all())
-                    .with_context(|| format!("flushing {}", tmp.display()))?;
-                std::fs::rename(&tmp, &dest)
-                    .with_context(|| format!("moving into {}", dest.display()))?;
+                reloc_data::reloc_layout::persist(&tmp, &dest)
+                    .with_context(|| format!("moving {} into place", tmp.display()))?;
                 eprintln!("weights: {} from {source} (sha256 {sha})", dest.display());
                 return Ok(dest);
             }

@@ -16,8 +16,10 @@ pub enum WorldCommand {
 
 #[derive(Args, Debug, Clone)]
 pub struct GenerateArgs {
+    /// Built-in world: `street` (Cambridge Street bias) or `room` (7-Scenes-like).
     #[arg(long, value_enum, default_value_t = WorldPreset::Street)]
     pub preset: WorldPreset,
+    /// Seed of every random choice: the same seed gives the same output.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Image size `WxH` (default: the preset's, 320x180 street, 320x240 room).
@@ -30,6 +32,7 @@ pub struct GenerateArgs {
     /// seq-NN layout).
     #[arg(long, default_value = "reloc", value_parser = crate::output_format_parser())]
     pub format: OutputFormat,
+    /// Output folder: the dataset (reloc's layout, or the format of `--format`).
     #[arg(long)]
     pub out: PathBuf,
     /// Overwrite an existing dataset in `--out`.

@@ -909,7 +909,8 @@ mod tests {
         let model = model_for_round_trip();
         write_nvm(&path, &model).unwrap();
         assert_same_model(&model, &read_nvm(&path).unwrap());
-        assert!(!dir.path().join("reconstruction.tmp-write").exists());
+        assert!(!crate::reloc_layout::temp_sibling(&path).exists());
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
 
         let bad = |f: &dyn Fn(&mut NvmModel), needle: &str| {
             let mut m = model_for_round_trip();

@@ -160,21 +160,36 @@ pub fn write_manifest(dir: &Path, manifest: &Manifest) -> Result<(), DataError> 
     Ok(())
 }
 
-/// Write a file atomically: to a temporary sibling (flushed to disk), then rename. A write that
-/// fails (disk full, file size limit, vanished folder) is an error naming `path`, and the
-/// temporary file is removed: nothing partial is left.
+/// Write a file atomically: to a temporary sibling ([`temp_sibling`], flushed to disk), then
+/// renamed into place ([`persist`]). A write that fails (disk full, file size limit, vanished
+/// folder) is an error naming `path`, and the temporary file is removed: nothing partial is
+/// left. reloc's one atomic writer: every file it writes goes through this or [`persist`].
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), DataError> {
-    let tmp = path.with_extension("tmp-write");
-    let written = std::fs::File::create(&tmp).and_then(|mut f| {
-        f.write_all(bytes)?;
-        f.sync_all()
-    });
+    let tmp = temp_sibling(path);
+    let written = std::fs::File::create(&tmp).and_then(|mut f| f.write_all(bytes));
     if let Err(e) = written {
         let _ = std::fs::remove_file(&tmp);
         return Err(DataError::io(path, e));
     }
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
+    persist(&tmp, path)
+}
+
+/// The temporary sibling of `path` that [`write_atomic`] writes first (`name.tmp-write`).
+pub fn temp_sibling(path: &Path) -> PathBuf {
+    let mut name = path.file_name().unwrap_or_default().to_os_string();
+    name.push(".tmp-write");
+    path.with_file_name(name)
+}
+
+/// A file written by other code at `tmp` (e.g. [`temp_sibling`]`(path)`: a download, a
+/// checkpoint) flushed to disk and renamed to `path`; on an error `tmp` is removed and the
+/// error names `path`.
+pub fn persist(tmp: &Path, path: &Path) -> Result<(), DataError> {
+    let done = std::fs::File::open(tmp)
+        .and_then(|f| f.sync_all())
+        .and_then(|()| std::fs::rename(tmp, path));
+    done.map_err(|e| {
+        let _ = std::fs::remove_file(tmp);
         DataError::io(path, e)
     })
 }

@@ -191,9 +191,8 @@ pub mod fs {
         if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
             create_dir_all(parent)?;
         }
-        // Encoded in memory, written beside and renamed into place: a process killed while
-        // writing leaves a `*.tmp-image` file, never a truncated image under the final name
-        // (no fsync: atomic against a kill, not a power cut, and cheap for thousands of views).
+        // Encoded in memory and written with reloc's atomic writer: a process killed while
+        // writing leaves a temporary sibling, never a truncated image under the final name.
         let format = image::ImageFormat::from_path(path).map_err(|cause| PipelineError::Image {
             path: path.to_path_buf(),
             cause,
@@ -205,16 +204,13 @@ pub mod fs {
                 path: path.to_path_buf(),
                 cause,
             })?;
-        let tmp = path.with_extension("tmp-image");
-        std::fs::write(&tmp, bytes.into_inner())
-            .and_then(|()| std::fs::rename(&tmp, path))
-            .map_err(|cause| {
-                let _ = std::fs::remove_file(&tmp);
-                PipelineError::Io {
-                    path: path.to_path_buf(),
-                    cause,
-                }
-            })
+        reloc_data::reloc_layout::write_atomic(path, &bytes.into_inner()).map_err(|e| match e {
+            reloc_data::DataError::Io { cause, .. } => PipelineError::Io {
+                path: path.to_path_buf(),
+                cause,
+            },
+            other => PipelineError::Data(other),
+        })
     }
 }
 

@@ -453,14 +453,28 @@ impl FusedSet {
 /// learned features have no weights: none given and none found where `reloc weights` looks.
 /// Called before the config is saved beside an artefact, so that the saved config is the one
 /// that runs ([`Refiner::new`] calls it too).
+///
+/// With the map's 3-D from SfM points (`MapDepth::Points`), a preset's learned matcher gives way
+/// to its fallback too: only keypoints within a few pixels of an SfM point can be lifted, few of
+/// XFeat's are, and on the real 4-image COLMAP model LighterGlue gave 80 matches and 16 inliers
+/// where ORB gave 201 and 177 (features named with `--refine-features` are kept).
 pub fn resolve_features(mut options: RefineOptions, progress: &dyn Progress) -> RefineOptions {
     let cfg = &options.config;
-    if !cfg.detector.is_learned() || options.weights.is_some() {
-        return options;
-    }
     let Some(f) = cfg.fallen_back() else {
         return options;
     };
+    if cfg.detector.learned_matcher() && matches!(options.depth, MapDepth::Points(_)) {
+        progress.message(&format!(
+            "refinement: the map's 3-D is SfM points: {} instead of {} (`--refine-features` to choose)",
+            f.detector.label(),
+            cfg.detector.label()
+        ));
+        options.config = f;
+        return options;
+    }
+    if !cfg.detector.is_learned() || options.weights.is_some() {
+        return options;
+    }
     if let Err(e) = reloc_model::weights::find(
         cfg.detector.name(),
         None,

@@ -248,6 +248,15 @@ impl RunPlan {
     }
 }
 
+/// `p` quoted for a POSIX shell by shlex (a path with a NUL byte, which no shell can pass, is
+/// written as Rust shows it).
+fn shell_quote(p: &Path) -> String {
+    let s = p.display().to_string();
+    shlex::try_quote(&s)
+        .map(|c| c.into_owned())
+        .unwrap_or_else(|_| format!("{s:?}"))
+}
+
 /// The single `reloc` commands that do what [`run_plan`] does (each stage's artefacts in the
 /// same folders; the results stage localises and evaluates in one process, sharing retrieval
 /// and features, where these commands run one `localize` per row).
@@ -257,14 +266,7 @@ pub fn commands_txt(
     oracle_max_rotation_deg: f64,
     out: &Path,
 ) -> String {
-    let q = |p: &Path| {
-        let s = p.display().to_string();
-        if s.contains([' ', '\'', '"']) {
-            format!("'{}'", s.replace('\'', "'\\''"))
-        } else {
-            s
-        }
-    };
+    let q = shell_quote;
     let d = q(dataset);
     let o = |sub: &str| q(&out.join(sub));
     let reader = format!(
@@ -1466,6 +1468,24 @@ fn report_markdown(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn paths_are_quoted_for_the_shell() {
+        assert_eq!(shell_quote(Path::new("/data/kitchen")), "/data/kitchen");
+        for odd in [
+            "/my data/it's",
+            "/d/$HOME;rm -rf x",
+            "/d/a\"b`c`",
+            "/d/*.png",
+        ] {
+            let quoted = shell_quote(Path::new(odd));
+            assert_eq!(
+                shlex::split(&quoted),
+                Some(vec![odd.to_string()]),
+                "{quoted}"
+            );
+        }
+    }
 
     /// A stage runs once; a rerun reads its typed result back without running it; a record of
     /// another shape (an older format, a hand edit) is an error naming the file, not NaN.

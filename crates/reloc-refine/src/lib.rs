@@ -116,9 +116,10 @@ impl RefineConfig {
     /// LighterGlue (its best 1,024 keypoints) against the top 3, round 2 unguided (LighterGlue
     /// again, on the map images nearest the refined pose); otherwise [`RefineConfig::indoor_orb`],
     /// whose ORB is also the fallback where `xfeat-lighterglue.pt` is not found. On real
-    /// redkitchen (map 0–599, test 700–999, the SfM pseudo ground truth) this gave 1.47 cm /
-    /// 0.42° and 91.3% within 5 cm, 5°, where ORB gave 1.82 / 0.49 and 76.3%, XFeat with
-    /// nearest neighbours 2.16 / 0.58 and 74.0% (BENCHMARKS.md).
+    /// redkitchen (map 0–599, test 700–999, the SfM pseudo ground truth) this gave 1.44 cm /
+    /// 0.47° and 92.3% within 5 cm, 5°, every query refined, where ORB gave 1.82 / 0.49 and
+    /// 76.3%, XFeat with nearest neighbours 2.16 / 0.58 and 74.0% (BENCHMARKS.md), at 1.7 s a
+    /// query for the matching on 2 cores (ORB: 0.07 s).
     pub fn indoor() -> Self {
         Self {
             detector: Detector::XfeatLighterglue,

@@ -823,15 +823,12 @@ fn commit(
 /// A training sample's labels: query pose, NN pose, loss weight, synthetic.
 type Label = (reloc_geometry::Pose, reloc_geometry::Pose, f32, bool);
 
-/// Write the inference checkpoint atomically (temporary sibling, flushed to disk, then
-/// renamed), as [`reloc_data::reloc_layout::write_atomic`] does for the JSON files.
+/// Write the inference checkpoint atomically: saved to a temporary sibling, then flushed and
+/// renamed by reloc's atomic writer ([`reloc_data::reloc_layout::persist`]).
 fn write_checkpoint<M: Module>(model: &M, ckpt: &Path) -> Result<(), TrainError> {
     let tmp = ckpt.with_extension("tmp.safetensors");
     save_safetensors(model, &tmp)?;
-    std::fs::File::open(&tmp)
-        .and_then(|f| f.sync_all())
-        .map_err(|e| io(&tmp, e))?;
-    std::fs::rename(&tmp, ckpt).map_err(|e| io(ckpt, e))
+    reloc_data::reloc_layout::persist(&tmp, ckpt).map_err(TrainError::from)
 }
 
 /// The resume files of the state after `epochs_completed` epochs.

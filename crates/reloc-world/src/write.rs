@@ -134,17 +134,10 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> WorldError + '_ {
     move |e| WorldError::Data(DataError::io(path, e))
 }
 
-/// Writes `bytes` to `path` through a temporary sibling renamed into place (a kill or a
-/// full disk leaves no truncated file under the final name; the temporary file is removed on
-/// an error).
+/// Writes `bytes` to `path` with reloc's atomic writer (a kill or a full disk leaves no
+/// truncated file under the final name).
 fn write_file(path: &Path, bytes: &[u8]) -> Result<(), WorldError> {
-    let tmp = path.with_extension("tmp-write");
-    std::fs::write(&tmp, bytes)
-        .and_then(|()| std::fs::rename(&tmp, path))
-        .map_err(|e| {
-            let _ = std::fs::remove_file(&tmp);
-            WorldError::Data(DataError::io(path, e))
-        })
+    reloc_data::reloc_layout::write_atomic(path, bytes).map_err(WorldError::Data)
 }
 
 /// `img` as a PNG (fast compression), encoded in memory and written with [`write_file`].
