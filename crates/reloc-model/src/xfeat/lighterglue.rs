@@ -73,8 +73,9 @@ pub struct Matches {
     pub scores0: Vec<f32>,
     /// `[N1]`: the match in image 0 of each keypoint of image 1, `-1` for none.
     pub matches1: Vec<i64>,
-    /// Without pruning only: the `[(N0 + 1) * (N1 + 1)]` log assignment matrix, row-major (the
-    /// last column and row: the log probability that a keypoint is unmatched).
+    /// When no point was pruned (always with pruning off): the `[(N0 + 1) * (N1 + 1)]` log
+    /// assignment matrix, row-major (the last column and row: the log probability that a
+    /// keypoint is unmatched).
     pub log_assignment: Option<Vec<f32>>,
 }
 
