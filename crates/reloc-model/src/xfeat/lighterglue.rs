@@ -493,21 +493,8 @@ pub fn load(path: impl AsRef<Path>, device: &Device) -> Result<LighterGlue, Mode
         .filter(|k| !k.starts_with("extractor."))
         .cloned()
         .collect();
-    if !errors.is_empty() || !missing.is_empty() || !unused.is_empty() {
-        let first = |v: &[String]| v.iter().take(3).cloned().collect::<Vec<_>>().join(", ");
-        let part = |what: &str, v: &[String]| {
-            if v.is_empty() {
-                format!("{} {what}", v.len())
-            } else {
-                format!("{} {what} (first: {})", v.len(), first(v))
-            }
-        };
-        return Err(err(format!(
-            "not a LighterGlue checkpoint: {}; {}; {}",
-            part("shape errors", &errors),
-            part("of the matcher's tensors missing", &missing),
-            part("keys of the file unused", &unused),
-        )));
+    if let Some(why) = super::unfit("a LighterGlue", &errors, &missing, &unused) {
+        return Err(err(why));
     }
     Ok(net)
 }

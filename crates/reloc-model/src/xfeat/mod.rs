@@ -391,20 +391,36 @@ pub fn load(path: impl AsRef<Path>, device: &Device) -> Result<XFeatModel, Model
         .filter(|k| !droppable(k))
         .cloned()
         .collect();
-    if !errors.is_empty() || !missing.is_empty() || !unused.is_empty() {
-        let first = |v: &[String]| v.iter().take(3).cloned().collect::<Vec<_>>().join(", ");
-        return Err(err(format!(
-            "not an XFeat checkpoint: {} shape errors{}{}; {} of the network's tensors missing{}{}; {} keys of the file unused{}{}",
-            errors.len(),
-            if errors.is_empty() { "" } else { " (first: " },
-            if errors.is_empty() { String::new() } else { format!("{})", first(&errors)) },
-            missing.len(),
-            if missing.is_empty() { "" } else { " (first: " },
-            if missing.is_empty() { String::new() } else { format!("{})", first(&missing)) },
-            unused.len(),
-            if unused.is_empty() { "" } else { " (first: " },
-            if unused.is_empty() { String::new() } else { format!("{})", first(&unused)) },
-        )));
+    if let Some(why) = unfit("an XFeat", &errors, &missing, &unused) {
+        return Err(err(why));
     }
     Ok(net)
+}
+
+/// The loader's verdict on a checkpoint (`what`: "an XFeat", "a LighterGlue"): `None` when every
+/// tensor fit, else one line counting the shape errors, the network's missing tensors and the
+/// file's unused keys, with the first few of each.
+pub(crate) fn unfit(
+    what: &str,
+    errors: &[String],
+    missing: &[String],
+    unused: &[String],
+) -> Option<String> {
+    if errors.is_empty() && missing.is_empty() && unused.is_empty() {
+        return None;
+    }
+    let part = |name: &str, v: &[String]| {
+        if v.is_empty() {
+            format!("{} {name}", v.len())
+        } else {
+            let first = v.iter().take(3).cloned().collect::<Vec<_>>().join(", ");
+            format!("{} {name} (first: {first})", v.len())
+        }
+    };
+    Some(format!(
+        "not {what} checkpoint: {}; {}; {}",
+        part("shape errors", errors),
+        part("of the network's tensors missing", missing),
+        part("keys of the file unused", unused),
+    ))
 }
