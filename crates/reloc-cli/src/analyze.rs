@@ -10,6 +10,7 @@ use reloc_pipeline::screen::Needs;
 #[derive(Args, Debug)]
 pub struct AnalyzeArgs {
     /// Dataset folder (any layout reloc reads: Cambridge, 7-Scenes, COLMAP, reloc).
+    #[arg(long)]
     pub dataset: PathBuf,
     /// Output folder for the plots and `analysis.json` (default `reloc-out/analyze/<scene>`).
     #[arg(long)]

@@ -38,7 +38,7 @@ pub struct PipelineArgs {
     #[arg(long, default_value_t = 256)]
     pub samples: usize,
     /// `outdoor` or `indoor` synthesis values (default by scene size).
-    #[arg(long, value_parser = crate::scene_preset_parser())]
+    #[arg(long = "scene", value_parser = crate::scene_preset_parser())]
     pub scene_preset: Option<reloc_synth::ScenePreset>,
     /// Seed of every random choice: the same seed gives the same output.
     #[arg(long, default_value_t = 0)]

@@ -11,7 +11,7 @@ use reloc_pipeline::options::WorldPreset;
 #[derive(Args, Debug)]
 pub struct DemoArgs {
     /// Built-in world: `street` (Cambridge Street bias) or `room` (7-Scenes-like).
-    #[arg(long, value_enum, default_value_t = WorldPreset::Street)]
+    #[arg(long = "world", value_enum, default_value_t = WorldPreset::Street)]
     pub preset: WorldPreset,
     /// Smoke-test size: tiny images and few frames (about a minute after the build).
     #[arg(long, conflicts_with = "paper")]

@@ -18,6 +18,7 @@ pub enum IndexCommand {
 #[derive(Args, Debug)]
 pub struct BuildArgs {
     /// Dataset folder: its training split is the map.
+    #[arg(long)]
     pub dataset: PathBuf,
     /// Images are resized to this short side before describing.
     #[arg(long, default_value_t = 90)]
@@ -45,6 +46,7 @@ pub struct BuildArgs {
 #[derive(Args, Debug)]
 pub struct QueryArgs {
     /// Dataset folder: its training split is the map.
+    #[arg(long)]
     pub dataset: PathBuf,
     /// The database written by `reloc index build`.
     #[arg(long)]

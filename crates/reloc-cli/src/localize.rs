@@ -96,7 +96,7 @@ pub struct LocalizeArgs {
     pub refine_weights: Option<PathBuf>,
     /// Refinement settings preset: `indoor` or `outdoor` (default: detected from the training
     /// poses, as for synthesis).
-    #[arg(long, value_parser = crate::scene_preset_parser())]
+    #[arg(long = "scene", value_parser = crate::scene_preset_parser())]
     pub refine_preset: Option<reloc_synth::ScenePreset>,
     /// Refinement settings from a TOML or JSON file (a `RefineConfig`; fields left out take the
     /// preset's values); `--refine-top-k` still applies on top.

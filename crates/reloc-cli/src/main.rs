@@ -3,6 +3,7 @@
 
 mod analyze;
 mod bench_cmd;
+mod compat;
 mod dataset;
 mod demo;
 mod depth_cmd;
@@ -119,7 +120,12 @@ struct OrchestratorArgs {
 }
 
 fn main() -> Result<()> {
-    let cli = Cli::parse();
+    // Earlier spellings (`demo --preset`, `analyze DATASET`, ...) still read, with a warning.
+    let (args, renamed) = compat::rewrite(std::env::args_os().collect());
+    for w in &renamed {
+        eprintln!("warning: {w}");
+    }
+    let cli = Cli::parse_from(args);
     dataset::set_options(reloc_data::OpenOptions {
         allow_outside: cli.allow_outside_files,
         skip_bad: cli.skip_bad,
@@ -192,7 +198,7 @@ pub fn synth_mode_parser() -> impl TypedValueParser<Value = reloc_train::SynthMo
     )
 }
 
-/// `--preset` / `--scene-preset`: outdoor, indoor.
+/// `--scene`: outdoor, indoor.
 pub fn scene_preset_parser() -> impl TypedValueParser<Value = reloc_synth::ScenePreset> {
     choice(&["outdoor", "indoor"], reloc_synth::ScenePreset::parse)
 }

@@ -21,7 +21,7 @@ pub struct RunArgs {
     pub preset: RunPreset,
     /// `outdoor` or `indoor` synthesis values and loss weights (default: from the scene's
     /// extent, as the analysis says).
-    #[arg(long, value_parser = crate::scene_preset_parser())]
+    #[arg(long = "scene", value_parser = crate::scene_preset_parser())]
     pub scene_preset: Option<ScenePreset>,
     /// Sparse metric depth (see `reloc depth --help`); default: the frames' own depth, else an
     /// NVM or COLMAP model in the dataset folder.
@@ -137,4 +137,116 @@ pub fn run(args: &RunArgs, reader: reloc_pipeline::options::SevenScenesReading) 
         out.join("commands.txt").display()
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use clap::Parser;
+    use reloc_pipeline::depth::DepthOptions;
+    use reloc_pipeline::options::{DenseSource, FrameSplit, SevenScenesReading, SparseSource};
+    use reloc_pipeline::runner::{commands_txt, results::all_rows, Nn, RefineDepth, RunPlan};
+
+    fn plan(imagenet: bool, kinect: bool) -> RunPlan {
+        RunPlan {
+            title: "t".into(),
+            depth: DepthOptions {
+                sparse: SparseSource::Nvm("/data/my street/reconstruction.nvm".into()),
+                dense: DenseSource::Densify,
+                short_side: Some(90),
+                split: FrameSplit::Train,
+                seed: 3,
+                skip_bad: false,
+            },
+            check: Default::default(),
+            train_preset: "cpu-tokens".into(),
+            epochs: Some(2),
+            steps: Some(4),
+            pool_refresh: Some(3),
+            token_grid: Some([3, 5]),
+            scene_preset: Some(reloc_synth::ScenePreset::Indoor),
+            imagenet_weights: imagenet.then(|| "/w/mobilenet v2.pth".into()),
+            mlp: true,
+            seed: 3,
+            confirm: None,
+            reader: if kinect {
+                SevenScenesReading::Kinect
+            } else {
+                SevenScenesReading::File
+            },
+            refine: Some(reloc_refine::RefineConfig::indoor()),
+            skipped: kinect.then(Vec::new),
+        }
+    }
+
+    /// Every line of `commands.txt` is a `reloc` command that today's CLI parses as it stands
+    /// (no earlier spelling to rewrite), for a run with and without ImageNet weights, and one
+    /// `reloc localize` per row of the results table, each scored by `reloc eval` under the
+    /// row's label.
+    #[test]
+    fn commands_txt_parses_with_the_clis_own_definitions() {
+        for (imagenet, kinect) in [(true, false), (false, true)] {
+            let plan = plan(imagenet, kinect);
+            let pipeline = if imagenet {
+                Nn::ImagenetGem {
+                    width: 320,
+                    height: 180,
+                }
+            } else {
+                Nn::Histogram
+            };
+            let rows = all_rows(&plan, pipeline, &[RefineDepth::Dataset, RefineDepth::Fused]);
+            let dataset = Path::new("/data/my street");
+            let out = Path::new("/runs/it's here");
+            for text in [
+                commands_txt(dataset, &plan, 15.0, 90, out, None),
+                commands_txt(dataset, &plan, 15.0, 90, out, Some(&rows)),
+            ] {
+                let mut commands = 0;
+                for line in text
+                    .lines()
+                    .filter(|l| !l.is_empty() && !l.starts_with('#'))
+                {
+                    let words = shlex::split(line).unwrap_or_else(|| panic!("unquoted: {line}"));
+                    assert_eq!(words[0], "reloc", "{line}");
+                    let os: Vec<std::ffi::OsString> = words.iter().map(Into::into).collect();
+                    let (rewritten, warnings) = crate::compat::rewrite(os.clone());
+                    assert!(warnings.is_empty(), "{line}: {warnings:?}");
+                    assert_eq!(rewritten, os);
+                    if let Err(e) = crate::Cli::try_parse_from(&words) {
+                        panic!("{line}\n{e}");
+                    }
+                    commands += 1;
+                }
+                assert!(commands >= 8, "{text}");
+            }
+            let full = commands_txt(dataset, &plan, 15.0, 90, out, Some(&rows));
+            let localize = full.matches("localize --dataset").count();
+            // Without ImageNet weights one row (GeM of the trained backbone, read as the NN's
+            // pose) has no single command and says so.
+            let without = usize::from(!imagenet);
+            assert_eq!(localize + without, rows.len(), "{full}");
+            assert_eq!(full.matches(" --pred ").count(), localize, "{full}");
+            // The labels `reloc eval` reports are the table's.
+            let eval = full
+                .lines()
+                .find(|l| l.contains(" eval --pred "))
+                .expect("an eval line");
+            let words = shlex::split(eval).unwrap();
+            let labels: Vec<&str> = words
+                .windows(2)
+                .filter(|w| w[0] == "--pred")
+                .filter_map(|w| w[1].split_once('=').map(|(label, _)| label))
+                .collect();
+            let expected: Vec<String> = rows
+                .iter()
+                .filter(|r| !(r.model.is_none() && r.nn == Nn::BackboneGem))
+                .map(|r| r.label())
+                .collect();
+            assert_eq!(labels, expected);
+            assert_eq!(full.contains("--seven-scenes kinect"), kinect);
+            assert_eq!(full.contains("--skip-bad"), kinect);
+        }
+    }
 }

@@ -10,6 +10,7 @@ use reloc_pipeline::split::{write_split, FrameRanges};
 #[derive(Args, Debug)]
 pub struct SplitArgs {
     /// Source dataset (any layout).
+    #[arg(long)]
     pub dataset: PathBuf,
     /// Training frames: index ranges in the dataset's frame order, e.g. `0-599` or `0-99,200-299`
     /// (inclusive).

@@ -10,6 +10,7 @@ use reloc_pipeline::check::{self, CheckOptions};
 #[derive(Args, Debug)]
 pub struct SynthCheckArgs {
     /// Dataset with per-frame depth (7-Scenes, reloc layout, ...).
+    #[arg(long)]
     pub dataset: PathBuf,
     /// Frame offsets k to test.
     #[arg(long, value_delimiter = ',', default_values_t = vec![5, 10, 20, 40])]

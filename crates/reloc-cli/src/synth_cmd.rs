@@ -20,13 +20,13 @@ pub struct SynthArgs {
     pub depth: PathBuf,
     /// `in` (In-Distribution), `out` (Out-of-Distribution, paper values), `auto`
     /// (Out-of-Distribution with spreads estimated from the training poses).
-    #[arg(long, value_enum, default_value_t = ViewMode::Out)]
+    #[arg(long = "synth", value_enum, default_value_t = ViewMode::Out)]
     pub mode: ViewMode,
     /// Synthetic views per training image.
     #[arg(long, default_value_t = 1)]
     pub per_image: usize,
     /// `outdoor` or `indoor` paper values (default: outdoor when the scene spans > 20 m).
-    #[arg(long, value_parser = crate::scene_preset_parser())]
+    #[arg(long = "scene", value_parser = crate::scene_preset_parser())]
     pub preset: Option<ScenePreset>,
     /// Output folder: the synthetic views, masks, poses and a contact sheet.
     #[arg(long)]

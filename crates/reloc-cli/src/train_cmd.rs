@@ -77,7 +77,7 @@ pub struct TrainArgs {
     #[arg(long, value_enum)]
     pub head: Option<HeadKind>,
     /// `outdoor` or `indoor` synthesis values (default by scene size).
-    #[arg(long, value_parser = crate::scene_preset_parser())]
+    #[arg(long = "scene", value_parser = crate::scene_preset_parser())]
     pub scene_preset: Option<ScenePreset>,
     /// Output folder: the checkpoint, `state.json`, the training config and curves.
     #[arg(long)]

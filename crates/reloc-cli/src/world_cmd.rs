@@ -17,7 +17,7 @@ pub enum WorldCommand {
 #[derive(Args, Debug, Clone)]
 pub struct GenerateArgs {
     /// Built-in world: `street` (Cambridge Street bias) or `room` (7-Scenes-like).
-    #[arg(long, value_enum, default_value_t = WorldPreset::Street)]
+    #[arg(long = "world", value_enum, default_value_t = WorldPreset::Street)]
     pub preset: WorldPreset,
     /// Seed of every random choice: the same seed gives the same output.
     #[arg(long, default_value_t = 0)]

@@ -107,7 +107,7 @@ const DEPTH_FROM_DATASET: Cmd = Cmd {
     out_is_file: false,
 };
 const INDEX: Cmd = Cmd {
-    args: "index build {d} --descriptor histogram --out {o}",
+    args: "index build --dataset {d} --descriptor histogram --out {o}",
     artefact: "",
     out_is_file: true,
 };
@@ -122,7 +122,7 @@ const LOCALIZE_PNP: Cmd = Cmd {
     out_is_file: false,
 };
 const SYNTH: Cmd = Cmd {
-    args: "synth --dataset {d} --depth {depth} --mode out --per-image 1 --out {o}",
+    args: "synth --dataset {d} --depth {depth} --synth out --per-image 1 --out {o}",
     artefact: "dataset.json",
     out_is_file: false,
 };

@@ -239,3 +239,37 @@ fn conflicting_flags_are_refused() {
         assert!(err.contains("cannot be used with"), "{args:?}: {err}");
     }
 }
+
+/// Earlier spellings (`analyze DATASET`, `demo --preset`, `synth --mode`, `--scene-preset`)
+/// still read, each with a warning that names today's spelling.
+#[test]
+fn earlier_spellings_warn_and_still_work() {
+    let (code, err) = reloc(&["analyze", "/no/such/dataset"]);
+    assert_ne!(code, 2, "parsed as before: {err}");
+    assert!(
+        err.contains("reloc analyze --dataset DATASET") && err.contains("/no/such/dataset"),
+        "{err}"
+    );
+    let (code, err) = reloc(&["demo", "--preset", "city", "--out", "/no/o"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("is now `--world`") && err.contains("street, room"),
+        "{err}"
+    );
+    let (code, err) = reloc(&[
+        "synth",
+        "--dataset",
+        "/no/such",
+        "--depth",
+        "/no/d",
+        "--mode",
+        "sideways",
+        "--out",
+        "/no/o",
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("is now `--synth`") && err.contains("sideways"),
+        "{err}"
+    );
+}

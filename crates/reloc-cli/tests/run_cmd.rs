@@ -184,11 +184,7 @@ fn run_on_real_redkitchen_frames() {
         "--out",
         split.to_str().unwrap(),
     ]);
-    let out = run_quick(
-        &split,
-        &dir.path().join("run"),
-        &["--scene-preset", "indoor"],
-    );
+    let out = run_quick(&split, &dir.path().join("run"), &["--scene", "indoor"]);
     assert!(out.contains("depth dataset + densify"), "{out}");
 }
 

@@ -113,7 +113,7 @@ fn a_full_disk_is_one_error_naming_the_file_and_leaves_nothing_partial() {
     // (command line with OUT for the output, the file it writes last)
     let cases: Vec<(String, &str)> = vec![
         (
-            "world generate --preset street --size 96x54 --frames 40,6 --out OUT".into(),
+            "world generate --world street --size 96x54 --frames 40,6 --out OUT".into(),
             "dataset.json",
         ),
         (
@@ -121,12 +121,12 @@ fn a_full_disk_is_one_error_naming_the_file_and_leaves_nothing_partial() {
             "depth.json",
         ),
         (
-            format!("synth --dataset {ws} --depth {ds} --mode out --per-image 1 --out OUT"),
+            format!("synth --dataset {ws} --depth {ds} --synth out --per-image 1 --out OUT"),
             "dataset.json",
         ),
         (format!("analyze {ws} --out OUT"), "trajectory.png"),
         (
-            format!("index build {ws} --descriptor histogram --out OUT/index.json"),
+            format!("index build --dataset {ws} --descriptor histogram --out OUT/index.json"),
             "index.json",
         ),
         (

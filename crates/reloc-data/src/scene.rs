@@ -130,4 +130,10 @@ impl Scene {
     pub fn count(&self, split: Split) -> usize {
         self.split(split).count()
     }
+
+    /// Whether there are training frames and every one has its own depth (RGB-D, rendered
+    /// worlds, COLMAP dense maps).
+    pub fn train_frames_have_depth(&self) -> bool {
+        self.count(Split::Train) > 0 && self.split(Split::Train).all(|f| f.depth.is_some())
+    }
 }

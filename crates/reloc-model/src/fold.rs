@@ -15,7 +15,7 @@ use burn::nn::pool::MaxPool2d;
 use burn::nn::{BatchNorm, Relu};
 use burn::tensor::Tensor;
 
-use crate::backbone::{ResBlock, ResNet};
+use crate::resnet::{ResBlock, ResNet};
 use crate::mobilenet::{inverted_residual, relu6_if, ConvBn, InvertedResidual, MobileNetV2};
 
 /// `conv` followed by `bn` in evaluation mode as one convolution with a bias:

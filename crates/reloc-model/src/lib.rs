@@ -42,6 +42,7 @@ pub mod model;
 pub mod normalize;
 pub mod optim;
 pub mod pooling;
+pub mod resnet;
 pub mod rpr;
 pub mod weights;
 pub mod xfeat;

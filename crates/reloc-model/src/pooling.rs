@@ -70,6 +70,12 @@ impl Gem {
     }
 }
 
+/// Global average pooling: `[B, C, H, W] -> [B, C]`.
+pub fn global_avg_pool(features: Tensor<4>) -> Tensor<2> {
+    let [b, c, _, _] = features.dims();
+    features.flatten::<3>(2, 3).mean_dim(2).reshape([b, c]) // [B, C]
+}
+
 /// GeM with a fixed exponent: `[B, C, H, W] -> [B, C]`.
 pub fn gem(features: Tensor<4>, p: f64, eps: f64) -> Tensor<2> {
     let [b, c, h, w] = features.dims();

@@ -96,7 +96,7 @@ impl Default for DatasetRunOptions {
 /// `reconstruction.nvm`) or a COLMAP model (`sparse/0`, `sparse`, or the folder itself) in
 /// the dataset folder.
 pub fn default_sparse(scene: &Scene) -> Result<SparseSource> {
-    if crate::runner::train_frames_have_depth(scene) {
+    if scene.train_frames_have_depth() {
         return Ok(SparseSource::Dataset);
     }
     let root = if scene.root.is_dir() {

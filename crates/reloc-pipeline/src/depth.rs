@@ -122,6 +122,149 @@ pub(crate) fn sparse_source(spec: &SparseSource) -> Result<Sparse> {
     }
 }
 
+/// What fusing one frame needs (shared by the worker threads).
+struct Fuser<'a> {
+    scene: &'a Scene,
+    args: &'a DepthOptions,
+    out: &'a Path,
+    /// The dataset, as errors name it.
+    source: &'a str,
+    sparse: Sparse,
+    sim: SimulationConfig,
+    densify: EdgeAwareDensify,
+    external: Option<Box<dyn reloc_depth::DensePrior>>,
+    align: AlignConfig,
+    /// Metres per unit of the written 16-bit maps.
+    scale_m: f64,
+    /// Every `preview_step`-th frame goes into the preview sheet.
+    preview_step: usize,
+    progress: &'a dyn Progress,
+}
+
+impl Fuser<'_> {
+    /// Reads frame `k`'s files (an error here is a bad file, which stops the stage), fuses and
+    /// writes its map.
+    fn frame(&self, k: usize, f: &Frame) -> std::result::Result<Made, Failure> {
+        let short = self
+            .args
+            .short_side
+            .unwrap_or(f.camera.width.min(f.camera.height));
+        let (rgb, cam) =
+            load_rgb_resized(&f.image_path, &f.camera, short).map_err(Failure::file)?;
+        let own = match &f.depth {
+            Some(_) => Some(
+                load_frame_depth(f)
+                    .map_err(Failure::file)?
+                    .resized_nearest(cam.width, cam.height),
+            ),
+            None => None,
+        };
+        self.fuse(k, f, &rgb, cam, own.as_ref())
+            .map_err(|e| match e {
+                crate::PipelineError::Io { .. } | crate::PipelineError::Image { .. } => {
+                    Failure::Write(e)
+                }
+                e => Failure::Frame(e),
+            })
+    }
+
+    /// The sparse map of frame `f` from the configured source.
+    fn sparse_map(
+        &self,
+        f: &Frame,
+        rgb: &image::RgbImage,
+        cam: &reloc_geometry::PinholeCamera,
+        own: Option<&reloc_geometry::DepthMap>,
+        rng: &mut rand_chacha::ChaCha8Rng,
+    ) -> Result<reloc_geometry::DepthMap> {
+        Ok(match &self.sparse {
+            Sparse::Dataset => own.cloned().with_context(|| {
+                format!(
+                    "{}: frame {} has no depth (--sparse dataset)",
+                    self.scene.root.display(),
+                    f.name
+                )
+            })?,
+            Sparse::Simulate => {
+                let exact = own.with_context(|| {
+                    format!("frame {} has no exact depth to simulate from", f.name)
+                })?;
+                simulate_sparse(exact, rgb, &self.sim, rng)
+            }
+            Sparse::Points(map) => {
+                let pts = map
+                    .get(&stem(&f.name))
+                    .with_context(|| format!("frame {} is not in the SfM model", f.name))?;
+                depth_from_points(pts, cam, &f.pose)
+            }
+        })
+    }
+
+    /// Fuses frame `k` (sparse map, dense prior, alignment), writes its map and reports it.
+    fn fuse(
+        &self,
+        k: usize,
+        f: &Frame,
+        rgb: &image::RgbImage,
+        cam: reloc_geometry::PinholeCamera,
+        own: Option<&reloc_geometry::DepthMap>,
+    ) -> Result<Made> {
+        let args = self.args;
+        let mut rng =
+            rand_chacha::ChaCha8Rng::seed_from_u64(reloc_geometry::seed::mix(args.seed, k as u64));
+        let sparse_map = self.sparse_map(f, rgb, &cam, own, &mut rng)?;
+        let prior = match (&args.dense, &self.external) {
+            (DenseSource::None, _) => None,
+            (DenseSource::Densify, _) => Some(self.densify.predict(&f.name, rgb, &sparse_map)?),
+            (DenseSource::Simulate, _) => {
+                let exact = own.with_context(|| {
+                    format!(
+                        "frame {} has no exact depth to simulate a prior from",
+                        f.name
+                    )
+                })?;
+                Some(simulate_prior(exact, &self.sim, &mut rng))
+            }
+            (_, Some(ext)) => Some(ext.predict(&f.name, rgb, &sparse_map)?),
+            _ => None,
+        };
+        let (fused, mut report) = match prior {
+            Some(p) => {
+                let (fused, rep) = fuse(&sparse_map, &p, &self.align)
+                    .with_context(|| format!("fusing {}", f.name))?;
+                (fused, serde_json::to_value(&rep).unwrap_or_default())
+            }
+            None => (
+                sparse_map.clone(),
+                json!({"sparse_fraction": sparse_map.valid_fraction()}),
+            ),
+        };
+        if let Some(exact) = own {
+            if !matches!(self.sparse, Sparse::Dataset) || args.dense != DenseSource::None {
+                let (med, mean, cov) = depth_error(&fused, exact);
+                report["error_vs_dataset_depth"] =
+                    json!({"median_rel": med, "mean_rel": mean, "coverage": cov});
+            }
+        }
+        let file = DepthSet::file_for(&f.name);
+        let path = reloc_data::safe_path::output_path(self.out, &file, self.source)?;
+        fs::save_image(&fused.to_u16(self.scale_m), &path)?;
+        self.progress.inc();
+        let tiles = k
+            .is_multiple_of(self.preview_step)
+            .then(|| vec![rgb.clone(), depth_image(&sparse_map), depth_image(&fused)]);
+        Ok((
+            DepthSetFrame {
+                name: f.name.clone(),
+                file,
+                camera: cam,
+                report,
+            },
+            tiles,
+        ))
+    }
+}
+
 /// Fuses depth for the frames of `scene` that `args.split` admits and writes the depth set into
 /// `out` (`depth.json`, `maps/`, `preview.png`: colour | sparse | fused).
 pub fn run(
@@ -159,120 +302,31 @@ pub fn run(
             args.split
         );
     }
-    let sparse = sparse_source(&args.sparse)?;
-    let sim = SimulationConfig::default();
-    let densify = EdgeAwareDensify::default();
-    let external: Option<Box<dyn reloc_depth::DensePrior>> = external_prior(&args.dense)?;
+    let fuser = Fuser {
+        scene,
+        args,
+        out,
+        source: &source,
+        sparse: sparse_source(&args.sparse)?,
+        sim: SimulationConfig::default(),
+        densify: EdgeAwareDensify::default(),
+        external: external_prior(&args.dense)?,
+        align: AlignConfig::default(),
+        // Fused maps are written at 1 mm per unit (65 m range); see docs/formats.md.
+        scale_m: 0.001,
+        preview_step: (frames.len() / 6).max(1),
+        progress,
+    };
+    let scale_m = fuser.scale_m;
     // The manifest is written last; an earlier one goes first, so that a run killed while it
     // rewrites the maps never leaves a manifest beside half-written maps.
     fs::remove_file_if_present(&out.join(depth_set::MANIFEST))?;
     fs::create_dir_all(&out.join("maps"))?;
-    // Fused maps are written at 1 mm per unit (65 m range); see docs/formats.md.
-    let scale_m = 0.001;
     progress.start("fusing depth", frames.len() as u64);
-    let align = AlignConfig::default();
-    let preview_step = (frames.len() / 6).max(1);
     let results: Vec<std::result::Result<Made, Failure>> = frames
         .par_iter()
         .enumerate()
-        .map(|(k, f)| -> std::result::Result<Made, Failure> {
-            let short = args
-                .short_side
-                .unwrap_or(f.camera.width.min(f.camera.height));
-            // The frame's files: an error here is a bad file, which stops the stage.
-            let (rgb, cam) =
-                load_rgb_resized(&f.image_path, &f.camera, short).map_err(Failure::file)?;
-            let own = match &f.depth {
-                Some(_) => Some(
-                    load_frame_depth(f)
-                        .map_err(Failure::file)?
-                        .resized_nearest(cam.width, cam.height),
-                ),
-                None => None,
-            };
-            (|| -> Result<Made> {
-                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(reloc_geometry::seed::mix(
-                    args.seed, k as u64,
-                ));
-                let sparse_map = match &sparse {
-                    Sparse::Dataset => own.clone().with_context(|| {
-                        format!(
-                            "{}: frame {} has no depth (--sparse dataset)",
-                            scene.root.display(),
-                            f.name
-                        )
-                    })?,
-                    Sparse::Simulate => {
-                        let exact = own.as_ref().with_context(|| {
-                            format!("frame {} has no exact depth to simulate from", f.name)
-                        })?;
-                        simulate_sparse(exact, &rgb, &sim, &mut rng)
-                    }
-                    Sparse::Points(map) => {
-                        let pts = map
-                            .get(&stem(&f.name))
-                            .with_context(|| format!("frame {} is not in the SfM model", f.name))?;
-                        depth_from_points(pts, &cam, &f.pose)
-                    }
-                };
-                let prior = match (&args.dense, &external) {
-                    (DenseSource::None, _) => None,
-                    (DenseSource::Densify, _) => {
-                        Some(densify.predict(&f.name, &rgb, &sparse_map)?)
-                    }
-                    (DenseSource::Simulate, _) => {
-                        let exact = own.as_ref().with_context(|| {
-                            format!(
-                                "frame {} has no exact depth to simulate a prior from",
-                                f.name
-                            )
-                        })?;
-                        Some(simulate_prior(exact, &sim, &mut rng))
-                    }
-                    (_, Some(ext)) => Some(ext.predict(&f.name, &rgb, &sparse_map)?),
-                    _ => None,
-                };
-                let (fused, mut report) = match prior {
-                    Some(p) => {
-                        let (fused, rep) = fuse(&sparse_map, &p, &align)
-                            .with_context(|| format!("fusing {}", f.name))?;
-                        (fused, serde_json::to_value(&rep).unwrap_or_default())
-                    }
-                    None => (
-                        sparse_map.clone(),
-                        json!({"sparse_fraction": sparse_map.valid_fraction()}),
-                    ),
-                };
-                if let Some(exact) = &own {
-                    if !matches!(sparse, Sparse::Dataset) || args.dense != DenseSource::None {
-                        let (med, mean, cov) = depth_error(&fused, exact);
-                        report["error_vs_dataset_depth"] =
-                            json!({"median_rel": med, "mean_rel": mean, "coverage": cov});
-                    }
-                }
-                let file = DepthSet::file_for(&f.name);
-                let path = reloc_data::safe_path::output_path(out, &file, &source)?;
-                fs::save_image(&fused.to_u16(scale_m), &path)?;
-                progress.inc();
-                let tiles = (k % preview_step == 0)
-                    .then(|| vec![rgb.clone(), depth_image(&sparse_map), depth_image(&fused)]);
-                Ok((
-                    DepthSetFrame {
-                        name: f.name.clone(),
-                        file,
-                        camera: cam,
-                        report,
-                    },
-                    tiles,
-                ))
-            })()
-            .map_err(|e| match e {
-                crate::PipelineError::Io { .. } | crate::PipelineError::Image { .. } => {
-                    Failure::Write(e)
-                }
-                e => Failure::Frame(e),
-            })
-        })
+        .map(|(k, f)| fuser.frame(k, f))
         .collect();
     progress.finish();
     let mut set = DepthSet::new(scale_m, args.sparse.to_string(), args.dense.to_string());

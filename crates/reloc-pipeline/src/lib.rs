@@ -20,7 +20,10 @@
 //! File I/O happens in the stage functions named above (which write their artefacts) and in
 //! [`plots`] and [`sheet`]'s callers; the computations themselves are in the stage crates.
 
+#![warn(clippy::too_many_lines)]
+
 pub mod analyze;
+pub mod answer;
 pub mod check;
 pub mod dataset_run;
 pub mod demo;

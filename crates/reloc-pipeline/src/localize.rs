@@ -13,39 +13,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{bail, ensure, fs, Context, Result};
 use crate::options::Retrieval;
 
-/// One localised query.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct Localized {
-    pub name: String,
-    pub nn: String,
-    pub pose: Pose,
-    /// What the geometric refinement did (`None`: not refined).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub refine: Option<reloc_refine::Refinement>,
-}
-
-/// Localised queries in the documented reloc predictions format (`reloc eval` reads it).
-pub fn predictions_json(loc: &[Localized]) -> String {
-    reloc_eval::formats::format_reloc_json(&pose_entries(loc))
-}
-
-fn pose_entries(loc: &[Localized]) -> Vec<reloc_eval::PoseEntry> {
-    loc.iter()
-        .map(|l| reloc_eval::PoseEntry {
-            name: l.name.clone(),
-            pose: l.pose,
-            nn: Some(l.nn.clone()),
-            line: None,
-            refine: l.refine.as_ref().map(|r| reloc_eval::RefineNote {
-                status: if r.refined { "refined" } else { "fallback" }.into(),
-                reason: r.reason.clone(),
-                matches: r.matches,
-                inliers: r.inliers,
-                rmse_px: r.rmse_px,
-            }),
-        })
-        .collect()
-}
+pub use crate::answer::{pose_entries, predictions_json, Localized};
 
 /// Throughput split as in the supplementary's speed analysis.
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]

@@ -11,8 +11,8 @@ use reloc_geometry::{DepthMap, PinholeCamera};
 use reloc_refine::{Descriptors, Detector, Features, MapFeatures, RefineConfig};
 use serde::{Deserialize, Serialize};
 
+use crate::answer::Localized;
 use crate::error::{bail, Context, Result};
-use crate::localize::Localized;
 use crate::progress::Progress;
 
 /// Where the map images' metric depth comes from.
@@ -755,7 +755,7 @@ impl Refiner {
 /// dataset's own when every training frame has it, else a `depth/` folder written by `reloc
 /// depth` beside the dataset, else an error that says what to pass.
 pub fn default_map_depth(scene: &Scene, dataset: &Path) -> Result<MapDepth> {
-    if crate::runner::train_frames_have_depth(scene) {
+    if scene.train_frames_have_depth() {
         return Ok(MapDepth::Dataset);
     }
     for dir in [dataset.join("depth"), dataset.join("../depth")] {

@@ -125,6 +125,39 @@ pub fn engine_for(
     Ok((SynthEngine::new(views, &up, in_dist, ood, synth), preset))
 }
 
+/// Every view's file stem, from its anchor's name, checked before any work (a name from the
+/// dataset never chooses where a view is written; two views never write one file): `None` for
+/// an anchor left out with `args.skip_bad` (its reason in the second list).
+fn view_stems(
+    views: &[reloc_synth::TrainingView],
+    args: &SynthOptions,
+    out: &Path,
+    source: &str,
+) -> Result<(Vec<Option<String>>, Vec<String>)> {
+    let mut names = reloc_data::safe_path::OutputNames::default();
+    let mut skipped = Vec::new();
+    let mut stems: Vec<Option<String>> = Vec::with_capacity(views.len());
+    for v in views {
+        let stem = reloc_data::name_stem(&v.name).replace('/', "_");
+        let checked = reloc_data::safe_path::check_name(&v.name, source).and_then(|()| {
+            (0..args.per_image).try_for_each(|k| {
+                let file = format!("images/{stem}_synth{k:02}.png");
+                let p = reloc_data::safe_path::output_path(out, &file, source)?;
+                names.claim(&p, &v.name, source)
+            })
+        });
+        match checked {
+            Ok(()) => stems.push(Some(stem)),
+            Err(e) if args.skip_bad => {
+                skipped.push(e.to_string());
+                stems.push(None);
+            }
+            Err(e) => return Err(e.into()),
+        }
+    }
+    Ok((stems, skipped))
+}
+
 /// Writes `args.per_image` synthetic views per training view of `scene` (its fused depth in
 /// `depth_dir`) into `out`: `images/`, `masks/`, `dataset.json` (reloc layout), `views.json`
 /// (anchor, sources, filled fraction), `synth_config.json` and `contact_sheet.png`
@@ -150,30 +183,8 @@ pub fn write_views(
             depth_dir.display()
         ));
     }
-    // Every view's file name, from its anchor's name, checked before any work (a name from the
-    // dataset never chooses where a view is written; two views never write one file).
     let source = depth_dir.join(depth_set::MANIFEST).display().to_string();
-    let mut names = reloc_data::safe_path::OutputNames::default();
-    let mut skipped = Vec::new();
-    let mut stems: Vec<Option<String>> = Vec::with_capacity(engine.views.len());
-    for v in &engine.views {
-        let stem = reloc_data::name_stem(&v.name).replace('/', "_");
-        let checked = reloc_data::safe_path::check_name(&v.name, &source).and_then(|()| {
-            (0..args.per_image).try_for_each(|k| {
-                let file = format!("images/{stem}_synth{k:02}.png");
-                let p = reloc_data::safe_path::output_path(out, &file, &source)?;
-                names.claim(&p, &v.name, &source)
-            })
-        });
-        match checked {
-            Ok(()) => stems.push(Some(stem)),
-            Err(e) if args.skip_bad => {
-                skipped.push(e.to_string());
-                stems.push(None);
-            }
-            Err(e) => return Err(e.into()),
-        }
-    }
+    let (stems, skipped) = view_stems(&engine.views, args, out, &source)?;
     let jobs: Vec<(usize, usize)> = (0..engine.views.len())
         .filter(|&i| stems[i].is_some())
         .flat_map(|i| (0..args.per_image).map(move |k| (i, k)))
