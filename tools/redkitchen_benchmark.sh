@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The real-data run of BENCHMARKS.md (issues 6 and 10): 7-Scenes redkitchen seq-01, frames 0-599
+# The real-data run of docs/experiments/redkitchen.md (issues 6 and 10): 7-Scenes redkitchen seq-01, frames 0-599
 # as the map/training part and 700-999 as the test part (the 100-frame gap keeps the test
 # trajectory away from the last training poses), the RGB-D depth filled by the built-in densifier
 # at 120x90, torchvision's ImageNet MobileNetV2 frozen with the `cpu` preset's correlation head

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The refinement's measurements of BENCHMARKS.md (issue 30): real redkitchen seq-01, map frames
+# The refinement's measurements of docs/experiments/refinement.md (issue 30): real redkitchen seq-01, map frames
 # 0-599 and test frames 700-999, retrieval (GeM on the ImageNet MobileNetV2, top 3) refined by PnP
 # with each kind of local feature, against three ground truths: the dataset's own KinectFusion
 # poses, the SfM pseudo ground truth of Brachmann et al. (ICCV 2021) and their D-SLAM poses (the

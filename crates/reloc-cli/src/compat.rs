@@ -7,6 +7,7 @@
 //! | `synth` | `--preset outdoor\|indoor`, `--mode` | `--scene`, `--synth` |
 //! | `train`, `run`, `bench pipeline` | `--scene-preset` | `--scene` |
 //! | `localize` | `--refine-preset` | `--scene` |
+//! | `index build` | `--descriptor histogram\|thumbnail\|gem`, `--descriptor gem-weights` | `--retrieval`, `--gem-weights FILE` alone |
 //! | `analyze`, `synth-check`, `split`, `index build\|query` | the dataset as the first argument | `--dataset` |
 
 use std::ffi::OsString;
@@ -21,6 +22,7 @@ const RENAMED: &[(&str, &str, &str)] = &[
     ("run", "--scene-preset", "--scene"),
     ("bench pipeline", "--scene-preset", "--scene"),
     ("localize", "--refine-preset", "--scene"),
+    ("index build", "--descriptor", "--retrieval"),
 ];
 
 /// The commands that took the dataset as their first argument.
@@ -82,6 +84,18 @@ pub fn rewrite(args: Vec<OsString>) -> (Vec<OsString>, Vec<String>) {
         };
         if flag == "--dataset" {
             dataset_seen = true;
+        }
+        // `index build --descriptor gem-weights`: `--gem-weights FILE` alone says it now.
+        if command == "index build" && flag == "--descriptor" {
+            let inline = value.is_some();
+            let v = value.or_else(|| words.get(k + 1).copied().flatten());
+            if v == Some("gem-weights") {
+                warnings.push(
+                    "`reloc index build --descriptor gem-weights` is now `--gem-weights FILE` alone (the old spelling still works, for now)".into(),
+                );
+                k += if inline { 1 } else { 2 };
+                continue;
+            }
         }
         if let Some((_, old, new)) = RENAMED.iter().find(|(c, o, _)| *c == command && *o == flag) {
             warnings.push(format!(
@@ -172,6 +186,17 @@ mod tests {
         assert_eq!(
             rewritten("reloc train --preset cpu --scene-preset indoor"),
             ("reloc train --preset cpu --scene indoor".into(), 1)
+        );
+        assert_eq!(
+            rewritten("reloc index build --dataset d --descriptor gem-weights --gem-weights w.pth --out i"),
+            ("reloc index build --dataset d --gem-weights w.pth --out i".into(), 1)
+        );
+        assert_eq!(
+            rewritten("reloc index build --dataset d --descriptor=thumbnail --out i"),
+            (
+                "reloc index build --dataset d --retrieval=thumbnail --out i".into(),
+                1
+            )
         );
         assert_eq!(
             rewritten("reloc run --preset cpu-tokens --dataset d"),

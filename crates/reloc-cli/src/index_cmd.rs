@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use reloc_pipeline::index::{self, DescriptorSource, SavedIndex};
-use reloc_pipeline::options::{DescriptorKind, FrameSplit};
+use reloc_pipeline::options::{FrameSplit, Retrieval};
 
 #[derive(Subcommand, Debug)]
 pub enum IndexCommand {
@@ -23,19 +23,27 @@ pub struct BuildArgs {
     /// Images are resized to this short side before describing.
     #[arg(long, default_value_t = 90)]
     pub short_side: u32,
-    /// Descriptor: `histogram` (weight-free spatial colour histogram, default), `thumbnail`
-    /// (weight-free tiny image), `gem` (GeM on the backbone of `--model`, a `reloc train`
-    /// output folder) or `gem-weights` (GeM on a torchvision ResNet from `--gem-weights`, the
-    /// paper's off-the-shelf retrieval).
-    #[arg(long, value_enum, default_value_t = DescriptorKind::Histogram)]
-    pub descriptor: DescriptorKind,
-    /// For `--descriptor gem`: the training output folder.
+    /// Retrieval, as `reloc localize --retrieval` names it: `histogram` (weight-free spatial
+    /// colour histogram, default), `thumbnail` (weight-free tiny image), `gem` (GeM on the
+    /// trained backbone of `--model`) or `imagenet` (GeM on torchvision's ImageNet
+    /// MobileNetV2, fed at `--gem-scale` times the image size). (`oracle` needs the queries'
+    /// true poses: `reloc localize` only.)
+    #[arg(long, value_enum, default_value_t = Retrieval::Histogram)]
+    pub retrieval: Retrieval,
+    /// For `--retrieval gem`: the training output folder.
     #[arg(long)]
     pub model: Option<PathBuf>,
-    /// For `--descriptor gem-weights`: torchvision weights (`.pth` or `.safetensors`).
+    /// For `--retrieval imagenet`: the MobileNetV2 weights file (default: searched).
     #[arg(long)]
+    pub imagenet_weights: Option<PathBuf>,
+    /// For `--retrieval imagenet`: the network's input is the image size times this.
+    #[arg(long, default_value_t = 2.0)]
+    pub gem_scale: f64,
+    /// Off-the-shelf GeM retrieval (the paper's): torchvision ResNet weights (`.pth` or
+    /// `.safetensors`); takes the place of `--retrieval`.
+    #[arg(long, conflicts_with = "retrieval")]
     pub gem_weights: Option<PathBuf>,
-    /// For `--descriptor gem-weights`: the ResNet depth of the weights (18, 34, 50, 101, 152).
+    /// For `--gem-weights`: the ResNet depth of the weights (18, 34, 50, 101, 152).
     #[arg(long, default_value_t = 50)]
     pub gem_depth: u32,
     /// Output file (JSON: names, descriptors and the config that made them).
@@ -57,6 +65,10 @@ pub struct QueryArgs {
     /// Write the neighbour lists here (JSON) instead of printing.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Also write them as hloc retrieval pairs (`query db` per line, best first), which
+    /// `reloc localize --pairs` and hloc read.
+    #[arg(long)]
+    pub pairs: Option<PathBuf>,
 }
 
 pub fn run(cmd: &IndexCommand) -> Result<()> {
@@ -64,8 +76,10 @@ pub fn run(cmd: &IndexCommand) -> Result<()> {
         IndexCommand::Build(a) => {
             // Options first, before any image is read.
             let source = DescriptorSource::new(
-                a.descriptor,
+                a.retrieval,
                 a.model.as_deref(),
+                a.imagenet_weights.as_deref(),
+                a.gem_scale,
                 a.gem_weights.as_deref(),
                 a.gem_depth,
             )?;
@@ -89,6 +103,19 @@ pub fn run(cmd: &IndexCommand) -> Result<()> {
             let lists = saved
                 .query(&scene, a.k)
                 .with_context(|| format!("querying {}", a.index.display()))?;
+            if let Some(p) = &a.pairs {
+                let named: Vec<(String, Vec<String>)> = lists
+                    .iter()
+                    .map(|l| {
+                        (
+                            l.query.clone(),
+                            l.neighbours.iter().map(|n| n.name.clone()).collect(),
+                        )
+                    })
+                    .collect();
+                std::fs::write(p, reloc_data::pairs::format_pairs(&named))
+                    .with_context(|| format!("writing {}", p.display()))?;
+            }
             let text = serde_json::to_string_pretty(&lists)?;
             match &a.out {
                 Some(p) => {

@@ -58,6 +58,11 @@ pub struct LocalizeArgs {
     /// paper, which uses K = 1; see `localize`'s docs for the fusion rule).
     #[arg(long, default_value_t = 1)]
     pub top_k: usize,
+    /// hloc retrieval pairs (`query db` per line, best first, as hloc's `pairs_from_retrieval`
+    /// writes them from NetVLAD or AP-GeM): each query's NN list, in place of `--retrieval`.
+    /// Names are the dataset's frame names (`reloc index query --pairs` writes such a file).
+    #[arg(long, conflicts_with_all = ["retrieval", "gem_weights", "random_nn"])]
+    pub pairs: Option<PathBuf>,
     /// For `--retrieval oracle`: the largest rotation (°) between query and oracle NN.
     #[arg(long, default_value_t = 30.0)]
     pub oracle_max_rotation_deg: f64,
@@ -115,6 +120,10 @@ pub fn retrieval_of(args: &LocalizeArgs) -> Retrieval {
     if args.model.is_some() {
         return Retrieval::Gem;
     }
+    if args.pairs.is_some() {
+        // The pairs give the NNs; no retrieval runs.
+        return Retrieval::Histogram;
+    }
     if args.imagenet_weights.is_some() {
         return Retrieval::Imagenet;
     }
@@ -152,6 +161,7 @@ pub fn run(args: &LocalizeArgs) -> Result<()> {
         gem_depth: args.gem_depth,
         top_k: args.top_k,
         oracle_max_rotation_deg: args.oracle_max_rotation_deg,
+        pairs: args.pairs.clone(),
         seed: args.seed,
         refine: None,
     };

@@ -107,7 +107,7 @@ const DEPTH_FROM_DATASET: Cmd = Cmd {
     out_is_file: false,
 };
 const INDEX: Cmd = Cmd {
-    args: "index build --dataset {d} --descriptor histogram --out {o}",
+    args: "index build --dataset {d} --retrieval histogram --out {o}",
     artefact: "",
     out_is_file: true,
 };

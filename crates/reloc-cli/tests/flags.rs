@@ -159,10 +159,10 @@ fn bad_flags_fail_before_any_work() {
                 "/no/such",
                 "--out",
                 "/no/o",
-                "--descriptor",
+                "--retrieval",
                 "sift",
             ],
-            "histogram, thumbnail, gem, gem-weights",
+            "gem, imagenet, histogram, thumbnail, oracle",
         ),
         (
             &["world", "generate", "--out", "/no/o", "--size", "4x4"],

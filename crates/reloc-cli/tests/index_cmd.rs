@@ -68,3 +68,85 @@ fn index_build_and_query_on_a_tiny_world() {
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("not a reloc index"));
 }
+
+/// `reloc index query --pairs` writes hloc retrieval pairs; `reloc localize --pairs` takes each
+/// query's NN from such a file (as from NetVLAD's): every answer is its first pair's map image.
+#[test]
+fn hloc_pairs_out_of_index_query_and_into_localize() {
+    let dir = tempfile::tempdir().unwrap();
+    let world = dir.path().join("world");
+    let index = dir.path().join("index.json");
+    let pairs = dir.path().join("pairs.txt");
+    let w = world.to_str().unwrap();
+    reloc(&[
+        "world", "generate", "--world", "street", "--size", "64x36", "--frames", "8,6", "--out", w,
+    ]);
+    reloc(&[
+        "index",
+        "build",
+        "--dataset",
+        w,
+        "--retrieval",
+        "thumbnail",
+        "--short-side",
+        "36",
+        "--out",
+        index.to_str().unwrap(),
+    ]);
+    reloc(&[
+        "index",
+        "query",
+        "--dataset",
+        w,
+        "--index",
+        index.to_str().unwrap(),
+        "--k",
+        "2",
+        "--pairs",
+        pairs.to_str().unwrap(),
+    ]);
+    let text = std::fs::read_to_string(&pairs).unwrap();
+    let lines: Vec<(&str, &str)> = text.lines().map(|l| l.split_once(' ').unwrap()).collect();
+    assert_eq!(lines.len(), 24, "12 queries x 2 neighbours:\n{text}");
+    let out = dir.path().join("loc");
+    reloc(&[
+        "localize",
+        "--dataset",
+        w,
+        "--pairs",
+        pairs.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let preds: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("predictions.json")).unwrap()).unwrap();
+    let preds = preds["predictions"]
+        .as_array()
+        .unwrap_or_else(|| preds.as_array().unwrap());
+    assert_eq!(preds.len(), 12);
+    for p in preds {
+        let q = p["name"].as_str().unwrap();
+        let first = lines.iter().find(|(lq, _)| *lq == q).unwrap().1;
+        assert_eq!(p["nn"].as_str().unwrap(), first, "{q}");
+    }
+    // A pair naming an image the map does not hold: an error naming the file and line.
+    std::fs::write(&pairs, format!("{} no/such.png\n", lines[0].0)).unwrap();
+    let bad = Command::new(env!("CARGO_BIN_EXE_reloc"))
+        .args([
+            "localize",
+            "--dataset",
+            w,
+            "--pairs",
+            pairs.to_str().unwrap(),
+            "--out",
+        ])
+        .arg(dir.path().join("loc2"))
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        err.contains("pairs.txt:1: field `db`") && err.contains("no/such.png"),
+        "{err}"
+    );
+}

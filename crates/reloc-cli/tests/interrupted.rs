@@ -309,6 +309,13 @@ fn killed_in_time_and_rerun_is_identical(
                         "{label}: a kill at {fraction} of the run left {} half-written",
                         p.display()
                     );
+                } else if p.to_string_lossy().ends_with("commands.txt")
+                    && String::from_utf8_lossy(bytes).ends_with(
+                        "# (the localisation and evaluation commands follow once the results stage has run)\n",
+                    )
+                {
+                    // Written whole at the start of a run and again, with the localisation
+                    // lines, once the results stage has run: the first, complete, is fine.
                 } else if let Some(want) = expected.get(p) {
                     assert!(
                         want == bytes,

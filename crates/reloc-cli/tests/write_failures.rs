@@ -126,7 +126,7 @@ fn a_full_disk_is_one_error_naming_the_file_and_leaves_nothing_partial() {
         ),
         (format!("analyze {ws} --out OUT"), "trajectory.png"),
         (
-            format!("index build --dataset {ws} --descriptor histogram --out OUT/index.json"),
+            format!("index build --dataset {ws} --retrieval histogram --out OUT/index.json"),
             "index.json",
         ),
         (

@@ -134,6 +134,18 @@ pub fn load_depth(source: &crate::DepthSource) -> Result<DepthMap, DataError> {
             })
         }
         crate::DepthSource::ColmapBin { path } => crate::colmap::read_depth_map(path),
+        crate::DepthSource::RawF32 {
+            path,
+            width,
+            height,
+            registration,
+        } => {
+            let d = crate::kapture::read_raw_depth(path, *width, *height)?;
+            Ok(match registration {
+                Some(r) => r.register(&d),
+                None => d,
+            })
+        }
     }
 }
 
@@ -155,7 +167,9 @@ pub fn load_frame_depth(frame: &crate::Frame) -> Result<DepthMap, DataError> {
     let depth_aspect = d.width as f64 / d.height.max(1) as f64;
     if d.width == 0 || d.height == 0 || (depth_aspect / image_aspect - 1.0).abs() > 0.02 {
         let path = match source {
-            crate::DepthSource::Png16 { path, .. } | crate::DepthSource::ColmapBin { path } => path,
+            crate::DepthSource::Png16 { path, .. }
+            | crate::DepthSource::ColmapBin { path }
+            | crate::DepthSource::RawF32 { path, .. } => path,
         };
         return Err(DataError::Image {
             path: path.clone(),

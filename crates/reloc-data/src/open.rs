@@ -20,6 +20,8 @@ pub enum Layout {
     SevenScenes,
     /// A COLMAP model (`cameras`, `images`, `points3D` as `.txt` or `.bin`).
     Colmap,
+    /// A kapture (`sensors/`, or `mapping/` and `query/`; formats 1.0 and 1.1).
+    Kapture,
 }
 
 /// Options of every reader, for [`open_with`].
@@ -69,13 +71,16 @@ pub fn detect_layout(path: &Path) -> Result<Layout, DataError> {
     if crate::sevenscenes::looks_like_scene(path) {
         return Ok(Layout::SevenScenes);
     }
+    if crate::kapture::looks_like_kapture(path) {
+        return Ok(Layout::Kapture);
+    }
     if colmap_model_dir(path).is_some() {
         return Ok(Layout::Colmap);
     }
     Err(DataError::Layout {
         path: path.to_path_buf(),
         message: "unrecognised dataset layout: expected dataset.json (reloc), dataset_train.txt/dataset_test.txt \
-                  (Cambridge Landmarks), seq-NN/frame-NNNNNN.pose.txt (7-Scenes) or cameras.txt/.bin (COLMAP)"
+                  (Cambridge Landmarks), seq-NN/frame-NNNNNN.pose.txt (7-Scenes), sensors/sensors.txt (kapture) or cameras.txt/.bin (COLMAP)"
             .into(),
     })
 }
@@ -107,6 +112,7 @@ pub fn open_with(path: &Path, options: &OpenOptions) -> Result<Scene, DataError>
             crate::colmap::open_scene(&dir)
                 .and_then(|s| inside_or_allowed(s, path, options, "images.txt/.bin"))
         }
+        Layout::Kapture => crate::kapture::open_kapture(path, options.skip_bad),
     }
 }
 

@@ -38,6 +38,16 @@ pub enum DepthSource {
     },
     /// A COLMAP dense depth map (`*.geometric.bin` / `*.photometric.bin`), metres.
     ColmapBin { path: PathBuf },
+    /// A kapture depth map: `width × height` little-endian float32, metres
+    /// ([`crate::kapture::read_raw_depth`]), reprojected into the colour camera on loading when
+    /// `registration` is given.
+    RawF32 {
+        path: PathBuf,
+        width: u32,
+        height: u32,
+        #[serde(default)]
+        registration: Option<Box<crate::registration::DepthRegistration>>,
+    },
 }
 
 /// One posed image.

@@ -12,10 +12,10 @@ use burn::nn::{BatchNormConfig, PaddingConfig2d, Relu};
 use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
-use crate::ModelError;
-use crate::resnet::conv;
 pub use crate::pooling::global_avg_pool;
+use crate::resnet::conv;
 pub use crate::resnet::{BlockKind, Downsample, ResBlock, ResNet};
+use crate::ModelError;
 
 /// Configuration of a torchvision-style ResNet backbone.
 ///
@@ -247,7 +247,6 @@ impl BackboneConfig {
         })
     }
 }
-
 
 /// A backbone of either family: `features` gives the last feature map `[B, C, h, w]`.
 // One per model: the size difference between the variants does not matter.

@@ -7,7 +7,7 @@
 //! — and an MLP regresses `(t, q)` from it. It is what frozen ImageNet features need to expose a
 //! relative rotation: the paper's pooled embedding hides the image shift, and a head that has to
 //! discover the matching itself from spatial tokens does not find it in a CPU budget
-//! (BENCHMARKS.md, issue 10, has the measurements). Correlation volumes are the usual input of
+//! (docs/experiments/retrieval-and-regressor.md, "The correlation head", has the measurements). Correlation volumes are the usual input of
 //! relative-pose and flow networks for the same reason.
 
 use burn::module::Module;

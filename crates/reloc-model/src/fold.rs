@@ -15,8 +15,8 @@ use burn::nn::pool::MaxPool2d;
 use burn::nn::{BatchNorm, Relu};
 use burn::tensor::Tensor;
 
-use crate::resnet::{ResBlock, ResNet};
 use crate::mobilenet::{inverted_residual, relu6_if, ConvBn, InvertedResidual, MobileNetV2};
+use crate::resnet::{ResBlock, ResNet};
 
 /// `conv` followed by `bn` in evaluation mode as one convolution with a bias:
 /// `W' = W·s`, `b' = (b − μ)·s + β`, with `s = γ / √(σ² + ε)` per output channel (γ, β the

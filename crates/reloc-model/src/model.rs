@@ -62,7 +62,7 @@ pub struct ModelConfig {
     /// a global average is nearly invariant to the horizontal image shift that a yaw rotation
     /// causes, so the relative yaw is only visible to a GAP network through border effects and
     /// warping holes — fine for the paper's 1200 GPU epochs, too slow to learn in a CPU budget
-    /// (see BENCHMARKS.md for the measurement behind the `cpu` preset's choice).
+    /// (see docs/experiments/retrieval-and-regressor.md for the measurement behind the `cpu` preset's choice).
     #[serde(default = "gap_grid")]
     pub embedding_grid: [usize; 2],
     /// Spatial tokens instead of one embedding per image ([`TokenConfig`]); `None` = the
@@ -82,7 +82,7 @@ fn gap_grid() -> [usize; 2] {
 /// (`[B, T, channels]`); the Transformer's learnt position encoding has one entry per (image,
 /// cell), a 2-D position encoding of query and NN tokens, and the regressors read the mean of
 /// the encoder's outputs. A pooled embedding is nearly invariant to the image shift a relative
-/// rotation causes; tokens keep where things are (BENCHMARKS.md has the measurement).
+/// rotation causes; tokens keep where things are (docs/experiments/retrieval-and-regressor.md has the measurement).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TokenConfig {

@@ -3,7 +3,7 @@
 //! burn's [`Adam`] composes each step from whole-tensor operations: for one parameter about a
 //! dozen passes over its elements (moments, square, bias corrections, square root, division,
 //! the update), several of them into fresh allocations, each on one thread. On the flex (CPU)
-//! backend that is a third or more of a head-only training step (`BENCHMARKS.md`, issue 14). [`FusedAdam`]
+//! backend that is a third or more of a head-only training step (`docs/experiments/training-speed.md`, "Adam in one pass"). [`FusedAdam`]
 //! computes the same update in one multi-threaded pass over the parameter, its gradient and
 //! its two moments, the way PyTorch's fused Adam does, with the same f32 operations in the same
 //! order as burn's: the parameters and moments are burn's to the bit.

@@ -74,7 +74,7 @@ pub fn run(
     };
     // With ImageNet weights the backbone is frozen and a step runs the correlation head on
     // cached features (~0.03 s), so the run affords 1,600 steps on one pool of synthetic views
-    // (rotation keeps improving with steps: BENCHMARKS.md); the weight-free preset trains the
+    // (rotation keeps improving with steps: docs/experiments/retrieval-and-regressor.md); the weight-free preset trains the
     // whole network on images (~0.7 s a step).
     let (epochs, steps) = if args.quick {
         (2, 4)

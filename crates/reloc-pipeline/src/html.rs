@@ -1,66 +1,39 @@
 //! `report.html`: the report as one self-contained page, made from the same Markdown as
-//! `report.md` (so the two cannot drift): headings, paragraphs, lists, tables (sortable by a
-//! click on a column head; numbers sort as numbers) and figures embedded as data URIs. No
-//! network, no external file. Only the Markdown the report uses is understood.
+//! `report.md` (so the two cannot drift) by pulldown-cmark (CommonMark with tables): tables
+//! sortable by a click on a column head (numbers sort as numbers) and figures embedded as data
+//! URIs. No network, no external file.
 
 use std::path::Path;
 
 use base64::Engine;
+use pulldown_cmark::{CowStr, Event, Options, Parser, Tag, TagEnd};
 
 /// The page for `markdown`, whose image links are relative to `dir`. An image that cannot be
 /// read is shown as its alt text with the reason.
 pub fn report_html(markdown: &str, title: &str, dir: &Path) -> String {
-    let mut body = String::new();
-    let lines: Vec<&str> = markdown.lines().collect();
-    let mut i = 0;
-    let mut para: Vec<String> = Vec::new();
-    let flush = |para: &mut Vec<String>, body: &mut String| {
-        if !para.is_empty() {
-            body.push_str(&format!("<p>{}</p>\n", para.join(" ")));
-            para.clear();
-        }
-    };
-    while i < lines.len() {
-        let line = lines[i].trim_end();
-        if line.trim().is_empty() {
-            flush(&mut para, &mut body);
-            i += 1;
-            continue;
-        }
-        if let Some((level, text)) = heading(line) {
-            flush(&mut para, &mut body);
-            body.push_str(&format!("<h{level}>{}</h{level}>\n", inline(text, dir)));
-            i += 1;
-            continue;
-        }
-        if line.starts_with('|') {
-            flush(&mut para, &mut body);
-            let start = i;
-            while i < lines.len() && lines[i].trim_start().starts_with('|') {
-                i += 1;
+    let mut events = Vec::new();
+    // An image's alt text is the text events up to its end: collected, then the image is one
+    // HTML event with the file embedded.
+    let mut open_image: Option<(String, String)> = None;
+    for event in Parser::new_ext(markdown, Options::ENABLE_TABLES) {
+        match (&mut open_image, event) {
+            (None, Event::Start(Tag::Image { dest_url, .. })) => {
+                open_image = Some((dest_url.to_string(), String::new()));
             }
-            body.push_str(&table(&lines[start..i], dir));
-            continue;
-        }
-        if let Some(item) = line.strip_prefix("- ") {
-            flush(&mut para, &mut body);
-            body.push_str("<ul>\n");
-            body.push_str(&format!("<li>{}</li>\n", inline(item, dir)));
-            i += 1;
-            while i < lines.len() {
-                match lines[i].trim_end().strip_prefix("- ") {
-                    Some(item) => body.push_str(&format!("<li>{}</li>\n", inline(item, dir))),
-                    None => break,
+            (Some((_, alt)), Event::Text(t) | Event::Code(t)) => alt.push_str(&t),
+            (Some(_), Event::End(TagEnd::Image)) => {
+                if let Some((file, alt)) = open_image.take() {
+                    events.push(Event::InlineHtml(CowStr::from(image(&alt, &file, dir))));
                 }
-                i += 1;
             }
-            body.push_str("</ul>\n");
-            continue;
+            (Some(_), _) => {}
+            // Raw HTML in the Markdown is shown as text, never run.
+            (None, Event::Html(h) | Event::InlineHtml(h)) => events.push(Event::Text(h)),
+            (None, e) => events.push(e),
         }
-        para.push(inline(line, dir));
-        i += 1;
     }
-    flush(&mut para, &mut body);
+    let mut body = String::new();
+    pulldown_cmark::html::push_html(&mut body, events.into_iter());
     format!(
         "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>{}</title>\n<style>{STYLE}</style>\n</head>\n<body>\n{body}<script>{SCRIPT}</script>\n</body>\n</html>\n",
         escape(title)
@@ -99,76 +72,11 @@ for (const table of document.querySelectorAll('table')) {
 }
 "#;
 
-fn heading(line: &str) -> Option<(usize, &str)> {
-    let level = line.chars().take_while(|c| *c == '#').count();
-    (1..=6)
-        .contains(&level)
-        .then(|| line[level..].strip_prefix(' '))
-        .flatten()
-        .map(|t| (level, t))
-}
-
-fn cells(row: &str) -> Vec<&str> {
-    let row = row.trim();
-    let row = row.strip_prefix('|').unwrap_or(row);
-    let row = row.strip_suffix('|').unwrap_or(row);
-    row.split('|').map(str::trim).collect()
-}
-
-fn table(rows: &[&str], dir: &Path) -> String {
-    let mut out = String::from("<table>\n<thead><tr>");
-    let head = rows.first().map(|r| cells(r)).unwrap_or_default();
-    for c in &head {
-        out.push_str(&format!("<th>{}</th>", inline(c, dir)));
-    }
-    out.push_str("</tr></thead>\n<tbody>\n");
-    let is_rule = |r: &str| {
-        cells(r)
-            .iter()
-            .all(|c| c.chars().all(|x| matches!(x, '-' | ':')))
-    };
-    for r in rows.iter().skip(1).filter(|r| !is_rule(r)) {
-        out.push_str("<tr>");
-        for c in cells(r) {
-            out.push_str(&format!("<td>{}</td>", inline(c, dir)));
-        }
-        out.push_str("</tr>\n");
-    }
-    out.push_str("</tbody>\n</table>\n");
-    out
-}
-
 fn escape(s: &str) -> String {
     s.replace('&', "&amp;")
         .replace('<', "&lt;")
         .replace('>', "&gt;")
         .replace('"', "&quot;")
-}
-
-/// Inline Markdown: images `![alt](file)` (embedded), `**bold**`, `*emphasis*`, `` `code` ``.
-fn inline(text: &str, dir: &Path) -> String {
-    let mut out = String::new();
-    let mut rest = text;
-    while let Some(start) = rest.find("![") {
-        out.push_str(&spans(&rest[..start]));
-        let after = &rest[start + 2..];
-        let parsed = after.find("](").and_then(|a| {
-            let close = after[a + 2..].find(')')?;
-            Some((&after[..a], &after[a + 2..a + 2 + close], a + 2 + close + 1))
-        });
-        match parsed {
-            Some((alt, file, used)) => {
-                out.push_str(&image(alt, file, dir));
-                rest = &after[used..];
-            }
-            None => {
-                out.push_str("![");
-                rest = after;
-            }
-        }
-    }
-    out.push_str(&spans(rest));
-    out
 }
 
 fn image(alt: &str, file: &str, dir: &Path) -> String {
@@ -190,58 +98,21 @@ fn image(alt: &str, file: &str, dir: &Path) -> String {
     }
 }
 
-/// `**bold**`, `*emphasis*` and `` `code` `` of escaped text.
-fn spans(text: &str) -> String {
-    let mut out = String::new();
-    let mut bold = false;
-    let mut em = false;
-    let mut code = false;
-    let chars: Vec<char> = text.chars().collect();
-    let mut i = 0;
-    while i < chars.len() {
-        let c = chars[i];
-        if c == '`' {
-            out.push_str(if code { "</code>" } else { "<code>" });
-            code = !code;
-        } else if code {
-            out.push_str(&escape(&c.to_string()));
-        } else if c == '*' && chars.get(i + 1) == Some(&'*') {
-            out.push_str(if bold { "</strong>" } else { "<strong>" });
-            bold = !bold;
-            i += 1;
-        } else if c == '*' {
-            out.push_str(if em { "</em>" } else { "<em>" });
-            em = !em;
-        } else {
-            out.push_str(&escape(&c.to_string()));
-        }
-        i += 1;
-    }
-    for (open, close) in [(code, "</code>"), (bold, "</strong>"), (em, "</em>")] {
-        if open {
-            out.push_str(close);
-        }
-    }
-    out
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
-    fn markdown_subset_by_hand() {
+    fn the_reports_markdown_by_hand() {
         let dir = tempfile::tempdir().unwrap();
         image::RgbImage::from_pixel(2, 2, image::Rgb([1, 2, 3]))
             .save(dir.path().join("a.png"))
             .unwrap();
-        let md = "# Title <x>\n\nSome **bold** and `a<b` text\ncontinued.\n\n| method | median m |\n|---|---|\n| a & b | 1.50 |\n| c | 10.0 |\n\n- one\n- two\n\n![fig](a.png) ![gone](missing.png)\n";
+        let md = "# Title <x>\n\nSome **bold** and `a<b` text\ncontinued, <script>alert(1)</script>.\n\n| method | median m |\n|---|---|\n| a & b | 1.50 |\n| c | 10.0 |\n\n- one\n- two\n\n![fig](a.png) ![gone](missing.png)\n";
         let html = report_html(md, "T", dir.path());
         assert!(html.contains("<h1>Title &lt;x&gt;</h1>"), "{html}");
         assert!(
-            html.contains(
-                "<p>Some <strong>bold</strong> and <code>a&lt;b</code> text continued.</p>"
-            ),
+            html.contains("<p>Some <strong>bold</strong> and <code>a&lt;b</code> text\ncontinued, &lt;script&gt;"),
             "{html}"
         );
         assert!(
@@ -262,6 +133,7 @@ mod tests {
             "{html}"
         );
         assert!(html.contains("[gone: missing.png"), "{html}");
+        assert!(!html.contains("<script>alert"), "raw HTML is text: {html}");
         assert!(
             !html.contains("http://") && !html.contains("https://"),
             "no network"

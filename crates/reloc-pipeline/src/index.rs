@@ -9,9 +9,9 @@ use reloc_data::{Scene, Split};
 use reloc_retrieval::{Index, WeightFree};
 use serde::{Deserialize, Serialize};
 
-use crate::error::{ensure, fs, Context, PipelineError, Result};
+use crate::error::{bail, ensure, fs, Context, PipelineError, Result};
 use crate::localize::load_split;
-use crate::options::DescriptorKind;
+use crate::options::Retrieval;
 
 /// What made the descriptors of an index (saved with it; queries are described the same way).
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -29,35 +29,60 @@ pub enum DescriptorSource {
         weights: PathBuf,
         depth: u32,
     },
+    /// GeM on torchvision's ImageNet MobileNetV2 (`None`: the file found as `reloc weights`
+    /// finds it), fed at `scale` times the image size (as `reloc localize --retrieval
+    /// imagenet --gem-scale`).
+    Imagenet {
+        weights: Option<PathBuf>,
+        scale: f64,
+    },
 }
 
 impl DescriptorSource {
-    /// The source of `kind` (`model`: a `reloc train` folder for [`DescriptorKind::Gem`];
-    /// `gem_weights` of ResNet depth `gem_depth` for [`DescriptorKind::GemWeights`]).
+    /// The source of `retrieval` as `reloc localize --retrieval` names it (`model`: a `reloc
+    /// train` folder for [`Retrieval::Gem`]; `imagenet_weights`: the MobileNetV2 file for
+    /// [`Retrieval::Imagenet`], default searched, fed at `gem_scale` times the image size);
+    /// `gem_weights` (a torchvision ResNet of depth `gem_depth`) takes the place of
+    /// `retrieval`, as in `reloc localize`.
     pub fn new(
-        kind: DescriptorKind,
+        retrieval: Retrieval,
         model: Option<&Path>,
+        imagenet_weights: Option<&Path>,
+        gem_scale: f64,
         gem_weights: Option<&Path>,
         gem_depth: u32,
     ) -> Result<Self> {
-        Ok(match kind {
-            DescriptorKind::Gem => Self::GemTrained {
-                model: model
-                    .context("--descriptor gem needs --model DIR (a `reloc train` output)")?
-                    .to_path_buf(),
-            },
-            DescriptorKind::GemWeights => Self::GemWeights {
-                weights: gem_weights
-                    .context("--descriptor gem-weights needs --gem-weights FILE")?
-                    .to_path_buf(),
+        if let Some(w) = gem_weights {
+            return Ok(Self::GemWeights {
+                weights: w.to_path_buf(),
                 depth: gem_depth,
+            });
+        }
+        Ok(match retrieval {
+            Retrieval::Gem => Self::GemTrained {
+                model: model
+                    .context("--retrieval gem needs --model DIR (a `reloc train` output)")?
+                    .to_path_buf(),
             },
-            DescriptorKind::Histogram => Self::WeightFree {
+            Retrieval::Imagenet => {
+                ensure!(
+                    gem_scale.is_finite() && gem_scale > 0.0,
+                    "--gem-scale {gem_scale}: must be a positive number"
+                );
+                Self::Imagenet {
+                    weights: imagenet_weights.map(Path::to_path_buf),
+                    scale: gem_scale,
+                }
+            }
+            Retrieval::Histogram => Self::WeightFree {
                 descriptor: WeightFree::default(),
             },
-            DescriptorKind::Thumbnail => Self::WeightFree {
+            Retrieval::Thumbnail => Self::WeightFree {
                 descriptor: WeightFree::Thumbnail(Default::default()),
             },
+            Retrieval::Oracle => bail!(
+                "--retrieval oracle is a localisation diagnostic (it picks each query's NN from the query's true pose); an index describes images, so it cannot be one"
+            ),
         })
     }
 
@@ -74,6 +99,16 @@ impl DescriptorSource {
                 let p = reloc_train::load_trained(model, &burn::tensor::Device::flex())
                     .with_context(|| format!("loading the model in {}", model.display()))?;
                 reloc_train::descriptors(&p, images, 32)
+            }
+            Self::Imagenet { weights, scale } => {
+                let (gw, gh) = reloc_train::config::scale_size((w, h), *scale);
+                let net = crate::localize::imagenet_gem(
+                    weights.as_deref(),
+                    gw,
+                    gh,
+                    &burn::tensor::Device::flex(),
+                )?;
+                net.descriptors(images, 16)
             }
             Self::GemWeights { weights, depth } => {
                 let net = reloc_train::GemNetwork::load(
@@ -94,6 +129,9 @@ impl DescriptorSource {
             Self::GemTrained { model } => format!("GeM on the backbone of {}", model.display()),
             Self::GemWeights { weights, depth } => {
                 format!("GeM on ResNet-{depth} from {}", weights.display())
+            }
+            Self::Imagenet { scale, .. } => {
+                format!("GeM on the ImageNet MobileNetV2 at {scale}x the image size")
             }
         }
     }

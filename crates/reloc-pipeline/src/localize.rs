@@ -392,6 +392,9 @@ pub struct LocalizeOptions {
     pub top_k: usize,
     /// For [`Retrieval::Oracle`]: the largest rotation (°) between query and oracle NN.
     pub oracle_max_rotation_deg: f64,
+    /// hloc retrieval pairs (`query db` per line, best first; NetVLAD's, AP-GeM's, a user's):
+    /// each query's NN list, in place of `retrieval` ([`reloc_data::pairs`]).
+    pub pairs: Option<PathBuf>,
     pub seed: u64,
     /// Geometric refinement of every answer (beyond the paper): PnP against the top-K
     /// retrieved map images with their metric depth.
@@ -412,6 +415,7 @@ impl Default for LocalizeOptions {
             gem_depth: 50,
             top_k: 1,
             oracle_max_rotation_deg: 30.0,
+            pairs: None,
             seed: 0,
             refine: None,
         }
@@ -478,7 +482,10 @@ pub fn run(
         }
         None => {
             ensure!(
-                args.retrieval != Retrieval::Gem || args.gem_weights.is_some() || args.random_nn,
+                args.retrieval != Retrieval::Gem
+                || args.gem_weights.is_some()
+                || args.random_nn
+                || args.pairs.is_some(),
                 "--retrieval gem uses the trained backbone of --model; without a model use histogram, thumbnail, oracle or --gem-weights"
             );
             (None, args.short_side)
@@ -511,7 +518,23 @@ pub fn run(
         )?),
         _ => None,
     };
-    let choice = if args.random_nn {
+    let pair_lists = match &args.pairs {
+        Some(path) => {
+            let pairs = reloc_data::pairs::read_pairs(path)?;
+            let q: Vec<&str> = queries.iter().map(|(n, _)| n.as_str()).collect();
+            let m: Vec<&str> = map.iter().map(|v| v.name.as_str()).collect();
+            Some(reloc_data::pairs::nn_lists(
+                &pairs,
+                &q,
+                &m,
+                &path.display().to_string(),
+            )?)
+        }
+        None => None,
+    };
+    let choice = if let Some(lists) = &pair_lists {
+        NnChoice::Given(lists)
+    } else if args.random_nn {
         NnChoice::Random(args.seed)
     } else if let Some(net) = &network {
         NnChoice::Network(net)

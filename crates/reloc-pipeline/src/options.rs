@@ -272,21 +272,6 @@ impl BackboneName {
     }
 }
 
-/// The descriptor of `reloc index build`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
-#[serde(rename_all = "kebab-case")]
-pub enum DescriptorKind {
-    /// Weight-free spatial colour histogram.
-    Histogram,
-    /// Weight-free tiny image.
-    Thumbnail,
-    /// GeM on the backbone of a trained model.
-    Gem,
-    /// GeM on a torchvision ResNet (the paper's off-the-shelf retrieval).
-    GemWeights,
-}
-
 /// A built-in world.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[cfg_attr(feature = "clap", derive(clap::ValueEnum))]

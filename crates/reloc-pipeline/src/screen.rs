@@ -132,7 +132,8 @@ pub fn screen(scene: &Scene, needs: Needs, progress: &dyn Progress) -> Screened 
 fn depth_file(f: &reloc_data::Frame) -> String {
     match &f.depth {
         Some(reloc_data::DepthSource::Png16 { path, .. })
-        | Some(reloc_data::DepthSource::ColmapBin { path }) => path.display().to_string(),
+        | Some(reloc_data::DepthSource::ColmapBin { path })
+        | Some(reloc_data::DepthSource::RawF32 { path, .. }) => path.display().to_string(),
         None => f.image_path.display().to_string(),
     }
 }

@@ -191,6 +191,13 @@ pub fn split_view(scene: &Scene, train: &FrameRanges, test: &FrameRanges) -> Res
             (false, true) => Split::Test,
             (false, false) => continue,
         };
+        if let Some(reloc_data::DepthSource::RawF32 { path, .. }) = &f.depth {
+            bail!(
+                "frame {i} ({}) has kapture float32 depth ({}), which reloc's layout cannot reference yet (it holds 16-bit PNG depth); give the kapture mapping/ and query/ folders instead of a split",
+                f.name,
+                path.display()
+            );
+        }
         if let Some(reloc_data::DepthSource::ColmapBin { path }) = &f.depth {
             bail!(
                 "frame {i} ({}) has COLMAP binary depth ({}), which reloc's layout cannot reference yet (it holds 16-bit PNG depth); split the COLMAP model itself, or write PNG depth first",

@@ -86,7 +86,7 @@ pub struct RefineConfig {
     pub depth_edge_tolerance: f64,
     /// The same test for depth fused by `reloc depth` (sparse MVS + an aligned dense prior): it
     /// is smooth across the scene's edges and noisy on flat surfaces, so a tolerance made for
-    /// measured depth rejects most of its keypoints (BENCHMARKS.md, issue 15).
+    /// measured depth rejects most of its keypoints (docs/experiments/refinement.md, "Built-in street").
     pub fused_depth_edge_tolerance: f64,
     /// With sparse 3-D (SfM points rendered into the map image, [`MapFeatures::new_sparse`]):
     /// a map keypoint takes the point observed nearest to it within this radius (px).
@@ -118,7 +118,7 @@ impl RefineConfig {
     /// whose ORB is also the fallback where `xfeat-lighterglue.pt` is not found. On real
     /// redkitchen (map 0–599, test 700–999, the SfM pseudo ground truth) this gave 1.44 cm /
     /// 0.47° and 92.3% within 5 cm, 5°, every query refined, where ORB gave 1.82 / 0.49 and
-    /// 76.3%, XFeat with nearest neighbours 2.16 / 0.58 and 74.0% (BENCHMARKS.md), at 1.7 s a
+    /// 76.3%, XFeat with nearest neighbours 2.16 / 0.58 and 74.0% (docs/experiments/refinement.md), at 1.7 s a
     /// query for the matching on 2 cores (ORB: 0.07 s).
     pub fn indoor() -> Self {
         Self {
@@ -131,7 +131,7 @@ impl RefineConfig {
     /// Indoor scenes without learned features: ORB against the top 3 (on real redkitchen ORB
     /// refined more queries than SIFT, as precisely, in half the time; round 2 from near misses
     /// of 10 inliers took it from 6.87 cm / 3.01° to 6.41 cm / 2.85°, 251 to 276 of 300
-    /// refined, against the KinectFusion poses: BENCHMARKS.md).
+    /// refined, against the KinectFusion poses: docs/experiments/refinement.md).
     pub fn indoor_orb() -> Self {
         Self {
             top_k: 3,
@@ -167,7 +167,7 @@ impl RefineConfig {
     /// keypoints; SIFT where XFeat's weights are not found. On the built-in street (the default
     /// demo's world, 160x90 views) XFeat gave 0.20 m / 0.50° with exact depth and 0.20 / 0.61
     /// with fused depth where SIFT gave 0.70 / 2.32 and 0.72 / 2.55 (3,000 keypoints: 0.21 /
-    /// 0.52 at twice the matching time; SIFT is the same at 1,500 and 3,000: BENCHMARKS.md). The
+    /// 0.52 at twice the matching time; SIFT is the same at 1,500 and 3,000: docs/experiments/refinement.md). The
     /// top 10, not 3: the street's retrieved image often shows another stretch of the facades. A
     /// looser depth-edge test (far depth is noisier in relative terms; fused depth far looser:
     /// 0.5 against 0.1 took SIFT's fused rows from 3.12 m / 11.3° to 1.09 m / 3.46°), and round 2

@@ -164,7 +164,7 @@ impl TrainConfig {
     /// BatchNorm statistics kept), the correlation-volume head on its 3x5 feature map
     /// ([`ModelConfig::cpu_correlation`]), translation in the NN camera's frame, 8 epochs of 250
     /// steps at batch 16 (a step on cached features takes ~0.03 s), Adam 1e-3 ×0.1 at epoch 6,
-    /// synthetic views made anew every 4 epochs. Chosen by measurement (BENCHMARKS.md: the
+    /// synthetic views made anew every 4 epochs. Chosen by measurement (docs/experiments/retrieval-and-regressor.md: the
     /// spatial-token Transformer of [`ModelConfig::cpu_imagenet`] did not move the rotation off
     /// its NN's; the correlation head does).
     pub fn cpu() -> Self {
@@ -185,7 +185,7 @@ impl TrainConfig {
     /// 3x5 grid of 128-d spatial tokens into the small 2-layer Transformer
     /// ([`ModelConfig::cpu_imagenet`]), 12 epochs of 40 steps, Adam 1e-3 ×0.1 at epoch 8, a new
     /// pool of synthetic views every epoch. Measured better than the correlation head on real
-    /// redkitchen, worse on the street (BENCHMARKS.md).
+    /// redkitchen, worse on the street (docs/experiments/redkitchen.md).
     pub fn cpu_tokens() -> Self {
         Self {
             model: ModelConfig::cpu_imagenet(),

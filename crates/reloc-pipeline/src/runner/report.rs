@@ -458,7 +458,10 @@ mod tests {
         assert!(block.len() >= 5, "{block:?}");
         for line in &block[2..] {
             let label = line.trim_start_matches("| ").split(" | ").next().unwrap();
-            assert!(labels.iter().any(|l| l == label), "{label} is not a demo row: {labels:?}");
+            assert!(
+                labels.iter().any(|l| l == label),
+                "{label} is not a demo row: {labels:?}"
+            );
         }
     }
 }
