@@ -211,10 +211,10 @@ pub fn take_parser() -> impl TypedValueParser<Value = reloc_train::Take> {
     )
 }
 
-/// `--format` of `world generate`: reloc, cambridge, 7scenes.
+/// `--format` of `world generate`: reloc, cambridge, 7scenes, kapture.
 pub fn output_format_parser() -> impl TypedValueParser<Value = reloc_world::OutputFormat> {
     choice(
-        &["reloc", "cambridge", "7scenes"],
+        &["reloc", "cambridge", "7scenes", "kapture"],
         reloc_world::OutputFormat::parse,
     )
 }

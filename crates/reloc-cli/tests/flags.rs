@@ -169,8 +169,8 @@ fn bad_flags_fail_before_any_work() {
             "at least 8x8",
         ),
         (
-            &["world", "generate", "--out", "/no/o", "--format", "kapture"],
-            "reloc, cambridge, 7scenes",
+            &["world", "generate", "--out", "/no/o", "--format", "hloc"],
+            "reloc, cambridge, 7scenes, kapture",
         ),
         (
             &[

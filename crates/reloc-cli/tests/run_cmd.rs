@@ -135,6 +135,20 @@ fn run_on_a_world_in_the_7scenes_layout() {
     assert!(out.contains("the dataset's own depth"), "{out}");
 }
 
+/// A built-in world written as kapture (`mapping/` + `query/`, float32 depth registered to the
+/// camera) runs end to end, its depth the dataset's own.
+#[test]
+fn run_on_a_world_in_the_kapture_layout() {
+    let dir = tempfile::tempdir().unwrap();
+    let w = world(dir.path(), "room", "kapture");
+    let out = run_quick(&w, &dir.path().join("run"), &[]);
+    assert!(out.contains("depth dataset + densify"), "{out}");
+    assert!(
+        out.contains("| exact depth |") && out.contains("| fused depth |"),
+        "{out}"
+    );
+}
+
 #[test]
 fn run_on_a_world_in_the_cambridge_layout() {
     let dir = tempfile::tempdir().unwrap();

@@ -604,6 +604,84 @@ fn frame_depth(
     registered.or(other)
 }
 
+/// One frame for [`write_sensors`]: its timestamp, pose, and image and depth paths relative to
+/// `records_data/`.
+#[derive(Clone, Debug)]
+pub struct RecordOut {
+    pub timestamp: u64,
+    pub pose: Pose,
+    pub image: String,
+    pub depth: Option<String>,
+}
+
+/// Writes a kapture 1.1 `sensors/` folder's text files into `dir` (the images and depth maps
+/// are the caller's, under `dir/records_data/`): one pinhole `camera` and a `depth` sensor of
+/// the same intrinsics on one rig `rig` at the camera (so the depth is registered), the rig's
+/// trajectory (`cam_from_world`) and the records. [`open_kapture`] reads it back.
+pub fn write_sensors(
+    dir: &Path,
+    camera: &PinholeCamera,
+    records: &[RecordOut],
+) -> Result<(), DataError> {
+    use crate::text::fmt_f64;
+    let header = "# kapture format: 1.1\n";
+    let c = camera;
+    let params = format!(
+        "PINHOLE, {}, {}, {}, {}, {}, {}",
+        c.width,
+        c.height,
+        fmt_f64(c.fx),
+        fmt_f64(c.fy),
+        fmt_f64(c.cx),
+        fmt_f64(c.cy)
+    );
+    let sensors = format!(
+        "{header}# sensor_id, name, sensor_type, [sensor_params]+\ncamera, camera, camera, {params}\ndepth, depth, depth, {params}\n"
+    );
+    let rigs = format!(
+        "{header}# rig_id, sensor_id, qw, qx, qy, qz, tx, ty, tz\nrig, camera, 1, 0, 0, 0, 0, 0, 0\nrig, depth, 1, 0, 0, 0, 0, 0, 0\n"
+    );
+    let mut trajectories = format!("{header}# timestamp, device_id, qw, qx, qy, qz, tx, ty, tz\n");
+    let mut cameras = format!("{header}# timestamp, device_id, image_path\n");
+    let mut depths = format!("{header}# timestamp, device_id, depth_map_path\n");
+    for r in records {
+        let (q, t) = r.pose.cam_from_world();
+        let [w, x, y, z] = reloc_geometry::quaternion_to_wxyz(&q);
+        let v: Vec<String> = [w, x, y, z, t.x, t.y, t.z]
+            .iter()
+            .map(|v| fmt_f64(*v))
+            .collect();
+        trajectories.push_str(&format!("{}, rig, {}\n", r.timestamp, v.join(", ")));
+        cameras.push_str(&format!("{}, camera, {}\n", r.timestamp, r.image));
+        if let Some(d) = &r.depth {
+            depths.push_str(&format!("{}, depth, {d}\n", r.timestamp));
+        }
+    }
+    std::fs::create_dir_all(dir).map_err(|e| DataError::io(dir, e))?;
+    for (file, text) in [
+        ("sensors.txt", sensors),
+        ("rigs.txt", rigs),
+        ("trajectories.txt", trajectories),
+        ("records_camera.txt", cameras),
+        ("records_depth.txt", depths),
+    ] {
+        crate::reloc_layout::write_atomic(&dir.join(file), text.as_bytes())?;
+    }
+    Ok(())
+}
+
+/// `depth` as a kapture depth map: little-endian float32 metres, 0 where invalid.
+pub fn encode_raw_depth(depth: &reloc_geometry::DepthMap) -> Vec<u8> {
+    depth
+        .depth_m
+        .iter()
+        .flat_map(|d| {
+            let v = if d.is_finite() && *d > 0.0 { *d } else { 0.0 };
+            v.to_le_bytes()
+        })
+        .collect()
+}
+
 /// A kapture depth map: `width × height` little-endian float32 metres (0 and non-finite
 /// values invalid, stored as 0).
 pub fn read_raw_depth(

@@ -24,6 +24,11 @@
 //!   millimetres, 0 = invalid; pose = 4x4 `world_from_cam`), `TrainSplit.txt` / `TestSplit.txt`
 //!   with lines `sequenceN` (CRLF), `camera-intrinsics.txt` (3x3 `K`). The depth scale is
 //!   0.001 m in this format whatever the config.
+//! * `Kapture`: kapture 1.1 (`reloc_data::kapture::write_sensors`): training frames in
+//!   `mapping/sensors/`, test frames in `query/sensors/`, each with `records_data/seq-NN/
+//!   frame-NNNNNN.{png,depth}` (the depth raw float32 metres), one pinhole camera and a depth
+//!   sensor at the camera on one rig, the rig's trajectory; the reloc layout's PNG depth under
+//!   `depth/` too.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -57,6 +62,9 @@ pub enum OutputFormat {
     Cambridge,
     #[serde(rename = "7scenes")]
     SevenScenes,
+    /// kapture 1.1 (`reloc_data::kapture`): training frames in `mapping/sensors/`, test frames
+    /// in `query/sensors/`, float32 depth beside the images.
+    Kapture,
 }
 
 impl OutputFormat {
@@ -66,6 +74,7 @@ impl OutputFormat {
             "reloc" => Some(Self::Reloc),
             "cambridge" => Some(Self::Cambridge),
             "7scenes" | "sevenscenes" | "7-scenes" => Some(Self::SevenScenes),
+            "kapture" => Some(Self::Kapture),
             _ => None,
         }
     }
@@ -99,6 +108,8 @@ struct Paths {
     image: String,
     depth: String,
     pose_txt: Option<String>,
+    /// kapture: the float32 depth map beside the image.
+    raw_depth: Option<String>,
 }
 
 fn paths(format: OutputFormat, f: &PlannedFrame) -> Paths {
@@ -108,6 +119,7 @@ fn paths(format: OutputFormat, f: &PlannedFrame) -> Paths {
             image: format!("images/{}.png", f.name),
             depth: format!("depth/{}.png", f.name),
             pose_txt: None,
+            raw_depth: None,
         },
         OutputFormat::Cambridge => {
             let name = format!("seq{}/frame{:05}", f.sequence_index + 1, f.frame_index + 1);
@@ -116,6 +128,7 @@ fn paths(format: OutputFormat, f: &PlannedFrame) -> Paths {
                 depth: format!("depth/{name}.png"),
                 name,
                 pose_txt: None,
+                raw_depth: None,
             }
         }
         OutputFormat::SevenScenes => {
@@ -125,8 +138,28 @@ fn paths(format: OutputFormat, f: &PlannedFrame) -> Paths {
                 depth: format!("{name}.depth.png"),
                 pose_txt: Some(format!("{name}.pose.txt")),
                 name,
+                raw_depth: None,
             }
         }
+        OutputFormat::Kapture => {
+            let name = format!("seq-{:02}/frame-{:06}", f.sequence_index + 1, f.frame_index);
+            let data = format!("{}/records_data", kapture_sensors(f.split));
+            Paths {
+                image: format!("{data}/{name}.png"),
+                depth: format!("depth/{name}.png"),
+                pose_txt: None,
+                raw_depth: Some(format!("{data}/{name}.depth")),
+                name: format!("{name}.png"),
+            }
+        }
+    }
+}
+
+/// The kapture `sensors/` folder of a split: `mapping/sensors` (train), `query/sensors` (test).
+fn kapture_sensors(split: Split) -> &'static str {
+    match split {
+        Split::Train => "mapping/sensors",
+        Split::Test => "query/sensors",
     }
 }
 
@@ -351,6 +384,12 @@ pub fn generate(
                 Vec::new()
             };
             write_depth(&out.join(&p.depth), &d16)?;
+            if let Some(raw) = &p.raw_depth {
+                write_file(
+                    &out.join(raw),
+                    &reloc_data::kapture::encode_raw_depth(&depth),
+                )?;
+            }
             if let Some(pose_txt) = &p.pose_txt {
                 let path = out.join(pose_txt);
                 write_file(&path, seven_scenes_pose_text(&f.pose).as_bytes())?;
@@ -387,6 +426,31 @@ pub fn generate(
 
     match opts.format {
         OutputFormat::Reloc => {}
+        OutputFormat::Kapture => {
+            for split in [Split::Train, Split::Test] {
+                let prefix = format!("{}/records_data/", kapture_sensors(split));
+                let records: Vec<reloc_data::kapture::RecordOut> = frames
+                    .iter()
+                    .zip(&all_paths)
+                    .enumerate()
+                    .filter(|(_, (f, _))| f.split == split)
+                    .map(|(k, (f, p))| reloc_data::kapture::RecordOut {
+                        timestamp: k as u64,
+                        pose: f.pose,
+                        image: p.image.trim_start_matches(&prefix).to_string(),
+                        depth: p
+                            .raw_depth
+                            .as_ref()
+                            .map(|d| d.trim_start_matches(&prefix).to_string()),
+                    })
+                    .collect();
+                reloc_data::kapture::write_sensors(
+                    &out.join(kapture_sensors(split)),
+                    &camera,
+                    &records,
+                )?;
+            }
+        }
         OutputFormat::Cambridge => {
             for (split, file) in [
                 (Split::Train, "dataset_train.txt"),

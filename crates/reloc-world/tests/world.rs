@@ -225,6 +225,7 @@ fn same_seed_gives_byte_identical_files() {
         ("room", OutputFormat::Reloc),
         ("street", OutputFormat::Cambridge),
         ("room", OutputFormat::SevenScenes),
+        ("room", OutputFormat::Kapture),
     ] {
         let cfg = tiny(preset);
         let opts = WriteOptions {
@@ -578,5 +579,58 @@ fn projection_matches_ray_casting() {
         eprintln!("{preset}: {differ} of {n} depths differ");
         // Only rays grazing an edge exactly may differ.
         assert!(differ * 2000 < n, "{preset}: {differ} of {n}");
+    }
+}
+
+/// A world written as kapture (`mapping/` + `query/`) reads back, through reloc's kapture
+/// reader, as the same frames as the reloc layout of the same world: centres to 1e-12 m and
+/// rotations to 1e-5° (the resolution of the angle's arccos near zero), the same
+/// intrinsics and pixels, and depth equal to the reloc layout's 1 mm PNG depth to within its
+/// quantisation.
+#[test]
+fn a_world_written_as_kapture_reads_back_the_same() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tiny("room");
+    let reloc_dir = tmp.path().join("reloc");
+    let kapture_dir = tmp.path().join("kapture");
+    generate(&cfg, &reloc_dir, &WriteOptions::default(), &|_, _| {}).unwrap();
+    let opts = WriteOptions {
+        format: OutputFormat::Kapture,
+        overwrite: false,
+    };
+    generate(&cfg, &kapture_dir, &opts, &|_, _| {}).unwrap();
+    let want = reloc_data::open(&reloc_dir).unwrap();
+    let got = reloc_data::kapture::open_kapture(&kapture_dir, false).unwrap();
+    assert_eq!(got.frames.len(), want.frames.len());
+    assert_eq!(
+        got.count(reloc_data::Split::Test),
+        want.count(reloc_data::Split::Test)
+    );
+    for split in [reloc_data::Split::Train, reloc_data::Split::Test] {
+        for (g, w) in got.split(split).zip(want.split(split)) {
+            assert!(
+                reloc_geometry::translation_error_m(&g.pose, &w.pose) < 1e-12
+                    && reloc_geometry::rotation_error_deg(&g.pose, &w.pose) < 1e-5,
+                "{} vs {}: {} m, {} deg",
+                g.name,
+                w.name,
+                reloc_geometry::translation_error_m(&g.pose, &w.pose),
+                reloc_geometry::rotation_error_deg(&g.pose, &w.pose)
+            );
+            assert_eq!(g.camera, w.camera);
+            let gi = image::open(&g.image_path).unwrap().to_rgb8();
+            let wi = image::open(&w.image_path).unwrap().to_rgb8();
+            assert!(gi == wi, "{}: pixels differ", g.name);
+            let gd = reloc_data::load_frame_depth(g).unwrap();
+            let wd = reloc_data::load_frame_depth(w).unwrap();
+            let worst = gd
+                .depth_m
+                .iter()
+                .zip(&wd.depth_m)
+                .filter(|(_, w)| **w > 0.0)
+                .map(|(g, w)| (g - w).abs())
+                .fold(0.0f32, f32::max);
+            assert!(worst <= 0.0006, "{}: depth off by {worst} m", g.name);
+        }
     }
 }
