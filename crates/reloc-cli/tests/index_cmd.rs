@@ -129,6 +129,16 @@ fn hloc_pairs_out_of_index_query_and_into_localize() {
         let first = lines.iter().find(|(lq, _)| *lq == q).unwrap().1;
         assert_eq!(p["nn"].as_str().unwrap(), first, "{q}");
     }
+    // The answers as a kapture trajectories.txt too (the world is not a kapture: the query's
+    // index as timestamp, device `camera`).
+    let traj = std::fs::read_to_string(out.join("predictions_kapture_trajectories.txt")).unwrap();
+    let rows: Vec<&str> = traj.lines().filter(|l| !l.starts_with('#')).collect();
+    assert!(traj.starts_with("# kapture format: 1.1\n"), "{traj}");
+    assert_eq!(rows.len(), 12, "{traj}");
+    assert!(
+        rows[0].starts_with("0, camera, ") && rows[0].split(',').count() == 9,
+        "{traj}"
+    );
     // A pair naming an image the map does not hold: an error naming the file and line.
     std::fs::write(&pairs, format!("{} no/such.png\n", lines[0].0)).unwrap();
     let bad = Command::new(env!("CARGO_BIN_EXE_reloc"))

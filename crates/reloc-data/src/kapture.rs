@@ -604,6 +604,41 @@ fn frame_depth(
     registered.or(other)
 }
 
+/// The query camera records of the kapture at `dir` (`query/sensors/`, else `sensors/`): image
+/// path → `(timestamp, sensor id)`; empty when `dir` is not a kapture.
+pub fn query_records(dir: &Path) -> Result<HashMap<String, (String, String)>, DataError> {
+    let file = [
+        dir.join("query/sensors/records_camera.txt"),
+        dir.join("sensors/records_camera.txt"),
+    ]
+    .into_iter()
+    .find(|f| f.is_file());
+    let Some(file) = file else {
+        return Ok(HashMap::new());
+    };
+    Ok(read_records(&file)?
+        .into_iter()
+        .map(|(_, ts, sensor, rel)| (rel, (ts, sensor)))
+        .collect())
+}
+
+/// A kapture 1.1 `trajectories.txt` of `(timestamp, device, pose)` rows (`cam_from_world`).
+pub fn format_trajectories(rows: &[(String, String, Pose)]) -> String {
+    use crate::text::fmt_f64;
+    let mut s =
+        String::from("# kapture format: 1.1\n# timestamp, device_id, qw, qx, qy, qz, tx, ty, tz\n");
+    for (ts, device, pose) in rows {
+        let (q, t) = pose.cam_from_world();
+        let [w, x, y, z] = reloc_geometry::quaternion_to_wxyz(&q);
+        let v: Vec<String> = [w, x, y, z, t.x, t.y, t.z]
+            .iter()
+            .map(|v| fmt_f64(*v))
+            .collect();
+        s.push_str(&format!("{ts}, {device}, {}\n", v.join(", ")));
+    }
+    s
+}
+
 /// One frame for [`write_sensors`]: its timestamp, pose, and image and depth paths relative to
 /// `records_data/`.
 #[derive(Clone, Debug)]

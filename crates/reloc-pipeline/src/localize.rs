@@ -559,6 +559,7 @@ pub fn run(
             args.take,
         )?;
         write_predictions(out, &loc, &speed)?;
+        write_kapture_trajectory(out, scene, &loc)?;
         return Ok((loc, speed));
     };
     // With refinement: the NN lists once, as long as the longer of the two needs, then the
@@ -583,6 +584,7 @@ pub fn run(
     let mut refiner = crate::refine::Refiner::new(scene, refine.clone(), progress)?;
     speed.refine = Some(refiner.refine(scene, &lists, &mut loc, progress)?);
     write_predictions(out, &loc, &speed)?;
+    write_kapture_trajectory(out, scene, &loc)?;
     Ok((loc, speed))
 }
 
@@ -604,6 +606,33 @@ pub fn write_predictions(out: &Path, loc: &[Localized], speed: &Throughput) -> R
         reloc_eval::formats::format_cambridge(&entries),
     )?;
     fs::write_json(&out.join("throughput.json"), speed)
+}
+
+/// `out/predictions_kapture_trajectories.txt`: the answers as a kapture `trajectories.txt`.
+/// For a kapture dataset each query keeps its record's timestamp and camera (so kapture's tools
+/// read it against the dataset's `sensors.txt`); otherwise the timestamp is the query's index
+/// and the device `camera`.
+pub fn write_kapture_trajectory(
+    out: &Path,
+    scene: &reloc_data::Scene,
+    loc: &[Localized],
+) -> Result<()> {
+    let ids = reloc_data::kapture::query_records(&scene.root)?;
+    let rows: Vec<(String, String, Pose)> = loc
+        .iter()
+        .enumerate()
+        .map(|(i, l)| {
+            let (ts, device) = ids
+                .get(&l.name)
+                .cloned()
+                .unwrap_or_else(|| (i.to_string(), "camera".to_string()));
+            (ts, device, l.pose)
+        })
+        .collect();
+    fs::write(
+        &out.join("predictions_kapture_trajectories.txt"),
+        reloc_data::kapture::format_trajectories(&rows),
+    )
 }
 
 #[cfg(test)]
