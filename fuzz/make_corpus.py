@@ -93,3 +93,14 @@ put("cambridge_list", "street", head(data / "cambridge/Street/dataset_test.txt",
 put("sevenscenes_pose", "redkitchen", (data / "7scenes/redkitchen/seq-01/frame-000000.pose.txt").read_bytes())
 put("sevenscenes_pose", "stairs", (data / "7scenes/stairs-sample/seq-01/frame-000000.pose.txt").read_bytes())
 print(f"corpus seeded under {corpus}")
+
+# kapture: the stairs sample's sensors/, rigs/, trajectories/, records_camera text joined by
+# \x1e (the kapture target splits its input there)
+ks = data / "kapture/7scenes-stairs/sensors"
+parts = [(ks / f).read_bytes() for f in ["sensors.txt", "rigs.txt", "trajectories.txt", "records_camera.txt"]]
+put("kapture", "stairs", b"\x1e".join(parts))
+put("kapture", "stairs-head", b"\x1e".join(head(ks / f, 4) for f in ["sensors.txt", "rigs.txt", "trajectories.txt", "records_camera.txt"]))
+
+# hloc pairs: query/db lines as hloc writes them
+put("hloc_pairs", "netvlad", b"# pairs\nseq-04/frame-000000.color.png seq-01/frame-000002.color.png\n"
+    b"seq-04/frame-000000.color.png seq-02/frame-000001.color.png\nq.png\tdb.png\n")

@@ -15,7 +15,10 @@ pub fn parse_pairs(text: &str, source: &str) -> Result<Vec<Pair>, DataError> {
     let mut out = Vec::new();
     for (i, line) in crate::text::strip_bom(text).lines().enumerate() {
         let line_no = i + 1;
-        let l = line.trim();
+        // A byte-order mark is noise (a concatenation of files): read as a space, so that no
+        // name holds one.
+        let cleaned = line.replace('\u{feff}', " ");
+        let l = cleaned.trim();
         if l.is_empty() || l.starts_with('#') {
             continue;
         }
