@@ -15,7 +15,8 @@ pub struct DepthArgs {
     pub dataset: PathBuf,
     /// Sparse metric depth: `dataset` (the frames' own depth: RGB-D, COLMAP dense maps, exact
     /// rendered depth), `simulate` (MVS-like sparsification of the frames' exact depth),
-    /// `nvm:PATH` or `colmap:DIR` (SfM points observed by each image).
+    /// `nvm:PATH`, `colmap:DIR` or `kapture:DIR` (SfM points observed by each image; a
+    /// kapture's `reconstruction/`).
     #[arg(long, default_value = "dataset")]
     pub sparse: SparseSource,
     /// Dense relative prior: `densify` (built-in edge-aware densification), `simulate` (affine

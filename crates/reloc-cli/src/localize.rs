@@ -85,7 +85,8 @@ pub struct LocalizeArgs {
     #[arg(long, conflicts_with = "refine_points")]
     pub refine_depth: Option<PathBuf>,
     /// The map's 3-D for `--refine pnp` from an SfM model instead of depth: `nvm:FILE` or
-    /// `colmap:DIR` (the points each map image observes; a map keypoint takes the nearest one).
+    /// `colmap:DIR` or `kapture:DIR` (its `reconstruction/`) (the points each map image observes;
+    /// a map keypoint takes the nearest one).
     #[arg(long, value_parser = refine_points_parser)]
     pub refine_points: Option<SparseSource>,
     /// Local features for `--refine pnp`: `xfeat` (the learned XFeat network, its `xfeat.pt`
@@ -253,10 +254,14 @@ fn refine_options(
     })
 }
 
-/// `--refine-points`: an SfM model, `nvm:FILE` or `colmap:DIR`.
+/// `--refine-points`: an SfM model, `nvm:FILE`, `colmap:DIR` or `kapture:DIR`.
 fn refine_points_parser(s: &str) -> std::result::Result<SparseSource, String> {
     match s.parse::<SparseSource>()? {
-        spec @ (SparseSource::Nvm(_) | SparseSource::Colmap(_)) => Ok(spec),
-        _ => Err(format!("`{s}`: expected nvm:FILE or colmap:DIR")),
+        spec @ (SparseSource::Nvm(_) | SparseSource::Colmap(_) | SparseSource::Kapture(_)) => {
+            Ok(spec)
+        }
+        _ => Err(format!(
+            "`{s}`: expected nvm:FILE, colmap:DIR or kapture:DIR"
+        )),
     }
 }

@@ -639,6 +639,69 @@ pub fn format_trajectories(rows: &[(String, String, Pose)]) -> String {
     s
 }
 
+/// The 3-D points each image observes in the kapture reconstruction under `dir`
+/// (`reconstruction/`, else `mapping/reconstruction/`): `points3d.txt` (`X, Y, Z, R, G, B`, a
+/// point's id its row) and `observations.txt` (`point3d_id, [keypoints_type,] image_path,
+/// feature_id`, kapture 1.1 and 1.0). Image path → the world points it observes, in the file's
+/// order. Keypoint files are not read: a map keypoint takes the nearest projected point.
+pub fn read_reconstruction_points(
+    dir: &Path,
+) -> Result<HashMap<String, Vec<nalgebra::Vector3<f64>>>, DataError> {
+    let rec = [
+        dir.join("reconstruction"),
+        dir.join("mapping/reconstruction"),
+    ]
+    .into_iter()
+    .find(|d| d.join("points3d.txt").is_file())
+    .ok_or_else(|| DataError::Layout {
+        path: dir.to_path_buf(),
+        message: "has no reconstruction/points3d.txt (nor mapping/reconstruction/)".into(),
+    })?;
+    let points_file = rec.join("points3d.txt");
+    let pf = points_file.display().to_string();
+    let mut points = Vec::new();
+    for (line, f) in table(&points_file)? {
+        let xyz = nalgebra::Vector3::new(
+            number(&pf, line, "X", f.first())?,
+            number(&pf, line, "Y", f.get(1))?,
+            number(&pf, line, "Z", f.get(2))?,
+        );
+        points.push(xyz);
+    }
+    let obs_file = rec.join("observations.txt");
+    let of = obs_file.display().to_string();
+    let mut seen: HashMap<String, Vec<nalgebra::Vector3<f64>>> = HashMap::new();
+    for (line, f) in table(&obs_file)? {
+        let id: usize =
+            crate::text::parse_int(&of, line, "point3d_id", f.first().map(String::as_str))?;
+        // 1.1: point3d_id, keypoints_type, image_path, feature_id; 1.0: no keypoints_type.
+        let image = match f.len() {
+            4 => &f[2],
+            3 => &f[1],
+            n => {
+                return Err(DataError::parse(
+                    &of,
+                    line,
+                    "image_path",
+                    format!(
+                    "{n} fields: expected `point3d_id, [keypoints_type,] image_path, feature_id`"
+                ),
+                ))
+            }
+        };
+        let Some(xyz) = points.get(id) else {
+            return Err(DataError::parse(
+                &of,
+                line,
+                "point3d_id",
+                format!("point {id}, but points3d.txt has {}", points.len()),
+            ));
+        };
+        seen.entry(image.clone()).or_default().push(*xyz);
+    }
+    Ok(seen)
+}
+
 /// One frame for [`write_sensors`]: its timestamp, pose, and image and depth paths relative to
 /// `records_data/`.
 #[derive(Clone, Debug)]

@@ -337,3 +337,38 @@ fn mapping_and_query_folders_are_the_train_and_test_splits() {
         .all(|f| f.name.starts_with("seq-04/") && f.sequence.as_deref() == Some("seq-04")));
     assert!(scene.frames.iter().all(|f| f.image_path.is_file()));
 }
+
+/// `reconstruction/`: the points each image observes, from kapture 1.1 observations (with a
+/// keypoints type) and 1.0 ones (without); a point id beyond `points3d.txt` is an error naming
+/// the line.
+#[test]
+fn reconstruction_points_by_image() {
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = tmp.path().join("reconstruction");
+    std::fs::create_dir_all(&rec).unwrap();
+    std::fs::write(
+        rec.join("points3d.txt"),
+        "# kapture format: 1.1\n# X, Y, Z, R, G, B\n1, 2, 3, 0, 0, 0\n4, 5, 6, 9, 9, 9\n",
+    )
+    .unwrap();
+    std::fs::write(
+        rec.join("observations.txt"),
+        "# kapture format: 1.1\n1, sift, a.jpg, 7\n0, sift, a.jpg, 2\n0, b.jpg, 1\n",
+    )
+    .unwrap();
+    let seen = reloc_data::kapture::read_reconstruction_points(tmp.path()).unwrap();
+    assert_eq!(
+        seen["a.jpg"],
+        vec![Vector3::new(4.0, 5.0, 6.0), Vector3::new(1.0, 2.0, 3.0)]
+    );
+    assert_eq!(seen["b.jpg"], vec![Vector3::new(1.0, 2.0, 3.0)]);
+    std::fs::write(
+        rec.join("observations.txt"),
+        "# kapture format: 1.1\n0, sift, a.jpg, 7\n5, sift, a.jpg, 2\n",
+    )
+    .unwrap();
+    let e = reloc_data::kapture::read_reconstruction_points(tmp.path())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("observations.txt:3: field `point3d_id`"), "{e}");
+}

@@ -93,6 +93,14 @@ pub(crate) fn sparse_source(spec: &SparseSource) -> Result<Sparse> {
     let p = match spec {
         SparseSource::Dataset => return Ok(Sparse::Dataset),
         SparseSource::Simulate => return Ok(Sparse::Simulate),
+        SparseSource::Kapture(dir) => {
+            let seen = reloc_data::kapture::read_reconstruction_points(dir)?;
+            return Ok(Sparse::Points(
+                seen.into_iter()
+                    .map(|(name, pts)| (stem(&name), pts))
+                    .collect(),
+            ));
+        }
         SparseSource::Nvm(p) | SparseSource::Colmap(p) => p,
     };
     if let SparseSource::Nvm(_) = spec {

@@ -78,6 +78,8 @@ pub enum SparseSource {
     Nvm(PathBuf),
     /// SfM points of a COLMAP model folder observed by each image.
     Colmap(PathBuf),
+    /// The points of a kapture's `reconstruction/` observed by each image.
+    Kapture(PathBuf),
 }
 
 impl FromStr for SparseSource {
@@ -89,9 +91,12 @@ impl FromStr for SparseSource {
             _ => match (s.strip_prefix("nvm:"), s.strip_prefix("colmap:")) {
                 (Some(p), _) if !p.is_empty() => Ok(Self::Nvm(p.into())),
                 (_, Some(p)) if !p.is_empty() => Ok(Self::Colmap(p.into())),
-                _ => Err(format!(
-                    "`{s}`: expected dataset, simulate, nvm:PATH or colmap:DIR"
-                )),
+                _ => match s.strip_prefix("kapture:") {
+                    Some(p) if !p.is_empty() => Ok(Self::Kapture(p.into())),
+                    _ => Err(format!(
+                        "`{s}`: expected dataset, simulate, nvm:PATH, colmap:DIR or kapture:DIR"
+                    )),
+                },
             },
         }
     }
@@ -104,6 +109,7 @@ impl fmt::Display for SparseSource {
             Self::Simulate => write!(f, "simulate"),
             Self::Nvm(p) => write!(f, "nvm:{}", p.display()),
             Self::Colmap(p) => write!(f, "colmap:{}", p.display()),
+            Self::Kapture(p) => write!(f, "kapture:{}", p.display()),
         }
     }
 }

@@ -367,7 +367,7 @@ pub fn generate(
     }
     let total = frames.len();
     let done = AtomicUsize::new(0);
-    let with_nvm = opts.format == OutputFormat::Cambridge;
+    let with_nvm = matches!(opts.format, OutputFormat::Cambridge | OutputFormat::Kapture);
     let rendered: Vec<(f64, Vec<FramePoint>)> = frames
         .par_iter()
         .zip(all_paths.par_iter())
@@ -450,6 +450,32 @@ pub fn generate(
                     &records,
                 )?;
             }
+            // The training frames' grid points (as in `reconstruction.nvm`) as the mapping's
+            // reconstruction: `points3d.txt` and which image observes each.
+            let prefix = format!("{}/records_data/", kapture_sensors(Split::Train));
+            let mut pts = String::from("# kapture format: 1.1\n# X, Y, Z, R, G, B\n");
+            let mut obs = String::from(
+                "# kapture format: 1.1\n# point3d_id, keypoints_type, image_path, feature_id\n",
+            );
+            let mut id = 0usize;
+            for ((f, p), frame_points) in frames.iter().zip(&all_paths).zip(&points) {
+                if f.split != Split::Train {
+                    continue;
+                }
+                let image = p.image.trim_start_matches(&prefix);
+                for (k, q) in frame_points.iter().enumerate() {
+                    pts.push_str(&format!(
+                        "{}, {}, {}, {}, {}, {}\n",
+                        q.xyz.x, q.xyz.y, q.xyz.z, q.rgb[0], q.rgb[1], q.rgb[2]
+                    ));
+                    obs.push_str(&format!("{id}, grid, {image}, {k}\n"));
+                    id += 1;
+                }
+            }
+            let rec = out.join("mapping/reconstruction");
+            std::fs::create_dir_all(&rec).map_err(io(&rec))?;
+            write_atomic(&rec.join("points3d.txt"), pts.as_bytes())?;
+            write_atomic(&rec.join("observations.txt"), obs.as_bytes())?;
         }
         OutputFormat::Cambridge => {
             for (split, file) in [

@@ -392,6 +392,7 @@ fn depth_description(d: &DepthOptions) -> String {
         SparseSource::Dataset => "the dataset's own depth".to_string(),
         SparseSource::Nvm(p) => format!("SfM points of {}", p.display()),
         SparseSource::Colmap(p) => format!("SfM points of the COLMAP model {}", p.display()),
+        SparseSource::Kapture(p) => format!("the reconstruction of the kapture {}", p.display()),
     };
     let dense = match &d.dense {
         DenseSource::Simulate => "simulated dense prior".to_string(),
