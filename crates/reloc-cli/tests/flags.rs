@@ -58,7 +58,7 @@ fn bad_flags_fail_before_any_work() {
                 "--sparse",
                 "mvs",
             ],
-            "nvm:PATH or colmap:DIR",
+            "nvm:PATH, colmap:DIR or kapture:DIR",
         ),
         (
             &[
