@@ -108,49 +108,18 @@ pub fn parse_texts(
 ) -> Result<usize, DataError> {
     let mut report = LoadReport::default();
     let sensors = parse_sensors(sensors, "sensors.txt")?;
-    let mut rig_map = HashMap::new();
-    for (line, f) in parse_table(rigs, "rigs.txt")? {
-        let rig = f.first().cloned().unwrap_or_default();
-        let sensor = f.get(1).cloned().unwrap_or_default();
-        if !sensors.contains_key(&sensor) {
-            return Err(DataError::parse(
-                "rigs.txt",
-                line,
-                "sensor_id",
-                "unknown sensor",
-            ));
-        }
-        rig_map.insert(
-            (rig, sensor),
-            transform("rigs.txt", line, &f, 2, &mut report)?,
-        );
-    }
-    let mut poses = HashMap::new();
-    for (line, f) in parse_table(trajectories, "trajectories.txt")? {
-        let ts = f.first().cloned().unwrap_or_default();
-        let device = f.get(1).cloned().unwrap_or_default();
-        poses.insert(
-            (ts, device),
-            transform("trajectories.txt", line, &f, 2, &mut report)?,
-        );
-    }
-    let mut posed = 0;
-    for (line, f) in parse_table(records, "records_camera.txt")? {
-        let (Some(ts), Some(sensor), Some(rel)) = (f.first(), f.get(1), f.get(2)) else {
-            return Err(DataError::parse(
-                "records_camera.txt",
-                line,
-                "path",
-                "expected three fields",
-            ));
-        };
-        if let Some(why) = crate::safe_path::name_fault(rel) {
-            return Err(DataError::parse("records_camera.txt", line, "path", why));
-        }
-        if sensor_pose(ts, sensor, &poses, &rig_map).is_some() {
-            posed += 1;
-        }
-    }
+    let rigs = parse_rigs(rigs, "rigs.txt", &sensors, &mut report)?;
+    let poses = parse_trajectories(
+        trajectories,
+        "trajectories.txt",
+        &sensors,
+        &rigs,
+        &mut report,
+    )?;
+    let posed = parse_records(records, "records_camera.txt")?
+        .iter()
+        .filter(|(_, ts, sensor, _)| sensor_pose(ts, sensor, &poses, &rigs).is_some())
+        .count();
     Ok(posed)
 }
 
@@ -256,22 +225,8 @@ fn camera(file: &str, line: usize, f: &[String]) -> Result<PinholeCamera, DataEr
             ),
         ));
     }
-    if fx <= 0.0 || fy <= 0.0 {
-        return Err(DataError::parse(
-            file,
-            line,
-            "f",
-            "focal length must be positive",
-        ));
-    }
-    Ok(PinholeCamera {
-        width,
-        height,
-        fx,
-        fy,
-        cx,
-        cy,
-    })
+    PinholeCamera::new(width, height, fx, fy, cx, cy)
+        .map_err(|e| DataError::parse(file, line, "f", e.to_string()))
 }
 
 fn read_sensors(path: &Path) -> Result<HashMap<String, Sensor>, DataError> {
@@ -347,23 +302,33 @@ fn read_rigs(
     sensors: &HashMap<String, Sensor>,
     report: &mut LoadReport,
 ) -> Result<HashMap<(String, String), Isometry3<f64>>, DataError> {
-    let mut rigs = HashMap::new();
     if !path.is_file() {
-        return Ok(rigs);
+        return Ok(HashMap::new());
     }
     let file = path.display().to_string();
-    for (line, f) in table(path)? {
+    parse_rigs(&crate::text::read_text(path)?, &file, sensors, report)
+}
+
+/// `rigs.txt`'s `text` (from `file`): see [`read_rigs`].
+fn parse_rigs(
+    text: &str,
+    file: &str,
+    sensors: &HashMap<String, Sensor>,
+    report: &mut LoadReport,
+) -> Result<HashMap<(String, String), Isometry3<f64>>, DataError> {
+    let mut rigs = HashMap::new();
+    for (line, f) in parse_table(text, file)? {
         let rig = f.first().cloned().unwrap_or_default();
         let sensor = f.get(1).cloned().unwrap_or_default();
         if !sensors.contains_key(&sensor) {
             return Err(DataError::parse(
-                &file,
+                file,
                 line,
                 "sensor_id",
                 format!("rig `{rig}` names sensor `{sensor}`, which sensors.txt does not define"),
             ));
         }
-        let t = transform(&file, line, &f, 2, report)?;
+        let t = transform(file, line, &f, 2, report)?;
         rigs.insert((rig, sensor), t);
     }
     Ok(rigs)
@@ -376,23 +341,34 @@ fn read_trajectories(
     rigs: &HashMap<(String, String), Isometry3<f64>>,
     report: &mut LoadReport,
 ) -> Result<HashMap<(String, String), Isometry3<f64>>, DataError> {
-    let mut poses = HashMap::new();
     if !path.is_file() {
-        return Ok(poses);
+        return Ok(HashMap::new());
     }
     let file = path.display().to_string();
-    for (line, f) in table(path)? {
+    parse_trajectories(&crate::text::read_text(path)?, &file, sensors, rigs, report)
+}
+
+/// `trajectories.txt`'s `text` (from `file`): see [`read_trajectories`].
+fn parse_trajectories(
+    text: &str,
+    file: &str,
+    sensors: &HashMap<String, Sensor>,
+    rigs: &HashMap<(String, String), Isometry3<f64>>,
+    report: &mut LoadReport,
+) -> Result<HashMap<(String, String), Isometry3<f64>>, DataError> {
+    let mut poses = HashMap::new();
+    for (line, f) in parse_table(text, file)? {
         let ts = f.first().cloned().unwrap_or_default();
         let device = f.get(1).cloned().unwrap_or_default();
         if !sensors.contains_key(&device) && !rigs.keys().any(|(r, _)| *r == device) {
             return Err(DataError::parse(
-                &file,
+                file,
                 line,
                 "device_id",
                 format!("a pose for `{device}`, which is neither a sensor nor a rig"),
             ));
         }
-        let t = transform(&file, line, &f, 2, report)?;
+        let t = transform(file, line, &f, 2, report)?;
         poses.insert((ts, device), t);
     }
     Ok(poses)
@@ -404,12 +380,19 @@ fn read_records(path: &Path) -> Result<Vec<(usize, String, String, String)>, Dat
     if !path.is_file() {
         return Ok(Vec::new());
     }
-    let file = path.display().to_string();
+    parse_records(&crate::text::read_text(path)?, &path.display().to_string())
+}
+
+/// A records file's `text` (from `file`): see [`read_records`].
+fn parse_records(
+    text: &str,
+    file: &str,
+) -> Result<Vec<(usize, String, String, String)>, DataError> {
     let mut out = Vec::new();
-    for (line, f) in table(path)? {
+    for (line, f) in parse_table(text, file)? {
         let (Some(ts), Some(sensor), Some(rel)) = (f.first(), f.get(1), f.get(2)) else {
             return Err(DataError::parse(
-                &file,
+                file,
                 line,
                 "path",
                 "expected `timestamp, sensor_id, path`",
@@ -417,7 +400,7 @@ fn read_records(path: &Path) -> Result<Vec<(usize, String, String, String)>, Dat
         };
         if let Some(why) = crate::safe_path::name_fault(rel) {
             return Err(DataError::parse(
-                &file,
+                file,
                 line,
                 "path",
                 format!("`{rel}`: {why}"),
@@ -739,17 +722,15 @@ pub fn write_sensors(
     let rigs = format!(
         "{header}# rig_id, sensor_id, qw, qx, qy, qz, tx, ty, tz\nrig, camera, 1, 0, 0, 0, 0, 0, 0\nrig, depth, 1, 0, 0, 0, 0, 0, 0\n"
     );
-    let mut trajectories = format!("{header}# timestamp, device_id, qw, qx, qy, qz, tx, ty, tz\n");
+    let trajectories = format_trajectories(
+        &records
+            .iter()
+            .map(|r| (r.timestamp.to_string(), "rig".to_string(), r.pose))
+            .collect::<Vec<_>>(),
+    );
     let mut cameras = format!("{header}# timestamp, device_id, image_path\n");
     let mut depths = format!("{header}# timestamp, device_id, depth_map_path\n");
     for r in records {
-        let (q, t) = r.pose.cam_from_world();
-        let [w, x, y, z] = reloc_geometry::quaternion_to_wxyz(&q);
-        let v: Vec<String> = [w, x, y, z, t.x, t.y, t.z]
-            .iter()
-            .map(|v| fmt_f64(*v))
-            .collect();
-        trajectories.push_str(&format!("{}, rig, {}\n", r.timestamp, v.join(", ")));
         cameras.push_str(&format!("{}, camera, {}\n", r.timestamp, r.image));
         if let Some(d) = &r.depth {
             depths.push_str(&format!("{}, depth, {d}\n", r.timestamp));
