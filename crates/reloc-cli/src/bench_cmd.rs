@@ -24,6 +24,31 @@ use serde_json::json;
 pub enum BenchCommand {
     /// Time loading, pair synthesis and tensor conversion (no network).
     Pipeline(PipelineArgs),
+    /// Time the localisation of one query at a time against a map held in memory (the
+    /// library's `Localizer`, as the Python package and a server call it).
+    Localize(LocalizeBenchArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct LocalizeBenchArgs {
+    /// Dataset folder: its training split is the map, its test split the queries.
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// `histogram`, `thumbnail` or `imagenet` retrieval.
+    #[arg(long, default_value = "histogram")]
+    pub retrieval: String,
+    /// Working short side of map and queries.
+    #[arg(long, default_value_t = 90)]
+    pub short_side: u32,
+    /// Refine with PnP on these features (`orb`, `sift`, `xfeat`, `xfeat-lighterglue`).
+    #[arg(long)]
+    pub refine_features: Option<String>,
+    /// Queries timed (the first N of the test split; 0: all).
+    #[arg(long, default_value_t = 0)]
+    pub queries: usize,
+    /// Print the JSON line only.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Args, Debug)]
@@ -51,7 +76,90 @@ pub struct PipelineArgs {
 pub fn run(cmd: &BenchCommand) -> Result<()> {
     match cmd {
         BenchCommand::Pipeline(a) => pipeline(a),
+        BenchCommand::Localize(a) => localize(a),
     }
+}
+
+/// `reloc bench localize`: the map loaded once, the query images decoded into memory first,
+/// then one `Localizer::localize` call per query, timed one by one (after one warm-up pass
+/// over the queries, which computes the refinement's map features). Prints the median and
+/// mean milliseconds per query; `tools/bench_python_localize.py` times the same calls from
+/// Python.
+fn localize(a: &LocalizeBenchArgs) -> Result<()> {
+    use reloc_pipeline::localizer::{Localizer, Query};
+    let scene = crate::dataset::open(&a.dataset)?;
+    let retrieval = match a.retrieval.as_str() {
+        "histogram" => reloc_pipeline::options::Retrieval::Histogram,
+        "thumbnail" => reloc_pipeline::options::Retrieval::Thumbnail,
+        "imagenet" => reloc_pipeline::options::Retrieval::Imagenet,
+        other => bail!("--retrieval {other}: histogram, thumbnail or imagenet"),
+    };
+    let refine = match &a.refine_features {
+        Some(f) => Some(
+            reloc_pipeline::refine::RefineRequest {
+                features: Some(f.clone()),
+                ..Default::default()
+            }
+            .options(&scene, &a.dataset)?,
+        ),
+        None => None,
+    };
+    let options = reloc_pipeline::localize::LocalizeOptions {
+        retrieval,
+        short_side: a.short_side,
+        refine,
+        ..Default::default()
+    };
+    let progress = crate::progress::Bars::default();
+    let t0 = Instant::now();
+    let localizer = Localizer::new(
+        scene.clone(),
+        options,
+        &burn::tensor::Device::flex(),
+        &progress,
+    )?;
+    let map_secs = t0.elapsed().as_secs_f64();
+    let mut frames: Vec<&reloc_data::Frame> = scene.split(reloc_data::Split::Test).collect();
+    if a.queries > 0 {
+        frames.truncate(a.queries);
+    }
+    let queries: Vec<Query> = frames
+        .par_iter()
+        .map(|f| {
+            Ok(Query {
+                name: f.name.clone(),
+                rgb: reloc_data::load_rgb(&f.image_path)?,
+                camera: f.camera,
+            })
+        })
+        .collect::<Result<_>>()?;
+    for q in &queries {
+        localizer.localize(q)?;
+    }
+    let mut ms: Vec<f64> = Vec::with_capacity(queries.len());
+    for q in &queries {
+        let t = Instant::now();
+        localizer.localize(q)?;
+        ms.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    let mean = ms.iter().sum::<f64>() / ms.len().max(1) as f64;
+    let median = reloc_eval::median(&ms);
+    let line = json!({
+        "queries": ms.len(),
+        "map_load_secs": map_secs,
+        "median_ms_per_query": median,
+        "mean_ms_per_query": mean,
+        "retrieval": a.retrieval,
+        "refine_features": a.refine_features,
+    });
+    if !a.json {
+        eprintln!(
+            "localize: {} queries one at a time: median {median:.2} ms, mean {mean:.2} ms per query (map loaded in {map_secs:.1} s)",
+            ms.len()
+        );
+    }
+    println!("{line}");
+    Ok(())
 }
 
 fn pipeline(a: &PipelineArgs) -> Result<()> {

@@ -118,35 +118,15 @@ pub fn retrieval_of(args: &LocalizeArgs) -> Retrieval {
     if let Some(r) = args.retrieval {
         return r;
     }
-    if args.model.is_some() {
-        return Retrieval::Gem;
+    let (retrieval, why) = localize::default_retrieval(
+        args.model.is_some(),
+        args.pairs.is_some(),
+        args.imagenet_weights.as_deref(),
+    );
+    if let Some(why) = why.filter(|_| args.gem_weights.is_none() && !args.random_nn) {
+        eprintln!("[reloc] {why}");
     }
-    if args.pairs.is_some() {
-        // The pairs give the NNs; no retrieval runs.
-        return Retrieval::Histogram;
-    }
-    if args.imagenet_weights.is_some() {
-        return Retrieval::Imagenet;
-    }
-    // No explicit file here (that returned above): the search path decides.
-    let found =
-        reloc_model::weights::find("mobilenet_v2", None, &reloc_model::weights::process_env);
-    if args.gem_weights.is_none() && !args.random_nn {
-        match &found {
-            Ok(p) => eprintln!(
-                "[reloc] retrieval: imagenet (no --model; ImageNet MobileNetV2 found at {})",
-                p.display()
-            ),
-            Err(_) => eprintln!(
-                "[reloc] retrieval: histogram (no --model; no ImageNet MobileNetV2 found: `reloc weights fetch mobilenet_v2` for GeM on it)"
-            ),
-        }
-    }
-    if found.is_ok() {
-        Retrieval::Imagenet
-    } else {
-        Retrieval::Histogram
-    }
+    retrieval
 }
 
 pub fn run(args: &LocalizeArgs) -> Result<()> {
@@ -218,40 +198,22 @@ pub fn run(args: &LocalizeArgs) -> Result<()> {
     Ok(())
 }
 
-/// The refinement options of `--refine pnp`: the preset (given or detected), a config file on
-/// top, `--refine-top-k`, and where the map depth is.
+/// The refinement options of `--refine pnp` ([`reloc_pipeline::refine::RefineRequest`]).
 fn refine_options(
     args: &LocalizeArgs,
     scene: &reloc_data::Scene,
 ) -> Result<reloc_pipeline::refine::RefineOptions> {
-    let mut config = reloc_pipeline::refine::config_for(scene, args.refine_preset)?;
-    if let Some(path) = &args.refine_config {
-        config = reloc_pipeline::refine::read_config(path, &config)?;
-    }
-    if let Some(d) = args
-        .refine_features
-        .as_deref()
-        .and_then(reloc_refine::Detector::parse)
-    {
-        // Features asked for by name are used or the command fails: no fallback.
-        config.detector = d;
-        config.fallback_detector = None;
-    }
-    if let Some(k) = args.refine_top_k {
-        anyhow::ensure!(k >= 1, "--refine-top-k must be at least 1");
-        config.top_k = k;
-    }
-    config.seed = args.seed;
-    let depth = match (&args.refine_depth, &args.refine_points) {
-        (_, Some(spec)) => reloc_pipeline::refine::MapDepth::Points(spec.clone()),
-        (Some(dir), None) => reloc_pipeline::refine::MapDepth::Fused(dir.clone()),
-        (None, None) => reloc_pipeline::refine::default_map_depth(scene, &args.dataset)?,
-    };
-    Ok(reloc_pipeline::refine::RefineOptions {
-        config,
-        depth,
+    let request = reloc_pipeline::refine::RefineRequest {
+        preset: args.refine_preset,
+        config_file: args.refine_config.clone(),
+        features: args.refine_features.clone(),
+        top_k: args.refine_top_k,
+        seed: args.seed,
+        depth: args.refine_depth.clone(),
+        points: args.refine_points.clone(),
         weights: args.refine_weights.clone(),
-    })
+    };
+    Ok(request.options(scene, &args.dataset)?)
 }
 
 /// `--refine-points`: an SfM model, `nvm:FILE`, `colmap:DIR` or `kapture:DIR`.

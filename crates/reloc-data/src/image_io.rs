@@ -68,14 +68,25 @@ pub fn load_rgb_resized(
     short_side: u32,
 ) -> Result<(RgbImage, PinholeCamera), DataError> {
     let img = load_rgb(path)?;
+    Ok(resize_rgb(&img, camera, short_side))
+}
+
+/// [`load_rgb_resized`] of an image in memory: `img` resized so that its short side is
+/// `short_side` pixels (triangle filter), with the intrinsics of the result. `camera` describes
+/// `img`; where their sizes differ, `camera` is first rescaled to `img`'s.
+pub fn resize_rgb(
+    img: &RgbImage,
+    camera: &PinholeCamera,
+    short_side: u32,
+) -> (RgbImage, PinholeCamera) {
     let stored = if (img.width(), img.height()) != (camera.width, camera.height) {
         camera.resized(img.width(), img.height())
     } else {
         *camera
     };
     let target = stored.resized_to_short_side(short_side);
-    let resized = image::imageops::resize(&img, target.width, target.height, FilterType::Triangle);
-    Ok((resized, target))
+    let resized = image::imageops::resize(img, target.width, target.height, FilterType::Triangle);
+    (resized, target)
 }
 
 /// Load a 16-bit PNG depth image: metres = value × `scale_m`; values in `invalid` become `0.0`.

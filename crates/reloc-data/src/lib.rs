@@ -45,7 +45,7 @@ pub fn name_stem(name: &str) -> &str {
     }
 }
 pub use image_io::{
-    load_depth, load_depth_png, load_frame_depth, load_rgb, load_rgb_resized, DepthPng,
+    load_depth, load_depth_png, load_frame_depth, load_rgb, load_rgb_resized, resize_rgb, DepthPng,
 };
 pub use open::{detect_layout, open, open_with, Layout, OpenOptions};
 pub use registration::DepthRegistration;

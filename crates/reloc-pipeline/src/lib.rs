@@ -11,6 +11,7 @@
 //! | training (Sec. 3.3) | [`train::run`] | [`reloc_train::TrainOutcome`] |
 //! | retrieval index | [`index::build`], [`index::query`] | [`index::SavedIndex`] |
 //! | localisation (Sec. 3.3) | [`localize::localize`], [`localize::run`] | [`localize::Localized`], [`localize::Throughput`] |
+//! | a map kept in memory, queries in memory | [`localizer::Localizer`] | [`localizer::Answer`] |
 //! | evaluation (Table 1) | [`evaluate::evaluate_files`] | [`reloc_eval::EvalReport`] |
 //! | built-in worlds | [`world::generate`] | [`reloc_world::GenerateSummary`] |
 //! | everything, with a report | [`demo::run`] | `report.md` |
@@ -33,6 +34,7 @@ pub mod evaluate;
 pub mod html;
 pub mod index;
 pub mod localize;
+pub mod localizer;
 pub mod options;
 pub mod plots;
 pub mod progress;

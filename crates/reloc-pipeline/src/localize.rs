@@ -10,7 +10,7 @@ use reloc_retrieval::{Index, WeightFree};
 use reloc_train::{predict_relative, predict_relative_pooled, Predictor, Take};
 use serde::{Deserialize, Serialize};
 
-use crate::error::{bail, ensure, fs, Context, Result};
+use crate::error::{bail, ensure, fs, Result};
 use crate::options::Retrieval;
 
 pub use crate::answer::{pose_entries, predictions_json, Localized};
@@ -35,6 +35,28 @@ pub struct Throughput {
 }
 
 impl Throughput {
+    /// Adds another batch's times and counts (the rates recomputed over both).
+    pub fn merge(&mut self, other: &Throughput) {
+        self.queries += other.queries;
+        self.retrieval_secs += other.retrieval_secs;
+        self.regression_secs += other.regression_secs;
+        let n = self.queries as f64;
+        self.retrieval_images_per_sec = n / self.retrieval_secs.max(1e-9);
+        self.regression_images_per_sec = if self.regression_secs > 0.0 {
+            n / self.regression_secs
+        } else {
+            f64::NAN
+        };
+        self.total_images_per_sec = n / (self.retrieval_secs + self.regression_secs).max(1e-9);
+        self.refine = match (self.refine.take(), &other.refine) {
+            (Some(mut a), Some(b)) => {
+                a.merge(b);
+                Some(a)
+            }
+            (a, b) => a.or_else(|| b.clone()),
+        };
+    }
+
     /// Adds retrieval time spent elsewhere (NN lists computed once for several rows).
     pub fn add_retrieval_secs(&mut self, secs: f64) {
         self.retrieval_secs += secs;
@@ -422,6 +444,39 @@ impl Default for LocalizeOptions {
     }
 }
 
+/// The retrieval when none is named: GeM on the trained backbone with a model; without one
+/// GeM on the ImageNet MobileNetV2 when its weights are given or found where `reloc weights`
+/// looks, else the colour histogram. With it, the sentence that says why (for a caller to print).
+pub fn default_retrieval(
+    has_model: bool,
+    has_pairs: bool,
+    imagenet_weights: Option<&Path>,
+) -> (Retrieval, Option<String>) {
+    if has_model {
+        return (Retrieval::Gem, None);
+    }
+    if has_pairs {
+        // The pairs give the NNs; no retrieval runs.
+        return (Retrieval::Histogram, None);
+    }
+    if imagenet_weights.is_some() {
+        return (Retrieval::Imagenet, None);
+    }
+    match reloc_model::weights::find("mobilenet_v2", None, &reloc_model::weights::process_env) {
+        Ok(p) => (
+            Retrieval::Imagenet,
+            Some(format!(
+                "retrieval: imagenet (no model; ImageNet MobileNetV2 found at {})",
+                p.display()
+            )),
+        ),
+        Err(_) => (
+            Retrieval::Histogram,
+            Some("retrieval: histogram (no model; no ImageNet MobileNetV2 found: `reloc weights fetch mobilenet_v2` for GeM on it)".into()),
+        ),
+    }
+}
+
 /// GeM retrieval on torchvision's ImageNet MobileNetV2 (`explicit` weights, else found as
 /// `reloc_model::weights::find` says), fed at `width x height`.
 pub fn imagenet_gem(
@@ -463,9 +518,10 @@ pub fn load_split(
         .collect()
 }
 
-/// Localises the test split of `scene` against its training split and writes the predictions
-/// into `out`: `predictions.json` (reloc format), `predictions_hloc.txt`,
-/// `predictions_cambridge.txt` and `throughput.json`.
+/// Localises the test split of `scene` against its training split (a [`crate::localizer::Localizer`]
+/// of the map, the test images read in chunks) and writes the predictions into `out`:
+/// `predictions.json` (reloc format), `predictions_hloc.txt`, `predictions_cambridge.txt`,
+/// `predictions_kapture_trajectories.txt` and `throughput.json`.
 pub fn run(
     scene: &reloc_data::Scene,
     args: &LocalizeOptions,
@@ -473,119 +529,85 @@ pub fn run(
     device: &burn::tensor::Device,
     progress: &dyn crate::Progress,
 ) -> Result<(Vec<Localized>, Throughput)> {
-    let (predictor, short) = match &args.model {
-        Some(model) => {
-            let p = reloc_train::load_trained(model, device)
-                .with_context(|| format!("loading the model in {}", model.display()))?;
-            let short = p.width.min(p.height);
-            (Some(p), short)
-        }
-        None => {
-            ensure!(
-                args.retrieval != Retrieval::Gem
-                || args.gem_weights.is_some()
-                || args.random_nn
-                || args.pairs.is_some(),
-                "--retrieval gem uses the trained backbone of --model; without a model use histogram, thumbnail, oracle or --gem-weights"
-            );
-            (None, args.short_side)
-        }
-    };
-    let map = load_split(scene, reloc_data::Split::Train, short)?;
-    let test = load_split(scene, reloc_data::Split::Test, short)?;
-    let query_poses: Vec<Pose> = test.iter().map(|m| m.pose).collect();
-    let queries: Vec<(String, RgbImage)> = test.into_iter().map(|m| (m.name, m.rgb)).collect();
+    use rayon::prelude::*;
+    let test: Vec<&reloc_data::Frame> = scene.split(reloc_data::Split::Test).collect();
     ensure!(
-        !map.is_empty() && !queries.is_empty(),
+        scene.split(reloc_data::Split::Train).next().is_some() && !test.is_empty(),
         "the dataset needs training (map) and test (query) frames"
     );
-    let (mw, mh) = map[0].rgb.dimensions();
-    let (gw, gh) = reloc_train::config::scale_size((mw, mh), args.gem_scale);
-    let network = match (&args.gem_weights, args.retrieval) {
-        (Some(wpath), _) => Some(reloc_train::GemNetwork::load_on(
-            &reloc_model::BackboneConfig::resnet(args.gem_depth),
-            wpath,
-            3.0,
-            gw,
-            gh,
-            device,
-        )?),
-        (None, Retrieval::Imagenet) => Some(imagenet_gem(
-            args.imagenet_weights.as_deref(),
-            gw,
-            gh,
-            device,
-        )?),
-        _ => None,
-    };
-    let pair_lists = match &args.pairs {
-        Some(path) => {
-            let pairs = reloc_data::pairs::read_pairs(path)?;
-            let q: Vec<&str> = queries.iter().map(|(n, _)| n.as_str()).collect();
-            let m: Vec<&str> = map.iter().map(|v| v.name.as_str()).collect();
-            Some(reloc_data::pairs::nn_lists(
-                &pairs,
-                &q,
-                &m,
-                &path.display().to_string(),
-            )?)
-        }
-        None => None,
-    };
-    let choice = if let Some(lists) = &pair_lists {
-        NnChoice::Given(lists)
-    } else if args.random_nn {
-        NnChoice::Random(args.seed)
-    } else if let Some(net) = &network {
-        NnChoice::Network(net)
-    } else {
-        match args.retrieval {
-            Retrieval::Oracle => NnChoice::Oracle {
-                query_poses: &query_poses,
-                max_rotation_deg: args.oracle_max_rotation_deg,
-            },
-            Retrieval::Histogram => NnChoice::WeightFree(WeightFree::default()),
-            Retrieval::Thumbnail => NnChoice::WeightFree(WeightFree::Thumbnail(Default::default())),
-            Retrieval::Gem | Retrieval::Imagenet => NnChoice::Gem,
-        }
-    };
-    let Some(refine) = &args.refine else {
-        let (loc, speed) = localize(
-            &map,
-            &queries,
-            predictor.as_ref(),
-            choice,
-            args.top_k,
-            args.take,
-        )?;
-        write_predictions(out, &loc, &speed)?;
-        write_kapture_trajectory(out, scene, &loc)?;
-        return Ok((loc, speed));
-    };
-    // With refinement: the NN lists once, as long as the longer of the two needs, then the
-    // regression on the first `top_k` and PnP on the first `refine.config.top_k`.
-    let t_nn = Instant::now();
-    let k = args.top_k.max(refine.config.top_k).max(1);
-    let Some(lists) = neighbours(&map, &queries, predictor.as_ref(), choice, k)? else {
-        bail!(
-            "GeM retrieval on the trained backbone needs a model; without one use a weight-free, oracle or network retrieval"
-        );
-    };
-    let nn_secs = t_nn.elapsed().as_secs_f64();
-    let (mut loc, mut speed) = localize(
-        &map,
-        &queries,
-        predictor.as_ref(),
-        NnChoice::Given(&lists),
-        args.top_k,
-        args.take,
-    )?;
-    speed.add_retrieval_secs(nn_secs);
-    let mut refiner = crate::refine::Refiner::new(scene, refine.clone(), progress)?;
-    speed.refine = Some(refiner.refine(scene, &lists, &mut loc, progress)?);
+    let localizer =
+        crate::localizer::Localizer::new(scene.clone(), args.clone(), device, progress)?;
+    let given = external_lists(scene, args, &test, &localizer.map_names())?;
+    let mut loc = Vec::with_capacity(test.len());
+    let mut speed = Throughput::default();
+    progress.start("localising", test.len() as u64);
+    for (c, chunk) in test.chunks(QUERY_CHUNK).enumerate() {
+        let queries: Vec<crate::localizer::Query> = chunk
+            .par_iter()
+            .map(|f| {
+                Ok(crate::localizer::Query {
+                    name: f.name.clone(),
+                    rgb: reloc_data::load_rgb(&f.image_path)?,
+                    camera: f.camera,
+                })
+            })
+            .collect::<Result<_>>()?;
+        let lists = given
+            .as_ref()
+            .map(|g| &g[c * QUERY_CHUNK..c * QUERY_CHUNK + chunk.len()]);
+        let (answers, s) = localizer.localize_many(&queries, lists, &crate::Silent)?;
+        speed.merge(&s);
+        loc.extend(answers.into_iter().map(|a| a.localized));
+        progress.set(loc.len() as u64);
+    }
+    progress.finish();
     write_predictions(out, &loc, &speed)?;
     write_kapture_trajectory(out, scene, &loc)?;
     Ok((loc, speed))
+}
+
+/// Queries read and localised at a time by [`run`] (full-size images of a chunk in memory).
+const QUERY_CHUNK: usize = 32;
+
+/// The NN lists that do not come from a retrieval index: a pairs file's, the oracle's (from the
+/// test frames' ground truth), random map images (seeded); `None` for an index.
+fn external_lists(
+    scene: &reloc_data::Scene,
+    args: &LocalizeOptions,
+    test: &[&reloc_data::Frame],
+    map_names: &[&str],
+) -> Result<Option<Vec<Vec<usize>>>> {
+    if let Some(path) = &args.pairs {
+        let pairs = reloc_data::pairs::read_pairs(path)?;
+        let q: Vec<&str> = test.iter().map(|f| f.name.as_str()).collect();
+        return Ok(Some(reloc_data::pairs::nn_lists(
+            &pairs,
+            &q,
+            map_names,
+            &path.display().to_string(),
+        )?));
+    }
+    if args.random_nn {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
+        return Ok(Some(
+            test.iter()
+                .map(|_| vec![rng.gen_range(0..map_names.len().max(1))])
+                .collect(),
+        ));
+    }
+    if args.gem_weights.is_none() && args.retrieval == Retrieval::Oracle {
+        let map: Vec<Pose> = scene
+            .split(reloc_data::Split::Train)
+            .map(|f| f.pose)
+            .collect();
+        return Ok(Some(
+            test.iter()
+                .map(|f| vec![oracle_nn(&f.pose, &map, args.oracle_max_rotation_deg)])
+                .collect(),
+        ));
+    }
+    Ok(None)
 }
 
 /// Writes localised queries into `out` as `predictions.json` (reloc format),

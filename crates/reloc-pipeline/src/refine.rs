@@ -317,6 +317,23 @@ pub struct RefineTiming {
 }
 
 impl RefineTiming {
+    /// Adds another pass's counts and times.
+    pub fn merge(&mut self, other: &RefineTiming) {
+        if self.features.is_empty() {
+            self.features.clone_from(&other.features);
+        }
+        self.queries += other.queries;
+        self.refined += other.refined;
+        self.fallback += other.fallback;
+        self.map_images += other.map_images;
+        self.map_features_secs += other.map_features_secs;
+        self.query_features_secs += other.query_features_secs;
+        self.matching_secs += other.matching_secs;
+        self.pnp_secs += other.pnp_secs;
+        self.refinement_secs += other.refinement_secs;
+        self.wall_secs += other.wall_secs;
+    }
+
     /// Per-query time split (ms): query features, matching, PnP, refinement.
     pub fn per_query_ms(&self) -> [f64; 4] {
         let n = self.queries.max(1) as f64 / 1000.0;
@@ -342,6 +359,37 @@ fn load_rgb(frame: &Frame, short_side: u32) -> Result<(RgbImage, PinholeCamera)>
         &frame.camera,
         short,
     )?)
+}
+
+/// An image in memory at the refinement size (never enlarged) and `camera` (its intrinsics at
+/// the image's size) at that size: what [`load_rgb`] gives for the image's file.
+fn resize_for_refinement(
+    rgb: &RgbImage,
+    camera: &PinholeCamera,
+    short_side: u32,
+) -> (RgbImage, PinholeCamera) {
+    let stored = rgb.width().min(rgb.height());
+    let short = if short_side == 0 {
+        stored
+    } else {
+        short_side.min(stored)
+    };
+    reloc_data::resize_rgb(rgb, camera, short)
+}
+
+/// The RANSAC stream of a query in refinement round `round`: a hash of its features (FNV-1a of
+/// the keypoints' bits), so that a query gets the same answer alone, in a batch, from the CLI,
+/// from Python or from the server, wherever it stands in a list.
+fn query_stream(features: &Features, round: u64) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for xy in &features.keypoints_xy {
+        for v in xy {
+            for b in v.to_bits().to_le_bytes() {
+                h = (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3);
+            }
+        }
+    }
+    reloc_geometry::seed::mix(h, round + 1)
 }
 
 /// What [`MapDepth`] names, read: the fused depth set, or the SfM points each map image
@@ -491,14 +539,28 @@ pub fn resolve_features(mut options: RefineOptions, progress: &dyn Progress) -> 
     options
 }
 
-/// Refinement of queries against a scene's map: the queries' features are computed once, the
-/// map images' features on demand and kept (per depth source) for the next pass.
+/// A query as the refinement sees it: its features at the refinement size and the camera at
+/// that size.
+#[derive(Clone, Debug)]
+pub struct QueryFeatures {
+    pub name: String,
+    pub features: Features,
+    pub camera: PinholeCamera,
+}
+
+/// Refinement of queries against a scene's map: the map images' features computed on demand
+/// and kept (per depth source) for the next pass. The queries are the scene's test frames
+/// ([`Refiner::new`], [`Refiner::refine`]) or images given in memory ([`Refiner::for_map`],
+/// [`Refiner::query_features`], [`Refiner::refine_queries`]: the [`crate::localizer`]'s way).
 pub struct Refiner {
     pub options: RefineOptions,
-    /// Test frames in the scene's order, with features and camera at the refinement size.
-    queries: Vec<(String, Features, PinholeCamera)>,
+    /// Test frames in the scene's order, with features and camera at the refinement size
+    /// (empty for [`Refiner::for_map`]).
+    queries: Vec<QueryFeatures>,
     query_features_secs: f64,
-    map: Vec<Option<MapFeatures>>,
+    /// The map images' features, by index into the training split: computed on demand, shared
+    /// by the threads that refine at once (the lock is held only to look up and insert).
+    map: std::sync::Mutex<Vec<Option<std::sync::Arc<MapFeatures>>>>,
     /// `options.depth`, read.
     source: MapSource,
     extractor: Extractor,
@@ -506,9 +568,36 @@ pub struct Refiner {
 
 impl Refiner {
     /// Loads the scene's test frames and computes their features.
-    pub fn new(scene: &Scene, mut options: RefineOptions, progress: &dyn Progress) -> Result<Self> {
+    pub fn new(scene: &Scene, options: RefineOptions, progress: &dyn Progress) -> Result<Self> {
         let test: Vec<&Frame> = scene.split(Split::Test).collect();
-        options = resolve_features(options, progress);
+        let mut r = Self::for_map(options, progress)?;
+        let cfg = &r.options.config;
+        progress.start(
+            &format!("refinement: query features ({})", cfg.detector.label()),
+            test.len() as u64,
+        );
+        let t0 = Instant::now();
+        let feats = r
+            .extractor
+            .features_of(&test, cfg.short_side, cfg.max_features, progress)?;
+        progress.finish();
+        r.queries = test
+            .iter()
+            .zip(feats)
+            .map(|(f, (features, camera))| QueryFeatures {
+                name: f.name.clone(),
+                features,
+                camera,
+            })
+            .collect();
+        r.query_features_secs = t0.elapsed().as_secs_f64();
+        Ok(r)
+    }
+
+    /// A refiner of the map alone (the learned features' fallback resolved, the map depth
+    /// read); queries come to [`Refiner::refine_queries`].
+    pub fn for_map(options: RefineOptions, progress: &dyn Progress) -> Result<Self> {
+        let options = resolve_features(options, progress);
         let extractor = {
             let cfg = &options.config;
             Extractor::new(
@@ -517,24 +606,11 @@ impl Refiner {
                 cfg.xfeat_short_side,
             )?
         };
-        let cfg = &options.config;
-        progress.start(
-            &format!("refinement: query features ({})", cfg.detector.label()),
-            test.len() as u64,
-        );
-        let t0 = Instant::now();
-        let feats = extractor.features_of(&test, cfg.short_side, cfg.max_features, progress)?;
-        progress.finish();
-        let queries: Vec<(String, Features, PinholeCamera)> = test
-            .iter()
-            .zip(feats)
-            .map(|(f, (feats, camera))| (f.name.clone(), feats, camera))
-            .collect();
         let mut r = Self {
             options: options.clone(),
-            queries,
-            query_features_secs: t0.elapsed().as_secs_f64(),
-            map: Vec::new(),
+            queries: Vec::new(),
+            query_features_secs: 0.0,
+            map: std::sync::Mutex::new(Vec::new()),
             source: MapSource::Dataset,
             extractor,
         };
@@ -542,11 +618,46 @@ impl Refiner {
         Ok(r)
     }
 
+    /// The map features' table, locked (a poisoned lock's table is still whole: entries are
+    /// only ever inserted complete).
+    fn map_features(&self) -> std::sync::MutexGuard<'_, Vec<Option<std::sync::Arc<MapFeatures>>>> {
+        self.map
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    /// Whether [`Refiner::query_features`] may run on several queries at once (kornia's
+    /// detectors; a network uses every core itself).
+    pub fn parallel_queries(&self) -> bool {
+        self.extractor.parallel()
+    }
+
+    /// The features of a query image (any size; `camera` its intrinsics at that size) at the
+    /// refinement size, as [`Refiner::new`] computes them for a test frame read from its file.
+    pub fn query_features(
+        &self,
+        name: &str,
+        rgb: &RgbImage,
+        camera: &PinholeCamera,
+    ) -> Result<QueryFeatures> {
+        let cfg = &self.options.config;
+        let (small, camera) = resize_for_refinement(rgb, camera, cfg.short_side);
+        let features = self
+            .extractor
+            .extract(&small, cfg.max_features)
+            .map_err(|e| crate::PipelineError::invalid(format!("{name}: {e}")))?;
+        Ok(QueryFeatures {
+            name: name.to_string(),
+            features,
+            camera,
+        })
+    }
+
     /// Another depth source for the map (the map features are recomputed on demand).
     pub fn set_depth(&mut self, depth: MapDepth) -> Result<()> {
         self.source = MapSource::read(&depth)?;
         self.options.depth = depth;
-        self.map.clear();
+        self.map_features().clear();
         Ok(())
     }
 
@@ -554,8 +665,25 @@ impl Refiner {
     /// with each query's retrieved map images `lists` (indices into the training split, best
     /// first; the first `top_k` are used). Each query's [`Localized::refine`] says what happened.
     pub fn refine(
-        &mut self,
+        &self,
         scene: &Scene,
+        lists: &[Vec<usize>],
+        loc: &mut [Localized],
+        progress: &dyn Progress,
+    ) -> Result<RefineTiming> {
+        let mut timing = self.refine_queries(scene, &self.queries, lists, loc, progress)?;
+        timing.query_features_secs += self.query_features_secs;
+        Ok(timing)
+    }
+
+    /// Refines `loc` (one per query of `queries`, in order; their poses are the fallbacks)
+    /// with each query's retrieved map images `lists` (indices into the training split of
+    /// `scene`, the map this refiner's depth belongs to). The query features' time is the
+    /// caller's (not in the timing returned).
+    pub fn refine_queries(
+        &self,
+        scene: &Scene,
+        queries: &[QueryFeatures],
         lists: &[Vec<usize>],
         loc: &mut [Localized],
         progress: &dyn Progress,
@@ -563,22 +691,24 @@ impl Refiner {
         let t_wall = Instant::now();
         let cfg = self.options.config.clone();
         let k = cfg.top_k.max(1);
-        if loc.len() != self.queries.len() || lists.len() != self.queries.len() {
+        if loc.len() != queries.len() || lists.len() != queries.len() {
             bail!(
-                "refinement: {} localised queries and {} NN lists for {} test frames",
+                "refinement: {} localised queries and {} NN lists for {} queries",
                 loc.len(),
                 lists.len(),
-                self.queries.len()
+                queries.len()
             );
         }
         let map_frames: Vec<&Frame> = scene.split(Split::Train).collect();
-        if self.map.len() != map_frames.len() {
-            self.map = vec![None; map_frames.len()];
+        {
+            let mut map = self.map_features();
+            if map.len() != map_frames.len() {
+                *map = vec![None; map_frames.len()];
+            }
         }
         let mut timing = RefineTiming {
             features: self.options.config.detector.label().to_string(),
             queries: loc.len(),
-            query_features_secs: self.query_features_secs,
             ..Default::default()
         };
         // Round 1: the retrieved map images.
@@ -589,6 +719,7 @@ impl Refiner {
         let fallbacks: Vec<reloc_geometry::Pose> = loc.iter().map(|l| l.pose).collect();
         let mut results = self.round(
             &map_frames,
+            queries,
             &first,
             &fallbacks,
             &vec![None; fallbacks.len()],
@@ -625,6 +756,7 @@ impl Refiner {
             let starts: Vec<reloc_geometry::Pose> = results.iter().map(|r| r.pose).collect();
             let again = self.round(
                 &map_frames,
+                queries,
                 &second,
                 &starts,
                 &guides,
@@ -639,12 +771,12 @@ impl Refiner {
                 .map(|((r, a), p)| reloc_refine::merge_rounds(r, a, p.as_ref()))
                 .collect();
         }
-        for ((l, r), (name, _, _)) in loc.iter_mut().zip(results).zip(&self.queries) {
-            if l.name != *name {
+        for ((l, r), q) in loc.iter_mut().zip(results).zip(queries) {
+            if l.name != q.name {
                 bail!(
-                    "refinement: localised query {} where test frame {} was expected",
+                    "refinement: localised query {} where query {} was expected",
                     l.name,
-                    name
+                    q.name
                 );
             }
             timing.matching_secs += r.matching_secs;
@@ -670,8 +802,9 @@ impl Refiner {
     /// images not ready yet (their time into `timing`).
     #[allow(clippy::too_many_arguments)]
     fn round(
-        &mut self,
+        &self,
         map_frames: &[&Frame],
+        queries: &[QueryFeatures],
         lists: &[Vec<usize>],
         fallbacks: &[reloc_geometry::Pose],
         guides: &[Option<reloc_geometry::Pose>],
@@ -681,12 +814,15 @@ impl Refiner {
     ) -> Result<Vec<reloc_refine::Refinement>> {
         use rayon::prelude::*;
         let cfg = self.options.config.clone();
-        let mut needed: Vec<usize> = lists
-            .iter()
-            .flatten()
-            .copied()
-            .filter(|&j| j < map_frames.len() && self.map[j].is_none())
-            .collect();
+        let mut needed: Vec<usize> = {
+            let map = self.map_features();
+            lists
+                .iter()
+                .flatten()
+                .copied()
+                .filter(|&j| j < map_frames.len() && map.get(j).is_some_and(Option::is_none))
+                .collect()
+        };
         needed.sort_unstable();
         needed.dedup();
         let t0 = Instant::now();
@@ -710,37 +846,41 @@ impl Refiner {
             .collect::<Result<_>>()?;
         progress.finish();
         timing.map_images += made.len();
-        for (j, m) in made {
-            self.map[j] = Some(m);
-        }
+        // A thread refining at once may have made some of them too: the first kept.
+        let map = {
+            let mut map = self.map_features();
+            for (j, m) in made {
+                if let Some(slot @ None) = map.get_mut(j) {
+                    *slot = Some(std::sync::Arc::new(m));
+                }
+            }
+            map.clone()
+        };
         timing.map_features_secs += t0.elapsed().as_secs_f64();
         progress.start(
             &format!("refinement: PnP, round {}", round + 1),
             lists.len() as u64,
         );
-        let map = &self.map;
         let matcher = self.extractor.matcher();
-        let n = self.queries.len() as u64;
-        let results: Vec<reloc_refine::Refinement> = self
-            .queries
+        let results: Vec<reloc_refine::Refinement> = queries
             .par_iter()
             .zip(lists.par_iter())
             .zip(fallbacks.par_iter())
             .enumerate()
-            .map(|(qi, (((_, feats, camera), list), fallback))| {
+            .map(|(qi, ((q, list), fallback))| {
                 let maps: Vec<&MapFeatures> = list
                     .iter()
-                    .filter_map(|&j| map.get(j).and_then(|m| m.as_ref()))
+                    .filter_map(|&j| map.get(j).and_then(|m| m.as_deref()))
                     .collect();
                 let r = reloc_refine::refine_query_guided(
-                    feats,
-                    camera,
+                    &q.features,
+                    &q.camera,
                     &maps,
                     *fallback,
                     guides.get(qi).and_then(Option::as_ref),
                     matcher,
                     &cfg,
-                    round * n + qi as u64,
+                    query_stream(&q.features, round),
                 );
                 progress.inc();
                 r
@@ -767,6 +907,65 @@ pub fn default_map_depth(scene: &Scene, dataset: &Path) -> Result<MapDepth> {
         "the map frames of {} have no depth of their own: pass the fused depth of `reloc depth` with --refine-depth DIR",
         dataset.display()
     )
+}
+
+/// What a caller asks of the refinement (`reloc localize --refine pnp`'s flags, the Python
+/// `Localizer`'s arguments), turned into [`RefineOptions`] for a map by [`RefineRequest::options`].
+#[derive(Clone, Debug, Default)]
+pub struct RefineRequest {
+    /// `indoor` or `outdoor` (default: detected from the training poses).
+    pub preset: Option<reloc_synth::ScenePreset>,
+    /// A `RefineConfig` file laid over the preset ([`read_config`]).
+    pub config_file: Option<PathBuf>,
+    /// Local features by name (`sift`, `orb`, `xfeat`, `xfeat-lighterglue`): used or an error,
+    /// never a fallback.
+    pub features: Option<String>,
+    /// Map images matched per query (default: the preset's).
+    pub top_k: Option<usize>,
+    pub seed: u64,
+    /// A fused depth folder of `reloc depth` (default: [`default_map_depth`]).
+    pub depth: Option<PathBuf>,
+    /// An SfM model's points instead of depth.
+    pub points: Option<crate::options::SparseSource>,
+    /// The weights of learned features.
+    pub weights: Option<PathBuf>,
+}
+
+impl RefineRequest {
+    /// The options for the map `scene` (read from `dataset`): the preset (given or detected), a
+    /// config file on top, the features, `top_k`, and where the map depth is.
+    pub fn options(&self, scene: &Scene, dataset: &Path) -> Result<RefineOptions> {
+        let mut config = config_for(scene, self.preset)?;
+        if let Some(path) = &self.config_file {
+            config = read_config(path, &config)?;
+        }
+        if let Some(name) = &self.features {
+            let Some(d) = Detector::parse(name) else {
+                bail!(
+                    "unknown refinement features `{name}` (one of {})",
+                    Detector::NAMES.join(", ")
+                );
+            };
+            // Features asked for by name are used or the command fails: no fallback.
+            config.detector = d;
+            config.fallback_detector = None;
+        }
+        if let Some(k) = self.top_k {
+            crate::error::ensure!(k >= 1, "the refinement's top-k must be at least 1, not {k}");
+            config.top_k = k;
+        }
+        config.seed = self.seed;
+        let depth = match (&self.depth, &self.points) {
+            (_, Some(spec)) => MapDepth::Points(spec.clone()),
+            (Some(dir), None) => MapDepth::Fused(dir.clone()),
+            (None, None) => default_map_depth(scene, dataset)?,
+        };
+        Ok(RefineOptions {
+            config,
+            depth,
+            weights: self.weights.clone(),
+        })
+    }
 }
 
 /// The refinement preset of a scene: `preset` where given, else the one synthesis detects from
