@@ -311,6 +311,9 @@ impl Localizer {
                     "an NN list names a map image beyond the map's {}",
                     self.map.len()
                 );
+                if let Some(i) = g.iter().position(Vec::is_empty) {
+                    bail!("query {} has an empty NN list", queries[i].name);
+                }
                 g.iter().map(|l| l.iter().take(k).copied().collect()).collect()
             }
             (None, Some((r, index))) => {

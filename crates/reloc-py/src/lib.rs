@@ -1268,6 +1268,175 @@ fn demo(
     Ok(report.display().to_string())
 }
 
+/// The fused depth of the paper's Sec. 3.2 (`reloc depth`): sparse metric depth (`"dataset"`:
+/// the frames' own, `"simulate"`, `"nvm:FILE"`, `"colmap:DIR"`, `"kapture:DIR"`) aligned with
+/// a dense relative prior (`"densify"`, `"simulate"`, `"files:DIR"`, `"onnx:MODEL"` in builds
+/// with ONNX) by scale and shift, written into `out`; returns the outcome as JSON.
+#[pyfunction]
+#[pyo3(signature = (dataset, out, sparse = "dataset", dense = "densify", short_side = None, split = "train", seed = 0, progress = None))]
+#[allow(clippy::too_many_arguments)]
+fn fuse_depth(
+    py: Python<'_>,
+    dataset: &Bound<'_, PyAny>,
+    out: PathBuf,
+    sparse: &str,
+    dense: &str,
+    short_side: Option<u32>,
+    split: &str,
+    seed: u64,
+    progress: Option<Py<PyAny>>,
+) -> PyResult<String> {
+    use reloc_pipeline::options::FrameSplit;
+    let (scene, _) = scene_of(py, dataset)?;
+    let split = match split {
+        "train" => FrameSplit::Train,
+        "test" => FrameSplit::Test,
+        "all" => FrameSplit::All,
+        other => {
+            return Err(value_error(
+                "split",
+                format!("{other:?}: expected \"train\", \"test\" or \"all\""),
+            ))
+        }
+    };
+    let options = reloc_pipeline::depth::DepthOptions {
+        sparse: arg(sparse.parse(), "sparse")?,
+        dense: arg(dense.parse(), "dense")?,
+        short_side,
+        split,
+        seed,
+        skip_bad: false,
+    };
+    let outcome = detached(py, progress, |p| {
+        reloc_pipeline::depth::run(&scene, &options, &out, p)
+    })?;
+    to_json(&outcome)
+}
+
+/// In- or Out-of-Distribution synthetic views (paper Sec. 3.2, `reloc synth`): `mode` `"in"`,
+/// `"out"` or `"auto"`, `per_image` views per training image, forward-warped from the fused
+/// depth in `depth`; written into `out` as a reloc dataset; returns the outcome as JSON.
+#[pyfunction]
+#[pyo3(signature = (dataset, depth, out, mode = "out", per_image = 1, scene = None, seed = 0, progress = None))]
+#[allow(clippy::too_many_arguments)]
+fn synthesize(
+    py: Python<'_>,
+    dataset: &Bound<'_, PyAny>,
+    depth: PathBuf,
+    out: PathBuf,
+    mode: &str,
+    per_image: usize,
+    scene: Option<&str>,
+    seed: u64,
+    progress: Option<Py<PyAny>>,
+) -> PyResult<String> {
+    use reloc_pipeline::options::ViewMode;
+    let (data, _) = scene_of(py, dataset)?;
+    let mode = match mode {
+        "in" => ViewMode::In,
+        "out" => ViewMode::Out,
+        "auto" => ViewMode::Auto,
+        other => {
+            return Err(value_error(
+                "mode",
+                format!("{other:?}: expected \"in\", \"out\" or \"auto\""),
+            ))
+        }
+    };
+    if per_image == 0 {
+        return Err(value_error("per_image", "must be at least 1"));
+    }
+    let options = reloc_pipeline::synth::SynthOptions {
+        mode,
+        per_image,
+        preset: scene_preset_arg(scene)?,
+        seed,
+        skip_bad: false,
+    };
+    let outcome = detached(py, progress, |p| {
+        reloc_pipeline::synth::write_views(&data, &depth, &options, &out, p)
+    })?;
+    to_json(&outcome)
+}
+
+/// Trains the relative pose regressor (paper Sec. 3.3, `reloc train`) on real and synthetic
+/// pairs (`synth`: `"none"`, `"in"`, `"out"`, `"auto"`) from the fused depth in `depth`, with a
+/// training preset (`"cpu"`, `"cpu-tokens"`, `"cpu-scratch"`, `"paper"`, or a TOML file);
+/// resumable (`resume=True`); returns the outcome as JSON. The folder is a `model` for
+/// `reloc.Localizer`.
+#[pyfunction]
+#[pyo3(signature = (dataset, depth, out, synth = "out", preset = "cpu", epochs = None, steps = None, backbone_weights = None, scene = None, resume = false, seed = 0, device = "cpu", progress = None))]
+#[allow(clippy::too_many_arguments)]
+fn train(
+    py: Python<'_>,
+    dataset: &Bound<'_, PyAny>,
+    depth: PathBuf,
+    out: PathBuf,
+    synth: &str,
+    preset: &str,
+    epochs: Option<usize>,
+    steps: Option<usize>,
+    backbone_weights: Option<PathBuf>,
+    scene: Option<&str>,
+    resume: bool,
+    seed: u64,
+    device: &str,
+    progress: Option<Py<PyAny>>,
+) -> PyResult<String> {
+    let (data, _) = scene_of(py, dataset)?;
+    let synth = reloc_train::SynthMode::parse(synth).ok_or_else(|| {
+        value_error(
+            "synth",
+            format!("{synth:?}: expected \"none\", \"in\", \"out\" or \"auto\""),
+        )
+    })?;
+    let device = reloc_train::select_device(device).map_err(|e| value_error("device", e))?;
+    let options = reloc_pipeline::train::TrainOptions {
+        synth,
+        preset: arg(preset.parse(), "preset")?,
+        backbone_weights,
+        epochs,
+        steps,
+        scene_preset: scene_preset_arg(scene)?,
+        resume,
+        seed,
+        ..Default::default()
+    };
+    let outcome = detached(py, progress, |p| {
+        reloc_pipeline::train::run(
+            &data,
+            &depth,
+            &options,
+            &out,
+            &reloc_train::Placement::single(device.clone()),
+            p,
+        )
+    })?;
+    to_json(&serde_json::json!({
+        "checkpoint": outcome.checkpoint,
+        "metrics": outcome.metrics,
+        "real_pairs": outcome.real_pairs,
+        "features_from_cache": outcome.features_from_cache,
+        "warnings": outcome.warnings,
+    }))
+}
+
+fn scene_preset_arg(scene: Option<&str>) -> PyResult<Option<reloc_synth::ScenePreset>> {
+    match scene {
+        None => Ok(None),
+        Some("indoor") => Ok(Some(reloc_synth::ScenePreset::Indoor)),
+        Some("outdoor") => Ok(Some(reloc_synth::ScenePreset::Outdoor)),
+        Some(other) => Err(value_error(
+            "scene",
+            format!("{other:?}: expected \"indoor\" or \"outdoor\""),
+        )),
+    }
+}
+
+fn to_json<T: serde::Serialize>(v: &T) -> PyResult<String> {
+    serde_json::to_string(v).map_err(|e| PyRuntimeError::new_err(e.to_string()))
+}
+
 /// The native module.
 #[pymodule]
 fn _reloc(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -1281,6 +1450,9 @@ fn _reloc(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(localize_split, m)?)?;
     m.add_function(wrap_pyfunction!(generate_world, m)?)?;
     m.add_function(wrap_pyfunction!(analyze, m)?)?;
+    m.add_function(wrap_pyfunction!(fuse_depth, m)?)?;
+    m.add_function(wrap_pyfunction!(synthesize, m)?)?;
+    m.add_function(wrap_pyfunction!(train, m)?)?;
     m.add_function(wrap_pyfunction!(demo, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

@@ -33,6 +33,9 @@ from ._reloc import Dataset, Localizer, Result, __version__
 from ._reloc import analyze as _analyze
 from ._reloc import demo as _demo
 from ._reloc import evaluate_json as _evaluate_json
+from ._reloc import fuse_depth as _fuse_depth
+from ._reloc import synthesize as _synthesize
+from ._reloc import train as _train
 from ._reloc import generate_world as _generate_world
 from ._reloc import localize_split as _localize_split
 from ._reloc import open_dataset as _open_dataset
@@ -55,6 +58,9 @@ __all__ = [
     "demo",
     "errors",
     "evaluate",
+    "fuse_depth",
+    "synthesize",
+    "train",
     "generate_world",
     "localize_split",
     "open_dataset",
@@ -224,6 +230,89 @@ def analyze(
     ``analysis.json`` as a dict."""
     ds = dataset if isinstance(dataset, Dataset) else _os.fspath(dataset)
     return _json.loads(_analyze(ds, _os.fspath(out), yaw_radius_deg, radius_m, progress))
+
+
+def fuse_depth(
+    dataset: Union[PathLike, Dataset],
+    out: PathLike,
+    sparse: str = "dataset",
+    dense: str = "densify",
+    short_side: Optional[int] = None,
+    split: str = "train",
+    seed: int = 0,
+    progress: Optional[Progress] = None,
+) -> Dict[str, Any]:
+    """Fused depth (paper Sec. 3.2, ``reloc depth``): sparse metric depth (``"dataset"``: the
+    frames' own RGB-D or rendered depth; ``"nvm:FILE"``, ``"colmap:DIR"``, ``"kapture:DIR"``:
+    SfM points; ``"simulate"``) aligned with a dense relative prior (``"densify"``,
+    ``"simulate"``, ``"files:DIR"``) by scale and shift, one map per frame of ``split`` written
+    into ``out``. Returns the outcome (maps written, failures, errors against the dataset's own
+    depth)."""
+    ds = dataset if isinstance(dataset, Dataset) else _os.fspath(dataset)
+    return _json.loads(_fuse_depth(ds, _os.fspath(out), sparse, dense, short_side, split, seed, progress))
+
+
+def synthesize(
+    dataset: Union[PathLike, Dataset],
+    depth: PathLike,
+    out: PathLike,
+    mode: str = "out",
+    per_image: int = 1,
+    scene: Optional[str] = None,
+    seed: int = 0,
+    progress: Optional[Progress] = None,
+) -> Dict[str, Any]:
+    """Synthetic views (paper Sec. 3.2, ``reloc synth``): poses sampled around the training
+    poses (``mode`` ``"in"``: small jitter; ``"out"``: large rotations and translations;
+    ``"auto"``: spreads from the poses), rendered by forward-warping the nearest real images
+    with the fused ``depth`` of :func:`fuse_depth`; written into ``out`` as a dataset with a
+    contact sheet. Returns the outcome (views, usable views, mean filled fraction)."""
+    ds = dataset if isinstance(dataset, Dataset) else _os.fspath(dataset)
+    return _json.loads(
+        _synthesize(ds, _os.fspath(depth), _os.fspath(out), mode, per_image, scene, seed, progress)
+    )
+
+
+def train(
+    dataset: Union[PathLike, Dataset],
+    depth: PathLike,
+    out: PathLike,
+    synth: str = "out",
+    preset: str = "cpu",
+    epochs: Optional[int] = None,
+    steps: Optional[int] = None,
+    backbone_weights: Optional[PathLike] = None,
+    scene: Optional[str] = None,
+    resume: bool = False,
+    seed: int = 0,
+    device: str = "cpu",
+    progress: Optional[Progress] = None,
+) -> Dict[str, Any]:
+    """Train the relative pose regressor (paper Sec. 3.3, ``reloc train``) on real pairs and
+    synthetic ones (``synth``: ``"none"``, ``"in"``, ``"out"``, ``"auto"``) made on the fly from
+    the fused ``depth``; ``preset``: ``"cpu"`` (ImageNet MobileNetV2 frozen, correlation head;
+    needs its weights), ``"cpu-tokens"``, ``"cpu-scratch"`` (weight-free), ``"paper"`` (the
+    paper's ResNet-34 + Transformer, for a GPU) or a TOML file. ``out`` becomes a ``model``
+    for :class:`Localizer`; ``resume=True`` continues a run. Returns the outcome (checkpoint,
+    per-epoch metrics)."""
+    ds = dataset if isinstance(dataset, Dataset) else _os.fspath(dataset)
+    return _json.loads(
+        _train(
+            ds,
+            _os.fspath(depth),
+            _os.fspath(out),
+            synth,
+            preset,
+            epochs,
+            steps,
+            None if backbone_weights is None else _os.fspath(backbone_weights),
+            scene,
+            resume,
+            seed,
+            device,
+            progress,
+        )
+    )
 
 
 def demo(
