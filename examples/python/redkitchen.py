@@ -18,7 +18,8 @@ def main() -> None:
     args = [a for a in sys.argv[1:] if not a.startswith("--")]
     data = args[0] if args else os.environ.get("RELOC_DATA", "../shared/data")
     pgt = os.path.join(data, "7scenes", "pgt", "redkitchen_seq-01_sfm.txt")
-    ds = reloc.open_dataset(os.path.join(data, "7scenes", "redkitchen"), poses=pgt)
+    # Colour f = 525 and the depth registered to colour (as `tools/refine_benchmark.sh` reads it).
+    ds = reloc.open_dataset(os.path.join(data, "7scenes", "redkitchen"), seven_scenes="kinect", poses=pgt)
     ds = ds.with_split(train="0-599", test="700-999")
     print(ds)
     progress = reloc.tqdm_progress() if _has("tqdm") else None

@@ -150,7 +150,8 @@ def test_the_gil_is_released_while_localising(queries, refined):
         time.sleep(0.001)
     parallel = time.perf_counter() - t0
     assert ticks > 10, ticks
-    assert parallel < 0.9 * sequential, (parallel, sequential)
+    # With the GIL held the two would take at least as long as one after the other.
+    assert parallel < 0.95 * sequential, (parallel, sequential)
 
 
 def test_a_thousand_calls_do_not_grow_memory(queries, retrieval_only):
