@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use image::RgbImage;
 use reloc_geometry::Pose;
-use reloc_retrieval::{Index, WeightFree};
+use reloc_retrieval::WeightFree;
 use reloc_train::{predict_relative, predict_relative_pooled, Predictor, Take};
 use serde::{Deserialize, Serialize};
 
@@ -326,45 +326,21 @@ pub fn neighbours(
     choice: NnChoice,
     k: usize,
 ) -> Result<Option<Vec<Vec<usize>>>> {
+    use crate::localizer::Describer;
     use rayon::prelude::*;
-    let ids = |index: &Index, d: &[f32]| -> Vec<usize> {
-        let top: Vec<usize> = index.top_k(d, k).into_iter().map(|x| x.0).collect();
-        if top.is_empty() {
-            vec![0]
-        } else {
-            top
-        }
-    };
-    let from_rows = |map_rows: Vec<Vec<f32>>,
-                     query_rows: Vec<Vec<f32>>,
-                     source: &str|
-     -> Result<Vec<Vec<usize>>> {
-        let index = Index::from_rows(&map_rows, source)?;
-        Ok(query_rows.iter().map(|d| ids(&index, d)).collect())
-    };
     let map_imgs: Vec<&RgbImage> = views.iter().map(|v| &v.rgb).collect();
     let q_imgs: Vec<&RgbImage> = queries.iter().map(|(_, i)| i).collect();
+    let by = |d: Describer| -> Result<Vec<Vec<usize>>> {
+        let index = d.index(predictor, &map_imgs)?;
+        d.lists(predictor, &index, &q_imgs, k)
+    };
     Ok(Some(match choice {
-        NnChoice::WeightFree(desc) => {
-            let index = desc.index(&map_imgs);
-            q_imgs
-                .par_iter()
-                .map(|img| ids(&index, &desc.describe(img)))
-                .collect()
-        }
+        NnChoice::WeightFree(desc) => by(Describer::WeightFree(desc))?,
         NnChoice::Gem => match predictor {
-            Some(p) => from_rows(
-                reloc_train::descriptors(p, &map_imgs, 32),
-                reloc_train::descriptors(p, &q_imgs, 32),
-                "GeM (trained backbone)",
-            )?,
+            Some(_) => by(Describer::Trained)?,
             None => return Ok(None),
         },
-        NnChoice::Network(net) => from_rows(
-            net.descriptors(&map_imgs, 16),
-            net.descriptors(&q_imgs, 16),
-            "GeM (user weights)",
-        )?,
+        NnChoice::Network(net) => by(Describer::Network(net))?,
         NnChoice::Random(seed) => {
             use rand::{Rng, SeedableRng};
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);

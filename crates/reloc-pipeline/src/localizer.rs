@@ -66,7 +66,55 @@ pub enum Retriever {
 }
 
 impl Retriever {
+    /// What describes the images (borrowing the network).
+    pub fn describer(&self) -> Describer<'_> {
+        match self {
+            Self::WeightFree(d) => Describer::WeightFree(*d),
+            Self::Network(net) => Describer::Network(net),
+            Self::Trained => Describer::Trained,
+        }
+    }
+
     /// Descriptors of `images` (at the map's working size), one row each.
+    pub fn describe(
+        &self,
+        predictor: Option<&Predictor>,
+        images: &[&RgbImage],
+    ) -> Result<Vec<Vec<f32>>> {
+        self.describer().describe(predictor, images)
+    }
+
+    /// The index of the map images' descriptors.
+    pub fn index(&self, predictor: Option<&Predictor>, map: &[MapImage]) -> Result<Index> {
+        let imgs: Vec<&RgbImage> = map.iter().map(|m| &m.rgb).collect();
+        self.describer().index(predictor, &imgs)
+    }
+
+    /// The `k` best map images of each query (best first; the first map image when the index
+    /// finds none).
+    pub fn lists(
+        &self,
+        predictor: Option<&Predictor>,
+        index: &Index,
+        queries: &[&RgbImage],
+        k: usize,
+    ) -> Result<Vec<Vec<usize>>> {
+        self.describer().lists(predictor, index, queries, k)
+    }
+}
+
+/// A [`Retriever`] borrowed: what [`crate::localize::neighbours`] describes the map and the
+/// queries with for an index-based [`crate::localize::NnChoice`], and the localizer for its
+/// index (the one place descriptors become NN lists).
+#[derive(Clone, Copy)]
+pub enum Describer<'a> {
+    WeightFree(WeightFree),
+    Network(&'a GemNetwork),
+    Trained,
+}
+
+impl Describer<'_> {
+    /// Descriptors of `images`, one row each.
     pub fn describe(
         &self,
         predictor: Option<&Predictor>,
@@ -94,15 +142,14 @@ impl Retriever {
         }
     }
 
-    /// The index of the map images' descriptors.
-    pub fn index(&self, predictor: Option<&Predictor>, map: &[MapImage]) -> Result<Index> {
-        let imgs: Vec<&RgbImage> = map.iter().map(|m| &m.rgb).collect();
-        let rows = self.describe(predictor, &imgs)?;
+    /// The index of the descriptors of `map`'s images.
+    pub fn index(&self, predictor: Option<&Predictor>, map: &[&RgbImage]) -> Result<Index> {
+        let rows = self.describe(predictor, map)?;
         Ok(Index::from_rows(&rows, self.name())?)
     }
 
-    /// The `k` best map images of each query (best first; the first map image when the index
-    /// finds none).
+    /// The `k` best map images of each query in `index` (best first; the first map image when
+    /// the index finds none).
     pub fn lists(
         &self,
         predictor: Option<&Predictor>,
