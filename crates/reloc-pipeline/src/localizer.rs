@@ -74,33 +74,6 @@ impl Retriever {
             Self::Trained => Describer::Trained,
         }
     }
-
-    /// Descriptors of `images` (at the map's working size), one row each.
-    pub fn describe(
-        &self,
-        predictor: Option<&Predictor>,
-        images: &[&RgbImage],
-    ) -> Result<Vec<Vec<f32>>> {
-        self.describer().describe(predictor, images)
-    }
-
-    /// The index of the map images' descriptors.
-    pub fn index(&self, predictor: Option<&Predictor>, map: &[MapImage]) -> Result<Index> {
-        let imgs: Vec<&RgbImage> = map.iter().map(|m| &m.rgb).collect();
-        self.describer().index(predictor, &imgs)
-    }
-
-    /// The `k` best map images of each query (best first; the first map image when the index
-    /// finds none).
-    pub fn lists(
-        &self,
-        predictor: Option<&Predictor>,
-        index: &Index,
-        queries: &[&RgbImage],
-        k: usize,
-    ) -> Result<Vec<Vec<usize>>> {
-        self.describer().lists(predictor, index, queries, k)
-    }
 }
 
 /// A [`Retriever`] borrowed: what [`crate::localize::neighbours`] describes the map and the
@@ -264,7 +237,8 @@ impl Localizer {
             device,
         )? {
             Some(r) => {
-                let index = r.index(predictor.as_ref(), &map)?;
+                let imgs: Vec<&RgbImage> = map.iter().map(|m| &m.rgb).collect();
+                let index = r.describer().index(predictor.as_ref(), &imgs)?;
                 Some((r, index))
             }
             None => None,
@@ -365,7 +339,8 @@ impl Localizer {
             }
             (None, Some((r, index))) => {
                 let imgs: Vec<&RgbImage> = small.iter().map(|(_, i)| i).collect();
-                r.lists(self.predictor.as_ref(), index, &imgs, k)?
+                r.describer()
+                    .lists(self.predictor.as_ref(), index, &imgs, k)?
             }
             (None, None) => bail!(
                 "this map's NN lists come from a pairs file, the oracle or random picks: pass them (`given`), or open it with a retrieval (histogram, thumbnail, imagenet, gem with a model)"

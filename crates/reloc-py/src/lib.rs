@@ -777,17 +777,7 @@ impl Localizer {
                 ))
             }
         };
-        let scene_preset = match scene {
-            None => None,
-            Some("indoor") => Some(reloc_synth::ScenePreset::Indoor),
-            Some("outdoor") => Some(reloc_synth::ScenePreset::Outdoor),
-            Some(other) => {
-                return Err(value_error(
-                    "scene",
-                    format!("{other:?}: expected \"indoor\" or \"outdoor\""),
-                ))
-            }
-        };
+        let scene_preset = scene_preset_arg(scene)?;
         let refine = match refine {
             None => false,
             Some(v) => {
