@@ -11,7 +11,7 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use rand::SeedableRng;
 use rayon::prelude::*;
@@ -27,6 +27,48 @@ pub enum BenchCommand {
     /// Time the localisation of one query at a time against a map held in memory (the
     /// library's `Localizer`, as the Python package and a server call it).
     Localize(LocalizeBenchArgs),
+    /// Load a running `reloc serve` with concurrent clients sending a dataset's test images
+    /// (status counts, latency percentiles, answers per second, the server's memory).
+    Serve(ServeBenchArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct ServeBenchArgs {
+    /// The server, `http://HOST:PORT`.
+    #[arg(long, default_value = "http://127.0.0.1:8080")]
+    pub url: String,
+    /// The map to query.
+    #[arg(long)]
+    pub map: String,
+    /// The dataset whose test images (their files, as they are) and intrinsics are sent.
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// Concurrent clients, each sending one query after another.
+    #[arg(long, default_value_t = 16)]
+    pub clients: usize,
+    /// Seconds the load lasts.
+    #[arg(long, default_value_t = 60.0)]
+    pub secs: f64,
+    /// Stop after this many requests in all.
+    #[arg(long)]
+    pub max_requests: Option<u64>,
+    /// A request's time limit (seconds).
+    #[arg(long, default_value_t = 30.0)]
+    pub timeout_secs: f64,
+    /// The bearer token's file, when the server asks for one.
+    #[arg(long)]
+    pub token_file: Option<PathBuf>,
+    /// Send the images resized to this size (`WxH`, e.g. `640x360`, as a phone would send
+    /// them) and encoded as JPEG (quality 90), with the intrinsics scaled to match; default:
+    /// the files as they are.
+    #[arg(long, value_parser = parse_size)]
+    pub query_size: Option<(u32, u32)>,
+    /// Write the report (JSON) here too.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print the JSON report only.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Args, Debug)]
@@ -77,6 +119,7 @@ pub fn run(cmd: &BenchCommand) -> Result<()> {
     match cmd {
         BenchCommand::Pipeline(a) => pipeline(a),
         BenchCommand::Localize(a) => localize(a),
+        BenchCommand::Serve(a) => serve(a),
     }
 }
 
@@ -302,4 +345,147 @@ fn pipeline(a: &PipelineArgs) -> Result<()> {
         println!("{out}");
     }
     Ok(())
+}
+
+/// `reloc bench serve`: [`reloc_serve::load::run`] with the dataset's test images.
+fn serve(a: &ServeBenchArgs) -> Result<()> {
+    use reloc_serve::load::{LoadOptions, LoadQuery};
+    let scene = crate::dataset::open(&a.dataset)?;
+    let queries: Vec<LoadQuery> = scene
+        .split(reloc_data::Split::Test)
+        .map(|f| {
+            let body = std::fs::read(&f.image_path)
+                .with_context(|| format!("reading {}", f.image_path.display()))?;
+            if let Some((w, h)) = a.query_size {
+                return resized_query(f, &body, w, h);
+            }
+            let content_type = match image::guess_format(&body) {
+                Ok(image::ImageFormat::Png) => "image/png",
+                _ => "image/jpeg",
+            };
+            Ok(LoadQuery {
+                name: f.name.clone(),
+                body,
+                content_type: content_type.into(),
+                camera: f.camera,
+            })
+        })
+        .collect::<Result<_>>()?;
+    if queries.is_empty() {
+        bail!("{}: no test frames to send", a.dataset.display());
+    }
+    let token = match &a.token_file {
+        Some(p) => Some(
+            std::fs::read_to_string(p)
+                .with_context(|| format!("reading {}", p.display()))?
+                .trim()
+                .to_string(),
+        ),
+        None => None,
+    };
+    let opts = LoadOptions {
+        base_url: a.url.clone(),
+        map: a.map.clone(),
+        token,
+        clients: a.clients,
+        duration_secs: a.secs,
+        max_requests: a.max_requests,
+        timeout_secs: a.timeout_secs,
+    };
+    if !a.json {
+        eprintln!(
+            "bench serve: {} clients for {:.0} s against {} (map {}), {} query images",
+            a.clients,
+            a.secs,
+            a.url,
+            a.map,
+            queries.len()
+        );
+    }
+    let r = reloc_serve::load::run(&opts, &queries);
+    let json = serde_json::to_string(&r)?;
+    if let Some(out) = &a.out {
+        reloc_pipeline::error::fs::write(out, json.as_bytes())?;
+    }
+    if a.json {
+        println!("{json}");
+        return Ok(());
+    }
+    println!(
+        "{} requests in {:.1} s: statuses {:?}, {} without an answer; answers {:?}",
+        r.requests, r.wall_secs, r.statuses, r.transport_errors, r.answers
+    );
+    println!(
+        "answered: {:.2}/s; latency p50 {:.0} ms, p90 {:.0} ms, p99 {:.0} ms, max {:.0} ms",
+        r.answers_per_sec,
+        r.answered_ms.p50,
+        r.answered_ms.p90,
+        r.answered_ms.p99,
+        r.answered_ms.max
+    );
+    if r.refused_ms.count > 0 {
+        println!(
+            "refused (503): {}; latency p50 {:.1} ms, p99 {:.1} ms",
+            r.refused_ms.count, r.refused_ms.p50, r.refused_ms.p99
+        );
+    }
+    if let (Some(f), Some(l), Some(m)) = (r.rss_mb_first, r.rss_mb_last, r.rss_mb_max) {
+        println!("server memory: {f:.0} MB at the start, {l:.0} MB at the end, {m:.0} MB at most");
+    }
+    if let Some(e) = &r.first_error {
+        println!("first error: {e}");
+    }
+    if r.errors() > 0 {
+        bail!("{} requests failed (neither 200 nor 503)", r.errors());
+    }
+    Ok(())
+}
+
+/// `WxH` (two positive integers).
+fn parse_size(s: &str) -> std::result::Result<(u32, u32), String> {
+    let (w, h) = s
+        .split_once('x')
+        .ok_or_else(|| format!("`{s}`: expected WxH, e.g. 640x360"))?;
+    match (w.parse::<u32>(), h.parse::<u32>()) {
+        (Ok(w), Ok(h)) if w > 0 && h > 0 => Ok((w, h)),
+        _ => Err(format!("`{s}`: expected WxH with positive integers")),
+    }
+}
+
+/// The frame's image resized to `w x h` and encoded as JPEG (quality 90), with its intrinsics
+/// scaled (pixel centres stay pixel centres: `c' = (c + 0.5) s - 0.5`).
+fn resized_query(
+    f: &reloc_data::Frame,
+    bytes: &[u8],
+    w: u32,
+    h: u32,
+) -> Result<reloc_serve::load::LoadQuery> {
+    let img = image::load_from_memory(bytes)
+        .with_context(|| format!("decoding {}", f.image_path.display()))?
+        .to_rgb8();
+    let (sx, sy) = (
+        f64::from(w) / f64::from(img.width()),
+        f64::from(h) / f64::from(img.height()),
+    );
+    let big = image::imageops::resize(&img, w, h, image::imageops::FilterType::Triangle);
+    let mut body = Vec::new();
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut body, 90)
+        .encode_image(&big)
+        .context("encoding a query as JPEG")?;
+    let mut camera = f.camera;
+    camera.width = w;
+    camera.height = h;
+    camera.fx *= sx;
+    camera.fy *= sy;
+    camera.cx = (camera.cx + 0.5) * sx - 0.5;
+    camera.cy = (camera.cy + 0.5) * sy - 0.5;
+    camera
+        .validate()
+        .with_context(|| format!("the intrinsics of {} at {w}x{h}", f.name))?;
+    Ok(reloc_serve::load::LoadQuery {
+        name: f.name.clone(),
+        body,
+        content_type: "image/jpeg".into(),
+        camera,
+    })
 }

@@ -15,6 +15,28 @@ pub struct LocalizeArgs {
     /// Dataset: its training split is the map, its test split the queries.
     #[arg(long)]
     pub dataset: PathBuf,
+    #[command(flatten)]
+    pub map: MapArgs,
+    /// Use a random map image as NN instead of retrieval (supplementary Table 5).
+    #[arg(long, conflicts_with_all = ["retrieval", "gem_weights"])]
+    pub random_nn: bool,
+    /// hloc retrieval pairs (`query db` per line, best first, as hloc's `pairs_from_retrieval`
+    /// writes them from NetVLAD or AP-GeM): each query's NN list, in place of `--retrieval`.
+    /// Names are the dataset's frame names (`reloc index query --pairs` writes such a file).
+    #[arg(long, conflicts_with_all = ["retrieval", "gem_weights", "random_nn"])]
+    pub pairs: Option<PathBuf>,
+    /// For `--retrieval oracle`: the largest rotation (°) between query and oracle NN.
+    #[arg(long, default_value_t = 30.0)]
+    pub oracle_max_rotation_deg: f64,
+    /// Output folder: predictions (reloc JSON, hloc, Cambridge), throughput, the refinement's config.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// How a map is held for queries: the model, the retrieval, the refinement (`reloc localize`
+/// and `reloc serve` alike).
+#[derive(Args, Debug, Clone)]
+pub struct MapArgs {
     /// Training output folder (`checkpoint.safetensors`, `state.json`). Without it the answer
     /// is the retrieved map image's pose: the retrieval-only baseline.
     #[arg(long)]
@@ -25,9 +47,6 @@ pub struct LocalizeArgs {
     /// Without `--model`: images are resized to this short side for retrieval.
     #[arg(long, default_value_t = 90)]
     pub short_side: u32,
-    /// Use a random map image as NN instead of retrieval (supplementary Table 5).
-    #[arg(long, conflicts_with_all = ["retrieval", "gem_weights"])]
-    pub random_nn: bool,
     /// Retrieval: `gem` (GeM on the trained backbone of `--model`), `imagenet` (GeM on
     /// torchvision's ImageNet MobileNetV2, found as for `reloc train`, fed at `--gem-scale` times
     /// the working size), `histogram` or `thumbnail` (weight-free), or `oracle` (diagnostic: the
@@ -58,14 +77,6 @@ pub struct LocalizeArgs {
     /// paper, which uses K = 1; see `localize`'s docs for the fusion rule).
     #[arg(long, default_value_t = 1)]
     pub top_k: usize,
-    /// hloc retrieval pairs (`query db` per line, best first, as hloc's `pairs_from_retrieval`
-    /// writes them from NetVLAD or AP-GeM): each query's NN list, in place of `--retrieval`.
-    /// Names are the dataset's frame names (`reloc index query --pairs` writes such a file).
-    #[arg(long, conflicts_with_all = ["retrieval", "gem_weights", "random_nn"])]
-    pub pairs: Option<PathBuf>,
-    /// For `--retrieval oracle`: the largest rotation (°) between query and oracle NN.
-    #[arg(long, default_value_t = 30.0)]
-    pub oracle_max_rotation_deg: f64,
     /// Seed of every random choice: the same seed gives the same output.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -108,64 +119,105 @@ pub struct LocalizeArgs {
     /// preset's values); `--refine-top-k` still applies on top.
     #[arg(long)]
     pub refine_config: Option<PathBuf>,
-    /// Output folder: predictions (reloc JSON, hloc, Cambridge), throughput, the refinement's config.
-    #[arg(long)]
-    pub out: PathBuf,
 }
 
-/// The retrieval of `args`: the one asked for, else the default that runs (see `--retrieval`).
-pub fn retrieval_of(args: &LocalizeArgs) -> Retrieval {
-    if let Some(r) = args.retrieval {
-        return r;
+impl MapArgs {
+    /// The retrieval asked for, else the default that runs (see `--retrieval`), said on stderr
+    /// unless `quiet` (another source of NN lists replaces it).
+    pub fn retrieval(&self, pairs: bool, quiet: bool) -> Retrieval {
+        if let Some(r) = self.retrieval {
+            return r;
+        }
+        let (retrieval, why) = localize::default_retrieval(
+            self.model.is_some(),
+            pairs,
+            self.imagenet_weights.as_deref(),
+        );
+        if let Some(why) = why.filter(|_| self.gem_weights.is_none() && !quiet) {
+            eprintln!("[reloc] {why}");
+        }
+        retrieval
     }
-    let (retrieval, why) = localize::default_retrieval(
-        args.model.is_some(),
-        args.pairs.is_some(),
-        args.imagenet_weights.as_deref(),
-    );
-    if let Some(why) = why.filter(|_| args.gem_weights.is_none() && !args.random_nn) {
-        eprintln!("[reloc] {why}");
-    }
-    retrieval
-}
 
-pub fn run(args: &LocalizeArgs) -> Result<()> {
-    let options = LocalizeOptions {
-        model: args.model.clone(),
-        short_side: args.short_side,
-        random_nn: args.random_nn,
-        retrieval: retrieval_of(args),
-        take: args.take,
-        gem_scale: args.gem_scale,
-        imagenet_weights: args.imagenet_weights.clone(),
-        gem_weights: args.gem_weights.clone(),
-        gem_depth: args.gem_depth,
-        top_k: args.top_k,
-        oracle_max_rotation_deg: args.oracle_max_rotation_deg,
-        pairs: args.pairs.clone(),
-        seed: args.seed,
-        refine: None,
-    };
-    let device = reloc_train::select_device(&args.device)?;
-    // Map and query images; the map frames' own depth when the refinement reads it.
-    let needs = reloc_pipeline::screen::Needs {
-        split: reloc_pipeline::options::FrameSplit::All,
-        image: true,
-        depth: args.refine.is_some() && args.refine_depth.is_none() && args.refine_points.is_none(),
-    };
-    let opened = crate::dataset::open_for(&args.dataset, needs)?;
-    let scene = &opened.scene;
-    let options = LocalizeOptions {
-        refine: match args.refine.as_deref() {
-            // The fallback resolved here, so that refine_config.json says what runs.
+    /// The scene frames the localizer reads: the images, and the map's own depth when the
+    /// refinement reads it.
+    pub fn needs(&self) -> reloc_pipeline::screen::Needs {
+        reloc_pipeline::screen::Needs {
+            split: reloc_pipeline::options::FrameSplit::All,
+            image: true,
+            depth: self.refine.is_some()
+                && self.refine_depth.is_none()
+                && self.refine_points.is_none(),
+        }
+    }
+
+    /// The localizer's options for the map `scene` read from `dataset` (`pairs`: NN lists come
+    /// from a pairs file); the refinement's features fallback resolved, so that what is saved
+    /// says what runs.
+    pub fn options(
+        &self,
+        scene: &reloc_data::Scene,
+        dataset: &std::path::Path,
+        pairs: Option<PathBuf>,
+        random_nn: bool,
+        oracle_max_rotation_deg: f64,
+    ) -> Result<LocalizeOptions> {
+        let refine = match self.refine.as_deref() {
             Some(_) => Some(reloc_pipeline::refine::resolve_features(
-                refine_options(args, scene)?,
+                self.refine_options(scene, dataset)?,
                 &crate::progress::Bars::default(),
             )),
             None => None,
-        },
-        ..options
-    };
+        };
+        Ok(LocalizeOptions {
+            model: self.model.clone(),
+            short_side: self.short_side,
+            random_nn,
+            retrieval: self.retrieval(pairs.is_some(), random_nn),
+            take: self.take,
+            gem_scale: self.gem_scale,
+            imagenet_weights: self.imagenet_weights.clone(),
+            gem_weights: self.gem_weights.clone(),
+            gem_depth: self.gem_depth,
+            top_k: self.top_k,
+            oracle_max_rotation_deg,
+            pairs,
+            seed: self.seed,
+            refine,
+        })
+    }
+
+    /// The refinement options of `--refine pnp` ([`reloc_pipeline::refine::RefineRequest`]).
+    fn refine_options(
+        &self,
+        scene: &reloc_data::Scene,
+        dataset: &std::path::Path,
+    ) -> Result<reloc_pipeline::refine::RefineOptions> {
+        let request = reloc_pipeline::refine::RefineRequest {
+            preset: self.refine_preset,
+            config_file: self.refine_config.clone(),
+            features: self.refine_features.clone(),
+            top_k: self.refine_top_k,
+            seed: self.seed,
+            depth: self.refine_depth.clone(),
+            points: self.refine_points.clone(),
+            weights: self.refine_weights.clone(),
+        };
+        Ok(request.options(scene, dataset)?)
+    }
+}
+
+pub fn run(args: &LocalizeArgs) -> Result<()> {
+    let device = reloc_train::select_device(&args.map.device)?;
+    let opened = crate::dataset::open_for(&args.dataset, args.map.needs())?;
+    let scene = &opened.scene;
+    let options = args.map.options(
+        scene,
+        &args.dataset,
+        args.pairs.clone(),
+        args.random_nn,
+        args.oracle_max_rotation_deg,
+    )?;
     if let Some(r) = &options.refine {
         reloc_pipeline::error::fs::create_dir_all(&args.out)?;
         reloc_pipeline::error::fs::write_json(&args.out.join("refine_config.json"), r)?;
@@ -196,24 +248,6 @@ pub fn run(args: &LocalizeArgs) -> Result<()> {
         );
     }
     Ok(())
-}
-
-/// The refinement options of `--refine pnp` ([`reloc_pipeline::refine::RefineRequest`]).
-fn refine_options(
-    args: &LocalizeArgs,
-    scene: &reloc_data::Scene,
-) -> Result<reloc_pipeline::refine::RefineOptions> {
-    let request = reloc_pipeline::refine::RefineRequest {
-        preset: args.refine_preset,
-        config_file: args.refine_config.clone(),
-        features: args.refine_features.clone(),
-        top_k: args.refine_top_k,
-        seed: args.seed,
-        depth: args.refine_depth.clone(),
-        points: args.refine_points.clone(),
-        weights: args.refine_weights.clone(),
-    };
-    Ok(request.options(scene, &args.dataset)?)
 }
 
 /// `--refine-points`: an SfM model, `nvm:FILE`, `colmap:DIR` or `kapture:DIR`.

@@ -12,6 +12,7 @@ mod index_cmd;
 mod localize;
 mod progress;
 mod run_cmd;
+mod serve_cmd;
 mod split_cmd;
 mod synth_check;
 mod synth_cmd;
@@ -77,6 +78,9 @@ enum Command {
     /// Localise the test split with a trained model (retrieval NN + relative pose); writes
     /// predictions as reloc JSON, hloc results and a Cambridge list, with throughput.
     Localize(localize::LocalizeArgs),
+    /// A relocalisation service: each map loaded once, queries (an image and its intrinsics)
+    /// answered over HTTP with their pose (`docs/serve.openapi.yaml`).
+    Serve(serve_cmd::ServeArgs),
     /// The retrieval database of the map images (weight-free colour histogram or thumbnail, or GeM).
     #[command(subcommand)]
     Index(index_cmd::IndexCommand),
@@ -141,6 +145,7 @@ fn main() -> Result<()> {
         Command::Eval(args) => eval_cmd::run(&args),
         Command::Index(cmd) => index_cmd::run(&cmd),
         Command::Localize(args) => localize::run(&args),
+        Command::Serve(args) => serve_cmd::run(&args),
         Command::Train(args) => {
             if args.nodes.is_some() {
                 network_logs();

@@ -55,6 +55,48 @@ pub struct Answer {
     pub timing: QueryTiming,
 }
 
+/// What a query's answer is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AnswerStatus {
+    /// PnP on the refinement's matches.
+    Refined,
+    /// The model's relative pose composed with the NN's pose (paper Sec. 3.3).
+    Regressed,
+    /// The NN's pose (no model).
+    Retrieval,
+}
+
+impl AnswerStatus {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Refined => "refined",
+            Self::Regressed => "regressed",
+            Self::Retrieval => "retrieval",
+        }
+    }
+}
+
+impl Answer {
+    /// What the answer is, for a localizer with a model or without one.
+    pub fn status(&self, has_model: bool) -> AnswerStatus {
+        match &self.localized.refine {
+            Some(r) if r.refined => AnswerStatus::Refined,
+            _ if has_model => AnswerStatus::Regressed,
+            _ => AnswerStatus::Retrieval,
+        }
+    }
+
+    /// Why the refinement fell back (`None`: refined, or no refinement asked for).
+    pub fn fallback_reason(&self) -> Option<&str> {
+        self.localized
+            .refine
+            .as_ref()
+            .filter(|r| !r.refined)
+            .and_then(|r| r.reason.as_deref())
+    }
+}
+
 /// What describes images for the map's retrieval index.
 pub enum Retriever {
     /// A weight-free descriptor (colour histogram, thumbnail).
@@ -280,6 +322,21 @@ impl Localizer {
     /// The working short side of map and queries (pixels).
     pub fn short_side(&self) -> u32 {
         self.short_side
+    }
+
+    /// Whether a trained model regresses the relative pose.
+    pub fn has_model(&self) -> bool {
+        self.predictor.is_some()
+    }
+
+    /// Computes what queries would otherwise compute on demand (the refinement's features of
+    /// every map image), so that the first queries are as fast as the others; what it took
+    /// (`None` without refinement).
+    pub fn warm_up(&self, progress: &dyn Progress) -> Result<Option<crate::refine::RefineTiming>> {
+        match &self.refiner {
+            Some(r) => Ok(Some(r.prepare_map(&self.scene, progress)?)),
+            None => Ok(None),
+        }
     }
 
     /// The number of map images each query's NN list holds.

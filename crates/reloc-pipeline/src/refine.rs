@@ -700,12 +700,6 @@ impl Refiner {
             );
         }
         let map_frames: Vec<&Frame> = scene.split(Split::Train).collect();
-        {
-            let mut map = self.map_features();
-            if map.len() != map_frames.len() {
-                *map = vec![None; map_frames.len()];
-            }
-        }
         let mut timing = RefineTiming {
             features: self.options.config.detector.label().to_string(),
             queries: loc.len(),
@@ -796,30 +790,23 @@ impl Refiner {
 }
 
 impl Refiner {
-    /// One round: every query against its map images `lists` (an empty list gives a fallback
-    /// without a solve), with `fallbacks` as the poses kept, matches guided by `guides` where
-    /// given (one per query); map features computed for the
-    /// images not ready yet (their time into `timing`).
-    #[allow(clippy::too_many_arguments)]
-    fn round(
+    /// The map images' features of `wanted` (indices into the training split `map_frames`)
+    /// computed where not ready yet (their time into `timing`), and the table after.
+    fn ensure_map_features(
         &self,
         map_frames: &[&Frame],
-        queries: &[QueryFeatures],
-        lists: &[Vec<usize>],
-        fallbacks: &[reloc_geometry::Pose],
-        guides: &[Option<reloc_geometry::Pose>],
-        round: u64,
+        wanted: impl Iterator<Item = usize>,
         timing: &mut RefineTiming,
         progress: &dyn Progress,
-    ) -> Result<Vec<reloc_refine::Refinement>> {
+    ) -> Result<Vec<Option<std::sync::Arc<MapFeatures>>>> {
         use rayon::prelude::*;
-        let cfg = self.options.config.clone();
+        let cfg = &self.options.config;
         let mut needed: Vec<usize> = {
-            let map = self.map_features();
-            lists
-                .iter()
-                .flatten()
-                .copied()
+            let mut map = self.map_features();
+            if map.len() != map_frames.len() {
+                *map = vec![None; map_frames.len()];
+            }
+            wanted
                 .filter(|&j| j < map_frames.len() && map.get(j).is_some_and(Option::is_none))
                 .collect()
         };
@@ -842,7 +829,7 @@ impl Refiner {
             .par_iter()
             .zip(frames.par_iter())
             .zip(feats.into_par_iter())
-            .map(|((&j, f), (all, camera))| Ok((j, source.lift(f, all, &camera, &cfg)?)))
+            .map(|((&j, f), (all, camera))| Ok((j, source.lift(f, all, &camera, cfg)?)))
             .collect::<Result<_>>()?;
         progress.finish();
         timing.map_images += made.len();
@@ -857,6 +844,45 @@ impl Refiner {
             map.clone()
         };
         timing.map_features_secs += t0.elapsed().as_secs_f64();
+        Ok(map)
+    }
+
+    /// Computes the features of every map image of `scene` (the training split) now, so that
+    /// no query waits for them (a server's warm-up); what it took.
+    pub fn prepare_map(&self, scene: &Scene, progress: &dyn Progress) -> Result<RefineTiming> {
+        let map_frames: Vec<&Frame> = scene.split(Split::Train).collect();
+        let mut timing = RefineTiming {
+            features: self.options.config.detector.label().to_string(),
+            ..Default::default()
+        };
+        self.ensure_map_features(&map_frames, 0..map_frames.len(), &mut timing, progress)?;
+        Ok(timing)
+    }
+
+    /// One round: every query against its map images `lists` (an empty list gives a fallback
+    /// without a solve), with `fallbacks` as the poses kept, matches guided by `guides` where
+    /// given (one per query); map features computed for the
+    /// images not ready yet (their time into `timing`).
+    #[allow(clippy::too_many_arguments)]
+    fn round(
+        &self,
+        map_frames: &[&Frame],
+        queries: &[QueryFeatures],
+        lists: &[Vec<usize>],
+        fallbacks: &[reloc_geometry::Pose],
+        guides: &[Option<reloc_geometry::Pose>],
+        round: u64,
+        timing: &mut RefineTiming,
+        progress: &dyn Progress,
+    ) -> Result<Vec<reloc_refine::Refinement>> {
+        use rayon::prelude::*;
+        let cfg = self.options.config.clone();
+        let map = self.ensure_map_features(
+            map_frames,
+            lists.iter().flatten().copied(),
+            timing,
+            progress,
+        )?;
         progress.start(
             &format!("refinement: PnP, round {}", round + 1),
             lists.len() as u64,

@@ -612,21 +612,12 @@ impl Result_ {
     /// or `"retrieval"` (the NN's pose).
     #[getter]
     fn status(&self) -> &'static str {
-        match &self.answer.localized.refine {
-            Some(r) if r.refined => "refined",
-            _ if self.has_model => "regressed",
-            _ => "retrieval",
-        }
+        self.answer.status(self.has_model).as_str()
     }
     /// Why the refinement fell back (`None`: refined, or no refinement asked for).
     #[getter]
     fn reason(&self) -> Option<String> {
-        self.answer
-            .localized
-            .refine
-            .as_ref()
-            .filter(|r| !r.refined)
-            .and_then(|r| r.reason.clone())
+        self.answer.fallback_reason().map(str::to_string)
     }
     /// Whether the refinement ran and succeeded (`None`: no refinement asked for).
     #[getter]
