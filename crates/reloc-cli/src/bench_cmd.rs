@@ -88,6 +88,14 @@ pub struct LocalizeBenchArgs {
     /// Queries timed (the first N of the test split; 0: all).
     #[arg(long, default_value_t = 0)]
     pub queries: usize,
+    /// The queries resized to `WxH` and passed through JPEG (quality 90), their intrinsics
+    /// scaled: the pixels `reloc bench serve --query-size` sends.
+    #[arg(long, value_parser = parse_size)]
+    pub query_size: Option<(u32, u32)>,
+    /// Time one `localize_many` call over all the queries (queries per second, the rate
+    /// `reloc bench serve` is compared with) instead of one call per query.
+    #[arg(long)]
+    pub many: bool,
     /// Print the JSON line only.
     #[arg(long)]
     pub json: bool,
@@ -168,14 +176,48 @@ fn localize(a: &LocalizeBenchArgs) -> Result<()> {
     }
     let queries: Vec<Query> = frames
         .par_iter()
-        .map(|f| {
-            Ok(Query {
+        .map(|f| match a.query_size {
+            Some((w, h)) => {
+                let bytes = std::fs::read(&f.image_path)
+                    .with_context(|| format!("reading {}", f.image_path.display()))?;
+                let q = resized_query(f, &bytes, w, h)?;
+                Ok(Query {
+                    name: q.name,
+                    rgb: image::load_from_memory(&q.body)?.to_rgb8(),
+                    camera: q.camera,
+                })
+            }
+            None => Ok(Query {
                 name: f.name.clone(),
                 rgb: reloc_data::load_rgb(&f.image_path)?,
                 camera: f.camera,
-            })
+            }),
         })
         .collect::<Result<_>>()?;
+    localizer.warm_up(&progress)?;
+    if a.many {
+        let t = Instant::now();
+        let (answers, _) = localizer.localize_many(&queries, None, &progress)?;
+        let secs = t.elapsed().as_secs_f64();
+        let line = json!({
+            "queries": answers.len(),
+            "map_load_secs": map_secs,
+            "secs": secs,
+            "queries_per_sec": answers.len() as f64 / secs,
+            "retrieval": a.retrieval,
+            "refine_features": a.refine_features,
+            "query_size": a.query_size,
+        });
+        if !a.json {
+            eprintln!(
+                "localize_many: {} queries in {secs:.1} s: {:.2} queries/s (map loaded in {map_secs:.1} s)",
+                answers.len(),
+                answers.len() as f64 / secs
+            );
+        }
+        println!("{line}");
+        return Ok(());
+    }
     for q in &queries {
         localizer.localize(q)?;
     }

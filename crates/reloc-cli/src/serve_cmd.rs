@@ -29,6 +29,10 @@ pub struct ServeArgs {
     /// Queries waiting for a worker beyond those; one more is answered 503 with Retry-After.
     #[arg(long, default_value_t = ServeConfig::default().max_queue)]
     pub max_queue: usize,
+    /// Queued queries of one map a worker localises in one batched call (the same answers,
+    /// more queries per second under load; 1: one at a time).
+    #[arg(long, default_value_t = ServeConfig::default().max_batch)]
+    pub max_batch: usize,
     /// The largest request body (bytes): 413 beyond.
     #[arg(long, default_value_t = ServeConfig::default().max_image_bytes)]
     pub max_image_bytes: usize,
@@ -86,8 +90,10 @@ fn read_token(path: &Path) -> Result<String> {
 fn logs(json: bool) {
     let filter = tracing_subscriber::EnvFilter::try_from_env("RELOC_LOG")
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn,reloc_serve=info"));
+    use std::io::IsTerminal as _;
     let builder = tracing_subscriber::fmt()
         .with_env_filter(filter)
+        .with_ansi(std::io::stderr().is_terminal())
         .with_writer(std::io::stderr);
     let _ = if json {
         builder.json().try_init()
@@ -126,6 +132,7 @@ pub fn run(args: &ServeArgs) -> Result<()> {
         listen: args.listen,
         workers: args.workers,
         max_queue: args.max_queue,
+        max_batch: args.max_batch,
         max_image_bytes: args.max_image_bytes,
         max_image_pixels: args.max_image_pixels,
         token: args.token_file.as_deref().map(read_token).transpose()?,

@@ -14,8 +14,12 @@ pub struct ServeConfig {
     /// Localisation workers: queries localised at once (each uses the cores through rayon).
     pub workers: usize,
     /// Queries waiting for a worker beyond those being localised; one more is answered `503`
-    /// with `Retry-After` (0: only idle workers take queries).
+    /// with `Retry-After` (0: only idle workers take queries, the lowest latency under load).
     pub max_queue: usize,
+    /// Queued queries of one map a worker localises together (one batched call, the same
+    /// answers; 1: one at a time). Measured on 2 cores (BENCHMARKS.md): batches of 4 gave no
+    /// more answers per second and 6x the median latency, hence 1.
+    pub max_batch: usize,
     /// The largest request body (bytes); a larger one is answered `413`.
     pub max_image_bytes: usize,
     /// The largest image (width × height, pixels), read from its header before any pixel is
@@ -41,7 +45,8 @@ impl Default for ServeConfig {
         Self {
             listen: SocketAddr::from(([127, 0, 0, 1], 8080)),
             workers: 2,
-            max_queue: 4,
+            max_queue: 2,
+            max_batch: 1,
             max_image_bytes: 16 << 20,
             max_image_pixels: 40_000_000,
             min_image_side: 16,

@@ -1,7 +1,8 @@
 //! The load generator of `reloc bench serve`: `clients` threads each sending queries one after
 //! another to a running server for a fixed time (and at most a fixed count), recording every
 //! status and the latency of the answered ones, and the server's resident memory from
-//! `/metrics` once a second.
+//! `/metrics` once a second. A client refused with `503` waits the `Retry-After` it was given
+//! (at most 5 s), as a well-behaved client does.
 
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -205,14 +206,21 @@ pub fn run(opts: &LoadOptions, queries: &[LoadQuery]) -> LoadReport {
                         let t = Instant::now();
                         let result = req.send(&q.body[..]).and_then(|mut r| {
                             let status = r.status().as_u16();
-                            r.body_mut().read_to_string().map(|b| (status, b))
+                            let retry_after = r
+                                .headers()
+                                .get("retry-after")
+                                .and_then(|v| v.to_str().ok())
+                                .and_then(|v| v.trim().parse::<f64>().ok());
+                            r.body_mut()
+                                .read_to_string()
+                                .map(|b| (status, b, retry_after))
                         });
                         let ms = t.elapsed().as_secs_f64() * 1e3;
                         let mut tl = tally
                             .lock()
                             .unwrap_or_else(std::sync::PoisonError::into_inner);
                         match result {
-                            Ok((status, body)) => {
+                            Ok((status, body, retry_after)) => {
                                 *tl.statuses.entry(status).or_default() += 1;
                                 match status {
                                     200 => {
@@ -226,8 +234,12 @@ pub fn run(opts: &LoadOptions, queries: &[LoadQuery]) -> LoadReport {
                                     503 => {
                                         tl.refused_ms.push(ms);
                                         drop(tl);
-                                        // As a client honouring Retry-After would, briefly.
-                                        std::thread::sleep(Duration::from_millis(20));
+                                        // As a well-behaved client: wait Retry-After (at most
+                                        // 5 s, and not past the end of the run).
+                                        let wait = retry_after.unwrap_or(1.0).clamp(0.0, 5.0);
+                                        let left =
+                                            deadline.saturating_duration_since(Instant::now());
+                                        std::thread::sleep(Duration::from_secs_f64(wait).min(left));
                                     }
                                     _ => {
                                         if tl.first_error.is_none() {
@@ -244,6 +256,9 @@ pub fn run(opts: &LoadOptions, queries: &[LoadQuery]) -> LoadReport {
                                 if tl.first_error.is_none() {
                                     tl.first_error = Some(e.to_string());
                                 }
+                                drop(tl);
+                                // No server (restarting, say): retry, without spinning.
+                                std::thread::sleep(Duration::from_millis(100));
                             }
                         }
                     }

@@ -56,8 +56,10 @@ pub struct Pool {
 }
 
 impl Pool {
-    /// `workers` threads and a queue of `max_queue` waiting queries.
-    pub fn new(workers: usize, max_queue: usize) -> std::io::Result<Self> {
+    /// `workers` threads and a queue of `max_queue` waiting queries; a worker takes up to
+    /// `max_batch` queued queries of one map at once (one `localize_many` call: the answers are
+    /// those of one call per query, computed together).
+    pub fn new(workers: usize, max_queue: usize, max_batch: usize) -> std::io::Result<Self> {
         let (tx, rx) = sync_channel::<Job>(max_queue);
         let rx = Arc::new(Mutex::new(rx));
         let gauges = Arc::new(Gauges::default());
@@ -68,7 +70,7 @@ impl Pool {
             threads.push(
                 std::thread::Builder::new()
                     .name(format!("reloc-worker-{i}"))
-                    .spawn(move || work(&rx, &gauges))?,
+                    .spawn(move || work(&rx, &gauges, max_batch.max(1)))?,
             );
         }
         Ok(Self {
@@ -143,37 +145,86 @@ impl Drop for Pool {
     }
 }
 
-/// A worker: takes queued queries until the pool closes. A query whose client has gone is
-/// skipped; a panic in the localizer becomes that query's error, and the worker goes on.
-fn work(rx: &Mutex<Receiver<Job>>, gauges: &Gauges) {
+/// A worker: takes queued queries until the pool closes, up to `max_batch` of one map at a
+/// time. A query whose client has gone is skipped; an error or a panic in the localizer
+/// becomes that query's error (a batch that fails is retried one query at a time, so that one
+/// bad query fails alone), and the worker goes on.
+fn work(rx: &Mutex<Receiver<Job>>, gauges: &Gauges, max_batch: usize) {
     loop {
-        let job = {
+        let batch = {
             let rx = rx.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-            rx.recv()
+            let Ok(first) = rx.recv() else { return };
+            let mut batch = vec![first];
+            while batch.len() < max_batch {
+                match rx.try_recv() {
+                    Ok(job) => batch.push(job),
+                    Err(_) => break,
+                }
+            }
+            batch
         };
-        let Ok(job) = job else { return };
-        gauges.queued.fetch_sub(1, Ordering::SeqCst);
-        if job.reply.is_closed() {
-            gauges.abandoned.fetch_add(1, Ordering::SeqCst);
-            continue;
+        gauges.queued.fetch_sub(batch.len(), Ordering::SeqCst);
+        let (live, gone): (Vec<Job>, Vec<Job>) =
+            batch.into_iter().partition(|j| !j.reply.is_closed());
+        gauges.abandoned.fetch_add(gone.len(), Ordering::SeqCst);
+        // Jobs of one map together, in arrival order.
+        let mut groups: Vec<Vec<Job>> = Vec::new();
+        for job in live {
+            match groups.iter_mut().find(|g| Arc::ptr_eq(&g[0].map, &job.map)) {
+                Some(g) => g.push(job),
+                None => groups.push(vec![job]),
+            }
         }
-        gauges.busy.fetch_add(1, Ordering::SeqCst);
-        let queue_secs = job.queued_at.elapsed().as_secs_f64();
-        let result =
-            std::panic::catch_unwind(AssertUnwindSafe(|| job.map.localizer.localize(&job.query)));
-        let result = match result {
-            Ok(Ok(answer)) => Ok(answer),
-            Ok(Err(e)) => Err(e.to_string()),
-            Err(panic) => Err(format!(
-                "internal error: {}",
-                panic
-                    .downcast_ref::<String>()
-                    .map(String::as_str)
-                    .or_else(|| panic.downcast_ref::<&str>().copied())
-                    .unwrap_or("the localizer panicked")
-            )),
-        };
-        gauges.busy.fetch_sub(1, Ordering::SeqCst);
-        let _ = job.reply.send(Done { result, queue_secs });
+        for group in groups {
+            gauges.busy.fetch_add(group.len(), Ordering::SeqCst);
+            let waited: Vec<f64> = group
+                .iter()
+                .map(|j| j.queued_at.elapsed().as_secs_f64())
+                .collect();
+            let results = localize_group(&group);
+            gauges.busy.fetch_sub(group.len(), Ordering::SeqCst);
+            for ((job, result), queue_secs) in group.into_iter().zip(results).zip(waited) {
+                let _ = job.reply.send(Done { result, queue_secs });
+            }
+        }
+    }
+}
+
+/// The answers of a group of jobs of one map: one `localize_many` call, or one call per query
+/// when that fails.
+fn localize_group(group: &[Job]) -> Vec<Result<Answer, String>> {
+    let localizer = &group[0].map.localizer;
+    if group.len() > 1 {
+        let queries: Vec<Query> = group.iter().map(|j| j.query.clone()).collect();
+        let many = guarded(|| {
+            localizer
+                .localize_many(&queries, None, &reloc_pipeline::Silent)
+                .map(|(answers, _)| answers)
+        });
+        if let Ok(answers) = many {
+            if answers.len() == group.len() {
+                return answers.into_iter().map(Ok).collect();
+            }
+        }
+    }
+    group
+        .iter()
+        .map(|j| guarded(|| localizer.localize(&j.query)))
+        .collect()
+}
+
+/// `f`'s result, its error said, a panic caught and said.
+fn guarded<T>(f: impl FnOnce() -> reloc_pipeline::Result<T>) -> Result<T, String> {
+    match std::panic::catch_unwind(AssertUnwindSafe(f)) {
+        Ok(Ok(v)) => Ok(v),
+        Ok(Err(e)) => Err(e.to_string()),
+        Err(panic) => Err(format!(
+            "internal error: {}",
+            panic
+                .downcast_ref::<String>()
+                .map(String::as_str)
+                .or_else(|| panic.downcast_ref::<&str>().copied())
+                .unwrap_or("the localizer panicked")
+        )),
     }
 }

@@ -16,7 +16,7 @@ use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use axum::{Json, Router};
 use bytes::Bytes;
-use http_body_util::BodyExt;
+use http_body_util::BodyExt as _;
 use hyper_util::rt::{TokioIo, TokioTimer};
 use hyper_util::service::TowerToHyperService;
 use sha2::{Digest, Sha256};
@@ -93,7 +93,7 @@ impl Server {
         let addr = listener
             .local_addr()
             .map_err(|e| ServeError::Io("the listening socket".into(), e))?;
-        let pool = Pool::new(config.workers, config.max_queue)
+        let pool = Pool::new(config.workers, config.max_queue, config.max_batch)
             .map_err(|e| ServeError::Io("starting the workers".into(), e))?;
         let state = Arc::new(AppState {
             maps: by_name,
@@ -107,6 +107,10 @@ impl Server {
         });
         let runtime = tokio::runtime::Builder::new_multi_thread()
             .worker_threads(2)
+            // Image decoding runs on tokio's blocking threads: a few, kept (each new thread
+            // can bring glibc a new malloc arena, and resident memory creeps up with them).
+            .max_blocking_threads(4)
+            .thread_keep_alive(Duration::from_secs(600))
             .thread_name("reloc-http")
             .enable_all()
             .build()
@@ -535,38 +539,17 @@ async fn read_query(
     body: Body,
 ) -> Result<(image::RgbImage, Intrinsics), Refusal> {
     let limit = state.config.max_image_bytes;
-    let too_large = |n: Option<usize>| {
-        Refusal::new(
-            413,
-            "body_too_large",
-            Some("body"),
-            match n {
-                Some(n) => format!("{n} bytes is over the limit of {limit} bytes"),
-                None => format!("over the limit of {limit} bytes"),
-            },
-        )
-    };
-    if let Some(n) = headers
-        .get(header::CONTENT_LENGTH)
-        .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.parse::<usize>().ok())
-    {
-        if n > limit {
-            return Err(too_large(Some(n)));
-        }
-    }
     let content_type = headers
         .get(header::CONTENT_TYPE)
         .and_then(|v| v.to_str().ok())
         .unwrap_or("")
         .to_string();
+    let declared = headers
+        .get(header::CONTENT_LENGTH)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.parse::<u64>().ok());
     let body_timeout = Duration::from_secs_f64(state.config.body_timeout_secs);
-    let bytes = match tokio::time::timeout(
-        body_timeout,
-        http_body_util::Limited::new(body, limit).collect(),
-    )
-    .await
-    {
+    let bytes = match tokio::time::timeout(body_timeout, read_body(body, limit)).await {
         Err(_) => {
             return Err(Refusal::new(
                 408,
@@ -579,19 +562,23 @@ async fn read_query(
             ))
         }
         Ok(Err(e)) => {
-            if e.downcast_ref::<http_body_util::LengthLimitError>()
-                .is_some()
-            {
-                return Err(too_large(None));
-            }
             return Err(Refusal::new(
                 400,
                 "bad_request",
                 Some("body"),
                 format!("reading it: {e}"),
+            ))
+        }
+        Ok(Ok(ReadBody::Over(n))) => {
+            let n = declared.map_or(format!("at least {n}"), |d| d.to_string());
+            return Err(Refusal::new(
+                413,
+                "body_too_large",
+                Some("body"),
+                format!("{n} bytes is over the limit of {limit} bytes"),
             ));
         }
-        Ok(Ok(c)) => c.to_bytes(),
+        Ok(Ok(ReadBody::Whole(b))) => b,
     };
     let (image_bytes, json) = if content_type.starts_with("multipart/form-data") {
         multipart_parts(&content_type, bytes).await?
@@ -688,4 +675,34 @@ async fn multipart_parts(
         )
     })?;
     Ok((image, intrinsics))
+}
+
+/// A request body read within the limit, or how much of it arrived before it went over.
+enum ReadBody {
+    Whole(Bytes),
+    Over(usize),
+}
+
+/// Reads `body`, keeping at most `limit` bytes. A body over the limit is read on (and
+/// discarded, up to 8 times the limit) so that the client, still sending, reads the `413`
+/// instead of a reset connection.
+async fn read_body(mut body: Body, limit: usize) -> Result<ReadBody, axum::Error> {
+    let mut kept = bytes::BytesMut::new();
+    let mut seen = 0usize;
+    while let Some(frame) = body.frame().await {
+        let Ok(data) = frame?.into_data() else {
+            continue;
+        };
+        seen += data.len();
+        if seen <= limit {
+            kept.extend_from_slice(&data);
+        } else if seen > limit.saturating_mul(8) {
+            break;
+        }
+    }
+    Ok(if seen > limit {
+        ReadBody::Over(seen)
+    } else {
+        ReadBody::Whole(kept.freeze())
+    })
 }
