@@ -33,6 +33,7 @@ paths:
             application/json:
               schema: { $ref: "#/components/schemas/Health" }
         "401": { $ref: "#/components/responses/Unauthorized" }
+        "405": { $ref: "#/components/responses/MethodNotAllowed" }
         "503": { $ref: "#/components/responses/Unavailable" }
   /metrics:
     get:
@@ -49,6 +50,7 @@ paths:
             text/plain:
               schema: { type: string }
         "401": { $ref: "#/components/responses/Unauthorized" }
+        "405": { $ref: "#/components/responses/MethodNotAllowed" }
         "503": { $ref: "#/components/responses/Unavailable" }
   /v1/maps:
     get:
@@ -66,16 +68,19 @@ paths:
                     type: array
                     items: { $ref: "#/components/schemas/Map" }
         "401": { $ref: "#/components/responses/Unauthorized" }
+        "405": { $ref: "#/components/responses/MethodNotAllowed" }
         "503": { $ref: "#/components/responses/Unavailable" }
   /v1/maps/{name}/localize:
     post:
       summary: Localise one image against the map `name`.
       description: |
-        The image is JPEG or PNG, either as the whole body (`Content-Type: image/jpeg` or
-        `image/png`) with the intrinsics as query parameters, or as `multipart/form-data`
+        The image is JPEG or PNG, either as the whole body (`Content-Type: image/jpeg`,
+        `image/png`, `application/octet-stream` or none; the format is read from the bytes)
+        with the intrinsics as query parameters (each at most once), or as `multipart/form-data`
         with an `image` part and an `intrinsics` part (JSON: `fx, fy, cx, cy` or `camera`,
         and an optional `name`). Its size is read from its header before any pixel is
-        decoded. A query that cannot be localised is still `200`, with `status: failed` and
+        decoded: over `--max-image-pixels` it is refused (413), and under 16 pixels a side
+        or more than 10 times as long as it is high, or the reverse (400). A query that cannot be localised is still `200`, with `status: failed` and
         its `reason`.
 
         Example: `curl --data-binary @query.png -H 'Content-Type: image/png'
@@ -95,6 +100,8 @@ paths:
             schema: { type: string, format: binary }
           image/png:
             schema: { type: string, format: binary }
+          application/octet-stream:
+            schema: { type: string, format: binary }
           multipart/form-data:
             schema:
               type: object
@@ -111,11 +118,7 @@ paths:
         "400": { $ref: "#/components/responses/BadRequest" }
         "401": { $ref: "#/components/responses/Unauthorized" }
         "404": { $ref: "#/components/responses/NotFound" }
-        "405":
-          description: Not a POST.
-          content:
-            application/json:
-              schema: { $ref: "#/components/schemas/Error" }
+        "405": { $ref: "#/components/responses/MethodNotAllowed" }
         "408":
           description: The body did not arrive within the body timeout.
           content:
@@ -132,7 +135,7 @@ paths:
             application/json:
               schema: { $ref: "#/components/schemas/Error" }
         "500":
-          description: An internal error (the localizer's worker failed); the server goes on.
+          description: An internal error (a panic in the localizer, caught; the worker goes on).
           content:
             application/json:
               schema: { $ref: "#/components/schemas/Error" }
@@ -150,6 +153,11 @@ components:
       description: The token is missing or wrong (with `--token-file`).
       headers:
         WWW-Authenticate: { schema: { type: string } }
+      content:
+        application/json:
+          schema: { $ref: "#/components/schemas/Error" }
+    MethodNotAllowed:
+      description: The path exists, not with this method.
       content:
         application/json:
           schema: { $ref: "#/components/schemas/Error" }

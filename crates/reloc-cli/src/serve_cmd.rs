@@ -39,6 +39,9 @@ pub struct ServeArgs {
     /// The largest image (width x height), read from its header before decoding: 413 beyond.
     #[arg(long, default_value_t = ServeConfig::default().max_image_pixels)]
     pub max_image_pixels: u64,
+    /// Connections served at once (more wait to be accepted).
+    #[arg(long, default_value_t = ServeConfig::default().max_connections)]
+    pub max_connections: usize,
     /// A file holding the bearer token every request must carry (`Authorization: Bearer
     /// TOKEN`).
     #[arg(long)]
@@ -132,6 +135,7 @@ pub fn run(args: &ServeArgs) -> Result<()> {
         listen: args.listen,
         workers: args.workers,
         max_queue: args.max_queue,
+        max_connections: args.max_connections,
         max_batch: args.max_batch,
         max_image_bytes: args.max_image_bytes,
         max_image_pixels: args.max_image_pixels,

@@ -234,10 +234,21 @@ fn serve_refuses_bad_maps_and_tokens_with_one_error() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("/nonexistent/map"), "{err}");
     assert!(!err.contains("panicked"), "{err}");
+    // A map name that is not one (a space), and an empty token file: one error each.
     let out = common::reloc_any(&[
         "serve",
         "--map",
-        "../x=/nonexistent",
+        "x y=/nonexistent",
+        "--retrieval",
+        "histogram",
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("\"x y\"") && err.contains("NAME=DIR"), "{err}");
+    let out = common::reloc_any(&[
+        "serve",
+        "--map",
+        "/nonexistent",
         "--token-file",
         empty.to_str().unwrap(),
     ]);

@@ -38,6 +38,8 @@ pub struct ServeConfig {
     pub drain_timeout_secs: f64,
     /// The `Retry-After` of a `503` (seconds).
     pub retry_after_secs: u32,
+    /// Connections served at once; more wait to be accepted.
+    pub max_connections: usize,
 }
 
 impl Default for ServeConfig {
@@ -55,6 +57,7 @@ impl Default for ServeConfig {
             body_timeout_secs: 30.0,
             drain_timeout_secs: 30.0,
             retry_after_secs: 1,
+            max_connections: 256,
         }
     }
 }
@@ -72,9 +75,15 @@ impl ServeConfig {
             ("body_timeout_secs", self.body_timeout_secs),
             ("drain_timeout_secs", self.drain_timeout_secs),
         ] {
-            if !(v.is_finite() && v > 0.0) {
-                return bad(field, format!("{v} is not a positive number of seconds"));
+            if !(v.is_finite() && v > 0.0 && v <= 86_400.0) {
+                return bad(
+                    field,
+                    format!("{v} is not a number of seconds in (0, 86400]"),
+                );
             }
+        }
+        if self.max_connections == 0 {
+            return bad("max_connections", "must be at least 1".into());
         }
         if self.max_image_bytes == 0 || self.max_image_pixels == 0 {
             return bad(
@@ -132,5 +141,13 @@ mod tests {
         .validate()
         .unwrap_err();
         assert!(e.to_string().contains("body_timeout_secs"), "{e}");
+        // So large that `Duration::from_secs_f64` would panic on every request.
+        let e = ServeConfig {
+            drain_timeout_secs: 1e20,
+            ..Default::default()
+        }
+        .validate()
+        .unwrap_err();
+        assert!(e.to_string().contains("drain_timeout_secs"), "{e}");
     }
 }

@@ -210,7 +210,8 @@ pub fn run(opts: &LoadOptions, queries: &[LoadQuery]) -> LoadReport {
                                 .headers()
                                 .get("retry-after")
                                 .and_then(|v| v.to_str().ok())
-                                .and_then(|v| v.trim().parse::<f64>().ok());
+                                .and_then(|v| v.trim().parse::<f64>().ok())
+                                .filter(|v| v.is_finite());
                             r.body_mut()
                                 .read_to_string()
                                 .map(|b| (status, b, retry_after))

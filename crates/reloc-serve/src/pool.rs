@@ -14,11 +14,20 @@ use tokio::sync::oneshot;
 
 use crate::maps::LoadedMap;
 
-/// What a worker sends back: the answer (or the localizer's error, or a panic's message) and
-/// the seconds the query waited in the queue.
+/// What a worker sends back: the answer or why there is none, and the seconds the query waited
+/// in the queue.
 pub struct Done {
-    pub result: Result<Answer, String>,
+    pub result: Result<Answer, Failure>,
     pub queue_secs: f64,
+}
+
+/// Why a query has no answer.
+#[derive(Debug)]
+pub enum Failure {
+    /// The localizer's error for this query (the client's `200`, `status: failed`).
+    Unlocalisable(String),
+    /// A panic in the localizer, caught (the client's `500`).
+    Internal(String),
 }
 
 struct Job {
@@ -163,10 +172,13 @@ fn work(rx: &Mutex<Receiver<Job>>, gauges: &Gauges, max_batch: usize) {
             }
             batch
         };
+        // Busy from the moment they leave the queue (so that `idle` never misses them).
+        gauges.busy.fetch_add(batch.len(), Ordering::SeqCst);
         gauges.queued.fetch_sub(batch.len(), Ordering::SeqCst);
         let (live, gone): (Vec<Job>, Vec<Job>) =
             batch.into_iter().partition(|j| !j.reply.is_closed());
         gauges.abandoned.fetch_add(gone.len(), Ordering::SeqCst);
+        gauges.busy.fetch_sub(gone.len(), Ordering::SeqCst);
         // Jobs of one map together, in arrival order.
         let mut groups: Vec<Vec<Job>> = Vec::new();
         for job in live {
@@ -176,7 +188,6 @@ fn work(rx: &Mutex<Receiver<Job>>, gauges: &Gauges, max_batch: usize) {
             }
         }
         for group in groups {
-            gauges.busy.fetch_add(group.len(), Ordering::SeqCst);
             let waited: Vec<f64> = group
                 .iter()
                 .map(|j| j.queued_at.elapsed().as_secs_f64())
@@ -192,7 +203,7 @@ fn work(rx: &Mutex<Receiver<Job>>, gauges: &Gauges, max_batch: usize) {
 
 /// The answers of a group of jobs of one map: one `localize_many` call, or one call per query
 /// when that fails.
-fn localize_group(group: &[Job]) -> Vec<Result<Answer, String>> {
+fn localize_group(group: &[Job]) -> Vec<Result<Answer, Failure>> {
     let localizer = &group[0].map.localizer;
     if group.len() > 1 {
         let queries: Vec<Query> = group.iter().map(|j| j.query.clone()).collect();
@@ -214,17 +225,17 @@ fn localize_group(group: &[Job]) -> Vec<Result<Answer, String>> {
 }
 
 /// `f`'s result, its error said, a panic caught and said.
-fn guarded<T>(f: impl FnOnce() -> reloc_pipeline::Result<T>) -> Result<T, String> {
+fn guarded<T>(f: impl FnOnce() -> reloc_pipeline::Result<T>) -> Result<T, Failure> {
     match std::panic::catch_unwind(AssertUnwindSafe(f)) {
         Ok(Ok(v)) => Ok(v),
-        Ok(Err(e)) => Err(e.to_string()),
-        Err(panic) => Err(format!(
+        Ok(Err(e)) => Err(Failure::Unlocalisable(e.to_string())),
+        Err(panic) => Err(Failure::Internal(format!(
             "internal error: {}",
             panic
                 .downcast_ref::<String>()
                 .map(String::as_str)
                 .or_else(|| panic.downcast_ref::<&str>().copied())
                 .unwrap_or("the localizer panicked")
-        )),
+        ))),
     }
 }

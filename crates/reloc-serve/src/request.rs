@@ -51,6 +51,14 @@ pub struct ImageLimits {
     pub min_side: u32,
 }
 
+/// The largest ratio of an image's long side to its short side: a 16 x 2,500,000 image is
+/// within any pixel limit, but resized to the working short side it would take gigabytes.
+pub const MAX_ASPECT: u32 = 10;
+
+/// The memory the decoder may take for the header (metadata chunks such as a PNG's
+/// compressed ICC profile are inflated while it is read).
+const HEADER_MAX_ALLOC: u64 = 16 << 20;
+
 /// The format and size of an image, read from its header (no pixel decoded).
 pub fn image_header(bytes: &[u8], limits: ImageLimits) -> Result<(ImageFormat, u32, u32), Refusal> {
     let format = image::guess_format(bytes).map_err(|_| {
@@ -69,7 +77,21 @@ pub fn image_header(bytes: &[u8], limits: ImageLimits) -> Result<(ImageFormat, u
             format!("{format:?} images are not accepted; send JPEG or PNG"),
         ));
     }
-    let reader = ImageReader::with_format(Cursor::new(bytes), format);
+    // The JPEG decoder fills a truncated scan with grey rather than failing: a JPEG must end
+    // its last scan with the end-of-image marker.
+    if format == ImageFormat::Jpeg && !jpeg_complete(bytes) {
+        return Err(Refusal::bad(
+            "image",
+            format!(
+                "the JPEG data ({} bytes) ends before its end-of-image marker: truncated",
+                bytes.len()
+            ),
+        ));
+    }
+    let mut reader = ImageReader::with_format(Cursor::new(bytes), format);
+    let mut l = image::Limits::default();
+    l.max_alloc = Some(HEADER_MAX_ALLOC);
+    reader.limits(l);
     let (w, h) = reader.into_dimensions().map_err(|e| {
         Refusal::bad(
             "image",
@@ -88,6 +110,13 @@ pub fn image_header(bytes: &[u8], limits: ImageLimits) -> Result<(ImageFormat, u
             ),
         ));
     }
+    let (long, short) = (w.max(h), w.min(h));
+    if short >= limits.min_side && long / short.max(1) > MAX_ASPECT {
+        return Err(Refusal::bad(
+            "image",
+            format!("{w}x{h} pixels: a side more than {MAX_ASPECT} times the other"),
+        ));
+    }
     if w < limits.min_side || h < limits.min_side {
         return Err(Refusal::bad(
             "image",
@@ -100,6 +129,16 @@ pub fn image_header(bytes: &[u8], limits: ImageLimits) -> Result<(ImageFormat, u
     Ok((format, w, h))
 }
 
+/// Whether a JPEG's last scan (after its last start-of-scan marker, `FF DA`) is followed by
+/// the end-of-image marker `FF D9`. Inside a scan a data byte `FF` is always followed by `00`
+/// (or a restart marker), so neither marker appears there by chance.
+fn jpeg_complete(bytes: &[u8]) -> bool {
+    match bytes.windows(2).rposition(|w| w == [0xFF, 0xDA]) {
+        Some(i) => bytes[i..].windows(2).any(|w| w == [0xFF, 0xD9]),
+        None => false,
+    }
+}
+
 /// The image's pixels as RGB (after [`image_header`] accepted it), decoded with the pixel
 /// limit as the decoder's own allocation limit too.
 pub fn decode_image(
@@ -109,13 +148,20 @@ pub fn decode_image(
 ) -> Result<RgbImage, Refusal> {
     let mut reader = ImageReader::with_format(Cursor::new(bytes), format);
     let mut l = image::Limits::default();
-    l.max_alloc = Some(limits.max_pixels.saturating_mul(4));
+    // 8 bytes a pixel: 16-bit RGBA within the pixel limit decodes.
+    l.max_alloc = Some(limits.max_pixels.saturating_mul(8));
     reader.limits(l);
-    let img = reader.decode().map_err(|e| {
-        Refusal::bad(
+    let img = reader.decode().map_err(|e| match e {
+        image::ImageError::Limits(e) => Refusal::new(
+            413,
+            "image_too_large",
+            Some("image"),
+            format!("decoding it would take more memory than allowed: {e}"),
+        ),
+        e => Refusal::bad(
             "image",
             format!("the {format:?} data cannot be decoded: {e}"),
-        )
+        ),
     })?;
     Ok(img.to_rgb8())
 }
@@ -144,6 +190,22 @@ pub struct Intrinsics {
     pub name: Option<String>,
 }
 
+/// The URL's query parameters as a map; a parameter given twice is refused (which one would
+/// count?).
+pub fn unique_params(pairs: Vec<(String, String)>) -> Result<HashMap<String, String>, Refusal> {
+    let mut out = HashMap::with_capacity(pairs.len());
+    for (k, v) in pairs {
+        if out.contains_key(&k) {
+            return Err(Refusal::bad(
+                "query",
+                format!("the parameter {:?} is given twice", clip(&k)),
+            ));
+        }
+        out.insert(k, v);
+    }
+    Ok(out)
+}
+
 /// Intrinsics from the URL's query parameters (`fx`, `fy`, `cx`, `cy` or `camera`, and `name`).
 pub fn intrinsics_from_params(
     params: &HashMap<String, String>,
@@ -152,8 +214,12 @@ pub fn intrinsics_from_params(
     let keys = ["fx", "fy", "cx", "cy", "camera", "name"];
     if let Some(k) = params.keys().find(|k| !keys.contains(&k.as_str())) {
         return Err(Refusal::bad(
-            k,
-            format!("unknown query parameter; expected {}", keys.join(", ")),
+            "query",
+            format!(
+                "unknown parameter {:?}; expected {}",
+                clip(k),
+                keys.join(", ")
+            ),
         ));
     }
     if !["fx", "fy", "cx", "cy", "camera"]
@@ -356,6 +422,37 @@ mod tests {
     }
 
     #[test]
+    fn a_jpeg_cut_short_is_refused_whole_it_decodes() {
+        let img = RgbImage::from_fn(64, 48, |x, y| image::Rgb([x as u8 * 4, y as u8 * 5, 9]));
+        let mut jpeg = Vec::new();
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, 90)
+            .encode_image(&img)
+            .unwrap();
+        let (f, _, _) = image_header(&jpeg, LIMITS).unwrap();
+        assert_eq!(
+            decode_image(&jpeg, f, LIMITS).unwrap().dimensions(),
+            (64, 48)
+        );
+        let e = image_header(&jpeg[..jpeg.len() * 2 / 3], LIMITS).unwrap_err();
+        assert!(e.message.contains("truncated"), "{e}");
+        assert!(!jpeg_complete(&[0xFF, 0xD8, 0xFF, 0xD9]), "no scan at all");
+    }
+
+    #[test]
+    fn a_sliver_and_a_repeated_parameter_are_refused() {
+        let e = image_header(&png(16, 400), LIMITS).unwrap_err();
+        assert!(e.message.contains("more than 10 times"), "{e}");
+        assert!(image_header(&png(16, 160), LIMITS).is_ok());
+        let pairs = vec![
+            ("fx".to_string(), "1".to_string()),
+            ("fx".to_string(), "2".to_string()),
+        ];
+        let e = unique_params(pairs).unwrap_err();
+        assert_eq!(e.field.as_deref(), Some("query"));
+        assert!(e.message.contains("twice"), "{e}");
+    }
+
+    #[test]
     fn the_four_numbers_make_the_camera() {
         let i = intrinsics_from_params(
             &params(&[
@@ -406,7 +503,8 @@ mod tests {
         .unwrap_err();
         assert!(e.message.contains("not a number"), "{e}");
         let e = intrinsics_from_params(&params(&[("focal", "5")]), size).unwrap_err();
-        assert_eq!(e.field.as_deref(), Some("focal"));
+        assert_eq!(e.field.as_deref(), Some("query"));
+        assert!(e.message.contains("\"focal\""), "{e}");
         // JSON: NaN is not JSON; a string is not a number; a negative focal length.
         let e =
             intrinsics_from_json(br#"{"fx": NaN, "fy": 1, "cx": 1, "cy": 1}"#, size).unwrap_err();

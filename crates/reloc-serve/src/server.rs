@@ -25,7 +25,7 @@ use tokio::sync::watch;
 
 use crate::maps::{check_name, LoadedMap, MapInfo};
 use crate::metrics::Metrics;
-use crate::pool::{Pool, Refused};
+use crate::pool::{Failure, Pool, Refused};
 use crate::request::{self, ImageLimits, Intrinsics, Refusal};
 use crate::response::{ErrorReply, LocalizeReply, TimingMs};
 use crate::{ServeConfig, ServeError};
@@ -204,6 +204,11 @@ async fn stop_on_signals(stop: watch::Sender<bool>) {
         let _ = tokio::signal::ctrl_c().await;
     }
     let _ = stop.send(true);
+    // A second Ctrl-C does not wait for the drain.
+    if tokio::signal::ctrl_c().await.is_ok() {
+        tracing::warn!(target: "reloc_serve", "second interrupt: exiting without waiting");
+        std::process::exit(130);
+    }
 }
 
 /// Accepts connections until stopped; then drains: new requests are answered `503` while the
@@ -226,7 +231,7 @@ async fn accept_loop(
             }
         }
         tokio::select! {
-            accepted = listener.accept() => match accepted {
+            accepted = listener.accept(), if conns.len() < state.config.max_connections => match accepted {
                 Ok((stream, _)) => {
                     let _ = stream.set_nodelay(true);
                     let service = TowerToHyperService::new(app.clone());
@@ -357,7 +362,10 @@ fn check_token(state: &AppState, headers: &HeaderMap) -> Option<Refusal> {
     let Some(value) = headers.get(header::AUTHORIZATION) else {
         return refusal("missing: send `Authorization: Bearer <token>`");
     };
-    let Some(given) = value.to_str().ok().and_then(|v| v.strip_prefix("Bearer ")) else {
+    let Some(given) = value.to_str().ok().and_then(|v| {
+        let (scheme, token) = v.split_once(' ')?;
+        scheme.eq_ignore_ascii_case("bearer").then_some(token)
+    }) else {
         return refusal("expected `Bearer <token>`");
     };
     if bool::from(digest(given).ct_eq(want)) {
@@ -436,28 +444,48 @@ impl Drop for InFlight<'_> {
 /// `POST /v1/maps/{name}/localize`.
 async fn localize(
     State(state): State<Shared>,
-    Path(name): Path<String>,
-    query: Result<Query<HashMap<String, String>>, axum::extract::rejection::QueryRejection>,
+    path: Result<Path<String>, axum::extract::rejection::PathRejection>,
+    query: Result<Query<Vec<(String, String)>>, axum::extract::rejection::QueryRejection>,
     headers: HeaderMap,
     body: Body,
 ) -> Response {
     let t0 = Instant::now();
-    state.in_flight.fetch_add(1, Ordering::SeqCst);
+    let admitted = state.in_flight.fetch_add(1, Ordering::SeqCst);
     let _guard = InFlight(&state.in_flight);
-    let map = match find_map(&state, &name) {
-        Ok(m) => m,
-        Err(r) => return refuse(&r),
-    };
-    let params = match query {
-        Ok(Query(p)) => p,
+    // Admission before any costly work: at most the workers, the queue and one query per
+    // worker being read and decoded; beyond, 503 without decoding (the body read on, bounded,
+    // so that the client reads the answer).
+    let cfg = &state.config;
+    if admitted >= 2 * cfg.workers + cfg.max_queue {
+        let limit = cfg.max_image_bytes;
+        let _ = tokio::time::timeout(Duration::from_secs(2), read_body(body, limit)).await;
+        return unavailable(
+            &state,
+            "every worker is busy and the queue is full; retry later",
+            false,
+        );
+    }
+    let name = match path {
+        Ok(Path(n)) => n,
         Err(e) => {
             return refuse(&Refusal::new(
                 400,
                 "bad_request",
-                Some("query"),
+                Some("name"),
                 e.body_text(),
             ));
         }
+    };
+    let map = match find_map(&state, &name) {
+        Ok(m) => m,
+        Err(r) => return refuse(&r),
+    };
+    let params = match query.map_err(|e| e.body_text()) {
+        Ok(Query(p)) => match request::unique_params(p) {
+            Ok(p) => p,
+            Err(r) => return refuse(&r),
+        },
+        Err(e) => return refuse(&Refusal::new(400, "bad_request", Some("query"), e)),
     };
     let (rgb, intrinsics) = match read_query(&state, &headers, params, body).await {
         Ok(q) => q,
@@ -499,7 +527,13 @@ async fn localize(
         Ok(answer) => {
             LocalizeReply::answered(&map.name, &answer, map.localizer.has_model(), timing)
         }
-        Err(reason) => LocalizeReply::failed(&map.name, &query_name, reason, timing),
+        Err(Failure::Unlocalisable(reason)) => {
+            LocalizeReply::failed(&map.name, &query_name, reason, timing)
+        }
+        Err(Failure::Internal(message)) => {
+            state.metrics.answer(&map.name, "internal_error");
+            return refuse(&Refusal::new(500, "internal", None, message));
+        }
     };
     state.metrics.answer(&map.name, &reply.status);
     Json(reply).into_response()
@@ -539,11 +573,13 @@ async fn read_query(
     body: Body,
 ) -> Result<(image::RgbImage, Intrinsics), Refusal> {
     let limit = state.config.max_image_bytes;
-    let content_type = headers
+    // Matched without case; the multipart boundary is read from the header as sent.
+    let content_type_sent = headers
         .get(header::CONTENT_TYPE)
         .and_then(|v| v.to_str().ok())
         .unwrap_or("")
         .to_string();
+    let content_type = content_type_sent.to_ascii_lowercase();
     let declared = headers
         .get(header::CONTENT_LENGTH)
         .and_then(|v| v.to_str().ok())
@@ -581,7 +617,7 @@ async fn read_query(
         Ok(Ok(ReadBody::Whole(b))) => b,
     };
     let (image_bytes, json) = if content_type.starts_with("multipart/form-data") {
-        multipart_parts(&content_type, bytes).await?
+        multipart_parts(&content_type_sent, bytes).await?
     } else if content_type.is_empty()
         || content_type.starts_with("image/")
         || content_type.starts_with("application/octet-stream")
@@ -599,8 +635,24 @@ async fn read_query(
         max_pixels: state.config.max_image_pixels,
         min_side: state.config.min_image_side,
     };
-    let (format, w, h) = request::image_header(&image_bytes, limits)?;
-    let from_url = request::intrinsics_from_params(&params, (w, h))?;
+    // The header, the intrinsics and the pixels, off the network threads.
+    tokio::task::spawn_blocking(move || {
+        image_and_intrinsics(&image_bytes, json.as_deref(), &params, limits)
+    })
+    .await
+    .map_err(|e| Refusal::new(500, "internal", None, format!("decoding: {e}")))?
+}
+
+/// The image checked from its header, the intrinsics read (from the URL or the JSON part) and
+/// checked against its size, then the pixels decoded.
+fn image_and_intrinsics(
+    image_bytes: &[u8],
+    json: Option<&[u8]>,
+    params: &HashMap<String, String>,
+    limits: ImageLimits,
+) -> Result<(image::RgbImage, Intrinsics), Refusal> {
+    let (format, w, h) = request::image_header(image_bytes, limits)?;
+    let from_url = request::intrinsics_from_params(params, (w, h))?;
     let intrinsics = match (json, from_url) {
         (Some(_), Some(_)) => {
             return Err(Refusal::new(
@@ -610,7 +662,7 @@ async fn read_query(
                 "given both in the URL and in the `intrinsics` part".into(),
             ))
         }
-        (Some(j), None) => request::intrinsics_from_json(&j, (w, h))?,
+        (Some(j), None) => request::intrinsics_from_json(j, (w, h))?,
         (None, Some(i)) => i,
         (None, None) => {
             return Err(Refusal::new(
@@ -631,10 +683,7 @@ async fn read_query(
             ));
         }
     }
-    let rgb =
-        tokio::task::spawn_blocking(move || request::decode_image(&image_bytes, format, limits))
-            .await
-            .map_err(|e| Refusal::new(500, "internal", None, format!("decoding: {e}")))??;
+    let rgb = request::decode_image(image_bytes, format, limits)?;
     Ok((rgb, intrinsics))
 }
 
@@ -655,15 +704,18 @@ async fn multipart_parts(
             .bytes()
             .await
             .map_err(|e| bad(format!("part {name:?}: {e}")))?;
-        match name.as_str() {
-            "image" => image = Some(data),
-            "intrinsics" => intrinsics = Some(data),
+        let slot = match name.as_str() {
+            "image" => &mut image,
+            "intrinsics" => &mut intrinsics,
             other => {
                 return Err(bad(format!(
                     "unknown part {:?}; expected `image` and `intrinsics`",
                     other.chars().take(40).collect::<String>()
                 )))
             }
+        };
+        if slot.replace(data).is_some() {
+            return Err(bad(format!("the part {name:?} is given twice")));
         }
     }
     let image = image.ok_or_else(|| {

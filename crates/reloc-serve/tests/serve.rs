@@ -217,11 +217,14 @@ fn answers_equal_localize_runs_by_url_multipart_and_colmap_line() {
         assert_eq!(got.status, status, "{}", r.body);
         refined += usize::from(status == "refined");
         assert!(!got.neighbours.is_empty() && got.neighbours[0] == want.nn);
-        assert!(
-            got.timing_ms.total >= got.timing_ms.refinement,
-            "{:?}",
-            got.timing_ms
-        );
+        if status == "refined" {
+            assert!(got.timing_ms.refinement > 0.0, "{:?}", got.timing_ms);
+            assert!(
+                got.refinement.as_ref().is_some_and(|r| r.inliers >= 25),
+                "{}",
+                r.body
+            );
+        }
     }
     assert!(
         refined > 0,
@@ -359,10 +362,26 @@ fn hostile_input_is_refused_naming_the_field_and_health_keeps_answering() {
     let post = |url: &str, ct: &str, body: &[u8]| send("POST", url, Some(ct), None, body);
     let k = "fx=100&fy=100&cx=10&cy=10";
     let at = |q: &str| format!("{}/v1/maps/street/localize?{q}", base(&server));
+    // The query as a JPEG answers; cut in half, it is refused.
+    let jpeg = {
+        let img = image::load_from_memory(&good).unwrap().to_rgb8();
+        let mut out = Vec::new();
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 90)
+            .encode_image(&img)
+            .unwrap();
+        out
+    };
+    let whole = post(&url, "image/jpeg", &jpeg);
+    assert_eq!(whole.status, 200, "{}", whole.body);
     let cases: Vec<(&str, Reply, Expected)> = vec![
         (
             "truncated PNG",
             post(&url, "image/png", &good[..good.len() / 2]),
+            (400, "bad_request", Some("image")),
+        ),
+        (
+            "truncated JPEG",
+            post(&url, "image/jpeg", &jpeg[..jpeg.len() / 2]),
             (400, "bad_request", Some("image")),
         ),
         (
@@ -447,6 +466,21 @@ fn hostile_input_is_refused_naming_the_field_and_health_keeps_answering() {
             "GIF",
             post(&url, "image/gif", b"GIF89a\x01\x00\x01\x00\x00\x00\x00"),
             (400, "bad_request", Some("image")),
+        ),
+        (
+            "a 16x400 sliver",
+            post(&at(k), "image/png", &png_of(16, 400)),
+            (400, "bad_request", Some("image")),
+        ),
+        (
+            "a parameter twice",
+            post(&at("fx=100&fx=100&fy=100&cx=64&cy=36"), "image/png", &good),
+            (400, "bad_request", Some("query")),
+        ),
+        (
+            "an unknown parameter",
+            post(&at("fx=100&fy=100&cx=64&cy=36&k1=0.1"), "image/png", &good),
+            (400, "bad_request", Some("query")),
         ),
         (
             "unknown route",
@@ -546,6 +580,7 @@ fn a_token_is_required_when_configured() {
         (Some("Bearer wrong"), 401, "wrong token"),
         (Some("Basic s3cret-token"), 401, "Bearer"),
         (Some("Bearer s3cret-token"), 200, ""),
+        (Some("bearer s3cret-token"), 200, ""),
     ] {
         let r = send("GET", &url, None, auth, b"");
         assert_eq!(r.status, status, "{auth:?}: {}", r.body);
@@ -649,10 +684,10 @@ fn the_graceful_stop_finishes_queries_in_flight_and_refuses_new_ones() {
         },
     );
     let scene = reloc_data::open(&data).unwrap();
-    // Five queries: one localised, four queued (the queue holds 8).
+    // Nine queries: one localised, eight queued (the queue holds 8).
     let frames: Vec<reloc_data::Frame> = scene
         .split(reloc_data::Split::Test)
-        .take(5)
+        .take(9)
         .cloned()
         .collect();
     let addr = server.addr();
@@ -667,15 +702,21 @@ fn the_graceful_stop_finishes_queries_in_flight_and_refuses_new_ones() {
             .collect();
         // Wait until the queries are in (bounded), then stop.
         let t0 = Instant::now();
-        loop {
+        let mut waiting = 0.0;
+        while t0.elapsed() < Duration::from_secs(10) {
             let m = send("GET", &format!("http://{addr}/metrics"), None, None, b"").body;
-            let q = reloc_serve::metrics::sample(&m, "reloc_queue_depth", "").unwrap_or(0.0)
+            waiting = reloc_serve::metrics::sample(&m, "reloc_queue_depth", "").unwrap_or(0.0)
                 + reloc_serve::metrics::sample(&m, "reloc_workers_busy", "").unwrap_or(0.0);
-            if q >= 5.0 || t0.elapsed() > Duration::from_secs(10) {
+            if waiting >= 3.0 {
                 break;
             }
-            std::thread::sleep(Duration::from_millis(5));
+            std::thread::sleep(Duration::from_millis(2));
         }
+        // Otherwise the stop would not have found queries to finish.
+        assert!(
+            waiting >= 3.0,
+            "only {waiting} queries in the server when it was stopped"
+        );
         let stopper = s.spawn(move || server.stop());
         std::thread::sleep(Duration::from_millis(30));
         // A new request while draining: 503 (or, once stopped, no connection at all).
@@ -688,14 +729,17 @@ fn the_graceful_stop_finishes_queries_in_flight_and_refuses_new_ones() {
                 r.body_mut().read_to_string().unwrap()
             );
         }
-        for h in in_flight {
-            let r = h.join().unwrap();
-            assert_eq!(
-                r.status, 200,
-                "a query in flight was not finished: {}",
-                r.body
-            );
+        // Every query the server held when it was stopped finished (200); a query that came
+        // later (a slow client thread) was refused (503), none was dropped.
+        let replies: Vec<Reply> = in_flight.into_iter().map(|h| h.join().unwrap()).collect();
+        let answered = replies.iter().filter(|r| r.status == 200).count();
+        for r in &replies {
+            assert!(matches!(r.status, 200 | 503), "{}: {}", r.status, r.body);
         }
+        assert!(
+            answered as f64 >= waiting,
+            "{answered} answered, {waiting} were in the server at the stop"
+        );
         stopper.join().unwrap();
     });
     assert!(
@@ -780,12 +824,21 @@ fn spec() -> Value {
 fn response_schema<'a>(spec: &'a Value, method: &str, path: &str, status: u16) -> &'a Value {
     let op = &spec["paths"][path][method];
     assert!(!op.is_null(), "{method} {path} is not described");
-    let r = &op["responses"][status.to_string()];
+    let mut r = &op["responses"][status.to_string()];
     assert!(
         !r.is_null(),
         "{method} {path}: status {status} is not described"
     );
-    &r["content"]["application/json"]["schema"]
+    if let Some(to) = r.get("$ref").and_then(Value::as_str) {
+        r = &spec["components"]["responses"][to.trim_start_matches("#/components/responses/")];
+        assert!(!r.is_null(), "{method} {path} {status}: no response {to}");
+    }
+    let schema = &r["content"]["application/json"]["schema"];
+    assert!(
+        !schema.is_null(),
+        "{method} {path} {status}: no JSON schema"
+    );
+    schema
 }
 
 #[test]
@@ -877,6 +930,12 @@ fn the_server_matches_its_openapi_description() {
             &reply.json(),
             &format!("{method} {path} {}", reply.status),
         );
+    }
+    // Every route described is served (not the fallback's 404).
+    for (method, path) in reloc_serve::ROUTES {
+        let url = format!("{b}{}", path.replace("{name}", "street"));
+        let r = send(&method.to_uppercase(), &url, Some("image/png"), None, b"");
+        assert!(!r.body.contains("no route"), "{method} {path}: {}", r.body);
     }
     // /metrics is text, described as such.
     let m = send("GET", &format!("{b}/metrics"), None, None, b"");
