@@ -61,7 +61,7 @@ pub struct ServeBenchArgs {
     /// Send the images resized to this size (`WxH`, e.g. `640x360`, as a phone would send
     /// them) and encoded as JPEG (quality 90), with the intrinsics scaled to match; default:
     /// the files as they are.
-    #[arg(long, value_parser = parse_size)]
+    #[arg(long, value_parser = reloc_pipeline::options::parse_size)]
     pub query_size: Option<(u32, u32)>,
     /// Write the report (JSON) here too.
     #[arg(long)]
@@ -90,7 +90,7 @@ pub struct LocalizeBenchArgs {
     pub queries: usize,
     /// The queries resized to `WxH` and passed through JPEG (quality 90), their intrinsics
     /// scaled: the pixels `reloc bench serve --query-size` sends.
-    #[arg(long, value_parser = parse_size)]
+    #[arg(long, value_parser = reloc_pipeline::options::parse_size)]
     pub query_size: Option<(u32, u32)>,
     /// Time one `localize_many` call over all the queries (queries per second, the rate
     /// `reloc bench serve` is compared with) instead of one call per query.
@@ -481,17 +481,6 @@ fn serve(a: &ServeBenchArgs) -> Result<()> {
         bail!("{} requests failed (neither 200 nor 503)", r.errors());
     }
     Ok(())
-}
-
-/// `WxH` (two positive integers).
-fn parse_size(s: &str) -> std::result::Result<(u32, u32), String> {
-    let (w, h) = s
-        .split_once('x')
-        .ok_or_else(|| format!("`{s}`: expected WxH, e.g. 640x360"))?;
-    match (w.parse::<u32>(), h.parse::<u32>()) {
-        (Ok(w), Ok(h)) if w > 0 && h > 0 => Ok((w, h)),
-        _ => Err(format!("`{s}`: expected WxH with positive integers")),
-    }
 }
 
 /// The frame's image resized to `w x h` and encoded as JPEG (quality 90), with its intrinsics
