@@ -34,6 +34,7 @@
 
 pub mod backbone;
 pub mod correlation;
+pub mod correspondence;
 pub mod fold;
 pub mod import;
 pub mod mlp;

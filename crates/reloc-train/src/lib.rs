@@ -11,6 +11,7 @@
 //! * [`predict`]: relative poses for (query, NN) image pairs with a trained model.
 
 pub mod cached;
+pub mod cells;
 pub mod config;
 pub mod loss;
 pub mod pairs;

@@ -1,0 +1,575 @@
+//! Beyond the paper: a relative-pose head that reads the pose from soft correspondences and the
+//! NN's metric depth.
+//!
+//! The paper's heads (and [`crate::correlation`]) regress `(t, q)` from appearance alone, so the
+//! scale of a translation has to be learnt from pairs of one scene; on a CPU budget they learn
+//! the rotation but not the translation (issue 35). Matching-based relative pose reads both
+//! from correspondences instead. This head:
+//!
+//! 1. projects both images' dense descriptor maps (XFeat's, `[B, 64, gh, gw]`) by one learnt
+//!    linear map (initialised to the identity), L2-normalised per cell;
+//! 2. compares every query cell with every NN cell and turns the similarities into a soft
+//!    assignment by the dual softmax (LoFTR's: the row softmax times the column softmax, at a
+//!    learnt temperature), NN cells without depth masked out;
+//! 3. lifts each query cell's soft match to a 3-D point in the NN camera, the assignment's
+//!    average of the NN cells' points (their metric depth from the map, `nn_geometry`);
+//! 4. weighs each correspondence by its assignment mass times a learnt factor (a small MLP on
+//!    the mass, the matched depth and the cell's bearing);
+//! 5. solves the relative pose by weighted, Cauchy-robust Gauss–Newton on the reprojection
+//!    error in normalised image coordinates, from the identity, a fixed number of steps, every
+//!    step differentiable (the 6x6 normal equations solved by Gauss–Jordan elimination on
+//!    tensors), so the loss of Eq. 3 trains the matching and the weights through the solver.
+//!
+//! The output is the paper's `(t, q)` with the translation in the NN camera's frame (the query
+//! centre `−Rᵀ t` in metres): the scale comes from the map's depth, not from the training pairs.
+//! Query and NN are assumed to share their intrinsics (the bearings of the query's cells are the
+//! NN's `bx, by` channels), as the training views and the queries of one dataset do.
+
+use burn::module::{Module, Param};
+use burn::nn::{Linear, LinearConfig};
+use burn::tensor::activation::{relu, sigmoid, softmax};
+use burn::tensor::{Device, Tensor, TensorData};
+use serde::{Deserialize, Serialize};
+
+use crate::ModelError;
+
+/// Channels of an NN cell's geometry (`nn_geometry`): the 3-D point `X, Y, Z` of the cell in
+/// its camera (metres), `valid` (1 where the cell has depth, else 0, and the point 0), and the
+/// cell centre's bearing `bx = (u − cx)/fx`, `by = (v − cy)/fy`.
+pub const GEOMETRY_CHANNELS: usize = 6;
+
+/// Inputs of the weight MLP per correspondence: log assignment mass, log matched depth, bearing.
+const WEIGHT_INPUTS: usize = 4;
+
+/// Sizes and solver settings of a [`CorrespondenceHead`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CorrespondenceConfig {
+    /// Channels of the descriptor map (XFeat: 64).
+    pub embed_dim: usize,
+    /// Grid `[rows, columns]` the descriptor map is average-pooled to.
+    pub grid: [usize; 2],
+    /// Initial temperature of the dual softmax (learnt from there, as its logarithm).
+    pub temperature: f64,
+    /// Gauss–Newton steps.
+    pub iterations: usize,
+    /// Cauchy scale of the reprojection residual, normalised image units (`px / f`).
+    pub robust_scale: f64,
+    /// Width of the weight MLP's hidden layer.
+    pub hidden: usize,
+    /// A point nearer the query camera than this (metres, along its axis) gets no weight.
+    pub min_depth_m: f64,
+}
+
+impl CorrespondenceConfig {
+    /// For XFeat's 64-d map of a 320x192 input (40x24 cells) pooled to 20x12: temperature 0.1,
+    /// 8 Gauss–Newton steps, Cauchy scale 0.05 (7 px at the demo's focal length of 144 px),
+    /// a 16-wide weight MLP, points nearer than 5 cm ignored.
+    pub fn cpu() -> Self {
+        Self {
+            embed_dim: crate::xfeat::DESCRIPTOR_DIM,
+            grid: [12, 20],
+            temperature: 0.1,
+            iterations: 8,
+            robust_scale: 0.05,
+            hidden: 16,
+            min_depth_m: 0.05,
+        }
+    }
+
+    /// Cells per image.
+    pub fn cells(&self) -> usize {
+        self.grid[0] * self.grid[1]
+    }
+
+    /// Builds the head on `device`: the projection the identity, the weight MLP at random.
+    pub fn init(&self, device: &Device) -> Result<CorrespondenceHead, ModelError> {
+        if self.embed_dim == 0 || self.grid.contains(&0) || self.hidden == 0 {
+            return Err(ModelError::Config(format!(
+                "a correspondence head needs embed_dim, grid and hidden above 0, got {self:?}"
+            )));
+        }
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        if !positive(self.temperature)
+            || !positive(self.robust_scale)
+            || !positive(self.min_depth_m)
+        {
+            return Err(ModelError::Config(format!(
+                "the correspondence head's temperature, robust_scale and min_depth_m must be positive numbers, got {self:?}"
+            )));
+        }
+        let d = self.embed_dim;
+        let mut projection = LinearConfig::new(d, d).init(device);
+        let mut eye = vec![0.0f32; d * d];
+        for i in 0..d {
+            eye[i * d + i] = 1.0;
+        }
+        projection.weight =
+            Param::from_tensor(Tensor::from_data(TensorData::new(eye, [d, d]), device));
+        if let Some(b) = projection.bias.as_mut() {
+            *b = Param::from_tensor(Tensor::zeros([d], device));
+        }
+        Ok(CorrespondenceHead {
+            projection,
+            log_temperature: Param::from_tensor(Tensor::from_floats(
+                [self.temperature.ln() as f32],
+                device,
+            )),
+            weight_in: LinearConfig::new(WEIGHT_INPUTS, self.hidden).init(device),
+            weight_out: LinearConfig::new(self.hidden, 1).init(device),
+            iterations: self.iterations,
+            robust_scale: self.robust_scale,
+            min_depth_m: self.min_depth_m,
+            grid_h: self.grid[0],
+            grid_w: self.grid[1],
+        })
+    }
+}
+
+/// The correspondence head; see [`CorrespondenceConfig`] and the module documentation.
+#[derive(Module, Debug)]
+pub struct CorrespondenceHead {
+    /// Learnt linear map of each descriptor (identity at start).
+    pub projection: Linear,
+    /// Logarithm of the dual softmax's temperature (`[1]`).
+    pub log_temperature: Param<Tensor<1>>,
+    /// Weight MLP, hidden layer.
+    pub weight_in: Linear,
+    /// Weight MLP, output (one logit per correspondence).
+    pub weight_out: Linear,
+    /// Gauss–Newton steps.
+    pub iterations: usize,
+    /// Cauchy scale of the residual.
+    pub robust_scale: f64,
+    /// Nearest point depth in the query camera that counts.
+    pub min_depth_m: f64,
+    /// Grid rows.
+    pub grid_h: usize,
+    /// Grid columns.
+    pub grid_w: usize,
+}
+
+/// What the head found for a batch, beside the pose: for inspection and tests.
+#[derive(Debug, Clone)]
+pub struct CorrespondenceOutput {
+    /// Translation: the query centre in the NN camera, metres `[B, 3]`.
+    pub translation: Tensor<2>,
+    /// Rotation `query_cam_from_nn_cam` as a quaternion `(w, x, y, z)`, `[B, 4]`.
+    pub quaternion: Tensor<2>,
+    /// Per query cell: the weight the solver gave it `[B, T, 1]`.
+    pub weights: Tensor<3>,
+}
+
+impl CorrespondenceHead {
+    /// The grid the descriptor maps are pooled to, `[rows, columns]`.
+    pub fn grid(&self) -> [usize; 2] {
+        [self.grid_h, self.grid_w]
+    }
+
+    /// Projected, unit descriptors per cell: `[B, C, gh, gw] -> [B, T, C]`.
+    fn unit_cells(&self, maps: Tensor<4>) -> Tensor<3> {
+        let [b, c, gh, gw] = maps.dims();
+        let x = self
+            .projection
+            .forward(maps.reshape([b, c, gh * gw]).swap_dims(1, 2)); // [B, T, C]
+        let norm = x.clone().powi_scalar(2).sum_dim(2).sqrt().clamp_min(1e-12); // [B, T, 1]
+        x / norm
+    }
+
+    /// `(t [B, 3], q [B, 4])` from the query's and the NN's descriptor maps (`[B, C, gh, gw]`
+    /// each) and the NN's cell geometry (`[B, 6, gh, gw]`, [`GEOMETRY_CHANNELS`]).
+    pub fn forward(
+        &self,
+        query: Tensor<4>,
+        nn: Tensor<4>,
+        nn_geometry: Tensor<4>,
+    ) -> (Tensor<2>, Tensor<2>) {
+        let out = self.forward_full(query, nn, nn_geometry);
+        (out.translation, out.quaternion)
+    }
+
+    /// [`forward`](Self::forward) with the correspondence weights.
+    pub fn forward_full(
+        &self,
+        query: Tensor<4>,
+        nn: Tensor<4>,
+        nn_geometry: Tensor<4>,
+    ) -> CorrespondenceOutput {
+        let [b, _, gh, gw] = query.dims();
+        let t = gh * gw;
+        let q = self.unit_cells(query); // [B, T, C]
+        let n = self.unit_cells(nn); // [B, T, C]
+        let g = nn_geometry
+            .reshape([b, GEOMETRY_CHANNELS, t])
+            .swap_dims(1, 2); // [B, T, 6]
+        let points = g.clone().narrow(2, 0, 3); // [B, T, 3]
+        let valid = g.clone().narrow(2, 3, 1); // [B, T, 1]
+        let bearing = g.narrow(2, 4, 2); // [B, T, 2]
+        let inv_temperature = self.log_temperature.val().neg().exp().reshape([1, 1, 1]); // [1, 1, 1]
+                                                                                         // NN cells without depth take no mass: a large negative logit in their column.
+        let mask = valid
+            .clone()
+            .swap_dims(1, 2)
+            .sub_scalar(1.0)
+            .mul_scalar(1e4); // [B, 1, T]
+        let logits = q.matmul(n.swap_dims(1, 2)) * inv_temperature + mask; // [B, Tq, Tn]
+        let assignment = softmax(logits.clone(), 2) * softmax(logits, 1); // [B, Tq, Tn]
+        let mass = assignment.clone().sum_dim(2).clamp_min(1e-9); // [B, Tq, 1]
+        let matched = assignment.matmul(points) / mass.clone(); // [B, Tq, 3]
+        let log_depth = matched.clone().narrow(2, 2, 1).clamp_min(1e-3).log(); // [B, Tq, 1]
+        let inputs = Tensor::cat(vec![mass.clone().log(), log_depth, bearing.clone()], 2); // [B, Tq, 4]
+        let learnt = sigmoid(
+            self.weight_out
+                .forward(relu(self.weight_in.forward(inputs))),
+        ); // [B, Tq, 1]
+        let weights = mass * learnt.mul_scalar(2.0); // [B, Tq, 1]
+        let (rotation, translation) = gauss_newton(
+            matched,
+            bearing,
+            weights.clone(),
+            self.iterations,
+            self.robust_scale,
+            self.min_depth_m,
+        ); // [B, 3, 3], [B, 3]
+           // The query centre in the NN camera: −Rᵀ t.
+        let centre = rotation
+            .clone()
+            .swap_dims(1, 2)
+            .matmul(translation.reshape([b, 3, 1]))
+            .reshape([b, 3])
+            .neg(); // [B, 3]
+        CorrespondenceOutput {
+            translation: centre,
+            quaternion: quaternion_from_matrix(rotation),
+            weights,
+        }
+    }
+}
+
+/// Weighted Gauss–Newton for the pose `P = R X + t` that projects the 3-D points `points`
+/// (`[B, T, 3]`, NN camera) onto the bearings `bearing` (`[B, T, 2]`, normalised query image
+/// coordinates), from `R = I, t = 0`, `iterations` steps; each step re-weighs the residuals by
+/// `weights / (1 + r²/s²)` (Cauchy, `s = robust_scale`), drops points nearer than `min_depth`,
+/// and updates `R ← exp(ω) R, t ← exp(ω) t + δ` by the damped normal equations. Returns
+/// `(R [B, 3, 3], t [B, 3])`.
+pub fn gauss_newton(
+    points: Tensor<3>,
+    bearing: Tensor<3>,
+    weights: Tensor<3>,
+    iterations: usize,
+    robust_scale: f64,
+    min_depth: f64,
+) -> (Tensor<3>, Tensor<2>) {
+    let [b, _, _] = points.dims();
+    let device = points.device();
+    let mut rotation = eye3(&device).reshape([1, 3, 3]).repeat_dim(0, b); // [B, 3, 3]
+    let mut translation = Tensor::<2>::zeros([b, 3], &device); // [B, 3]
+    let bu = bearing.clone().narrow(2, 0, 1); // [B, T, 1]
+    let bv = bearing.narrow(2, 1, 1); // [B, T, 1]
+    let eye6 = eye(6, &device).reshape([1, 6, 6]); // [1, 6, 6]
+    for _ in 0..iterations {
+        let p = points.clone().matmul(rotation.clone().swap_dims(1, 2))
+            + translation.clone().reshape([b, 1, 3]); // [B, T, 3]
+        let z_raw = p.clone().narrow(2, 2, 1); // [B, T, 1]
+        let in_front = z_raw.clone().greater_elem(min_depth).float(); // [B, T, 1]
+        let z = z_raw.clamp_min(min_depth);
+        let iz = z.recip(); // [B, T, 1]
+        let u = p.clone().narrow(2, 0, 1) * iz.clone(); // [B, T, 1]
+        let v = p.narrow(2, 1, 1) * iz.clone(); // [B, T, 1]
+        let ru = u.clone() - bu.clone();
+        let rv = v.clone() - bv.clone();
+        let r2 = ru.clone().powi_scalar(2) + rv.clone().powi_scalar(2);
+        let w = weights.clone() * in_front
+            / (r2.div_scalar(robust_scale * robust_scale).add_scalar(1.0)); // [B, T, 1]
+        let zero = u.clone().zeros_like();
+        let one = zero.clone().add_scalar(1.0);
+        let uv = u.clone() * v.clone();
+        // d(u, v)/d(δ, ω), δ the translation and ω the rotation increment.
+        let ju = Tensor::cat(
+            vec![
+                iz.clone(),
+                zero.clone(),
+                (u.clone() * iz.clone()).neg(),
+                uv.clone().neg(),
+                one.clone() + u.clone().powi_scalar(2),
+                v.clone().neg(),
+            ],
+            2,
+        ); // [B, T, 6]
+        let jv = Tensor::cat(
+            vec![
+                zero,
+                iz.clone(),
+                (v.clone() * iz).neg(),
+                (one + v.clone().powi_scalar(2)).neg(),
+                uv,
+                u,
+            ],
+            2,
+        ); // [B, T, 6]
+        let wju = ju.clone() * w.clone();
+        let wjv = jv.clone() * w;
+        let h = wju.clone().swap_dims(1, 2).matmul(ju) + wjv.clone().swap_dims(1, 2).matmul(jv); // [B, 6, 6]
+        let g = wju.swap_dims(1, 2).matmul(ru) + wjv.swap_dims(1, 2).matmul(rv); // [B, 6, 1]
+                                                                                 // Levenberg–Marquardt damping: 1e-3 of the mean diagonal, plus a floor for empty sums.
+        let diag_mean = (h.clone() * eye6.clone())
+            .sum_dim(2)
+            .sum_dim(1)
+            .div_scalar(6.0); // [B, 1, 1]
+        let damped = h + eye6.clone() * diag_mean.mul_scalar(1e-3).add_scalar(1e-6);
+        let delta = solve(damped, g.neg()).reshape([b, 6]); // [B, 6]
+        let step_rotation = rodrigues(delta.clone().narrow(1, 3, 3)); // [B, 3, 3]
+        translation = step_rotation
+            .clone()
+            .matmul(translation.reshape([b, 3, 1]))
+            .reshape([b, 3])
+            + delta.narrow(1, 0, 3);
+        rotation = step_rotation.matmul(rotation);
+    }
+    (rotation, translation)
+}
+
+/// `n x n` identity.
+fn eye(n: usize, device: &Device) -> Tensor<2> {
+    let mut v = vec![0.0f32; n * n];
+    for i in 0..n {
+        v[i * n + i] = 1.0;
+    }
+    Tensor::from_data(TensorData::new(v, [n, n]), device)
+}
+
+fn eye3(device: &Device) -> Tensor<2> {
+    eye(3, device)
+}
+
+/// `a x = b` for a batch of symmetric positive definite `a` (`[B, n, n]`, `b` `[B, n, 1]`) by
+/// Gauss–Jordan elimination without pivoting (the damped normal equations have a positive
+/// diagonal throughout), as tensor operations so that gradients flow through it.
+pub fn solve(a: Tensor<3>, b: Tensor<3>) -> Tensor<3> {
+    let [_, n, _] = a.dims();
+    let device = a.device();
+    let mut m = Tensor::cat(vec![a, b], 2); // [B, n, n+1]
+    for k in 0..n {
+        let mut e = vec![0.0f32; n];
+        e[k] = 1.0;
+        let e = Tensor::<1>::from_floats(e.as_slice(), &device).reshape([1, n, 1]); // [1, n, 1]
+        let row = m.clone().narrow(1, k, 1); // [B, 1, n+1]
+        let pivot = row.clone().narrow(2, k, 1); // [B, 1, 1]
+        let row = row / pivot; // [B, 1, n+1]
+        let column = m.clone().narrow(2, k, 1); // [B, n, 1]
+        let others = e.clone().neg().add_scalar(1.0); // [1, n, 1]
+        m = m - (column * others.clone()) * row.clone();
+        m = m * others + e * row;
+    }
+    m.narrow(2, n, 1) // [B, n, 1]
+}
+
+/// Rotation matrices of axis-angle vectors `w` (`[B, 3]`) by Rodrigues' formula.
+pub fn rodrigues(w: Tensor<2>) -> Tensor<3> {
+    let [b, _] = w.dims();
+    let device = w.device();
+    let theta2 = w.clone().powi_scalar(2).sum_dim(1).add_scalar(1e-12); // [B, 1]
+    let theta = theta2.clone().sqrt(); // [B, 1]
+    let a = theta.clone().sin() / theta.clone(); // [B, 1]
+    let c = (theta.cos().neg().add_scalar(1.0)) / theta2; // [B, 1]
+    let x = w.clone().narrow(1, 0, 1);
+    let y = w.clone().narrow(1, 1, 1);
+    let z = w.narrow(1, 2, 1);
+    let zero = x.clone().zeros_like();
+    let k = Tensor::cat(
+        vec![
+            zero.clone(),
+            z.clone().neg(),
+            y.clone(),
+            z,
+            zero.clone(),
+            x.clone().neg(),
+            y.neg(),
+            x,
+            zero,
+        ],
+        1,
+    )
+    .reshape([b, 3, 3]); // [B, 3, 3]
+    let k2 = k.clone().matmul(k.clone());
+    eye3(&device).reshape([1, 3, 3]) + k * a.reshape([b, 1, 1]) + k2 * c.reshape([b, 1, 1])
+}
+
+/// Unit quaternions `(w, x, y, z)` of rotation matrices `[B, 3, 3]` (`w ≥ 0`; the trace form,
+/// exact for rotations below 180°, which relative poses between overlapping views are).
+pub fn quaternion_from_matrix(r: Tensor<3>) -> Tensor<2> {
+    let [b, _, _] = r.dims();
+    let e = |i: usize, j: usize| r.clone().narrow(1, i, 1).narrow(2, j, 1).reshape([b, 1]);
+    let trace = e(0, 0) + e(1, 1) + e(2, 2);
+    let w = trace.add_scalar(1.0).clamp_min(1e-8).sqrt().mul_scalar(0.5); // [B, 1]
+    let four_w = w.clone().mul_scalar(4.0);
+    let x = (e(2, 1) - e(1, 2)) / four_w.clone();
+    let y = (e(0, 2) - e(2, 0)) / four_w.clone();
+    let z = (e(1, 0) - e(0, 1)) / four_w;
+    Tensor::cat(vec![w, x, y, z], 1)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Rotation3, UnitQuaternion, Vector3};
+
+    fn v(t: Tensor<2>) -> Vec<f32> {
+        t.into_data().try_to_vec().unwrap()
+    }
+
+    /// A hand-built 3x3 system, `[[4,1,0],[1,3,1],[0,1,2]] x = [1,2,3]`, against nalgebra's LU;
+    /// tolerance 1e-5.
+    #[test]
+    fn solve_matches_a_direct_solution() {
+        let device = Device::flex();
+        let a = Tensor::<1>::from_floats([4.0, 1.0, 0.0, 1.0, 3.0, 1.0, 0.0, 1.0, 2.0], &device)
+            .reshape([1, 3, 3]);
+        let b = Tensor::<1>::from_floats([1.0, 2.0, 3.0], &device).reshape([1, 3, 1]);
+        let x: Vec<f32> = solve(a, b).into_data().try_to_vec().unwrap();
+        let m = nalgebra::Matrix3::new(4.0, 1.0, 0.0, 1.0, 3.0, 1.0, 0.0, 1.0, 2.0);
+        let want = m.lu().solve(&Vector3::new(1.0, 2.0, 3.0)).unwrap();
+        for i in 0..3 {
+            assert!((x[i] as f64 - want[i]).abs() < 1e-5, "{x:?} vs {want:?}");
+        }
+    }
+
+    /// Rodrigues and the quaternion agree with nalgebra for a 40° turn about (1, 2, 2)/3, and
+    /// the zero vector is the identity; tolerance 1e-5.
+    #[test]
+    fn rodrigues_and_quaternion_match_nalgebra() {
+        let device = Device::flex();
+        let axis = Vector3::new(1.0, 2.0, 2.0) / 3.0;
+        let w = axis * 40f64.to_radians();
+        let t =
+            Tensor::<1>::from_floats([w.x as f32, w.y as f32, w.z as f32, 0.0, 0.0, 0.0], &device)
+                .reshape([2, 3]);
+        let r = rodrigues(t);
+        let got: Vec<f32> = r.clone().into_data().try_to_vec().unwrap();
+        let want = Rotation3::new(w);
+        for i in 0..3 {
+            for j in 0..3 {
+                assert!((got[i * 3 + j] as f64 - want[(i, j)]).abs() < 1e-5);
+                let id = if i == j { 1.0 } else { 0.0 };
+                assert!((got[9 + i * 3 + j] - id).abs() < 1e-6);
+            }
+        }
+        let q = v(quaternion_from_matrix(r));
+        let wq = UnitQuaternion::from_rotation_matrix(&want);
+        let wq = [wq.w, wq.i, wq.j, wq.k];
+        for i in 0..4 {
+            assert!((q[i] as f64 - wq[i]).abs() < 1e-5, "{q:?} vs {wq:?}");
+        }
+        assert!((q[4] - 1.0).abs() < 1e-6 && q[5..].iter().all(|x| x.abs() < 1e-6));
+    }
+
+    /// Exact correspondences: 30 points 4–12 m in front of the NN camera seen by a query turned
+    /// 20° about the vertical and moved (0.8, −0.2, 1.5) m; the solver recovers the pose to
+    /// 1e-3 (f32) from the identity.
+    #[test]
+    fn gauss_newton_recovers_a_known_pose() {
+        let device = Device::flex();
+        let rot = Rotation3::from_axis_angle(&Vector3::y_axis(), 20f64.to_radians());
+        let tr = Vector3::new(0.8, -0.2, 1.5);
+        let (mut pts, mut brg) = (Vec::new(), Vec::new());
+        for i in 0..30 {
+            let f = i as f64;
+            let x = Vector3::new(
+                (f * 0.37).sin() * 3.0,
+                (f * 0.91).cos() * 1.5,
+                4.0 + (f * 0.53).sin().abs() * 8.0,
+            );
+            let p = rot * x + tr;
+            pts.extend([x.x as f32, x.y as f32, x.z as f32]);
+            brg.extend([(p.x / p.z) as f32, (p.y / p.z) as f32]);
+        }
+        let points = Tensor::<1>::from_floats(pts.as_slice(), &device).reshape([1, 30, 3]);
+        let bearing = Tensor::<1>::from_floats(brg.as_slice(), &device).reshape([1, 30, 2]);
+        let weights = Tensor::<3>::ones([1, 30, 1], &device);
+        let (r, t) = gauss_newton(points, bearing, weights, 10, 0.05, 0.05);
+        let r: Vec<f32> = r.into_data().try_to_vec().unwrap();
+        let t = v(t);
+        for i in 0..3 {
+            assert!((t[i] as f64 - tr[i]).abs() < 1e-3, "{t:?} vs {tr:?}");
+            for j in 0..3 {
+                assert!((r[i * 3 + j] as f64 - rot[(i, j)]).abs() < 1e-3);
+            }
+        }
+    }
+
+    /// The head on one-hot descriptors (each query cell matching one NN cell exactly) and
+    /// exact NN points gives the pose those points and bearings imply: the query centre in the
+    /// NN camera and `q` of `query_cam_from_nn_cam`, to 1e-2.
+    #[test]
+    fn head_reads_the_pose_of_exact_matches() {
+        let device = Device::flex();
+        let cfg = CorrespondenceConfig {
+            embed_dim: 12,
+            grid: [3, 4],
+            temperature: 0.01,
+            iterations: 10,
+            robust_scale: 0.05,
+            hidden: 4,
+            min_depth_m: 0.05,
+        };
+        let head = cfg.init(&device).unwrap();
+        let rot = Rotation3::from_axis_angle(&Vector3::y_axis(), 10f64.to_radians());
+        let tr = Vector3::new(0.5, 0.0, 0.7);
+        let t = 12;
+        // Query cell i is NN cell (i * 5) % 12: one-hot descriptors on those channels.
+        let mut qd = vec![0.0f32; 12 * t];
+        let mut nd = vec![0.0f32; 12 * t];
+        let mut geo = vec![0.0f32; GEOMETRY_CHANNELS * t];
+        for i in 0..t {
+            let j = (i * 5) % t;
+            qd[i * t + i] = 1.0; // channel i, cell i (channel-major [C, T])
+            nd[i * t + j] = 1.0; // channel i at NN cell j
+            let f = i as f64;
+            let x = Vector3::new(
+                (f * 0.7).sin() * 2.0,
+                (f * 1.3).cos(),
+                5.0 + (f * 0.4).sin() * 3.0,
+            );
+            let p = rot * x + tr;
+            for (c, val) in [x.x, x.y, x.z, 1.0].iter().enumerate() {
+                geo[c * t + j] = *val as f32;
+            }
+            // The bearing channels are per cell: the query's cell i.
+            geo[4 * t + i] = (p.x / p.z) as f32;
+            geo[5 * t + i] = (p.y / p.z) as f32;
+        }
+        let shape = |c: usize| [1, c, 3, 4];
+        let q = Tensor::<1>::from_floats(qd.as_slice(), &device).reshape(shape(12));
+        let n = Tensor::<1>::from_floats(nd.as_slice(), &device).reshape(shape(12));
+        let g = Tensor::<1>::from_floats(geo.as_slice(), &device).reshape(shape(6));
+        let (centre, quat) = head.forward(q, n, g);
+        let centre = v(centre);
+        let want = -(rot.inverse() * tr);
+        for i in 0..3 {
+            assert!(
+                (centre[i] as f64 - want[i]).abs() < 1e-2,
+                "{centre:?} vs {want:?}"
+            );
+        }
+        let quat = v(quat);
+        let wq = UnitQuaternion::from_rotation_matrix(&rot);
+        for (a, b) in quat.iter().zip([wq.w, wq.i, wq.j, wq.k]) {
+            assert!((*a as f64 - b).abs() < 1e-2, "{quat:?}");
+        }
+    }
+
+    #[test]
+    fn bad_settings_are_config_errors() {
+        let device = Device::flex();
+        for f in [
+            |c: &mut CorrespondenceConfig| c.grid = [0, 1],
+            |c: &mut CorrespondenceConfig| c.temperature = 0.0,
+            |c: &mut CorrespondenceConfig| c.robust_scale = f64::NAN,
+            |c: &mut CorrespondenceConfig| c.hidden = 0,
+        ] {
+            let mut c = CorrespondenceConfig::cpu();
+            f(&mut c);
+            assert!(c.init(&device).is_err(), "{c:?}");
+        }
+    }
+}
