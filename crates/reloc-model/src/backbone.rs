@@ -67,6 +67,9 @@ pub enum Arch {
     Resnet,
     /// torchvision MobileNetV2 (`mobilenet_v2`).
     MobilenetV2,
+    /// XFeat's network (`xfeat`, [`crate::xfeat`]): its dense 64-d descriptor map at 1/8 of
+    /// the input, for the correspondence head ([`crate::correspondence`]). Loads `xfeat.pt`.
+    Xfeat,
 }
 
 impl BackboneConfig {
@@ -91,12 +94,21 @@ impl BackboneConfig {
         }
     }
 
+    /// XFeat's network (the file `xfeat.pt`): dense 64-d descriptors at 1/8 of the input.
+    pub fn xfeat() -> Self {
+        Self {
+            arch: Arch::Xfeat,
+            ..Self::resnet(0)
+        }
+    }
+
     /// The torchvision model name of this backbone (`resnet34`, `mobilenet_v2`), the name of
     /// its ImageNet weights.
     pub fn torchvision_name(&self) -> String {
         match self.arch {
             Arch::Resnet => format!("resnet{}", self.depth),
             Arch::MobilenetV2 => "mobilenet_v2".into(),
+            Arch::Xfeat => "xfeat".into(),
         }
     }
 
@@ -163,8 +175,10 @@ impl BackboneConfig {
     /// Embedding size after global average pooling (channels of `layer4`): 512 for
     /// ResNet-18/34 and 2048 for ResNet-50 at width 1.
     pub fn embedding_dim(&self) -> Result<usize, ModelError> {
-        if self.arch == Arch::MobilenetV2 {
-            return Ok(crate::mobilenet::last_channels(self.width_multiplier));
+        match self.arch {
+            Arch::MobilenetV2 => return Ok(crate::mobilenet::last_channels(self.width_multiplier)),
+            Arch::Xfeat => return Ok(crate::xfeat::DESCRIPTOR_DIM),
+            Arch::Resnet => {}
         }
         let (_, kind) = self.layout()?;
         Ok(self.stage_planes()[3] * kind.expansion())
@@ -192,6 +206,7 @@ impl BackboneConfig {
                 self.bn_momentum,
                 device,
             )?),
+            Arch::Xfeat => Backbone::Xfeat(crate::xfeat::XFeatModel::new(device)),
         })
     }
 
@@ -262,6 +277,8 @@ pub enum Backbone {
     ResnetFolded(crate::fold::FoldedResNet),
     /// A MobileNetV2 for inference only, its BatchNorms folded into its convolutions.
     MobilenetV2Folded(crate::fold::FoldedMobileNetV2),
+    /// XFeat's network (folded or not: [`crate::xfeat::XFeatModel::fold_batchnorm`]).
+    Xfeat(crate::xfeat::XFeatModel),
 }
 
 impl Backbone {
@@ -272,6 +289,7 @@ impl Backbone {
             Backbone::MobilenetV2(m) => m.features(images),
             Backbone::ResnetFolded(r) => r.features(images),
             Backbone::MobilenetV2Folded(m) => m.features(images),
+            Backbone::Xfeat(x) => xfeat_features(x, images),
         }
     }
 
@@ -285,16 +303,18 @@ impl Backbone {
             Backbone::MobilenetV2(m) => {
                 Backbone::MobilenetV2Folded(crate::fold::FoldedMobileNetV2::new(m))
             }
+            Backbone::Xfeat(x) if !x.is_folded() => Backbone::Xfeat(x.clone().fold_batchnorm()),
             folded => folded.clone(),
         }
     }
 
     /// Whether this is a folded inference network ([`Backbone::fold_batchnorm`]).
     pub fn is_folded(&self) -> bool {
-        matches!(
-            self,
-            Backbone::ResnetFolded(_) | Backbone::MobilenetV2Folded(_)
-        )
+        match self {
+            Backbone::ResnetFolded(_) | Backbone::MobilenetV2Folded(_) => true,
+            Backbone::Xfeat(x) => x.is_folded(),
+            _ => false,
+        }
     }
 
     /// Global-average-pooled embedding: `[B, 3, H, W] -> [B, C]`.
@@ -325,6 +345,7 @@ impl Backbone {
             Backbone::MobilenetV2(m) => m.embedding_dim(),
             Backbone::ResnetFolded(r) => r.embedding_dim(),
             Backbone::MobilenetV2Folded(m) => m.embedding_dim(),
+            Backbone::Xfeat(_) => crate::xfeat::DESCRIPTOR_DIM,
         }
     }
 
@@ -341,6 +362,31 @@ impl Backbone {
             },
         }
     }
+}
+
+/// XFeat's L2-normalised dense descriptor map of ImageNet-normalised RGB images:
+/// `[B, 3, H, W] -> [B, 64, H'/8, W'/8]`, the images turned grey as the reference does (the mean
+/// of the channels in `[0, 1]`) and resized bilinearly to `H' x W'`, the nearest multiples of 32
+/// (at least 32), that the network needs.
+fn xfeat_features(net: &crate::xfeat::XFeatModel, images: Tensor<4>) -> Tensor<4> {
+    use burn::tensor::module::interpolate;
+    use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
+    let [_, _, h, w] = images.dims();
+    let grey = crate::normalize::imagenet_denormalize(images).mean_dim(1); // [B, 1, H, W]
+    let m = crate::xfeat::INPUT_MULTIPLE_PX;
+    let round = |v: usize| (((v + m / 2) / m) * m).max(m);
+    let (h2, w2) = (round(h), round(w));
+    let grey = if (h2, w2) == (h, w) {
+        grey
+    } else {
+        interpolate(
+            grey,
+            InterpolateOptions::new(InterpolateMode::Bilinear)
+                .with_align_corners(false)
+                .with_output_size([h2, w2]),
+        )
+    };
+    crate::xfeat::l2_normalize_channels(net.forward(grey).descriptors) // [B, 64, H'/8, W'/8]
 }
 
 /// Which backbone layers stay fixed during training (`--freeze-backbone all|none|K`).

@@ -161,6 +161,11 @@ pub struct CorrespondenceOutput {
 }
 
 impl CorrespondenceHead {
+    /// Channels of the descriptors the head reads.
+    pub fn embed_dim(&self) -> usize {
+        self.projection.weight.dims()[0]
+    }
+
     /// The grid the descriptor maps are pooled to, `[rows, columns]`.
     pub fn grid(&self) -> [usize; 2] {
         [self.grid_h, self.grid_w]

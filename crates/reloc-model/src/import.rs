@@ -132,7 +132,12 @@ pub fn load_torchvision_backbone(
     match backbone {
         Backbone::Resnet(r) => load_torchvision(r, path),
         Backbone::MobilenetV2(m) => load_torchvision_mobilenet(m, path),
-        Backbone::ResnetFolded(_) | Backbone::MobilenetV2Folded(_) => Err(ModelError::Import {
+        Backbone::Xfeat(x) if !x.is_folded() => {
+            let device = x.skip1.weight.device();
+            *x = crate::xfeat::load(path.as_ref(), &device)?;
+            Ok(ImportReport::default())
+        }
+        Backbone::ResnetFolded(_) | Backbone::MobilenetV2Folded(_) | Backbone::Xfeat(_) => Err(ModelError::Import {
             path: path.as_ref().display().to_string(),
             message: "the backbone's BatchNorms are folded (an inference network): load the                       weights into the unfolded network, then fold it"
                 .into(),

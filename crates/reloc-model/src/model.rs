@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::backbone::{global_avg_pool, Backbone, BackboneConfig};
 use crate::correlation::{CorrelationConfig, CorrelationHead};
+use crate::correspondence::{CorrespondenceConfig, CorrespondenceHead, GEOMETRY_CHANNELS};
 use crate::mlp::{MlpHead, MlpHeadConfig};
 use crate::pooling::{l2_normalize, Gem, GemConfig};
 use crate::rpr::{RprConfig, RprTransformer};
@@ -23,6 +24,10 @@ pub enum HeadConfig {
     /// Beyond the paper: an MLP on the correlation volume of the two feature maps
     /// ([`CorrelationConfig`]); reads the backbone's map pooled to its own grid.
     Correlation(CorrelationConfig),
+    /// Beyond the paper: the pose solved from soft correspondences of dense descriptors and
+    /// the NN's metric depth ([`CorrespondenceConfig`]); reads the backbone's map (XFeat's)
+    /// pooled to its grid and the NN's cell geometry.
+    Correspondence(CorrespondenceConfig),
 }
 
 impl HeadConfig {
@@ -32,7 +37,13 @@ impl HeadConfig {
             HeadConfig::Transformer(c) => c.embed_dim,
             HeadConfig::Mlp(c) => c.embed_dim,
             HeadConfig::Correlation(c) => c.embed_dim,
+            HeadConfig::Correspondence(c) => c.embed_dim,
         }
+    }
+
+    /// Whether the head reads the NN's cell geometry (its depth): the correspondence head.
+    pub fn needs_nn_geometry(&self) -> bool {
+        matches!(self, HeadConfig::Correspondence(_))
     }
 
     /// Builds the head on `device`.
@@ -41,6 +52,7 @@ impl HeadConfig {
             HeadConfig::Transformer(c) => PoseHead::Transformer(c.init(device)?),
             HeadConfig::Mlp(c) => PoseHead::Mlp(c.init(device)?),
             HeadConfig::Correlation(c) => PoseHead::Correlation(c.init(device)?),
+            HeadConfig::Correspondence(c) => PoseHead::Correspondence(c.init(device)?),
         })
     }
 }
@@ -145,6 +157,20 @@ impl ModelConfig {
         }
     }
 
+    /// Beyond the paper, the CPU model that reads the pose from correspondences: XFeat's
+    /// network (load `xfeat.pt`) for dense 64-d descriptors at 1/8 of the input, pooled to
+    /// 20x12, and the correspondence head of [`CorrespondenceConfig::cpu`] with the NN's metric
+    /// cell depth.
+    pub fn cpu_xfeat() -> Self {
+        Self {
+            backbone: BackboneConfig::xfeat(),
+            head: HeadConfig::Correspondence(CorrespondenceConfig::cpu()),
+            gem: GemConfig::default(),
+            embedding_grid: gap_grid(),
+            tokens: None,
+        }
+    }
+
     /// Small CPU model: ResNet-18 at width 0.25 (128-d) + [`RprConfig::cpu`].
     pub fn cpu() -> Self {
         Self {
@@ -177,6 +203,7 @@ impl ModelConfig {
     pub fn head_grid(&self) -> [usize; 2] {
         match (&self.head, &self.tokens) {
             (HeadConfig::Correlation(c), _) => c.grid,
+            (HeadConfig::Correspondence(c), _) => c.grid,
             (_, Some(t)) => t.grid,
             (_, None) => self.embedding_grid,
         }
@@ -211,6 +238,15 @@ impl ModelConfig {
                     ));
                 }
                 (self.backbone.embedding_dim()?, "backbone's feature map")
+            }
+            HeadConfig::Correspondence(_) => {
+                if self.tokens.is_some() {
+                    return Err(ModelError::Config(
+                        "a correspondence head reads the descriptor map itself: set tokens to none"
+                            .into(),
+                    ));
+                }
+                (self.backbone.embedding_dim()?, "backbone's descriptor map")
             }
         };
         if emb != self.head.embed_dim() {
@@ -287,6 +323,8 @@ pub enum PoseHead {
     Mlp(MlpHead),
     /// The correlation-volume head.
     Correlation(CorrelationHead),
+    /// The correspondence head.
+    Correspondence(CorrespondenceHead),
 }
 
 impl PoseHead {
@@ -297,6 +335,13 @@ impl PoseHead {
             PoseHead::Transformer(h) => h.forward(query, nn),
             PoseHead::Mlp(h) => h.forward(query, nn),
             PoseHead::Correlation(h) => h.forward(query, nn),
+            PoseHead::Correspondence(h) => {
+                let [b, flat] = query.dims();
+                let [gh, gw] = h.grid();
+                let shape = [b, flat / (gh * gw).max(1), gh, gw];
+                let geometry = Tensor::zeros([b, GEOMETRY_CHANNELS, gh, gw], &query.device());
+                h.forward(query.reshape(shape), nn.reshape(shape), geometry)
+            }
         }
     }
 }
@@ -366,6 +411,7 @@ impl RelativePoseModel {
     pub fn pool_for_head(&self, features: Tensor<4>) -> Tensor<4> {
         let grid = match (&self.head, &self.tokens) {
             (PoseHead::Correlation(h), _) => h.grid(),
+            (PoseHead::Correspondence(h), _) => h.grid(),
             (_, Some(tp)) => [tp.grid_h, tp.grid_w],
             (_, None) => [self.grid_h, self.grid_w],
         };
@@ -374,7 +420,10 @@ impl RelativePoseModel {
 
     /// [`RelativePoseModel::forward`] from cached [`pool_for_head`](Self::pool_for_head)
     /// outputs of both images (`[B, C, gh, gw]` each): what training with a frozen backbone
-    /// runs. Equal to `forward` on the images the features came from.
+    /// runs. Equal to `forward` on the images the features came from. For the correspondence
+    /// head the rows carry the cell geometry after the descriptors (`[C + 6, gh, gw]`,
+    /// [`crate::correspondence::GEOMETRY_CHANNELS`]; the NN's is read); rows without it mean
+    /// no NN depth, and its answer is then the identity (the NN's pose).
     pub fn forward_pooled(&self, query: Tensor<4>, nn: Tensor<4>) -> (Tensor<2>, Tensor<2>) {
         let b = query.dims()[0];
         let flat = |x: Tensor<4>| -> Tensor<2> {
@@ -383,6 +432,18 @@ impl RelativePoseModel {
         };
         match (&self.head, &self.tokens) {
             (PoseHead::Correlation(h), _) => h.forward_maps(query, nn), // [B, 3], [B, 4]
+            (PoseHead::Correspondence(h), _) => {
+                // Rows may carry the cell geometry after the descriptors ([C + 6, gh, gw]):
+                // the NN's is read, the query's never.
+                let c = h.embed_dim();
+                let [_, channels, gh, gw] = nn.dims();
+                let geometry = if channels == c + GEOMETRY_CHANNELS {
+                    nn.clone().narrow(1, c, GEOMETRY_CHANNELS)
+                } else {
+                    Tensor::zeros([b, GEOMETRY_CHANNELS, gh, gw], &nn.device())
+                };
+                h.forward(query.narrow(1, 0, c), nn.narrow(1, 0, c), geometry) // [B, 3], [B, 4]
+            }
             (PoseHead::Transformer(h), Some(tp)) => {
                 h.forward_tokens(tp.forward_pooled(Tensor::cat(vec![query, nn], 0)))
                 // [2B, T, D] in
@@ -398,6 +459,11 @@ impl RelativePoseModel {
             }
             (PoseHead::Mlp(h), None) => h.forward(flat(query), flat(nn)),
         }
+    }
+
+    /// Whether the head reads the NN's cell geometry from its rows (the correspondence head).
+    pub fn needs_nn_geometry(&self) -> bool {
+        matches!(self.head, PoseHead::Correspondence(_))
     }
 
     /// The inference network of this model: evaluation mode ([`Module::valid`]) with the

@@ -66,11 +66,13 @@ impl Throughput {
     }
 }
 
-/// A map (database) image: name, image at the working resolution, pose.
+/// A map (database) image: name, image at the working resolution, pose, and — where a model
+/// reads it (the correspondence head) — its metric depth and camera at that resolution.
 pub struct MapImage {
     pub name: String,
     pub rgb: RgbImage,
     pub pose: Pose,
+    pub depth: Option<(reloc_geometry::DepthMap, reloc_geometry::PinholeCamera)>,
 }
 
 /// How the NN of each query is chosen.
@@ -148,7 +150,7 @@ impl FeatureMemo {
         q_idx: &[usize],
         views: &[MapImage],
         m_idx: &[usize],
-    ) {
+    ) -> Result<()> {
         let key = format!("{key}|{}|{}", queries.len(), views.len());
         if self.key.as_deref() != Some(key.as_str()) {
             *self = Self {
@@ -156,25 +158,51 @@ impl FeatureMemo {
                 ..Self::default()
             };
         }
+        let geometry = p.model.needs_nn_geometry();
+        // The correspondence head reads an NN's depth from its row; a query's is never read.
+        let query_geometry = |_: usize, _: [usize; 2]| -> Result<Option<Vec<f32>>> { Ok(None) };
+        let map_geometry = |j: usize, grid: [usize; 2]| -> Result<Option<Vec<f32>>> {
+            let v = &views[j];
+            let (depth, camera) = v.depth.as_ref().ok_or_else(|| {
+                crate::PipelineError::invalid(format!(
+                    "map image {} has no depth, which the model's correspondence head reads: give the map's depth (`--depth`, the output of `reloc depth`) or a dataset with depth",
+                    v.name
+                ))
+            })?;
+            Ok(Some(reloc_train::cells::cell_geometry(depth, camera, grid)))
+        };
         memo_missing(
             p,
             q_idx,
             |i| &queries[i].1,
+            geometry.then_some(&query_geometry as &GeometryOf),
             &mut self.queries,
             &mut self.dims,
-        );
-        memo_missing(p, m_idx, |j| &views[j].rgb, &mut self.map, &mut self.dims);
+        )?;
+        memo_missing(
+            p,
+            m_idx,
+            |j| &views[j].rgb,
+            geometry.then_some(&map_geometry as &GeometryOf),
+            &mut self.map,
+            &mut self.dims,
+        )
     }
 }
 
-/// Computes the features of the images in `idx` that `memo` lacks.
+/// The cell geometry of image `i` on a grid (`None`: zeros), or why it cannot be had.
+type GeometryOf<'a> = dyn Fn(usize, [usize; 2]) -> Result<Option<Vec<f32>>> + 'a;
+
+/// Computes the features of the images in `idx` that `memo` lacks (with their cell geometry
+/// appended when `geometry` is given).
 fn memo_missing<'a>(
     p: &Predictor,
     idx: &[usize],
     image: impl Fn(usize) -> &'a RgbImage,
+    geometry: Option<&GeometryOf>,
     memo: &mut std::collections::HashMap<usize, Vec<f32>>,
     dims: &mut [usize; 3],
-) {
+) -> Result<()> {
     let mut missing: Vec<usize> = idx
         .iter()
         .copied()
@@ -183,15 +211,24 @@ fn memo_missing<'a>(
     missing.sort_unstable();
     missing.dedup();
     if missing.is_empty() {
-        return;
+        return Ok(());
     }
     let images: Vec<&RgbImage> = missing.iter().map(|&i| image(i)).collect();
-    let store =
+    let mut store =
         reloc_train::cached::pooled_features(&p.model, &images, p.width, p.height, &p.device);
+    if let Some(geometry) = geometry {
+        let [_, gh, gw] = store.dims;
+        let rows: Vec<Option<Vec<f32>>> = missing
+            .iter()
+            .map(|&i| geometry(i, [gh, gw]))
+            .collect::<Result<_>>()?;
+        store = store.with_geometry(|k, _| rows[k].clone());
+    }
     *dims = store.dims;
     for (k, &i) in missing.iter().enumerate() {
         memo.insert(i, store.row(k).to_vec());
     }
+    Ok(())
 }
 
 /// Localise `queries` (images at the map's working resolution) against the map `views`.
@@ -249,11 +286,18 @@ pub fn localize_with(
         .collect();
     let estimates: Vec<Pose> = match predictor {
         Some(p) => {
-            let rel = match &p.frozen_key {
+            // The correspondence head reads the NN's depth from the cached rows: always that
+            // path (a model without a shared key gets a key of its own).
+            let own_key = format!("unshared model at {:p}", p);
+            let key = p.frozen_key.as_deref().or(p
+                .model
+                .needs_nn_geometry()
+                .then_some(own_key.as_str()));
+            let rel = match key {
                 Some(key) => {
                     let q_idx: Vec<usize> = pairs.iter().map(|(qi, _)| *qi).collect();
                     let m_idx: Vec<usize> = pairs.iter().map(|(_, j)| *j).collect();
-                    memo.fill(p, key, queries, &q_idx, views, &m_idx);
+                    memo.fill(p, key, queries, &q_idx, views, &m_idx)?;
                     let qs: Vec<&[f32]> =
                         q_idx.iter().map(|i| memo.queries[i].as_slice()).collect();
                     let ns: Vec<&[f32]> = m_idx.iter().map(|j| memo.map[j].as_slice()).collect();
@@ -489,9 +533,36 @@ pub fn load_split(
                 name: f.name.clone(),
                 rgb,
                 pose: f.pose,
+                depth: None,
             })
         })
         .collect()
+}
+
+/// Each map image's own depth from the dataset, resized to the image (nearest) with its camera:
+/// what a model that reads the NN's depth needs ([`MapImage::depth`]); an error names a frame
+/// without depth.
+pub fn attach_dataset_depth(
+    scene: &reloc_data::Scene,
+    split: reloc_data::Split,
+    map: &mut [MapImage],
+) -> Result<()> {
+    use rayon::prelude::*;
+    let frames: Vec<_> = scene.split(split).collect();
+    ensure!(frames.len() == map.len(), "the map and its frames differ");
+    map.par_iter_mut()
+        .zip(frames.par_iter())
+        .try_for_each(|(m, f)| -> Result<()> {
+            ensure!(
+                f.depth.is_some(),
+                "map image {} has no depth, which the model's correspondence head reads: give the map's depth (`--depth`, the output of `reloc depth`) or a dataset with depth",
+                f.name
+            );
+            let (w, h) = m.rgb.dimensions();
+            let depth = reloc_data::load_frame_depth(f)?.resized_nearest(w, h);
+            m.depth = Some((depth, f.camera.resized(w, h)));
+            Ok(())
+        })
 }
 
 /// Localises the test split of `scene` against its training split (a [`crate::localizer::Localizer`]
@@ -647,6 +718,7 @@ mod tests {
                 name: format!("m{i}"),
                 rgb: img(i * 100),
                 pose: Pose::identity(),
+                depth: None,
             })
             .collect();
         let queries = vec![("q".to_string(), img(200))];

@@ -266,7 +266,10 @@ impl Localizer {
             "map: {} training images at short side {short_side}",
             scene.split(Split::Train).count()
         ));
-        let map = crate::localize::load_split(&scene, Split::Train, short_side)?;
+        let mut map = crate::localize::load_split(&scene, Split::Train, short_side)?;
+        if predictor.as_ref().is_some_and(|p| p.model.needs_nn_geometry()) {
+            crate::localize::attach_dataset_depth(&scene, Split::Train, &mut map)?;
+        }
         ensure!(
             !map.is_empty(),
             "{}: the dataset has no training (map) frames",

@@ -112,6 +112,7 @@ pub fn config_for(args: &TrainOptions) -> Result<TrainConfig> {
             reloc_model::HeadConfig::Transformer(r) => r.tokens_per_image = count,
             reloc_model::HeadConfig::Mlp(m) => m.embed_dim = flat,
             reloc_model::HeadConfig::Correlation(c) => c.grid = grid,
+            reloc_model::HeadConfig::Correspondence(c) => c.grid = grid,
         }
     }
     if let Some(f) = args.fill_holes {
@@ -182,12 +183,15 @@ pub fn with_backbone(
     let channels = model.backbone.embedding_dim()?;
     if let reloc_model::HeadConfig::Correlation(c) = &mut model.head {
         c.embed_dim = channels;
+    } else if let reloc_model::HeadConfig::Correspondence(c) = &mut model.head {
+        c.embed_dim = channels;
     } else if model.tokens.is_none() {
         let e = channels * model.embedding_grid[0] * model.embedding_grid[1];
         match &mut model.head {
             reloc_model::HeadConfig::Transformer(r) => r.embed_dim = e,
             reloc_model::HeadConfig::Mlp(m) => m.embed_dim = e,
-            reloc_model::HeadConfig::Correlation(_) => {}
+            reloc_model::HeadConfig::Correlation(_)
+            | reloc_model::HeadConfig::Correspondence(_) => {}
         }
     }
     Ok(model)

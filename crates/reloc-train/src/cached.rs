@@ -22,6 +22,7 @@ use reloc_synth::sampler::bernoulli;
 use reloc_synth::{sample_query_rotation, SynthEngine, SyntheticView, WarpBuffers};
 
 use crate::tensor::{images_to_tensor, to_vec};
+use reloc_model::correspondence::GEOMETRY_CHANNELS;
 use crate::SynthMode;
 
 /// Pooled features of many images, one `[C, gh, gw]` row each.
@@ -54,6 +55,27 @@ impl FeatureStore {
         let [_, c, gh, gw] = t.dims();
         self.dims = [c, gh, gw];
         self.data.extend(to_vec(t));
+    }
+
+    /// The rows with a cell geometry (`[6, gh, gw]` of [`crate::cells::cell_geometry`] on
+    /// the rows' grid, or zeros where `geometry(i)` is `None`) appended after their channels:
+    /// rows of `[C + 6, gh, gw]`, what the correspondence head reads from an NN
+    /// ([`reloc_model::RelativePoseModel::forward_pooled`]).
+    pub fn with_geometry(self, geometry: impl Fn(usize, [usize; 2]) -> Option<Vec<f32>>) -> Self {
+        let [c, gh, gw] = self.dims;
+        let (row, extra) = (c * gh * gw, GEOMETRY_CHANNELS * gh * gw);
+        let mut data = Vec::with_capacity(self.len() * (row + extra));
+        for i in 0..self.len() {
+            data.extend_from_slice(self.row(i));
+            match geometry(i, [gh, gw]) {
+                Some(g) if g.len() == extra => data.extend(g),
+                _ => data.extend(std::iter::repeat_n(0.0, extra)),
+            }
+        }
+        Self {
+            data,
+            dims: [c + GEOMETRY_CHANNELS, gh, gw],
+        }
     }
 
     /// Row `i` (`C·gh·gw` values, channel-major).
@@ -189,7 +211,10 @@ pub struct SynthPool {
 /// Draws a pool: for every training view a rotated copy, and where `mode` needs them one
 /// Out-of-Distribution view around it and/or one In-Distribution perturbation of it, each from
 /// its own RNG seeded by `(seed, view)`; synthesised in parallel, embedded by `model` at the
-/// network input size `(w, h)`.
+/// network input size `(w, h)`. With `geometry` (a head that reads the NN's depth) every row
+/// carries its view's cell geometry ([`FeatureStore::with_geometry`]; rotated copies, never an
+/// NN, zeros).
+#[allow(clippy::too_many_arguments)] // the pool's inputs; one call site
 pub fn build_pool(
     engine: &SynthEngine,
     model: &RelativePoseModel,
@@ -197,6 +222,7 @@ pub fn build_pool(
     seed: u64,
     fill_holes: bool,
     (w, h): (u32, u32),
+    geometry: bool,
     device: &Device,
 ) -> SynthPool {
     let views = &engine.views;
@@ -217,7 +243,10 @@ pub fn build_pool(
             })
             .collect();
         let imgs: Vec<&RgbImage> = rot.iter().map(|r| &r.0).collect();
-        let f = pooled_features(model, &imgs, w, h, device);
+        let mut f = pooled_features(model, &imgs, w, h, device);
+        if geometry {
+            f = f.with_geometry(|_, _| None);
+        }
         pool.query_rotation.extend(rot.iter().map(|r| r.1));
         pool.query_rotation_features.append(f);
         // One synthetic view per id from `make`, holes filled if asked, embedded.
@@ -236,7 +265,17 @@ pub fn build_pool(
                 })
                 .collect();
             let imgs: Vec<&RgbImage> = s.iter().map(|v| &v.view.rgb).collect();
-            let f = pooled_features(model, &imgs, w, h, device);
+            let mut f = pooled_features(model, &imgs, w, h, device);
+            if geometry {
+                f = f.with_geometry(|k, grid| {
+                    let v = &s[k];
+                    Some(crate::cells::cell_geometry(
+                        &v.view.depth,
+                        &views[v.anchor].camera,
+                        grid,
+                    ))
+                });
+            }
             (s.iter().map(|v| (v.pose, v.usable)).collect::<Vec<_>>(), f)
         };
         if matches!(mode, SynthMode::Out | SynthMode::Auto) {
@@ -279,7 +318,10 @@ pub struct CachedSample {
     pub synthetic: bool,
 }
 
-/// [`crate::pairs::make_sample`] on the pool: the same mixing rules and probabilities.
+/// [`crate::pairs::make_sample`] on the pool: the same mixing rules and probabilities. With
+/// `nn_needs_depth` (the correspondence head) a swapped Out-of-Distribution pair whose query
+/// was the rotated copy takes the real view as its NN instead (a rotated copy has no depth).
+#[allow(clippy::too_many_arguments)] // the mixing rule's inputs; one call site
 pub fn make_cached_sample(
     engine: &SynthEngine,
     pool: &SynthPool,
@@ -287,6 +329,7 @@ pub fn make_cached_sample(
     mode: SynthMode,
     epoch: usize,
     epochs: usize,
+    nn_needs_depth: bool,
     rng: &mut impl Rng,
 ) -> CachedSample {
     let (i, j) = pair;
@@ -328,11 +371,17 @@ pub fn make_cached_sample(
             let weight = if usable { 1.0 } else { 0.0 };
             let swap_until = ood.swap_until_epoch * epochs / 1200;
             if epoch < swap_until && bernoulli(rng, 0.5) {
+                let (nn, nn_pose) = match query {
+                    Source::QueryRotation(_) if nn_needs_depth => {
+                        (Source::Real(i), engine.views[i].pose)
+                    }
+                    _ => (query, query_pose),
+                };
                 CachedSample {
                     query: Source::Ood(i),
-                    nn: query,
+                    nn,
                     query_pose: pose,
-                    nn_pose: query_pose,
+                    nn_pose,
                     weight,
                     synthetic: true,
                 }

@@ -181,6 +181,20 @@ impl TrainConfig {
         }
     }
 
+    /// Beyond the paper: the pose read from correspondences (issue 35). XFeat's network, frozen
+    /// (`xfeat.pt`), gives dense descriptors of the views at twice their size (the demo's
+    /// 160x90 at 320x180, read by XFeat at 320x192: 40x24 cells, pooled to 20x12), and the
+    /// correspondence head ([`ModelConfig::cpu_xfeat`]) solves the pose from their soft matches
+    /// and the NN's metric depth; it learns the matching's projection, temperature and the
+    /// correspondence weights through the solver. Otherwise the `cpu` preset's schedule.
+    pub fn cpu_xfeat() -> Self {
+        Self {
+            model: ModelConfig::cpu_xfeat(),
+            input_scale: 2.0,
+            ..Self::cpu()
+        }
+    }
+
     /// The `cpu` preset before the correlation head: the frozen ImageNet MobileNetV2's map as a
     /// 3x5 grid of 128-d spatial tokens into the small 2-layer Transformer
     /// ([`ModelConfig::cpu_imagenet`]), 12 epochs of 40 steps, Adam 1e-3 ×0.1 at epoch 8, a new
@@ -214,12 +228,14 @@ impl TrainConfig {
     }
 
     /// The named presets.
-    pub const PRESETS: [&'static str; 4] = ["cpu", "cpu-tokens", "cpu-scratch", "paper"];
+    pub const PRESETS: [&'static str; 5] =
+        ["cpu", "cpu-xfeat", "cpu-tokens", "cpu-scratch", "paper"];
 
     pub fn preset(name: &str) -> Option<Self> {
         match name {
             "paper" => Some(Self::paper()),
             "cpu" => Some(Self::cpu()),
+            "cpu-xfeat" => Some(Self::cpu_xfeat()),
             "cpu-tokens" => Some(Self::cpu_tokens()),
             "cpu-scratch" => Some(Self::cpu_scratch()),
             _ => None,
@@ -261,6 +277,7 @@ mod tests {
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
         for (file, preset) in [
             ("cpu.toml", TrainConfig::cpu()),
+            ("cpu-xfeat.toml", TrainConfig::cpu_xfeat()),
             ("cpu-tokens.toml", TrainConfig::cpu_tokens()),
             ("cpu-scratch.toml", TrainConfig::cpu_scratch()),
             ("paper.toml", TrainConfig::paper()),

@@ -19,7 +19,7 @@ use crate::pairs::{draw_pairs, make_sample, pair_index, pair_targets, real_pairs
 use crate::parallel::Placement;
 use crate::predict::{predict_relative, Predictor, Take};
 use crate::tensor::{images_to_data, rows_to_tensor, to_vec};
-use crate::{SynthMode, TrainConfig, TrainError};
+use crate::{SynthMode, TrainConfig, TrainError, TranslationFrame};
 
 /// One epoch's line of `metrics.jsonl`. Values that are not numbers (no validation pairs, a
 /// diverged loss) are written as JSON `null` (NaN) or `"inf"` and read back as they were
@@ -124,6 +124,18 @@ pub fn train(
     progress: &(dyn Fn(usize, usize, usize, f64) + Sync),
 ) -> Result<TrainOutcome, TrainError> {
     placement.check(cfg.batch_size)?;
+    if cfg.model.head.needs_nn_geometry() {
+        if cfg.freeze_backbone != reloc_model::Freeze::All {
+            return Err(TrainError::Invalid(
+                "the correspondence head trains on cached features: set freeze_backbone to all (--freeze-backbone all)".into(),
+            ));
+        }
+        if cfg.translation_frame != TranslationFrame::NnCamera {
+            return Err(TrainError::Invalid(
+                "the correspondence head gives the translation in the NN camera's frame: set translation_frame to nn_camera".into(),
+            ));
+        }
+    }
     std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
     let views = &engine.views;
     if views.len() < 2 {
@@ -229,6 +241,19 @@ pub fn train(
     } else {
         (crate::cached::FeatureStore::default(), false)
     };
+    // The correspondence head reads each NN's cell geometry from its row.
+    let geometry = cfg.model.head.needs_nn_geometry();
+    let real_features = if geometry {
+        real_features.with_geometry(|i, grid| {
+            Some(crate::cells::cell_geometry(
+                &views[i].depth,
+                &views[i].camera,
+                grid,
+            ))
+        })
+    } else {
+        real_features
+    };
     let ctx = Run {
         engine,
         cfg,
@@ -272,6 +297,7 @@ pub fn train(
                     pool_seed,
                     cfg.fill_holes,
                     (w, h),
+                    geometry,
                     &base_device,
                 ),
             ));
@@ -549,7 +575,14 @@ fn run_epoch(
                 .map(|(pair, s)| {
                     let mut r = ChaCha8Rng::seed_from_u64(*s);
                     crate::cached::make_cached_sample(
-                        engine, pool, *pair, mode, epoch, cfg.epochs, &mut r,
+                        engine,
+                        pool,
+                        *pair,
+                        mode,
+                        epoch,
+                        cfg.epochs,
+                        cfg.model.head.needs_nn_geometry(),
+                        &mut r,
                     )
                 })
                 .collect();

@@ -229,6 +229,11 @@ impl XFeatModel {
         }
     }
 
+    /// Whether [`fold_batchnorm`](Self::fold_batchnorm) made this network (no BatchNorm left).
+    pub fn is_folded(&self) -> bool {
+        self.block1.iter().all(|l| l.bn.is_none())
+    }
+
     /// The inference network: every BatchNorm folded into the convolution or linear layer
     /// before it (the evaluation-mode function, to rounding).
     pub fn fold_batchnorm(self) -> Self {

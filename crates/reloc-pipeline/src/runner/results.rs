@@ -173,6 +173,7 @@ impl Matrix {
                 name: v.name,
                 rgb: v.rgb,
                 pose: v.pose,
+                depth: Some((v.depth, v.camera)),
             })
             .collect();
         Ok(Matrix {
