@@ -62,14 +62,14 @@ pub struct CorrespondenceConfig {
 }
 
 impl CorrespondenceConfig {
-    /// For XFeat's 64-d map of a 320x192 input (40x24 cells) pooled to 20x12: temperature 0.1,
+    /// For XFeat's 64-d map of a 320x192 input (40x24 cells) pooled to 20x12: temperature 0.05 (measured better than 0.1 and 0.02 untrained on the demo),
     /// 8 Gauss–Newton steps, Cauchy scale 0.05 (7 px at the demo's focal length of 144 px),
     /// a 16-wide weight MLP, points nearer than 5 cm ignored.
     pub fn cpu() -> Self {
         Self {
             embed_dim: crate::xfeat::DESCRIPTOR_DIM,
             grid: [12, 20],
-            temperature: 0.1,
+            temperature: 0.05,
             iterations: 8,
             robust_scale: 0.05,
             hidden: 16,
@@ -561,6 +561,59 @@ mod tests {
         for (a, b) in quat.iter().zip([wq.w, wq.i, wq.j, wq.k]) {
             assert!((*a as f64 - b).abs() < 1e-2, "{quat:?}");
         }
+    }
+
+    /// In the model, rows that carry the geometry after the descriptors (`[C + 6, gh, gw]`)
+    /// give the head's answer on the split inputs (the query's geometry never read); rows
+    /// without it give the identity (no NN depth). Tolerance 1e-5.
+    #[test]
+    fn the_model_reads_the_geometry_from_the_nn_rows() {
+        let device = Device::flex();
+        let mut cfg = crate::ModelConfig::cpu_xfeat();
+        if let crate::HeadConfig::Correspondence(c) = &mut cfg.head {
+            c.grid = [2, 3];
+        }
+        let model = cfg.init(&device).unwrap();
+        let crate::PoseHead::Correspondence(head) = &model.head else {
+            panic!("not a correspondence head")
+        };
+        let rows = |seed: f32| {
+            let n = 70 * 6;
+            let mut v: Vec<f32> = (0..n).map(|i| (i as f32 * 0.37 + seed).sin()).collect();
+            // Geometry channels 64..70 of each of the 6 cells: a point 5 m ahead, valid, bearing.
+            for cell in 0..6 {
+                let at = |c: usize| c * 6 + cell;
+                v[at(64)] = 0.1 * cell as f32;
+                v[at(65)] = -0.2;
+                v[at(66)] = 5.0 + cell as f32;
+                v[at(67)] = 1.0;
+                v[at(68)] = 0.02 * cell as f32;
+                v[at(69)] = -0.04;
+            }
+            Tensor::<1>::from_floats(v.as_slice(), &device).reshape([1, 70, 2, 3])
+        };
+        let (q, n) = (rows(0.3), rows(1.7));
+        let (t, r) = model.forward_pooled(q.clone(), n.clone());
+        let (t2, r2) = head.forward(
+            q.clone().narrow(1, 0, 64),
+            n.clone().narrow(1, 0, 64),
+            n.clone().narrow(1, 64, 6),
+        );
+        let close = |a: Vec<f32>, b: Vec<f32>| a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-5);
+        assert!(close(v(t.clone()), v(t2)) && close(v(r), v(r2)));
+        // The query's own geometry is never read.
+        let q_other = Tensor::cat(
+            vec![
+                q.clone().narrow(1, 0, 64),
+                n.clone().narrow(1, 64, 6).mul_scalar(3.0),
+            ],
+            1,
+        );
+        let (t3, _) = model.forward_pooled(q_other, n.clone());
+        assert!(close(v(t), v(t3)));
+        let (t0, r0) = model.forward_pooled(q.narrow(1, 0, 64), n.narrow(1, 0, 64));
+        assert!(v(t0).iter().all(|x| x.abs() < 1e-6));
+        assert!(close(v(r0), vec![1.0, 0.0, 0.0, 0.0]));
     }
 
     #[test]

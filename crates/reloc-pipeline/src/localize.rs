@@ -289,10 +289,10 @@ pub fn localize_with(
             // The correspondence head reads the NN's depth from the cached rows: always that
             // path (a model without a shared key gets a key of its own).
             let own_key = format!("unshared model at {:p}", p);
-            let key = p.frozen_key.as_deref().or(p
-                .model
-                .needs_nn_geometry()
-                .then_some(own_key.as_str()));
+            let key = p
+                .frozen_key
+                .as_deref()
+                .or(p.model.needs_nn_geometry().then_some(own_key.as_str()));
             let rel = match key {
                 Some(key) => {
                     let q_idx: Vec<usize> = pairs.iter().map(|(qi, _)| *qi).collect();
@@ -707,6 +707,50 @@ pub fn write_kapture_trajectory(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A model whose head reads the NN's depth, given a map image without depth: one error
+    /// naming the frame and `--depth`, not an answer.
+    #[test]
+    fn a_map_without_depth_for_the_correspondence_head_is_an_error_naming_the_frame() {
+        let device = burn::tensor::Device::flex();
+        let img = |v: u8| RgbImage::from_pixel(64, 32, image::Rgb([v, 255 - v, v / 2]));
+        let map: Vec<MapImage> = (0..2u8)
+            .map(|i| MapImage {
+                name: format!("seq1/frame{i}"),
+                rgb: img(i * 100),
+                pose: Pose::identity(),
+                depth: None,
+            })
+            .collect();
+        let mut cfg = reloc_model::ModelConfig::cpu_xfeat();
+        if let reloc_model::HeadConfig::Correspondence(c) = &mut cfg.head {
+            c.grid = [2, 4];
+        }
+        let p = Predictor {
+            model: cfg.init(&device).unwrap(),
+            width: 64,
+            height: 32,
+            device,
+            translation_frame: reloc_train::TranslationFrame::NnCamera,
+            frozen_key: None,
+        };
+        let queries = vec![("q".to_string(), img(200))];
+        let err = localize(
+            &map,
+            &queries,
+            Some(&p),
+            NnChoice::WeightFree(WeightFree::default()),
+            1,
+            Take::Both,
+        )
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
+        assert!(
+            err.contains("seq1/frame") && err.contains("has no depth") && err.contains("--depth"),
+            "{err}"
+        );
+    }
 
     /// GeM on the trained backbone without a model is an error, not a silent switch to the
     /// colour histogram; the histogram itself answers with the NN's pose.

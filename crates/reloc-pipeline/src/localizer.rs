@@ -267,7 +267,10 @@ impl Localizer {
             scene.split(Split::Train).count()
         ));
         let mut map = crate::localize::load_split(&scene, Split::Train, short_side)?;
-        if predictor.as_ref().is_some_and(|p| p.model.needs_nn_geometry()) {
+        if predictor
+            .as_ref()
+            .is_some_and(|p| p.model.needs_nn_geometry())
+        {
             crate::localize::attach_dataset_depth(&scene, Split::Train, &mut map)?;
         }
         ensure!(

@@ -22,8 +22,8 @@ use reloc_synth::sampler::bernoulli;
 use reloc_synth::{sample_query_rotation, SynthEngine, SyntheticView, WarpBuffers};
 
 use crate::tensor::{images_to_tensor, to_vec};
-use reloc_model::correspondence::GEOMETRY_CHANNELS;
 use crate::SynthMode;
+use reloc_model::correspondence::GEOMETRY_CHANNELS;
 
 /// Pooled features of many images, one `[C, gh, gw]` row each.
 #[derive(Clone, Debug, Default)]
@@ -443,6 +443,30 @@ mod tests {
         RgbImage::from_fn(64, 32, |x, y| {
             image::Rgb([(x as u8).wrapping_mul(seed), (y as u8) ^ seed, seed])
         })
+    }
+
+    /// Geometry appended after each row's channels (hand-built: two rows of [1, 1, 2]); a row
+    /// without one, or with one of the wrong size, gets zeros.
+    #[test]
+    fn geometry_is_appended_after_the_channels() {
+        let store = FeatureStore {
+            data: vec![1.0, 2.0, 3.0, 4.0],
+            dims: [1, 1, 2],
+        };
+        let g = |i: usize, grid: [usize; 2]| {
+            assert_eq!(grid, [1, 2]);
+            (i == 0).then(|| (0..12).map(|v| v as f32 + 10.0).collect::<Vec<f32>>())
+        };
+        let with = store.with_geometry(g);
+        assert_eq!(with.dims, [1 + GEOMETRY_CHANNELS, 1, 2]);
+        assert_eq!(with.len(), 2);
+        let want0: Vec<f32> = [1.0, 2.0]
+            .into_iter()
+            .chain((10..22).map(|v| v as f32))
+            .collect();
+        assert_eq!(with.row(0), want0.as_slice());
+        let want1: Vec<f32> = [3.0, 4.0].into_iter().chain([0.0; 12]).collect();
+        assert_eq!(with.row(1), want1.as_slice());
     }
 
     /// The disk cache: the first call computes and writes, the second reads the same values
