@@ -54,6 +54,24 @@ fn demo_weights(args: &DemoArgs) -> Option<PathBuf> {
     imagenet_mobilenet(args.offline)
 }
 
+/// XFeat's `xfeat.pt` for the demo's models (the `cpu-xfeat` preset), found where `reloc
+/// weights` puts it; `None` (the `cpu` preset) without it, saying so.
+fn demo_xfeat(args: &DemoArgs) -> Option<PathBuf> {
+    if args.paper || args.weight_free || args.quick {
+        return None;
+    }
+    match reloc_model::weights::find("xfeat", None, &reloc_model::weights::process_env) {
+        Ok(p) => {
+            eprintln!("[weights] XFeat: {} (the cpu-xfeat models)", p.display());
+            Some(p)
+        }
+        Err(e) => {
+            eprintln!("[weights] {e}\n[weights] no XFeat: the demo trains the cpu preset's models");
+            None
+        }
+    }
+}
+
 /// torchvision's ImageNet MobileNetV2: found where `reloc train` looks, else fetched into
 /// reloc's cache (unless `offline`); `None` with a printed reason when neither works.
 pub fn imagenet_mobilenet(offline: bool) -> Option<PathBuf> {
@@ -91,6 +109,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         seed: args.seed,
         mlp: args.mlp,
         imagenet_weights: demo_weights(args),
+        xfeat_weights: demo_xfeat(args),
     };
     let report = demo::run(
         &options,

@@ -41,6 +41,11 @@ pub struct MapArgs {
     /// is the retrieved map image's pose: the retrieval-only baseline.
     #[arg(long)]
     pub model: Option<PathBuf>,
+    /// For a model whose head reads the map's depth (the `cpu-xfeat` preset's correspondence
+    /// head): a `reloc depth` output folder, the fused depth it was trained with (default: the
+    /// dataset's own depth).
+    #[arg(long)]
+    pub depth: Option<PathBuf>,
     /// Inference device: `cpu` (default), `cuda[:N]` or `wgpu` (needs `--features cuda|wgpu`).
     #[arg(long, default_value = "cpu")]
     pub device: String,
@@ -184,6 +189,7 @@ impl MapArgs {
             pairs,
             seed: self.seed,
             refine,
+            map_depth: self.depth.clone(),
         })
     }
 

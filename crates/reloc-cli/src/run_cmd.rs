@@ -167,6 +167,7 @@ mod tests {
             token_grid: Some([3, 5]),
             scene_preset: Some(reloc_synth::ScenePreset::Indoor),
             imagenet_weights: imagenet.then(|| "/w/mobilenet v2.pth".into()),
+            train_weights: None,
             mlp: true,
             seed: 3,
             confirm: None,

@@ -21,7 +21,9 @@ pub struct TrainArgs {
     /// Synthetic pairs: none (real only), in, out, auto.
     #[arg(long, default_value = "out", value_parser = crate::synth_mode_parser())]
     pub synth: SynthMode,
-    /// `cpu` (MobileNetV2 ImageNet, frozen, correlation head), `cpu-tokens` (the same backbone,
+    /// `cpu` (MobileNetV2 ImageNet, frozen, correlation head), `cpu-xfeat` (XFeat frozen, its
+    /// weights `xfeat.pt`; the correspondence head, which solves the pose from soft matches and
+    /// the NN's metric depth), `cpu-tokens` (the same backbone as `cpu`,
     /// spatial tokens into the Transformer), `cpu-scratch` (no weights needed), `paper`, or a
     /// TOML/JSON file with a full `TrainConfig`.
     #[arg(long, default_value = "cpu")]

@@ -156,6 +156,7 @@ pub fn plan_for(scene: &Scene, opts: &DatasetRunOptions) -> Result<RunPlan> {
         (opts.epochs, opts.steps)
     };
     Ok(RunPlan {
+        train_weights: None,
         title: format!("reloc run: {}", scene.name),
         depth: DepthOptions {
             sparse,

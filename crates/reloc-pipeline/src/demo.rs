@@ -29,6 +29,17 @@ pub struct DemoOptions {
     /// GeM retrieval; `None`: the weight-free `cpu-scratch` preset and colour-histogram
     /// retrieval.
     pub imagenet_weights: Option<PathBuf>,
+    /// XFeat's `xfeat.pt` (found by the caller): with the ImageNet weights, the models are the
+    /// `cpu-xfeat` preset's (the correspondence head, which reads the pose from XFeat's
+    /// matches and the map's depth); without it the `cpu` preset's.
+    #[serde(default)]
+    pub xfeat_weights: Option<PathBuf>,
+}
+
+/// XFeat's `xfeat.pt` where `reloc weights` looks for it (`$RELOC_WEIGHTS`, reloc's cache):
+/// the demo's [`DemoOptions::xfeat_weights`] when it is there.
+pub fn xfeat_weights_found() -> Option<PathBuf> {
+    reloc_model::weights::find("xfeat", None, &reloc_model::weights::process_env).ok()
 }
 
 /// Runs the demo into `out` and returns the path of `report.md`. The training device is
@@ -72,6 +83,11 @@ pub fn run(
     } else {
         args.imagenet_weights.clone()
     };
+    let xfeat = if weights.is_some() && !args.quick {
+        args.xfeat_weights.clone()
+    } else {
+        None
+    };
     // With ImageNet weights the backbone is frozen and a step runs the correlation head on
     // cached features (~0.03 s), so the run affords 1,600 steps on one pool of synthetic views
     // (rotation keeps improving with steps: docs/experiments/retrieval-and-regressor.md); the weight-free preset trains the
@@ -103,6 +119,8 @@ pub fn run(
         },
         train_preset: if args.paper {
             "paper"
+        } else if weights.is_some() && xfeat.is_some() {
+            "cpu-xfeat"
         } else if weights.is_some() {
             "cpu"
         } else {
@@ -115,6 +133,7 @@ pub fn run(
         token_grid: None,
         scene_preset: None,
         imagenet_weights: weights,
+        train_weights: xfeat,
         mlp: args.mlp,
         seed: args.seed,
         confirm: None,

@@ -441,6 +441,10 @@ pub struct LocalizeOptions {
     /// Geometric refinement of every answer (beyond the paper): PnP against the top-K
     /// retrieved map images with their metric depth.
     pub refine: Option<crate::refine::RefineOptions>,
+    /// The map's depth for a model whose head reads the NN's (the correspondence head): a
+    /// `reloc depth` output folder (its fused depth, what such a model was trained with);
+    /// `None`: the dataset's own depth.
+    pub map_depth: Option<PathBuf>,
 }
 
 impl Default for LocalizeOptions {
@@ -460,6 +464,7 @@ impl Default for LocalizeOptions {
             pairs: None,
             seed: 0,
             refine: None,
+            map_depth: None,
         }
     }
 }
@@ -539,28 +544,45 @@ pub fn load_split(
         .collect()
 }
 
-/// Each map image's own depth from the dataset, resized to the image (nearest) with its camera:
-/// what a model that reads the NN's depth needs ([`MapImage::depth`]); an error names a frame
-/// without depth.
-pub fn attach_dataset_depth(
+/// Each map image's metric depth, resized to the image (nearest), with its camera: what a
+/// model that reads the NN's depth needs ([`MapImage::depth`]). From `depth_dir` (a `reloc
+/// depth` output) when given, else the dataset's own; an error names a frame without depth.
+pub fn attach_depth(
     scene: &reloc_data::Scene,
     split: reloc_data::Split,
     map: &mut [MapImage],
+    depth_dir: Option<&Path>,
 ) -> Result<()> {
     use rayon::prelude::*;
     let frames: Vec<_> = scene.split(split).collect();
     ensure!(frames.len() == map.len(), "the map and its frames differ");
+    let set = depth_dir.map(reloc_data::depth_set::read).transpose()?;
+    let by_name = set.as_ref().map(|s| s.by_name());
     map.par_iter_mut()
         .zip(frames.par_iter())
         .try_for_each(|(m, f)| -> Result<()> {
-            ensure!(
-                f.depth.is_some(),
-                "map image {} has no depth, which the model's correspondence head reads: give the map's depth (`--depth`, the output of `reloc depth`) or a dataset with depth",
-                f.name
-            );
             let (w, h) = m.rgb.dimensions();
-            let depth = reloc_data::load_frame_depth(f)?.resized_nearest(w, h);
-            m.depth = Some((depth, f.camera.resized(w, h)));
+            let depth = match (depth_dir, &set, &by_name) {
+                (Some(dir), Some(set), Some(by_name)) => {
+                    let Some(d) = by_name.get(f.name.as_str()) else {
+                        bail!(
+                            "map image {} has no depth map in {}, which the model's correspondence head reads",
+                            f.name,
+                            dir.display()
+                        );
+                    };
+                    reloc_data::depth_set::load_map(dir, set, d)?
+                }
+                _ => {
+                    ensure!(
+                        f.depth.is_some(),
+                        "map image {} has no depth, which the model's correspondence head reads: give the map's depth (`--depth`, the output of `reloc depth`) or a dataset with depth",
+                        f.name
+                    );
+                    reloc_data::load_frame_depth(f)?
+                }
+            };
+            m.depth = Some((depth.resized_nearest(w, h), f.camera.resized(w, h)));
             Ok(())
         })
 }
@@ -732,6 +754,7 @@ mod tests {
             height: 32,
             device,
             translation_frame: reloc_train::TranslationFrame::NnCamera,
+            input_scale: 1.0,
             frozen_key: None,
         };
         let queries = vec![("q".to_string(), img(200))];

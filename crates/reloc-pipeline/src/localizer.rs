@@ -259,9 +259,10 @@ impl Localizer {
             ),
             None => None,
         };
-        let short_side = predictor
-            .as_ref()
-            .map_or(options.short_side, |p| p.width.min(p.height));
+        // The images' working size: the training views' (the network input over its scale).
+        let short_side = predictor.as_ref().map_or(options.short_side, |p| {
+            ((p.width.min(p.height) as f64 / p.input_scale.max(1e-9)).round() as u32).max(1)
+        });
         progress.message(&format!(
             "map: {} training images at short side {short_side}",
             scene.split(Split::Train).count()
@@ -271,7 +272,12 @@ impl Localizer {
             .as_ref()
             .is_some_and(|p| p.model.needs_nn_geometry())
         {
-            crate::localize::attach_dataset_depth(&scene, Split::Train, &mut map)?;
+            crate::localize::attach_depth(
+                &scene,
+                Split::Train,
+                &mut map,
+                options.map_depth.as_deref(),
+            )?;
         }
         ensure!(
             !map.is_empty(),

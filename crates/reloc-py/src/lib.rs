@@ -1242,6 +1242,7 @@ fn demo(
         seed,
         mlp: false,
         imagenet_weights,
+        xfeat_weights: reloc_pipeline::demo::xfeat_weights_found(),
     };
     let report = detached(py, progress, |p| {
         reloc_pipeline::demo::run(&options, &out, &burn::tensor::Device::flex(), p)

@@ -186,11 +186,14 @@ impl TrainConfig {
     /// 160x90 at 320x180, read by XFeat at 320x192: 40x24 cells, pooled to 20x12), and the
     /// correspondence head ([`ModelConfig::cpu_xfeat`]) solves the pose from their soft matches
     /// and the NN's metric depth; it learns the matching's projection, temperature and the
-    /// correspondence weights through the solver. Otherwise the `cpu` preset's schedule.
+    /// correspondence weights through the solver, at Adam 1e-4 (the paper's rate; 1e-3 moved
+    /// the projection off XFeat's matching and cost 0.09 m on the demo). Otherwise the `cpu`
+    /// preset's schedule.
     pub fn cpu_xfeat() -> Self {
         Self {
             model: ModelConfig::cpu_xfeat(),
             input_scale: 2.0,
+            learning_rate: 1e-4,
             ..Self::cpu()
         }
     }

@@ -20,6 +20,9 @@ pub struct Predictor {
     pub device: Device,
     /// The frame the model regresses translations in (from its training config).
     pub translation_frame: TranslationFrame,
+    /// The network input's size over the training views' ([`crate::TrainConfig::input_scale`]):
+    /// the working size of the images it localises is `width x height` divided by this.
+    pub input_scale: f64,
     /// Set when the backbone was frozen at known weights: models with the same key compute the
     /// same [`RelativePoseModel::pool_for_head`] features for an image, so those features can
     /// be computed once for all of them ([`frozen_features_key`], [`predict_relative_pooled`]).

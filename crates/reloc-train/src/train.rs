@@ -770,6 +770,7 @@ fn validate(
             height: h,
             device: base_device.clone(),
             translation_frame: cfg.translation_frame,
+            input_scale: cfg.input_scale,
             frozen_key: None,
         };
         // A frozen backbone's features of the real views are already here.
@@ -934,6 +935,7 @@ fn predictor_from_state(
         height,
         device,
         translation_frame: st.config.translation_frame,
+        input_scale: st.config.input_scale,
         frozen_key: crate::predict::frozen_features_key(
             &st.config,
             st.backbone_weights.as_ref().map(|w| w.sha256.as_str()),

@@ -169,7 +169,7 @@ impl Commands<'_> {
         if let Some(s) = p.scene_preset {
             common.push_str(&format!(" --scene {}", s.name()));
         }
-        if let Some(w) = &p.imagenet_weights {
+        if let Some(w) = p.train_weights.as_ref().or(p.imagenet_weights.as_ref()) {
             common.push_str(&format!(" --backbone-weights {}", shell_quote(w)));
         }
         let mut s = String::new();
@@ -200,7 +200,15 @@ impl Commands<'_> {
         let p = self.plan;
         let mut s = format!("{}localize --dataset {}", self.reloc, self.dataset);
         match row.model {
-            Some(m) => s.push_str(&format!(" --model {}", self.o(m.dir_name()))),
+            Some(m) => {
+                s.push_str(&format!(" --model {}", self.o(m.dir_name())));
+                // A head that reads the map's depth reads the fused depth it was trained with.
+                if reloc_train::TrainConfig::preset(&p.train_preset)
+                    .is_some_and(|c| c.model.head.needs_nn_geometry())
+                {
+                    s.push_str(&format!(" --depth {}", self.o("depth")));
+                }
+            }
             // Retrieval only with the trained backbone's GeM: `--model` would regress.
             None if row.nn == Nn::BackboneGem => return None,
             None => {}

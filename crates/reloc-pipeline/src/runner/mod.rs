@@ -85,6 +85,10 @@ pub struct RunPlan {
     /// torchvision's ImageNet MobileNetV2: the backbone's weights and GeM retrieval; `None`:
     /// colour-histogram retrieval.
     pub imagenet_weights: Option<PathBuf>,
+    /// The training preset's backbone weights where they are not `imagenet_weights` (the
+    /// `cpu-xfeat` preset: XFeat's `xfeat.pt`).
+    #[serde(default)]
+    pub train_weights: Option<PathBuf>,
     /// Also the MLP head of the ablation (paper Table 3).
     pub mlp: bool,
     pub seed: u64,
@@ -114,7 +118,10 @@ impl RunPlan {
             preset: TrainPreset::Named(self.train_preset.clone()),
             epochs: self.epochs,
             steps: self.steps,
-            backbone_weights: self.imagenet_weights.clone(),
+            backbone_weights: self
+                .train_weights
+                .clone()
+                .or_else(|| self.imagenet_weights.clone()),
             pool_refresh: self.pool_refresh,
             token_grid: self.token_grid,
             feature_cache: Some(out.join("feature-cache")),

@@ -255,6 +255,26 @@ fn claims_checked(res: &Results, pipeline: Nn, ret: (f64, f64)) -> String {
             ood.0 <= ret.0 + 1e-9,
         );
         check(
+            "Out-of-Distribution median translation at most 0.85x its NN's (issue 35's target)",
+            format!("{:.2}x ({ood_take})", ood.0 / ret.0),
+            ood.0 <= 0.85 * ret.0,
+        );
+        check(
+            "Out-of-Distribution median rotation at most 0.5x its NN's (issue 35's target)",
+            format!("{:.2}x ({ood_take})", ood.1 / ret.1),
+            ood.1 <= 0.5 * ret.1,
+        );
+        if let Some((_, ind)) = best(Model::In) {
+            check(
+                "Out-of-Distribution ahead of In-Distribution (median translation and rotation)",
+                format!(
+                    "{:.2} m / {:.1}° vs {:.2} m / {:.1}°",
+                    ood.0, ood.1, ind.0, ind.1
+                ),
+                ood.1 < ind.1 && ood.0 < ind.0,
+            );
+        }
+        check(
             "Out-of-Distribution ahead of real-only (median rotation, translation no worse)",
             format!(
                 "{:.2} m / {:.1}° vs {:.2} m / {:.1}°",
