@@ -151,7 +151,13 @@ impl FeatureMemo {
         views: &[MapImage],
         m_idx: &[usize],
     ) -> Result<()> {
-        let key = format!("{key}|{}|{}", queries.len(), views.len());
+        // Rows with the NN's cell geometry are another memo than rows without it.
+        let key = format!(
+            "{key}|{}|{}|geometry {}",
+            queries.len(),
+            views.len(),
+            p.model.needs_nn_geometry()
+        );
         if self.key.as_deref() != Some(key.as_str()) {
             *self = Self {
                 key: Some(key),
