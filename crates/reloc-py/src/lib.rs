@@ -1343,7 +1343,7 @@ fn synthesize(
 
 /// Trains the relative pose regressor (paper Sec. 3.3, `reloc train`) on real and synthetic
 /// pairs (`synth`: `"none"`, `"in"`, `"out"`, `"auto"`) from the fused depth in `depth`, with a
-/// training preset (`"cpu"`, `"cpu-tokens"`, `"cpu-scratch"`, `"paper"`, or a TOML file);
+/// training preset (`"cpu"`, `"cpu-xfeat"`, `"cpu-tokens"`, `"cpu-scratch"`, `"paper"`, or a TOML file);
 /// resumable (`resume=True`); returns the outcome as JSON. The folder is a `model` for
 /// `reloc.Localizer`.
 #[pyfunction]
