@@ -445,6 +445,82 @@ mod tests {
         })
     }
 
+    /// With `nn_needs_depth` a swapped Out-of-Distribution pair never takes the rotated copy (it
+    /// has no depth) as its NN but the real view with its pose; without it some do (the
+    /// paper's mixing), so the count below can tell the two apart.
+    #[test]
+    fn swapped_pairs_take_the_real_view_as_nn_when_the_head_reads_depth() {
+        use reloc_geometry::{DepthMap, PinholeCamera};
+        let camera = PinholeCamera {
+            width: 8,
+            height: 6,
+            fx: 8.0,
+            fy: 8.0,
+            cx: 3.5,
+            cy: 2.5,
+        };
+        let views: Vec<reloc_synth::TrainingView> = (0..3)
+            .map(|i| {
+                let mut pose = Pose::identity();
+                pose.centre_world.x = i as f64;
+                reloc_synth::TrainingView {
+                    name: format!("v{i}"),
+                    rgb: RgbImage::new(8, 6),
+                    depth: DepthMap::new(8, 6),
+                    camera,
+                    pose,
+                }
+            })
+            .collect();
+        let engine = SynthEngine::new(
+            views,
+            &nalgebra::Vector3::y(),
+            reloc_synth::InDistConfig::default(),
+            reloc_synth::OodConfig::default(),
+            reloc_synth::SynthConfig::default(),
+        );
+        let mut rotated = Pose::identity();
+        rotated.centre_world.z = 5.0;
+        let pool = SynthPool {
+            query_rotation: vec![rotated; 3],
+            ood: vec![(Pose::identity(), true); 3],
+            ..SynthPool::default()
+        };
+        let count = |needs_depth: bool| {
+            let (mut rotated_nn, mut real_nn_after_swap) = (0, 0);
+            for seed in 0..400 {
+                let mut rng = ChaCha8Rng::seed_from_u64(seed);
+                let s = make_cached_sample(
+                    &engine,
+                    &pool,
+                    (0, 1),
+                    SynthMode::Out,
+                    0,
+                    1200,
+                    needs_depth,
+                    &mut rng,
+                );
+                match (s.query, s.nn) {
+                    (_, Source::QueryRotation(_)) => rotated_nn += 1,
+                    (Source::Ood(0), Source::Real(0)) => {
+                        assert_eq!(s.nn_pose, engine.views[0].pose);
+                        real_nn_after_swap += 1;
+                    }
+                    _ => {}
+                }
+            }
+            (rotated_nn, real_nn_after_swap)
+        };
+        let (rotated_nn, _) = count(false);
+        assert!(
+            rotated_nn > 0,
+            "the paper's mixing swaps rotated queries in too"
+        );
+        let (rotated_nn, real) = count(true);
+        assert_eq!(rotated_nn, 0);
+        assert!(real > 0);
+    }
+
     /// Geometry appended after each row's channels (hand-built: two rows of [1, 1, 2]); a row
     /// without one, or with one of the wrong size, gets zeros.
     #[test]
