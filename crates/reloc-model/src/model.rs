@@ -230,23 +230,18 @@ impl ModelConfig {
         let (emb, what) = match &self.head {
             HeadConfig::Mlp(_) => (self.flat_embedding_dim()?, "flattened embedding"),
             HeadConfig::Transformer(_) => (self.embedding_dim()?, "embedding"),
-            HeadConfig::Correlation(_) => {
+            head @ (HeadConfig::Correlation(_) | HeadConfig::Correspondence(_)) => {
+                let kind = if matches!(head, HeadConfig::Correlation(_)) {
+                    "correlation"
+                } else {
+                    "correspondence"
+                };
                 if self.tokens.is_some() {
-                    return Err(ModelError::Config(
-                        "a correlation head reads the feature map itself: set tokens to none"
-                            .into(),
-                    ));
+                    return Err(ModelError::Config(format!(
+                        "a {kind} head reads the feature map itself: set tokens to none"
+                    )));
                 }
                 (self.backbone.embedding_dim()?, "backbone's feature map")
-            }
-            HeadConfig::Correspondence(_) => {
-                if self.tokens.is_some() {
-                    return Err(ModelError::Config(
-                        "a correspondence head reads the descriptor map itself: set tokens to none"
-                            .into(),
-                    ));
-                }
-                (self.backbone.embedding_dim()?, "backbone's descriptor map")
             }
         };
         if emb != self.head.embed_dim() {

@@ -169,12 +169,10 @@ impl FeatureMemo {
         let query_geometry = |_: usize, _: [usize; 2]| -> Result<Option<Vec<f32>>> { Ok(None) };
         let map_geometry = |j: usize, grid: [usize; 2]| -> Result<Option<Vec<f32>>> {
             let v = &views[j];
-            let (depth, camera) = v.depth.as_ref().ok_or_else(|| {
-                crate::PipelineError::invalid(format!(
-                    "map image {} has no depth, which the model's correspondence head reads: give the map's depth (`--depth`, the output of `reloc depth`) or a dataset with depth",
-                    v.name
-                ))
-            })?;
+            let (depth, camera) = v
+                .depth
+                .as_ref()
+                .ok_or_else(|| crate::PipelineError::invalid(no_map_depth(&v.name)))?;
             Ok(Some(reloc_train::cells::cell_geometry(depth, camera, grid)))
         };
         memo_missing(
@@ -194,6 +192,11 @@ impl FeatureMemo {
             &mut self.dims,
         )
     }
+}
+
+/// The error of a map image without the depth a correspondence head reads.
+fn no_map_depth(name: &str) -> String {
+    format!("map image {name} has no depth, which the model's correspondence head reads: give the map's depth (`--depth`, the output of `reloc depth`) or a dataset with depth")
 }
 
 /// The cell geometry of image `i` on a grid (`None`: zeros), or why it cannot be had.
@@ -580,11 +583,7 @@ pub fn attach_depth(
                     reloc_data::depth_set::load_map(dir, set, d)?
                 }
                 _ => {
-                    ensure!(
-                        f.depth.is_some(),
-                        "map image {} has no depth, which the model's correspondence head reads: give the map's depth (`--depth`, the output of `reloc depth`) or a dataset with depth",
-                        f.name
-                    );
+                    ensure!(f.depth.is_some(), "{}", no_map_depth(&f.name));
                     reloc_data::load_frame_depth(f)?
                 }
             };
