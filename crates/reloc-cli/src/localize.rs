@@ -249,8 +249,8 @@ pub fn run(args: &LocalizeArgs) -> Result<()> {
     if let Some(r) = &speed.refine {
         let [f, m, p, l] = r.per_query_ms();
         eprintln!(
-            "refinement: {} refined, {} fell back; per query {f:.1} ms features + {m:.1} ms matching + {p:.1} ms PnP + {l:.1} ms refinement; map features {:.1} s for {} images",
-            r.refined, r.fallback, r.map_features_secs, r.map_images
+            "refinement: {} refined ({} of {} retried from their own pose), {} fell back; per query {f:.1} ms features + {m:.1} ms matching + {p:.1} ms PnP + {l:.1} ms refinement; map features {:.1} s for {} images",
+            r.refined, r.retry_refined, r.retried, r.fallback, r.map_features_secs, r.map_images
         );
     }
     Ok(())

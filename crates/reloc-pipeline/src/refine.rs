@@ -314,6 +314,13 @@ pub struct RefineTiming {
     /// Wall time of the pass (both cores), map features included.
     #[serde(with = "reloc_geometry::json_f64")]
     pub wall_secs: f64,
+    /// Queries that rounds 1 and 2 left at their fallback, tried again from the row's own pose
+    /// ([`Refiner::retry_from_poses`])...
+    #[serde(default)]
+    pub retried: usize,
+    /// ... and those of them refined there (counted in `refined`).
+    #[serde(default)]
+    pub retry_refined: usize,
 }
 
 impl RefineTiming {
@@ -332,6 +339,8 @@ impl RefineTiming {
         self.pnp_secs += other.pnp_secs;
         self.refinement_secs += other.refinement_secs;
         self.wall_secs += other.wall_secs;
+        self.retried += other.retried;
+        self.retry_refined += other.retry_refined;
     }
 
     /// Per-query time split (ms): query features, matching, PnP, refinement.
@@ -676,11 +685,148 @@ impl Refiner {
         Ok(timing)
     }
 
+    /// Rounds 1 and 2 of [`Refiner::refine`] alone (no retry from the rows' poses): a solve
+    /// that rows with the same NN lists share, each then retried from its own poses with
+    /// [`Refiner::retry`] (the rounds never read the fallback pose; the retry does).
+    pub fn solve(
+        &self,
+        scene: &Scene,
+        lists: &[Vec<usize>],
+        loc: &mut [Localized],
+        progress: &dyn Progress,
+    ) -> Result<RefineTiming> {
+        let mut timing = self.solve_queries(scene, &self.queries, lists, loc, progress)?;
+        timing.query_features_secs += self.query_features_secs;
+        Ok(timing)
+    }
+
+    /// The retry of [`Refiner::refine`] on answers that [`Refiner::solve`] gave (one per test
+    /// frame, in the scene's order): see [`Refiner::retry_from_poses`].
+    pub fn retry(
+        &self,
+        scene: &Scene,
+        loc: &mut [Localized],
+        timing: &mut RefineTiming,
+        progress: &dyn Progress,
+    ) -> Result<()> {
+        self.retry_from_poses(scene, &self.queries, loc, timing, progress)
+    }
+
     /// Refines `loc` (one per query of `queries`, in order; their poses are the fallbacks)
     /// with each query's retrieved map images `lists` (indices into the training split of
-    /// `scene`, the map this refiner's depth belongs to). The query features' time is the
-    /// caller's (not in the timing returned).
+    /// `scene`, the map this refiner's depth belongs to): rounds 1 and 2, then the retry from
+    /// each answer still at its fallback's own pose ([`Refiner::retry_from_poses`]). The query
+    /// features' time is the caller's (not in the timing returned).
     pub fn refine_queries(
+        &self,
+        scene: &Scene,
+        queries: &[QueryFeatures],
+        lists: &[Vec<usize>],
+        loc: &mut [Localized],
+        progress: &dyn Progress,
+    ) -> Result<RefineTiming> {
+        let mut timing = self.solve_queries(scene, queries, lists, loc, progress)?;
+        self.retry_from_poses(scene, queries, loc, &mut timing, progress)?;
+        Ok(timing)
+    }
+
+    /// Round 3 (beyond the paper; issue 35), where `config.retry_from_pose`: each answer of
+    /// `loc` (one per query of `queries`) that rounds 1 and 2 left at its fallback is matched
+    /// again with the `top_k` map images nearest its own pose
+    /// ([`reloc_refine::pose_neighbours`]: a model row's regressed pose, a retrieval row's NN),
+    /// unguided (the pose is not trusted), and round 2 follows from there. Refined, that answer
+    /// replaces the fallback; otherwise the fallback stays and its reason says what the retry
+    /// found. Answers already refined are never touched. Counts and times go into `timing`.
+    pub fn retry_from_poses(
+        &self,
+        scene: &Scene,
+        queries: &[QueryFeatures],
+        loc: &mut [Localized],
+        timing: &mut RefineTiming,
+        progress: &dyn Progress,
+    ) -> Result<()> {
+        let cfg = &self.options.config;
+        if !cfg.retry_from_pose {
+            return Ok(());
+        }
+        if loc.len() != queries.len() {
+            bail!(
+                "refinement: {} localised queries for {} queries",
+                loc.len(),
+                queries.len()
+            );
+        }
+        let t_wall = Instant::now();
+        let open: Vec<usize> = loc
+            .iter()
+            .enumerate()
+            .filter(|(_, l)| l.refine.as_ref().is_some_and(|r| !r.refined))
+            .map(|(i, _)| i)
+            .collect();
+        if open.is_empty() {
+            return Ok(());
+        }
+        let map_poses: Vec<reloc_geometry::Pose> =
+            scene.split(Split::Train).map(|f| f.pose).collect();
+        let k = cfg.top_k.max(1);
+        let lists: Vec<Vec<usize>> = open
+            .iter()
+            .map(|&i| {
+                reloc_refine::pose_neighbours(
+                    &loc[i].pose,
+                    &map_poses,
+                    k,
+                    cfg.pose_max_rotation_deg,
+                )
+            })
+            .collect();
+        let retry_queries: Vec<QueryFeatures> = open.iter().map(|&i| queries[i].clone()).collect();
+        let mut again: Vec<Localized> = open.iter().map(|&i| loc[i].clone()).collect();
+        let t = self.solve_queries(scene, &retry_queries, &lists, &mut again, progress)?;
+        timing.map_images += t.map_images;
+        timing.map_features_secs += t.map_features_secs;
+        timing.matching_secs += t.matching_secs;
+        timing.pnp_secs += t.pnp_secs;
+        timing.refinement_secs += t.refinement_secs;
+        timing.retried += open.len();
+        for (&i, a) in open.iter().zip(again) {
+            let (Some(before), Some(retry)) = (loc[i].refine.take(), a.refine) else {
+                bail!(
+                    "refinement: query {} lost its refinement record",
+                    loc[i].name
+                );
+            };
+            let (m, p, l) = (
+                before.matching_secs + retry.matching_secs,
+                before.pnp_secs + retry.pnp_secs,
+                before.refinement_secs + retry.refinement_secs,
+            );
+            let mut kept = if retry.refined {
+                timing.refined += 1;
+                timing.fallback = timing.fallback.saturating_sub(1);
+                timing.retry_refined += 1;
+                loc[i].pose = retry.pose;
+                retry
+            } else {
+                reloc_refine::Refinement {
+                    reason: before.reason.map(|why| {
+                        format!(
+                            "{why}; from the row's own pose: {}",
+                            retry.reason.as_deref().unwrap_or("not refined")
+                        )
+                    }),
+                    ..before
+                }
+            };
+            (kept.matching_secs, kept.pnp_secs, kept.refinement_secs) = (m, p, l);
+            loc[i].refine = Some(kept);
+        }
+        timing.wall_secs += t_wall.elapsed().as_secs_f64();
+        Ok(())
+    }
+
+    /// Rounds 1 and 2 of [`Refiner::refine_queries`] (no retry from the answers' poses).
+    fn solve_queries(
         &self,
         scene: &Scene,
         queries: &[QueryFeatures],

@@ -180,3 +180,151 @@ fn a_map_without_depth_is_an_error_that_says_what_to_pass() {
         "{err}"
     );
 }
+
+/// Issue 35: a query whose retrieved map images show nothing of it (here: the map images facing
+/// most away from it) falls back in rounds 1 and 2; the retry from the row's own pose (a
+/// "regressed" pose 10 cm off the truth) matches the map images nearest that pose and refines.
+/// A query refined before the retry is never touched, and without `retry_from_pose` the answers
+/// are the solve's.
+#[test]
+fn a_fallback_is_retried_from_the_rows_own_pose() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("world");
+    world::generate(
+        &WorldOptions {
+            preset: WorldPreset::Room,
+            seed: 5,
+            size: Some((320, 240)),
+            frames: Some((120, 16)),
+            format: reloc_world::OutputFormat::Reloc,
+            overwrite: false,
+        },
+        &data,
+        &Silent,
+    )
+    .unwrap();
+    let scene = reloc_data::open(&data).unwrap();
+    let map: Vec<reloc_geometry::Pose> = scene
+        .split(reloc_data::Split::Train)
+        .map(|f| f.pose)
+        .collect();
+    let test: Vec<&reloc_data::Frame> = scene.split(reloc_data::Split::Test).collect();
+    // The first half of the queries get the map images facing most away from them; the second
+    // half their true nearest (by pose), so that some are refined before the retry.
+    let lists: Vec<Vec<usize>> = test
+        .iter()
+        .enumerate()
+        .map(|(i, f)| {
+            if i < test.len() / 2 {
+                let mut by_rot: Vec<(f64, usize)> = map
+                    .iter()
+                    .enumerate()
+                    .map(|(j, p)| (reloc_geometry::rotation_error_deg(p, &f.pose), j))
+                    .collect();
+                by_rot.sort_by(|a, b| b.0.total_cmp(&a.0));
+                by_rot.iter().take(3).map(|x| x.1).collect()
+            } else {
+                reloc_refine::pose_neighbours(&f.pose, &map, 3, 30.0)
+            }
+        })
+        .collect();
+    let start: Vec<localize::Localized> = test
+        .iter()
+        .map(|f| {
+            let mut pose = f.pose;
+            pose.centre_world.x += 0.1;
+            localize::Localized {
+                name: f.name.clone(),
+                nn: String::new(),
+                pose,
+                refine: None,
+            }
+        })
+        .collect();
+    let config = RefineConfig::indoor_orb();
+    let refiner = reloc_pipeline::refine::Refiner::new(
+        &scene,
+        RefineOptions::new(config.clone(), MapDepth::Dataset),
+        &Silent,
+    )
+    .unwrap();
+    let mut solved = start.clone();
+    let solve_timing = refiner.solve(&scene, &lists, &mut solved, &Silent).unwrap();
+    let refined = |l: &localize::Localized| l.refine.as_ref().unwrap().refined;
+    let opposite_refined = solved[..test.len() / 2]
+        .iter()
+        .filter(|l| refined(l))
+        .count();
+    assert_eq!(
+        opposite_refined, 0,
+        "a query refined from map images facing away"
+    );
+    let before: Vec<bool> = solved.iter().map(refined).collect();
+    assert!(
+        before[test.len() / 2..].iter().filter(|&&r| r).count() >= 2,
+        "the near half refined: {before:?}"
+    );
+    let mut retried = solved.clone();
+    let mut timing = solve_timing.clone();
+    refiner
+        .retry(&scene, &mut retried, &mut timing, &Silent)
+        .unwrap();
+    assert_eq!(timing.retried, solve_timing.fallback);
+    assert_eq!(timing.refined, solve_timing.refined + timing.retry_refined);
+    assert_eq!(timing.refined + timing.fallback, test.len());
+    // The retry refines half of the first half at least, to centimetres (exact depth).
+    let retry_ok: Vec<&localize::Localized> = retried[..test.len() / 2]
+        .iter()
+        .filter(|l| refined(l))
+        .collect();
+    assert!(
+        retry_ok.len() * 2 >= test.len() / 2,
+        "{} of {} refined from their own pose",
+        retry_ok.len(),
+        test.len() / 2
+    );
+    let errors_m: Vec<f64> = retry_ok
+        .iter()
+        .map(|l| {
+            let truth = &test.iter().find(|f| f.name == l.name).unwrap().pose;
+            reloc_geometry::translation_error_m(&l.pose, truth)
+        })
+        .collect();
+    // ORB's bound in the test above (its keypoints are located less precisely).
+    assert!(median(errors_m.clone()) < 0.08, "{errors_m:?}");
+    // Refined before: untouched (the same pose to the bit); fallen back: the row's pose.
+    for ((s, r), (b, st)) in solved.iter().zip(&retried).zip(before.iter().zip(&start)) {
+        if *b {
+            assert_eq!(s.pose, r.pose, "{}", s.name);
+        } else if !refined(r) {
+            assert_eq!(r.pose, st.pose, "{}", r.name);
+            assert!(r
+                .refine
+                .as_ref()
+                .unwrap()
+                .reason
+                .as_deref()
+                .unwrap()
+                .contains("own pose"));
+        }
+    }
+    // Off: `refine` is the solve.
+    let off = reloc_pipeline::refine::Refiner::new(
+        &scene,
+        RefineOptions::new(
+            RefineConfig {
+                retry_from_pose: false,
+                ..config
+            },
+            MapDepth::Dataset,
+        ),
+        &Silent,
+    )
+    .unwrap();
+    let mut plain = start.clone();
+    let t = off.refine(&scene, &lists, &mut plain, &Silent).unwrap();
+    assert_eq!((t.retried, t.refined), (0, solve_timing.refined));
+    for (p, s) in plain.iter().zip(&solved) {
+        assert_eq!(p.pose, s.pose, "{}", p.name);
+    }
+}

@@ -56,6 +56,12 @@ pub struct RefineConfig {
     /// A near miss is often right with too few matches: the map images nearest it, matched
     /// guided by it, give the inliers it lacked, while a wrong one finds few.
     pub retry_min_inliers: usize,
+    /// A query that rounds 1 and 2 left at its fallback is matched once more with the `top_k`
+    /// map images nearest the row's own pose (a model row's regressed pose, a retrieval row's
+    /// NN: [`pose_neighbours`]), unguided, then round 2 from there. A regressed pose nearer the
+    /// query than its NN finds map images the retrieval missed; a query already refined is
+    /// never touched, so a row is never worse for it.
+    pub retry_from_pose: bool,
     /// Round 2 matches guided by the round-1 pose: each lifted map point is projected into the
     /// query and matched to the query keypoints within this radius (px; 0 = unguided
     /// matching as in round 1). Not with a learned matcher, which matches round 2 unguided
@@ -150,6 +156,7 @@ impl RefineConfig {
             depth_edge_tolerance: 0.05,
             fused_depth_edge_tolerance: 0.05,
             retry_min_inliers: 10,
+            retry_from_pose: true,
             sparse_radius_px: 2.0,
             reproj_threshold_px: 4.0,
             ransac_iterations: 2000,

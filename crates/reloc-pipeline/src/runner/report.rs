@@ -322,8 +322,13 @@ fn refinement_section(plan: &RunPlan, rows: &[ResultRow]) -> String {
         (true, 0) => format!("a second round matches the {} map images nearest the refined pose, guided by it", cfg.top_k),
         (true, n) => format!("a second round matches the {} map images nearest the refined pose, guided by it, or nearest a near miss (a solve with at least {n} inliers that fell short of the rule; unguided)", cfg.top_k),
     };
+    let retry = if cfg.retry_from_pose {
+        format!("; a query neither round refined is matched once more with the {} map images nearest the row's own pose (a model row's regressed pose, a retrieval row's NN), unguided, then a second round from there — a query refined before is never touched, so a model row is never worse than its NN's", cfg.top_k)
+    } else {
+        String::new()
+    };
     let mut s = format!(
-        "\n**Geometric refinement (beyond the paper).** Rows marked *+ PnP* refine the row above them: {features} features of the query ({size}) matched with its top {} retrieved map images ({matching}), lifted to 3-D with the map depth — *dataset depth* is each frame's own (the exact rendered depth on a built-in world, RGB-D on 7-Scenes), *fused depth* the `depth/` stage's (keypoints whose 3x3 depth neighbourhood varies by more than {:.0}% of dataset depth, {:.0}% of fused depth, are on a depth edge and dropped) — then PnP + RANSAC ({:.0} px) and a Levenberg–Marquardt finish; {rounds}. A query keeps the row's pose (fallback) unless at least {} inliers, {:.0}% of its matches, agree with an RMSE of at most {:.1} px; `results/predictions_*PnP*.json` say which, and why, per query. Rows of one retrieval and depth share one solve (the matching never reads the fallback pose), so they share its times.\n\n| row | refined | fell back | ms / query: features | matching | PnP | LM | map features (s) |\n|---|---|---|---|---|---|---|---|\n",
+        "\n**Geometric refinement (beyond the paper).** Rows marked *+ PnP* refine the row above them: {features} features of the query ({size}) matched with its top {} retrieved map images ({matching}), lifted to 3-D with the map depth — *dataset depth* is each frame's own (the exact rendered depth on a built-in world, RGB-D on 7-Scenes), *fused depth* the `depth/` stage's (keypoints whose 3x3 depth neighbourhood varies by more than {:.0}% of dataset depth, {:.0}% of fused depth, are on a depth edge and dropped) — then PnP + RANSAC ({:.0} px) and a Levenberg–Marquardt finish; {rounds}{retry}. A query keeps the row's pose (fallback) unless at least {} inliers, {:.0}% of its matches, agree with an RMSE of at most {:.1} px; `results/predictions_*PnP*.json` say which, and why, per query. Rows of one retrieval and depth share the first two rounds (they never read the fallback pose), so they share those times.\n\n| row | refined | of them from the row's pose | fell back | ms / query: features | matching | PnP | LM | map features (s) |\n|---|---|---|---|---|---|---|---|---|\n",
         cfg.top_k,
         100.0 * cfg.depth_edge_tolerance,
         100.0 * cfg.fused_depth_edge_tolerance,
@@ -335,8 +340,14 @@ fn refinement_section(plan: &RunPlan, rows: &[ResultRow]) -> String {
     for (row, t) in refined {
         let [f, m, p, l] = t.per_query_ms();
         s.push_str(&format!(
-            "| {} | {} | {} | {f:.1} | {m:.1} | {p:.1} | {l:.1} | {:.1} ({} images) |\n",
-            row.method, t.refined, t.fallback, t.map_features_secs, t.map_images
+            "| {} | {} | {} of {} | {} | {f:.1} | {m:.1} | {p:.1} | {l:.1} | {:.1} ({} images) |\n",
+            row.method,
+            t.refined,
+            t.retry_refined,
+            t.retried,
+            t.fallback,
+            t.map_features_secs,
+            t.map_images
         ));
     }
     s

@@ -338,9 +338,10 @@ pub(super) fn localize_rows(
 }
 
 /// The refinement rows: each row of [`refined_starts`] refined with each of `depths`, one
-/// refiner (query features once). The rows share their NN lists, so the matching and PnP are
-/// the same for each (the rounds never read the fallback pose): solved once per depth; a query
-/// the refinement did not trust keeps each row's own pose. Writes the config that ran to
+/// refiner (query features once). The rows share their NN lists, so rounds 1 and 2 are the
+/// same for each (they never read the fallback pose): solved once per depth; a query they did
+/// not refine is then retried from each row's own pose ([`crate::refine::Refiner::retry`]),
+/// and keeps that pose where the retry fails too. Writes the config that ran to
 /// [`super::commands::REFINE_CONFIG`].
 #[allow(clippy::too_many_arguments)]
 pub(super) fn refine_rows(
@@ -375,9 +376,9 @@ pub(super) fn refine_rows(
             continue;
         };
         let mut solved = first.loc.clone();
-        let timing = refiner.refine(scene, lists, &mut solved, progress)?;
+        let solve_timing = refiner.solve(scene, lists, &mut solved, progress)?;
         for start in starts {
-            let loc: Vec<Localized> = start
+            let mut loc: Vec<Localized> = start
                 .loc
                 .iter()
                 .zip(&solved)
@@ -390,8 +391,10 @@ pub(super) fn refine_rows(
                     l
                 })
                 .collect();
+            let mut timing = solve_timing.clone();
+            refiner.retry(scene, &mut loc, &mut timing, progress)?;
             let mut speed = start.speed.clone();
-            speed.refine = Some(timing.clone());
+            speed.refine = Some(timing);
             refined.push(Predicted {
                 row: start.row.refined(depth),
                 loc,
