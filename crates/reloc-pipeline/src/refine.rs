@@ -734,9 +734,12 @@ impl Refiner {
     /// `loc` (one per query of `queries`) that rounds 1 and 2 left at its fallback is matched
     /// again with the `top_k` map images nearest its own pose
     /// ([`reloc_refine::pose_neighbours`]: a model row's regressed pose, a retrieval row's NN),
-    /// unguided (the pose is not trusted), and round 2 follows from there. Refined, that answer
-    /// replaces the fallback; otherwise the fallback stays and its reason says what the retry
-    /// found. Answers already refined are never touched. Counts and times go into `timing`.
+    /// unguided (the pose is not trusted), and round 2 follows from there; where its NN's pose
+    /// (`Localized::nn`, a map frame) differs, from that too, and the refined answer with more
+    /// inliers is kept. So a model row refines every query its NN's row refines. Refined, that
+    /// answer replaces the fallback; otherwise the fallback stays and its reason says what the
+    /// retry found. Answers already refined are never touched. Counts and times go into
+    /// `timing`.
     pub fn retry_from_poses(
         &self,
         scene: &Scene,
@@ -766,22 +769,39 @@ impl Refiner {
         if open.is_empty() {
             return Ok(());
         }
-        let map_poses: Vec<reloc_geometry::Pose> =
-            scene.split(Split::Train).map(|f| f.pose).collect();
-        let k = cfg.top_k.max(1);
-        let lists: Vec<Vec<usize>> = open
+        let map_frames: Vec<&Frame> = scene.split(Split::Train).collect();
+        let map_poses: Vec<reloc_geometry::Pose> = map_frames.iter().map(|f| f.pose).collect();
+        let nn_pose: std::collections::HashMap<&str, reloc_geometry::Pose> = map_frames
             .iter()
-            .map(|&i| {
-                reloc_refine::pose_neighbours(
-                    &loc[i].pose,
-                    &map_poses,
-                    k,
-                    cfg.pose_max_rotation_deg,
-                )
+            .map(|f| (f.name.as_str(), f.pose))
+            .collect();
+        // Each open query from its own pose, and from its NN's where that differs (a model
+        // row): the better of the two kept, so that a model row refines every query its
+        // NN's row refines.
+        let mut candidates: Vec<(usize, reloc_geometry::Pose)> = Vec::new();
+        for (o, &i) in open.iter().enumerate() {
+            candidates.push((o, loc[i].pose));
+            if let Some(&p) = nn_pose.get(loc[i].nn.as_str()) {
+                if p != loc[i].pose {
+                    candidates.push((o, p));
+                }
+            }
+        }
+        let k = cfg.top_k.max(1);
+        let lists: Vec<Vec<usize>> = candidates
+            .iter()
+            .map(|(_, from)| {
+                reloc_refine::pose_neighbours(from, &map_poses, k, cfg.pose_max_rotation_deg)
             })
             .collect();
-        let retry_queries: Vec<QueryFeatures> = open.iter().map(|&i| queries[i].clone()).collect();
-        let mut again: Vec<Localized> = open.iter().map(|&i| loc[i].clone()).collect();
+        let retry_queries: Vec<QueryFeatures> = candidates
+            .iter()
+            .map(|&(o, _)| queries[open[o]].clone())
+            .collect();
+        let mut again: Vec<Localized> = candidates
+            .iter()
+            .map(|&(o, _)| loc[open[o]].clone())
+            .collect();
         let t = self.solve_queries(scene, &retry_queries, &lists, &mut again, progress)?;
         timing.map_images += t.map_images;
         timing.map_features_secs += t.map_features_secs;
@@ -789,17 +809,39 @@ impl Refiner {
         timing.pnp_secs += t.pnp_secs;
         timing.refinement_secs += t.refinement_secs;
         timing.retried += open.len();
-        for (&i, a) in open.iter().zip(again) {
-            let (Some(before), Some(retry)) = (loc[i].refine.take(), a.refine) else {
+        // Per open query: its candidates' records, the refined one with the most inliers first
+        // (ties: its own pose's).
+        let mut best: Vec<Option<reloc_refine::Refinement>> = vec![None; open.len()];
+        let mut spent = vec![(0.0, 0.0, 0.0); open.len()];
+        for ((o, _), a) in candidates.iter().zip(again) {
+            let Some(r) = a.refine else {
+                bail!("refinement: query {} lost its refinement record", a.name);
+            };
+            let s = &mut spent[*o];
+            (s.0, s.1, s.2) = (
+                s.0 + r.matching_secs,
+                s.1 + r.pnp_secs,
+                s.2 + r.refinement_secs,
+            );
+            let better = match &best[*o] {
+                None => true,
+                Some(b) => r.refined && (!b.refined || r.inliers > b.inliers),
+            };
+            if better {
+                best[*o] = Some(r);
+            }
+        }
+        for ((&i, retry), spent) in open.iter().zip(best).zip(spent) {
+            let (Some(before), Some(retry)) = (loc[i].refine.take(), retry) else {
                 bail!(
                     "refinement: query {} lost its refinement record",
                     loc[i].name
                 );
             };
             let (m, p, l) = (
-                before.matching_secs + retry.matching_secs,
-                before.pnp_secs + retry.pnp_secs,
-                before.refinement_secs + retry.refinement_secs,
+                before.matching_secs + spent.0,
+                before.pnp_secs + spent.1,
+                before.refinement_secs + spent.2,
             );
             let mut kept = if retry.refined {
                 timing.refined += 1;
@@ -811,7 +853,7 @@ impl Refiner {
                 reloc_refine::Refinement {
                     reason: before.reason.map(|why| {
                         format!(
-                            "{why}; from the row's own pose: {}",
+                            "{why}; from the row's own pose (and its NN's): {}",
                             retry.reason.as_deref().unwrap_or("not refined")
                         )
                     }),

@@ -308,6 +308,39 @@ fn a_fallback_is_retried_from_the_rows_own_pose() {
                 .contains("own pose"));
         }
     }
+    // A row whose own pose is wrong (turned 180 degrees about the vertical) but whose NN is the
+    // map image nearest the truth: refined from the NN's pose.
+    let turned: Vec<localize::Localized> = solved
+        .iter()
+        .zip(&test)
+        .map(|(l, f)| {
+            let mut l = l.clone();
+            if !refined(&l) {
+                l.pose.world_from_cam = nalgebra::UnitQuaternion::from_axis_angle(
+                    &nalgebra::Vector3::z_axis(),
+                    std::f64::consts::PI,
+                ) * f.pose.world_from_cam;
+                let near = reloc_refine::pose_neighbours(&f.pose, &map, 1, 30.0)[0];
+                l.nn = scene
+                    .split(reloc_data::Split::Train)
+                    .nth(near)
+                    .unwrap()
+                    .name
+                    .clone();
+            }
+            l
+        })
+        .collect();
+    let mut from_nn = turned.clone();
+    let mut t = solve_timing.clone();
+    refiner
+        .retry(&scene, &mut from_nn, &mut t, &Silent)
+        .unwrap();
+    assert!(
+        t.retry_refined * 2 >= test.len() / 2,
+        "{} refined from their NN's pose",
+        t.retry_refined
+    );
     // Off: `refine` is the solve.
     let off = reloc_pipeline::refine::Refiner::new(
         &scene,

@@ -323,7 +323,7 @@ fn refinement_section(plan: &RunPlan, rows: &[ResultRow]) -> String {
         (true, n) => format!("a second round matches the {} map images nearest the refined pose, guided by it, or nearest a near miss (a solve with at least {n} inliers that fell short of the rule; unguided)", cfg.top_k),
     };
     let retry = if cfg.retry_from_pose {
-        format!("; a query neither round refined is matched once more with the {} map images nearest the row's own pose (a model row's regressed pose, a retrieval row's NN), unguided, then a second round from there — a query refined before is never touched, so a model row is never worse than its NN's", cfg.top_k)
+        format!("; a query neither round refined is matched once more with the {} map images nearest the row's own pose (a model row's regressed pose, a retrieval row's NN) and, for a model row, with those nearest its NN as well, unguided, then a second round from there, the refined answer with more inliers kept — a query refined before is never touched, so a model row refines every query its NN's row refines", cfg.top_k)
     } else {
         String::new()
     };
