@@ -575,7 +575,7 @@ pub fn attach_depth(
                 (Some(dir), Some(set), Some(by_name)) => {
                     let Some(d) = by_name.get(f.name.as_str()) else {
                         bail!(
-                            "map image {} has no depth map in {}, which the model's correspondence head reads",
+                            "map image {} has no depth map in {} (`--depth`), which the model's correspondence head reads: pass the `reloc depth` output of this map",
                             f.name,
                             dir.display()
                         );

@@ -118,3 +118,55 @@ fn one_query_alone_in_a_batch_in_threads_and_from_the_cli_path_agree() {
         .to_string();
     assert!(err.contains("beyond the map"), "{err}");
 }
+
+/// Issue 35: a `--depth` folder that lacks the map's frames (another map's `reloc depth`
+/// output), for a model that reads the NN's depth: one error naming a frame, the folder and
+/// `--depth`.
+#[test]
+fn a_depth_folder_without_a_map_frame_is_an_error_naming_it_and_the_flag() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("world");
+    world::generate(
+        &WorldOptions {
+            preset: WorldPreset::Street,
+            seed: 3,
+            size: Some((64, 36)),
+            frames: Some((6, 2)),
+            format: reloc_world::OutputFormat::Reloc,
+            overwrite: false,
+        },
+        &data,
+        &Silent,
+    )
+    .unwrap();
+    let scene = reloc_data::open(&data).unwrap();
+    let mut map: Vec<localize::MapImage> = scene
+        .split(reloc_data::Split::Train)
+        .map(|f| localize::MapImage {
+            name: f.name.clone(),
+            rgb: image::RgbImage::new(16, 9),
+            pose: f.pose,
+            depth: None,
+        })
+        .collect();
+    let depth = dir.path().join("other-depth");
+    std::fs::create_dir_all(&depth).unwrap();
+    let set = reloc_data::depth_set::DepthSet::new(0.001, "simulate", "simulate");
+    std::fs::write(
+        depth.join(reloc_data::depth_set::MANIFEST),
+        serde_json::to_string(&set).unwrap(),
+    )
+    .unwrap();
+    let err = localize::attach_depth(&scene, reloc_data::Split::Train, &mut map, Some(&depth))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        map.iter().any(|m| err.contains(&m.name))
+            && err.contains(&depth.display().to_string())
+            && err.contains("--depth"),
+        "{err}"
+    );
+    // The dataset's own depth (no folder) is read instead.
+    localize::attach_depth(&scene, reloc_data::Split::Train, &mut map, None).unwrap();
+    assert!(map.iter().all(|m| m.depth.is_some()));
+}
