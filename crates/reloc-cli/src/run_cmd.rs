@@ -15,10 +15,13 @@ pub struct RunArgs {
     /// set, its test split the queries.
     #[arg(long)]
     pub dataset: PathBuf,
-    /// Training preset: `cpu` (ImageNet MobileNetV2 frozen, correlation head), `cpu-tokens`,
-    /// `cpu-scratch` (no weights), `paper` (ResNet-34 fine-tuned, 1200 epochs: a GPU's work).
-    #[arg(long, value_enum, default_value_t = RunPreset::Cpu)]
-    pub preset: RunPreset,
+    /// Training preset: `cpu-xfeat` (XFeat frozen, the correspondence head: the best measured),
+    /// `cpu` (ImageNet MobileNetV2 frozen, correlation head), `cpu-tokens`, `cpu-scratch` (no
+    /// weights), `paper` (ResNet-34 fine-tuned, 1200 epochs: a GPU's work). Default: `cpu-xfeat`
+    /// when XFeat's `xfeat.pt` is found (as `reloc weights find xfeat` looks), else `cpu`; it
+    /// says which.
+    #[arg(long, value_enum)]
+    pub preset: Option<RunPreset>,
     /// `outdoor` or `indoor` synthesis values and loss weights (default: from the scene's
     /// extent, as the analysis says).
     #[arg(long = "scene", value_parser = crate::scene_preset_parser())]
@@ -76,19 +79,49 @@ pub fn run(args: &RunArgs, reader: reloc_pipeline::options::SevenScenesReading) 
     )?;
     let scene = &opened.scene;
     crate::print_warnings(&scene.report.warnings);
-    let imagenet_weights = if args.preset.uses_mobilenet() {
+    let xfeat_found = reloc_pipeline::demo::xfeat_weights_found();
+    let preset = match args.preset {
+        Some(p) => p,
+        None => {
+            let p = if xfeat_found.is_some() {
+                RunPreset::CpuXfeat
+            } else {
+                RunPreset::Cpu
+            };
+            eprintln!(
+                "[run] preset {} ({}; --preset chooses)",
+                p.name(),
+                if xfeat_found.is_some() {
+                    "XFeat's xfeat.pt found"
+                } else {
+                    "XFeat's xfeat.pt not found, so not cpu-xfeat"
+                }
+            );
+            p
+        }
+    };
+    let imagenet_weights = if preset.uses_mobilenet() {
         let w = crate::demo::imagenet_mobilenet(args.offline);
         anyhow::ensure!(
             w.is_some(),
             "--preset {} needs torchvision's ImageNet MobileNetV2 (`reloc weights fetch mobilenet_v2`, or RELOC_WEIGHTS); without it use --preset cpu-scratch",
-            args.preset.name()
+            preset.name()
         );
         w
     } else {
         None
     };
+    let xfeat_weights = if preset.uses_xfeat() {
+        if let Some(w) = &xfeat_found {
+            eprintln!("[weights] XFeat: {}", w.display());
+        }
+        xfeat_found
+    } else {
+        None
+    };
     let options = DatasetRunOptions {
-        preset: args.preset,
+        preset,
+        xfeat_weights,
         scene_preset: args.scene_preset,
         sparse: args.sparse.clone(),
         dense: args.dense.clone(),

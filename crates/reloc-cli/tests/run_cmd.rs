@@ -233,3 +233,57 @@ fn a_long_run_asks_for_yes() {
     assert!(!out.join("train-real/stage.json").exists());
     assert!(!out.join("probe").exists(), "the probe's folder is removed");
 }
+
+/// Without `--preset`, `reloc run` trains the demo's `cpu-xfeat` models when XFeat's weights are
+/// found (and says so): XFeat's weights in the training lines of `commands.txt`, the map's fused
+/// depth in its localise lines, every row of the table.
+#[test]
+fn run_trains_cpu_xfeat_by_default_when_xfeat_is_found() {
+    let Some(xfeat) = reloc_testdata::weights("xfeat.pt", "run_cmd cpu-xfeat default") else {
+        return;
+    };
+    let Some(w) = weights() else {
+        return;
+    };
+    std::env::set_var("RELOC_WEIGHTS", &w);
+    let dir = tempfile::tempdir().unwrap();
+    let data = world(dir.path(), "street", "7scenes");
+    let out = dir.path().join("run");
+    let o = reloc(&[
+        "run",
+        "--dataset",
+        data.to_str().unwrap(),
+        "--quick",
+        "--offline",
+        "--short-side",
+        "48",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("preset cpu-xfeat") && err.contains("xfeat.pt found"),
+        "{err}"
+    );
+    let plan = std::fs::read_to_string(out.join("plan.json")).unwrap();
+    assert!(plan.contains("\"train_preset\": \"cpu-xfeat\""), "{plan}");
+    let commands = std::fs::read_to_string(out.join("commands.txt")).unwrap();
+    let xfeat = xfeat.display().to_string();
+    for line in commands.lines().filter(|l| l.contains(" train --dataset ")) {
+        assert!(
+            line.contains("--preset cpu-xfeat") && line.contains(&xfeat),
+            "{line}"
+        );
+    }
+    for line in commands
+        .lines()
+        .filter(|l| l.contains(" localize --dataset ") && l.contains("--model "))
+    {
+        assert!(line.contains("--depth "), "{line}");
+    }
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(
+        report.contains("| Out-of-Distribution (GeM NN) |"),
+        "{report}"
+    );
+}

@@ -27,6 +27,11 @@ pub enum RunPreset {
     CpuScratch,
     /// The paper's: ResNet-34 fine-tuned, 1200 epochs (a GPU's work).
     Paper,
+    /// XFeat frozen (its `xfeat.pt`), the correspondence head: the relative pose solved from
+    /// soft matches and the NN's metric depth (beyond the paper; the best measured on the
+    /// built-in street and on real redkitchen, BENCHMARKS.md). GeM retrieval on the ImageNet
+    /// MobileNetV2.
+    CpuXfeat,
 }
 
 impl RunPreset {
@@ -36,11 +41,17 @@ impl RunPreset {
             Self::CpuTokens => "cpu-tokens",
             Self::CpuScratch => "cpu-scratch",
             Self::Paper => "paper",
+            Self::CpuXfeat => "cpu-xfeat",
         }
     }
-    /// Whether the preset's backbone is the ImageNet MobileNetV2 (frozen).
+    /// Whether the run needs torchvision's ImageNet MobileNetV2: as the frozen backbone
+    /// (`cpu`, `cpu-tokens`) or for GeM retrieval beside another backbone (`cpu-xfeat`).
     pub fn uses_mobilenet(self) -> bool {
-        matches!(self, Self::Cpu | Self::CpuTokens)
+        matches!(self, Self::Cpu | Self::CpuTokens | Self::CpuXfeat)
+    }
+    /// Whether the preset's backbone is XFeat (its weights `xfeat.pt`).
+    pub fn uses_xfeat(self) -> bool {
+        self == Self::CpuXfeat
     }
 }
 
@@ -61,6 +72,8 @@ pub struct DatasetRunOptions {
     /// torchvision's ImageNet MobileNetV2 (found by the caller) for the `cpu*` presets and GeM
     /// retrieval.
     pub imagenet_weights: Option<PathBuf>,
+    /// XFeat's `xfeat.pt` (found by the caller) for the `cpu-xfeat` preset.
+    pub xfeat_weights: Option<PathBuf>,
     /// Smoke-test sizes: 2 epochs of 4 steps.
     pub quick: bool,
     /// Run even when the training estimate exceeds `confirm_above_secs`.
@@ -83,6 +96,7 @@ impl Default for DatasetRunOptions {
             mlp: false,
             seed: 0,
             imagenet_weights: None,
+            xfeat_weights: None,
             quick: false,
             yes: false,
             confirm_above_secs: 3.0 * 3600.0,
@@ -155,8 +169,15 @@ pub fn plan_for(scene: &Scene, opts: &DatasetRunOptions) -> Result<RunPlan> {
     } else {
         (opts.epochs, opts.steps)
     };
+    if opts.preset.uses_xfeat() && opts.xfeat_weights.is_none() {
+        bail!("the cpu-xfeat preset needs XFeat's xfeat.pt (`reloc weights fetch xfeat`, or RELOC_WEIGHTS); without it use --preset cpu");
+    }
     Ok(RunPlan {
-        train_weights: None,
+        train_weights: if opts.preset.uses_xfeat() {
+            opts.xfeat_weights.clone()
+        } else {
+            None
+        },
         title: format!("reloc run: {}", scene.name),
         depth: DepthOptions {
             sparse,
