@@ -573,7 +573,13 @@ pub struct Refiner {
     /// `options.depth`, read.
     source: MapSource,
     extractor: Extractor,
+    /// With [`Refiner::keep_map_features`]: each map image's features before lifting, kept
+    /// across [`Refiner::set_depth`] (the extraction does not depend on the depth).
+    raw: Option<std::sync::Mutex<RawMapFeatures>>,
 }
+
+/// Map images' features before lifting, by index into the training split.
+type RawMapFeatures = Vec<Option<std::sync::Arc<(Features, PinholeCamera)>>>;
 
 impl Refiner {
     /// Loads the scene's test frames and computes their features.
@@ -622,6 +628,7 @@ impl Refiner {
             map: std::sync::Mutex::new(Vec::new()),
             source: MapSource::Dataset,
             extractor,
+            raw: None,
         };
         r.set_depth(options.depth)?;
         Ok(r)
@@ -662,7 +669,18 @@ impl Refiner {
         })
     }
 
-    /// Another depth source for the map (the map features are recomputed on demand).
+    /// Keep each map image's features before lifting, so that another depth
+    /// ([`Refiner::set_depth`]) lifts them again instead of extracting them again (the demo's
+    /// refinement rows with the dataset's and the fused depth). About 0.4 MB an image with
+    /// XFeat's 1,500 keypoints.
+    pub fn keep_map_features(&mut self) {
+        if self.raw.is_none() {
+            self.raw = Some(std::sync::Mutex::new(Vec::new()));
+        }
+    }
+
+    /// Another depth source for the map (the map features are lifted again on demand; extracted
+    /// again unless [`Refiner::keep_map_features`]).
     pub fn set_depth(&mut self, depth: MapDepth) -> Result<()> {
         self.source = MapSource::read(&depth)?;
         self.options.depth = depth;
@@ -1009,10 +1027,58 @@ impl Refiner {
             needed.len() as u64,
         );
         let source = &self.source;
+        // Features kept from another depth's pass: lifted, not extracted again.
+        let kept: Vec<Option<std::sync::Arc<(Features, PinholeCamera)>>> = match &self.raw {
+            Some(raw) => {
+                let raw = raw
+                    .lock()
+                    .unwrap_or_else(std::sync::PoisonError::into_inner);
+                needed
+                    .iter()
+                    .map(|&j| raw.get(j).cloned().flatten())
+                    .collect()
+            }
+            None => vec![None; needed.len()],
+        };
+        let to_extract: Vec<&Frame> = needed
+            .iter()
+            .zip(&kept)
+            .filter(|(_, k)| k.is_none())
+            .map(|(&j, _)| map_frames[j])
+            .collect();
+        let mut extracted = self
+            .extractor
+            .features_of(&to_extract, cfg.short_side, cfg.max_features, progress)?
+            .into_iter();
+        let mut feats: Vec<(Features, PinholeCamera)> = Vec::with_capacity(needed.len());
+        for k in &kept {
+            match k {
+                Some(k) => {
+                    feats.push((**k).clone());
+                    progress.inc();
+                }
+                None => {
+                    let Some(f) = extracted.next() else {
+                        bail!("refinement: fewer map features than map images");
+                    };
+                    feats.push(f);
+                }
+            }
+        }
+        if let Some(raw) = &self.raw {
+            let mut raw = raw
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
+            if raw.len() != map_frames.len() {
+                *raw = vec![None; map_frames.len()];
+            }
+            for (&j, f) in needed.iter().zip(&feats) {
+                if let Some(slot @ None) = raw.get_mut(j) {
+                    *slot = Some(std::sync::Arc::new(f.clone()));
+                }
+            }
+        }
         let frames: Vec<&Frame> = needed.iter().map(|&j| map_frames[j]).collect();
-        let feats =
-            self.extractor
-                .features_of(&frames, cfg.short_side, cfg.max_features, progress)?;
         let made: Vec<(usize, MapFeatures)> = needed
             .par_iter()
             .zip(frames.par_iter())

@@ -341,6 +341,24 @@ fn a_fallback_is_retried_from_the_rows_own_pose() {
         "{} refined from their NN's pose",
         t.retry_refined
     );
+    // Map features kept across depths: the same answers after `set_depth` as a fresh pass.
+    let mut keeping = reloc_pipeline::refine::Refiner::new(
+        &scene,
+        RefineOptions::new(config.clone(), MapDepth::Dataset),
+        &Silent,
+    )
+    .unwrap();
+    keeping.keep_map_features();
+    let mut fresh = start.clone();
+    refiner.refine(&scene, &lists, &mut fresh, &Silent).unwrap();
+    for pass in 0..2 {
+        keeping.set_depth(MapDepth::Dataset).unwrap();
+        let mut again = start.clone();
+        keeping.refine(&scene, &lists, &mut again, &Silent).unwrap();
+        for (a, f) in again.iter().zip(&fresh) {
+            assert_eq!(a.pose, f.pose, "pass {pass}: {}", a.name);
+        }
+    }
     // Off: `refine` is the solve.
     let off = reloc_pipeline::refine::Refiner::new(
         &scene,

@@ -365,6 +365,10 @@ pub(super) fn refine_rows(
         crate::refine::RefineOptions::new(cfg.clone(), map_depth(first_depth)),
         progress,
     )?;
+    if depths.len() > 1 {
+        // The map images' features once for every depth (only the lifting differs).
+        refiner.keep_map_features();
+    }
     fs::write_json(
         &out.join(super::commands::REFINE_CONFIG),
         &refiner.options.config,
