@@ -59,6 +59,14 @@ pub struct CorrespondenceConfig {
     pub hidden: usize,
     /// A point nearer the query camera than this (metres, along its axis) gets no weight.
     pub min_depth_m: f64,
+    /// Each query cell's match is the assignment's average over the NN cells within this many
+    /// cells (rows and columns) of its best one, not over all NN cells (0: all). Averaging over
+    /// every cell pulls an ambiguous match towards the middle of the NN image and its depth, and
+    /// the solved pose towards the identity. Measured untrained on the demo's 600 GeM NN pairs
+    /// (`correspondence_probe`, `MATCH_WINDOW`): 0 gave 4.06 m / 13.2°, 2 gave 4.23 / 12.5, 4
+    /// gave 4.23 / 12.8, so the presets keep 0. Absent from a file: 0.
+    #[serde(default)]
+    pub match_window: usize,
 }
 
 impl CorrespondenceConfig {
@@ -74,6 +82,7 @@ impl CorrespondenceConfig {
             robust_scale: 0.05,
             hidden: 16,
             min_depth_m: 0.05,
+            match_window: 0,
         }
     }
 
@@ -122,6 +131,7 @@ impl CorrespondenceConfig {
             min_depth_m: self.min_depth_m,
             grid_h: self.grid[0],
             grid_w: self.grid[1],
+            match_window: self.match_window,
         })
     }
 }
@@ -147,6 +157,8 @@ pub struct CorrespondenceHead {
     pub grid_h: usize,
     /// Grid columns.
     pub grid_w: usize,
+    /// [`CorrespondenceConfig::match_window`].
+    pub match_window: usize,
 }
 
 /// What the head found for a batch, beside the pose: for inspection and tests.
@@ -219,6 +231,11 @@ impl CorrespondenceHead {
             .mul_scalar(1e4); // [B, 1, T]
         let logits = q.matmul(n.swap_dims(1, 2)) * inv_temperature + mask; // [B, Tq, Tn]
         let assignment = softmax(logits.clone(), 2) * softmax(logits, 1); // [B, Tq, Tn]
+        let assignment = if self.match_window > 0 {
+            self.around_peak(assignment)
+        } else {
+            assignment
+        }; // [B, Tq, Tn]
         let mass = assignment.clone().sum_dim(2).clamp_min(1e-9); // [B, Tq, 1]
         let matched = assignment.matmul(points) / mass.clone(); // [B, Tq, 3]
         let log_depth = matched.clone().narrow(2, 2, 1).clamp_min(1e-3).log(); // [B, Tq, 1]
@@ -248,6 +265,29 @@ impl CorrespondenceHead {
             quaternion: quaternion_from_matrix(rotation),
             weights,
         }
+    }
+}
+
+impl CorrespondenceHead {
+    /// `assignment` (`[B, Tq, Tn]`) kept only within `match_window` cells (rows and columns of
+    /// the NN grid) of each query cell's largest entry; zero elsewhere. The peak's position is
+    /// not differentiated; the kept entries are.
+    fn around_peak(&self, assignment: Tensor<3>) -> Tensor<3> {
+        let [_, _, tn] = assignment.dims();
+        let device = assignment.device();
+        let gw = self.grid_w as f64;
+        let peak = assignment.clone().argmax(2).float(); // [B, Tq, 1]
+        let peak_row = peak.clone().div_scalar(gw).floor(); // [B, Tq, 1]
+        let peak_col = peak - peak_row.clone().mul_scalar(gw); // [B, Tq, 1]
+        let cell = Tensor::<1, burn::tensor::Int>::arange(0..tn as i64, &device)
+            .float()
+            .reshape([1, 1, tn]); // [1, 1, Tn]
+        let row = cell.clone().div_scalar(gw).floor(); // [1, 1, Tn]
+        let col = cell - row.clone().mul_scalar(gw); // [1, 1, Tn]
+        let reach = self.match_window as f64 + 0.5;
+        let near = (row - peak_row).abs().lower_equal_elem(reach).float()
+            * (col - peak_col).abs().lower_equal_elem(reach).float(); // [B, Tq, Tn]
+        assignment * near
     }
 }
 
@@ -516,6 +556,7 @@ mod tests {
             robust_scale: 0.05,
             hidden: 4,
             min_depth_m: 0.05,
+            match_window: 0,
         };
         let head = cfg.init(&device).unwrap();
         let rot = Rotation3::from_axis_angle(&Vector3::y_axis(), 10f64.to_radians());
@@ -547,20 +588,61 @@ mod tests {
         let q = Tensor::<1>::from_floats(qd.as_slice(), &device).reshape(shape(12));
         let n = Tensor::<1>::from_floats(nd.as_slice(), &device).reshape(shape(12));
         let g = Tensor::<1>::from_floats(geo.as_slice(), &device).reshape(shape(6));
-        let (centre, quat) = head.forward(q, n, g);
-        let centre = v(centre);
-        let want = -(rot.inverse() * tr);
-        for i in 0..3 {
-            assert!(
-                (centre[i] as f64 - want[i]).abs() < 1e-2,
-                "{centre:?} vs {want:?}"
-            );
+        // The same with the match taken around each cell's peak only.
+        for head in [
+            head,
+            CorrespondenceConfig {
+                match_window: 1,
+                ..cfg
+            }
+            .init(&device)
+            .unwrap(),
+        ] {
+            let (centre, quat) = head.forward(q.clone(), n.clone(), g.clone());
+            let centre = v(centre);
+            let want = -(rot.inverse() * tr);
+            for i in 0..3 {
+                assert!(
+                    (centre[i] as f64 - want[i]).abs() < 1e-2,
+                    "window {}: {centre:?} vs {want:?}",
+                    head.match_window
+                );
+            }
+            let quat = v(quat);
+            let wq = UnitQuaternion::from_rotation_matrix(&rot);
+            for (a, b) in quat.iter().zip([wq.w, wq.i, wq.j, wq.k]) {
+                assert!((*a as f64 - b).abs() < 1e-2, "{quat:?}");
+            }
         }
-        let quat = v(quat);
-        let wq = UnitQuaternion::from_rotation_matrix(&rot);
-        for (a, b) in quat.iter().zip([wq.w, wq.i, wq.j, wq.k]) {
-            assert!((*a as f64 - b).abs() < 1e-2, "{quat:?}");
+    }
+
+    /// On a 3x4 grid, a query cell whose largest entry is NN cell 5 (row 1, column 1) keeps,
+    /// with a window of 1, the cells of rows 0–2 and columns 0–2 and nothing of column 3; a
+    /// second query cell peaking at cell 3 (row 0, column 3) keeps cells 2, 3, 6, 7. Exact.
+    #[test]
+    fn the_match_window_keeps_the_cells_around_the_peak() {
+        let device = Device::flex();
+        let head = CorrespondenceConfig {
+            grid: [3, 4],
+            match_window: 1,
+            ..CorrespondenceConfig::cpu()
         }
+        .init(&device)
+        .unwrap();
+        let mut a = vec![0.01f32; 24];
+        a[5] = 0.5;
+        a[12 + 3] = 0.4;
+        let kept = v(head
+            .around_peak(Tensor::<1>::from_floats(a.as_slice(), &device).reshape([1, 2, 12]))
+            .reshape([1, 24]));
+        let mut want = vec![0.0f32; 24];
+        for j in [0, 1, 2, 4, 5, 6, 8, 9, 10] {
+            want[j] = a[j];
+        }
+        for j in [2, 3, 6, 7] {
+            want[12 + j] = a[12 + j];
+        }
+        assert_eq!(kept, want);
     }
 
     /// In the model, rows that carry the geometry after the descriptors (`[C + 6, gh, gw]`)

@@ -3,6 +3,7 @@
 //! dense descriptors of both at 320x192 pooled to the head's grid, the NN's dataset depth.
 //! Prints the median errors of the NN's pose and of the head's. Usage:
 //! correspondence_probe DATASET PREDICTIONS.json XFEAT.pt [STRIDE] [TEMPERATURE] [GRID_H GRID_W]
+//! (`MATCH_WINDOW=N`: the head's `match_window`)
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 use burn::tensor::{Device, Tensor, TensorData};
 use reloc_data::Split;
@@ -25,6 +26,9 @@ fn main() {
     }
     if let (Some(h), Some(w)) = (a.get(6), a.get(7)) {
         cfg.grid = [h.parse().unwrap(), w.parse().unwrap()];
+    }
+    if let Ok(w) = std::env::var("MATCH_WINDOW") {
+        cfg.match_window = w.parse().unwrap();
     }
     let head = cfg.init(&device).unwrap();
     let frames: HashMap<&str, &reloc_data::Frame> =
