@@ -37,7 +37,7 @@ grep -q '"train_preset": "cpu-xfeat"' "$demo/plan.json" \
 mkdir -p "$out"
 t0=$(date +%s)
 # The demo's schedule for every model.
-schedule=(--epochs 4 --steps 400 --pool-refresh 4 --seed 0)
+schedule=(--epochs 4 --steps 400 --seed 0)
 
 # The demo's GeM NN of every test query, as hloc pairs.
 pairs="$out/gem-pairs.txt"
@@ -51,12 +51,13 @@ with open(sys.argv[2], "w") as f:
 EOF
 fi
 
-# train NAME DATASET [reloc train flags...]: trains into $out/NAME unless done.
+# [REFRESH=N] train NAME DATASET [reloc train flags...]: trains into $out/NAME unless done, the
+# pool of synthetic views redrawn every REFRESH epochs (default 4, the demo's: one pool).
 train() {
   local name="$1" dataset="$2"
   shift 2
   if [ ! -f "$out/$name/checkpoint.safetensors" ]; then
-    "$reloc" train --dataset "$dataset" --depth "$depth" "${schedule[@]}" \
+    "$reloc" train --dataset "$dataset" --depth "$depth" "${schedule[@]}" --pool-refresh "${REFRESH:-4}" \
       --feature-cache "$out/feature-cache" --resume --out "$out/$name" "$@"
   fi
 }
@@ -94,7 +95,7 @@ for share in 10:10 25:4 50:2; do
   train "t4-$pct-out" "$sub" --preset cpu-xfeat --synth out "${xfeat[@]}"
   locate "t4-$pct-out" "$out/t4-$pct-out" --depth "$depth"
 done
-train "t4-100-out-refresh1" "$data" --preset cpu-xfeat --synth out "${xfeat[@]}" --pool-refresh 1
+REFRESH=1 train "t4-100-out-refresh1" "$data" --preset cpu-xfeat --synth out "${xfeat[@]}"
 locate "t4-100-out-refresh1" "$out/t4-100-out-refresh1" --depth "$depth"
 
 # Scores: median m / deg of every row, and the GeM NN's.

@@ -51,10 +51,23 @@ pub struct CorrespondenceConfig {
     pub grid: [usize; 2],
     /// Initial temperature of the dual softmax (learnt from there, as its logarithm).
     pub temperature: f64,
-    /// Gauss–Newton steps.
+    /// Gauss–Newton steps in training (each one unrolled for the gradient).
     pub iterations: usize,
+    /// Gauss–Newton steps at inference (0: `iterations`), as RAFT iterates longer at test time
+    /// than in training: the solver converges slowly from the identity, and on the demo the
+    /// Out-of-Distribution model trained with 8 steps gave 4.17 m / 12.1° localised with 8,
+    /// 3.76 / 9.6 with 16, 3.38 / 8.2 with 32, 3.13 / 7.6 with 64, 3.04 / 7.5 with 128 and
+    /// 2.97 / 7.5 with 256 (docs/experiments/correspondence-head.md). Absent from a file: 0.
+    #[serde(default)]
+    pub eval_iterations: usize,
     /// Cauchy scale of the reprojection residual, normalised image units (`px / f`).
     pub robust_scale: f64,
+    /// The Cauchy scale of the first Gauss–Newton step, lowered geometrically to
+    /// `robust_scale` at the last (coarse to fine: from the identity, the residuals of a pose
+    /// metres away are all far beyond `robust_scale`, and a fine scale from the start moves
+    /// slowly). At or below `robust_scale` (and absent from a file): `robust_scale` throughout.
+    #[serde(default)]
+    pub robust_scale_start: f64,
     /// Width of the weight MLP's hidden layer.
     pub hidden: usize,
     /// A point nearer the query camera than this (metres, along its axis) gets no weight.
@@ -79,11 +92,23 @@ impl CorrespondenceConfig {
             grid: [12, 20],
             temperature: 0.05,
             iterations: 8,
+            eval_iterations: 128,
             robust_scale: 0.05,
+            robust_scale_start: 0.0,
             hidden: 16,
             min_depth_m: 0.05,
             match_window: 0,
         }
+    }
+
+    /// This config as inference runs it: `iterations` set to `eval_iterations` where that is
+    /// given (the solver has no weights, so a checkpoint loads into either).
+    pub fn for_inference(&self) -> Self {
+        let mut c = self.clone();
+        if c.eval_iterations > 0 {
+            c.iterations = c.eval_iterations;
+        }
+        c
     }
 
     /// Cells per image.
@@ -102,6 +127,7 @@ impl CorrespondenceConfig {
         if !positive(self.temperature)
             || !positive(self.robust_scale)
             || !positive(self.min_depth_m)
+            || !(self.robust_scale_start.is_finite() && self.robust_scale_start >= 0.0)
         {
             return Err(ModelError::Config(format!(
                 "the correspondence head's temperature, robust_scale and min_depth_m must be positive numbers, got {self:?}"
@@ -128,6 +154,7 @@ impl CorrespondenceConfig {
             weight_out: LinearConfig::new(self.hidden, 1).init(device),
             iterations: self.iterations,
             robust_scale: self.robust_scale,
+            robust_scale_start: self.robust_scale_start,
             min_depth_m: self.min_depth_m,
             grid_h: self.grid[0],
             grid_w: self.grid[1],
@@ -149,8 +176,10 @@ pub struct CorrespondenceHead {
     pub weight_out: Linear,
     /// Gauss–Newton steps.
     pub iterations: usize,
-    /// Cauchy scale of the residual.
+    /// Cauchy scale of the residual (at the last step).
     pub robust_scale: f64,
+    /// [`CorrespondenceConfig::robust_scale_start`].
+    pub robust_scale_start: f64,
     /// Nearest point depth in the query camera that counts.
     pub min_depth_m: f64,
     /// Grid rows.
@@ -250,7 +279,7 @@ impl CorrespondenceHead {
             bearing,
             weights.clone(),
             self.iterations,
-            self.robust_scale,
+            [self.robust_scale_start, self.robust_scale],
             self.min_depth_m,
         ); // [B, 3, 3], [B, 3]
            // The query centre in the NN camera: −Rᵀ t.
@@ -294,7 +323,9 @@ impl CorrespondenceHead {
 /// Weighted Gauss–Newton for the pose `P = R X + t` that projects the 3-D points `points`
 /// (`[B, T, 3]`, NN camera) onto the bearings `bearing` (`[B, T, 2]`, normalised query image
 /// coordinates), from `R = I, t = 0`, `iterations` steps; each step re-weighs the residuals by
-/// `weights / (1 + r²/s²)` (Cauchy, `s = robust_scale`), drops points nearer than `min_depth`,
+/// `weights / (1 + r²/s²)` (Cauchy; `s` from `robust_scale[0]` at the first step down to
+/// `robust_scale[1]` at the last, geometrically, or `robust_scale[1]` throughout where the first
+/// is not above it), drops points nearer than `min_depth`,
 /// and updates `R ← exp(ω) R, t ← exp(ω) t + δ` by the damped normal equations. Returns
 /// `(R [B, 3, 3], t [B, 3])`.
 pub fn gauss_newton(
@@ -302,9 +333,17 @@ pub fn gauss_newton(
     bearing: Tensor<3>,
     weights: Tensor<3>,
     iterations: usize,
-    robust_scale: f64,
+    robust_scale: [f64; 2],
     min_depth: f64,
 ) -> (Tensor<3>, Tensor<2>) {
+    let [start, end] = robust_scale;
+    let scale_at = |i: usize| -> f64 {
+        if iterations <= 1 || start <= end {
+            end
+        } else {
+            start * (end / start).powf(i as f64 / (iterations - 1) as f64)
+        }
+    };
     let [b, _, _] = points.dims();
     let device = points.device();
     let mut rotation = eye3(&device).reshape([1, 3, 3]).repeat_dim(0, b); // [B, 3, 3]
@@ -312,7 +351,8 @@ pub fn gauss_newton(
     let bu = bearing.clone().narrow(2, 0, 1); // [B, T, 1]
     let bv = bearing.narrow(2, 1, 1); // [B, T, 1]
     let eye6 = eye(6, &device).reshape([1, 6, 6]); // [1, 6, 6]
-    for _ in 0..iterations {
+    for i in 0..iterations {
+        let robust_scale = scale_at(i);
         let p = points.clone().matmul(rotation.clone().swap_dims(1, 2))
             + translation.clone().reshape([b, 1, 3]); // [B, T, 3]
         let z_raw = p.clone().narrow(2, 2, 1); // [B, T, 1]
@@ -531,7 +571,7 @@ mod tests {
         let points = Tensor::<1>::from_floats(pts.as_slice(), &device).reshape([1, 30, 3]);
         let bearing = Tensor::<1>::from_floats(brg.as_slice(), &device).reshape([1, 30, 2]);
         let weights = Tensor::<3>::ones([1, 30, 1], &device);
-        let (r, t) = gauss_newton(points, bearing, weights, 10, 0.05, 0.05);
+        let (r, t) = gauss_newton(points, bearing, weights, 10, [0.0, 0.05], 0.05);
         let r: Vec<f32> = r.into_data().try_to_vec().unwrap();
         let t = v(t);
         for i in 0..3 {
@@ -553,7 +593,9 @@ mod tests {
             grid: [3, 4],
             temperature: 0.01,
             iterations: 10,
+            eval_iterations: 0,
             robust_scale: 0.05,
+            robust_scale_start: 0.0,
             hidden: 4,
             min_depth_m: 0.05,
             match_window: 0,
@@ -614,6 +656,33 @@ mod tests {
                 assert!((*a as f64 - b).abs() < 1e-2, "{quat:?}");
             }
         }
+    }
+
+    /// Inference runs the solver's `eval_iterations` (the preset's 128 against 8 in training);
+    /// 0 keeps `iterations`; other heads are untouched.
+    #[test]
+    fn inference_runs_the_eval_iterations() {
+        let cfg = crate::ModelConfig::cpu_xfeat();
+        let crate::HeadConfig::Correspondence(train) = &cfg.head else {
+            panic!("cpu_xfeat has the correspondence head");
+        };
+        assert_eq!((train.iterations, train.eval_iterations), (8, 128));
+        let crate::HeadConfig::Correspondence(infer) = cfg.for_inference().head else {
+            panic!("still the correspondence head");
+        };
+        assert_eq!(infer.iterations, 128);
+        let plain = CorrespondenceConfig {
+            eval_iterations: 0,
+            ..CorrespondenceConfig::cpu()
+        };
+        assert_eq!(plain.for_inference(), plain);
+        let other = crate::ModelConfig::cpu();
+        assert_eq!(other.for_inference(), other);
+        let head = CorrespondenceConfig::cpu()
+            .for_inference()
+            .init(&Device::flex())
+            .unwrap();
+        assert_eq!(head.iterations, 128);
     }
 
     /// On a 3x4 grid, a query cell whose largest entry is NN cell 5 (row 1, column 1) keeps,

@@ -190,6 +190,17 @@ impl ModelConfig {
         }
     }
 
+    /// This config as inference builds it: a correspondence head's solver runs its
+    /// `eval_iterations` ([`CorrespondenceConfig::for_inference`]); every other config as it is.
+    /// A checkpoint loads into either (the steps have no weights).
+    pub fn for_inference(&self) -> Self {
+        let mut c = self.clone();
+        if let HeadConfig::Correspondence(h) = &c.head {
+            c.head = HeadConfig::Correspondence(h.for_inference());
+        }
+        c
+    }
+
     /// The head's input size per token: backbone channels × grid cells, or the token channels.
     pub fn embedding_dim(&self) -> Result<usize, ModelError> {
         if let Some(t) = &self.tokens {

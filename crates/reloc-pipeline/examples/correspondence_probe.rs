@@ -3,7 +3,7 @@
 //! dense descriptors of both at 320x192 pooled to the head's grid, the NN's dataset depth.
 //! Prints the median errors of the NN's pose and of the head's. Usage:
 //! correspondence_probe DATASET PREDICTIONS.json XFEAT.pt [STRIDE] [TEMPERATURE] [GRID_H GRID_W]
-//! (`MATCH_WINDOW=N`: the head's `match_window`)
+//! (`MATCH_WINDOW=N`, `ITERATIONS=N`, `ROBUST_SCALE=S`, `ROBUST_START=S`: the head's settings)
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 use burn::tensor::{Device, Tensor, TensorData};
 use reloc_data::Split;
@@ -29,6 +29,15 @@ fn main() {
     }
     if let Ok(w) = std::env::var("MATCH_WINDOW") {
         cfg.match_window = w.parse().unwrap();
+    }
+    if let Ok(n) = std::env::var("ITERATIONS") {
+        cfg.iterations = n.parse().unwrap();
+    }
+    if let Ok(r) = std::env::var("ROBUST_SCALE") {
+        cfg.robust_scale = r.parse().unwrap();
+    }
+    if let Ok(r) = std::env::var("ROBUST_START") {
+        cfg.robust_scale_start = r.parse().unwrap();
     }
     let head = cfg.init(&device).unwrap();
     let frames: HashMap<&str, &reloc_data::Frame> =

@@ -927,7 +927,8 @@ fn predictor_from_state(
     device: &Device,
 ) -> Result<Predictor, TrainError> {
     let device = device.clone();
-    let mut model = st.config.model.init(&device)?;
+    // The solver's inference steps where the head has them (they have no weights).
+    let mut model = st.config.model.for_inference().init(&device)?;
     load_safetensors(&mut model, dir.join("checkpoint.safetensors"))?;
     Ok(Predictor {
         model: model.fold_batchnorm(),
