@@ -127,7 +127,7 @@ paper3 = {"in": ("6.0 / 18.6", "5.8 / 16.2"), "none": ("-", "-"), "out": ("-", "
 md = [
     "# Ablations on the built-in street (issue 35)",
     "",
-    f"Median translation (m) / rotation (deg) of the 600 test queries of the default demo's world, every model localised from the demo's GeM NN ({nn_t:.2f} m / {nn_r:.1f} deg) against the whole map; the demo's schedule (4 x 400 steps of 16 pairs). Made by `tools/street_ablation.sh` in {int(sys.argv[3])} s.",
+    f"Median translation (m) / rotation (deg) of the 600 test queries of the default demo's world, every model localised from the demo's GeM NN ({nn_t:.2f} m / {nn_r:.1f} deg) against the whole map; the demo's schedule (4 x 400 steps of 16 pairs); the correspondence head localised with its preset's 128 Gauss-Newton steps (`eval_iterations`; 8 in training). Made by `tools/street_ablation.sh` in {int(sys.argv[3])} s.",
     "",
     "## Table 3: training data x head",
     "",
