@@ -45,7 +45,15 @@ fn stages_paragraph(plan: &RunPlan, timings: &[Timing]) -> String {
     } else {
         ""
     };
-    format!("Stages: {world}pose-bias analysis, depth fusion ({}), Out-of-Distribution view synthesis, synthesis check, training (real only, In-Distribution, Out-of-Distribution; the `cpu` preset — torchvision's ImageNet MobileNetV2 frozen, the correlation-volume head — when the weights are here, `cpu-scratch` without them, `paper` with `--paper`; each model's config is in its `train-*/config.json`), localisation of the test set (the pipeline's retrieval — GeM on the ImageNet MobileNetV2, or the weight-free colour histogram without weights — + relative pose) and evaluation. Rows marked *oracle NN, diagnostic* replace retrieval by the map image a perfect retrieval would return (chosen from the test ground truth: the nearest camera centre within the synthesis source rotation limit); they are not a method, they show how much of the error is retrieval and how much regression.\n\n", depth_description(&plan.depth))
+    let preset = match plan.train_preset.as_str() {
+        "cpu-xfeat" => "the `cpu-xfeat` preset — XFeat frozen, the correspondence head, which solves the relative pose from soft matches and the NN's metric depth by Gauss–Newton (8 steps unrolled in training, 128 at localisation)".to_string(),
+        "cpu" => "the `cpu` preset — torchvision's ImageNet MobileNetV2 frozen, the correlation-volume head".to_string(),
+        "cpu-tokens" => "the `cpu-tokens` preset — torchvision's ImageNet MobileNetV2 frozen, spatial tokens into the Transformer".to_string(),
+        "cpu-scratch" => "the `cpu-scratch` preset — no weights, the small network trained from random weights".to_string(),
+        "paper" => "the paper's preset — ResNet-34 fine-tuned".to_string(),
+        other => format!("the `{other}` training config"),
+    };
+    format!("Stages: {world}pose-bias analysis, depth fusion ({}), Out-of-Distribution view synthesis, synthesis check, training (real only, In-Distribution, Out-of-Distribution; {preset}; each model's config is in its `train-*/config.json`), localisation of the test set (the pipeline's retrieval — GeM on the ImageNet MobileNetV2, or the weight-free colour histogram without weights — + relative pose) and evaluation. Rows marked *oracle NN, diagnostic* replace retrieval by the map image a perfect retrieval would return (chosen from the test ground truth: the nearest camera centre within the synthesis source rotation limit); they are not a method, they show how much of the error is retrieval and how much regression.\n\n", depth_description(&plan.depth))
 }
 
 /// The results table (units and recall columns by the scene: metres and 5 m / 0.5 m / 0.25 m
