@@ -62,6 +62,11 @@ fn refinement_recovers_world_poses_with_exact_depth() {
                     ..RefineOptions::new(
                         RefineConfig {
                             detector,
+                            // The precision of rounds 1 and 2. The retry from the row's pose
+                            // (round 3, `a_fallback_is_retried_from_the_rows_own_pose`) refines
+                            // harder queries too (an oracle NN facing another part of the room):
+                            // with it SIFT's median rotation over the refined queries was 0.61°.
+                            retry_from_pose: false,
                             ..RefineConfig::indoor_orb()
                         },
                         MapDepth::Dataset,
