@@ -124,13 +124,14 @@ impl CorrespondenceConfig {
             )));
         }
         let positive = |v: f64| v.is_finite() && v > 0.0;
-        if !positive(self.temperature)
-            || !positive(self.robust_scale)
-            || !positive(self.min_depth_m)
-            || !(self.robust_scale_start.is_finite() && self.robust_scale_start >= 0.0)
+        let start_ok = self.robust_scale_start.is_finite() && self.robust_scale_start >= 0.0;
+        if !(positive(self.temperature)
+            && positive(self.robust_scale)
+            && positive(self.min_depth_m)
+            && start_ok)
         {
             return Err(ModelError::Config(format!(
-                "the correspondence head's temperature, robust_scale and min_depth_m must be positive numbers, got {self:?}"
+                "the correspondence head's temperature, robust_scale and min_depth_m must be positive numbers and robust_scale_start 0 or more, got {self:?}"
             )));
         }
         let d = self.embed_dim;
