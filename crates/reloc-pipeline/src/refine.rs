@@ -698,8 +698,8 @@ impl Refiner {
         loc: &mut [Localized],
         progress: &dyn Progress,
     ) -> Result<RefineTiming> {
-        let mut timing = self.refine_queries(scene, &self.queries, lists, loc, progress)?;
-        timing.query_features_secs += self.query_features_secs;
+        let mut timing = self.solve(scene, lists, loc, progress)?;
+        self.retry(scene, loc, &mut timing, progress)?;
         Ok(timing)
     }
 

@@ -16,10 +16,9 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-#[test]
-fn refinement_recovers_world_poses_with_exact_depth() {
-    let dir = tempfile::tempdir().unwrap();
-    let data = dir.path().join("world");
+/// The built-in room (seed 5, 320x240, 120 map and 16 test frames) written into `dir/world`.
+fn room(dir: &std::path::Path) -> reloc_data::Scene {
+    let data = dir.join("world");
     world::generate(
         &WorldOptions {
             preset: WorldPreset::Room,
@@ -33,7 +32,13 @@ fn refinement_recovers_world_poses_with_exact_depth() {
         &Silent,
     )
     .unwrap();
-    let scene = reloc_data::open(&data).unwrap();
+    reloc_data::open(&data).unwrap()
+}
+
+#[test]
+fn refinement_recovers_world_poses_with_exact_depth() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = room(dir.path());
     let truth: std::collections::HashMap<String, reloc_geometry::Pose> = scene
         .split(reloc_data::Split::Test)
         .map(|f| (f.name.clone(), f.pose))
@@ -194,21 +199,7 @@ fn a_map_without_depth_is_an_error_that_says_what_to_pass() {
 #[test]
 fn a_fallback_is_retried_from_the_rows_own_pose() {
     let dir = tempfile::tempdir().unwrap();
-    let data = dir.path().join("world");
-    world::generate(
-        &WorldOptions {
-            preset: WorldPreset::Room,
-            seed: 5,
-            size: Some((320, 240)),
-            frames: Some((120, 16)),
-            format: reloc_world::OutputFormat::Reloc,
-            overwrite: false,
-        },
-        &data,
-        &Silent,
-    )
-    .unwrap();
-    let scene = reloc_data::open(&data).unwrap();
+    let scene = room(dir.path());
     let map: Vec<reloc_geometry::Pose> = scene
         .split(reloc_data::Split::Train)
         .map(|f| f.pose)
