@@ -211,6 +211,7 @@ mod tests {
             },
             refine: Some(reloc_refine::RefineConfig::indoor()),
             skipped: kinect.then(Vec::new),
+            cpu_replicas: 1,
         }
     }
 

@@ -194,6 +194,7 @@ pub fn plan_for(scene: &Scene, opts: &DatasetRunOptions) -> Result<RunPlan> {
             splat_radius_px: 0,
         },
         train_preset: opts.preset.name().into(),
+        cpu_replicas: crate::train::cpu_replicas(opts.preset.name()),
         epochs,
         steps,
         pool_refresh: None,

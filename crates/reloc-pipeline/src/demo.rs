@@ -101,7 +101,19 @@ pub fn run(
     } else {
         (6, 25)
     };
+    let train_preset: String = if args.paper {
+        "paper"
+    } else if weights.is_some() && xfeat.is_some() {
+        "cpu-xfeat"
+    } else if weights.is_some() {
+        "cpu"
+    } else {
+        "cpu-scratch"
+    }
+    .into();
     let plan = RunPlan {
+        cpu_replicas: crate::train::cpu_replicas(&train_preset),
+        train_preset,
         title: format!("reloc demo: built-in `{}` world", args.preset.name()),
         depth: DepthOptions {
             sparse: SparseSource::Simulate,
@@ -117,16 +129,6 @@ pub fn run(
             short_side: 0,
             splat_radius_px: 0,
         },
-        train_preset: if args.paper {
-            "paper"
-        } else if weights.is_some() && xfeat.is_some() {
-            "cpu-xfeat"
-        } else if weights.is_some() {
-            "cpu"
-        } else {
-            "cpu-scratch"
-        }
-        .into(),
         epochs: Some(epochs),
         steps: Some(steps),
         pool_refresh: (weights.is_some() && !args.paper).then_some(4),

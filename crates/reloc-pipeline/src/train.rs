@@ -72,6 +72,18 @@ impl Default for TrainOptions {
 }
 
 /// The name of a synthesis mode as the command line writes it.
+/// Data-parallel replicas a training preset takes on the CPU by default in `reloc demo` and
+/// `reloc run`: 2 for `cpu-xfeat`, whose correspondence head's many small solver operations
+/// leave a core idle (measured on 2 cores: 11.0 s an epoch of 100 steps against 17.7 s with
+/// one, BENCHMARKS.md), 1 for the others (the `cpu` correlation head: 3.1 s against 2.5 s).
+pub fn cpu_replicas(preset: &str) -> usize {
+    if preset == "cpu-xfeat" {
+        2
+    } else {
+        1
+    }
+}
+
 pub fn synth_mode_name(mode: SynthMode) -> &'static str {
     match mode {
         SynthMode::None => "none",
@@ -331,7 +343,7 @@ pub fn estimate(
     depth_dir: &Path,
     args: &TrainOptions,
     probe_dir: &Path,
-    device: &burn::tensor::Device,
+    placement: &Placement,
 ) -> Result<Estimate> {
     let cfg = config_for(args)?;
     let probe_steps = 5;
@@ -346,14 +358,7 @@ pub fn estimate(
     };
     let clock = StepClock::default();
     let t = std::time::Instant::now();
-    let outcome = run(
-        scene,
-        depth_dir,
-        &probe,
-        probe_dir,
-        &Placement::single(device.clone()),
-        &clock,
-    )?;
+    let outcome = run(scene, depth_dir, &probe, probe_dir, placement, &clock)?;
     let wall = t.elapsed().as_secs_f64();
     let _ = std::fs::remove_dir_all(probe_dir);
     let times = clock.times.into_inner().unwrap_or_default();

@@ -102,13 +102,141 @@ pub fn pooled_features(
     store
 }
 
+/// The content digest of a feature cache file: its key (a [`crate::frozen_features_key`]:
+/// weights, backbone, grid, input size) and the images' sizes and pixels (sha256), fed one
+/// image at a time so that images made in chunks need not all be held.
+pub struct ContentDigest {
+    hash: sha2::Sha256,
+    key: String,
+    images: usize,
+}
+
+impl ContentDigest {
+    pub fn new(key: &str) -> Self {
+        use sha2::Digest;
+        let mut hash = sha2::Sha256::new();
+        hash.update(key.as_bytes());
+        Self {
+            hash,
+            key: key.to_string(),
+            images: 0,
+        }
+    }
+
+    pub fn add(&mut self, image: &RgbImage) {
+        use sha2::Digest;
+        self.hash.update(image.width().to_le_bytes());
+        self.hash.update(image.height().to_le_bytes());
+        self.hash.update(image.as_raw());
+        self.images += 1;
+    }
+
+    /// The cache file of these images in `dir`.
+    pub fn file(self, dir: &std::path::Path) -> CacheFile {
+        use sha2::Digest;
+        let digest: String = self
+            .hash
+            .finalize()
+            .iter()
+            .map(|b| format!("{b:02x}"))
+            .collect();
+        CacheFile {
+            path: dir.join(format!("features-{}.safetensors", &digest[..32])),
+            dir: dir.to_path_buf(),
+            digest,
+            key: self.key,
+            images: self.images,
+        }
+    }
+}
+
+/// One feature cache file (named by a [`ContentDigest`]): read when it is there, written
+/// atomically (a temporary file, then a rename) when it was not.
+pub struct CacheFile {
+    pub path: std::path::PathBuf,
+    dir: std::path::PathBuf,
+    digest: String,
+    key: String,
+    images: usize,
+}
+
+impl CacheFile {
+    fn io(&self, e: &dyn std::fmt::Display) -> crate::TrainError {
+        crate::TrainError::Io {
+            path: self.path.display().to_string(),
+            message: e.to_string(),
+        }
+    }
+
+    /// The stored features, `None` when there is no file; a file that is unreadable, of other
+    /// images (its recorded digest differs) or of another count or shape is an error naming it.
+    pub fn read(&self) -> Result<Option<FeatureStore>, crate::TrainError> {
+        if !self.path.is_file() {
+            return Ok(None);
+        }
+        let bytes = std::fs::read(&self.path).map_err(|e| self.io(&e))?;
+        let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| {
+            self.io(&format!(
+                "not a readable feature cache file ({e}); delete it to rebuild"
+            ))
+        })?;
+        let found = meta.metadata().as_ref().and_then(|m| m.get("content"));
+        if found.map(String::as_str) != Some(self.digest.as_str()) {
+            return Err(self
+                .io(&"not the feature cache of these images (content digest differs); delete it"));
+        }
+        let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| self.io(&e))?;
+        let t = st.tensor("features").map_err(|e| self.io(&e))?;
+        let shape = t.shape().to_vec();
+        if t.dtype() != safetensors::Dtype::F32 || shape.len() != 4 || shape[0] != self.images {
+            return Err(self.io(&format!(
+                "`features` is {:?} {shape:?}, expected F32 [{}, C, gh, gw]",
+                t.dtype(),
+                self.images
+            )));
+        }
+        let data: Vec<f32> = t
+            .data()
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect();
+        Ok(Some(FeatureStore {
+            data,
+            dims: [shape[1], shape[2], shape[3]],
+        }))
+    }
+
+    /// Writes `store` (the features of these images) to the file.
+    pub fn write(&self, store: &FeatureStore) -> Result<(), crate::TrainError> {
+        std::fs::create_dir_all(&self.dir).map_err(|e| crate::TrainError::Io {
+            path: self.dir.display().to_string(),
+            message: e.to_string(),
+        })?;
+        let [c, gh, gw] = store.dims;
+        let bytes: Vec<u8> = store.data.iter().flat_map(|v| v.to_le_bytes()).collect();
+        let view = safetensors::tensor::TensorView::new(
+            safetensors::Dtype::F32,
+            vec![store.len(), c, gh, gw],
+            &bytes,
+        )
+        .map_err(|e| self.io(&e))?;
+        let meta = std::collections::HashMap::from([
+            ("content".to_string(), self.digest.clone()),
+            ("key".to_string(), self.key.clone()),
+        ]);
+        let out =
+            safetensors::serialize([("features", view)], Some(meta)).map_err(|e| self.io(&e))?;
+        reloc_data::reloc_layout::write_atomic(&self.path, &out)?;
+        Ok(())
+    }
+}
+
 /// [`pooled_features`] through a disk cache in `dir`: the file for `key` (a
 /// [`crate::frozen_features_key`]: weights, backbone, grid, input size) and the images' content
-/// (sha256 of their sizes and pixels) is read when it is there, else the features are computed
-/// and written (atomically: a temporary file, then a rename). Real training views are the same
-/// for every model on one dataset and backbone (the demo's three), so they run through the
-/// backbone once. Returns the store and whether it came from disk; an unreadable or foreign
-/// cache file is an error naming it.
+/// ([`ContentDigest`]) is read when it is there, else the features are computed and written.
+/// Real training views are the same for every model on one dataset and backbone (the demo's
+/// three), so they run through the backbone once. Returns the store and whether it came from
+/// disk; an unreadable or foreign cache file is an error naming it.
 pub fn pooled_features_cached(
     dir: &std::path::Path,
     key: &str,
@@ -118,78 +246,16 @@ pub fn pooled_features_cached(
     height: u32,
     device: &Device,
 ) -> Result<(FeatureStore, bool), crate::TrainError> {
-    use sha2::{Digest, Sha256};
-    let io = |p: &std::path::Path, e: &dyn std::fmt::Display| crate::TrainError::Io {
-        path: p.display().to_string(),
-        message: e.to_string(),
-    };
-    let mut hash = Sha256::new();
-    hash.update(key.as_bytes());
+    let mut digest = ContentDigest::new(key);
     for im in images {
-        hash.update(im.width().to_le_bytes());
-        hash.update(im.height().to_le_bytes());
-        hash.update(im.as_raw());
+        digest.add(im);
     }
-    let digest: String = hash.finalize().iter().map(|b| format!("{b:02x}")).collect();
-    let path = dir.join(format!("features-{}.safetensors", &digest[..32]));
-    if path.is_file() {
-        let bytes = std::fs::read(&path).map_err(|e| io(&path, &e))?;
-        let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| {
-            io(
-                &path,
-                &format!("not a readable feature cache file ({e}); delete it to rebuild"),
-            )
-        })?;
-        let found = meta.metadata().as_ref().and_then(|m| m.get("content"));
-        if found.map(String::as_str) != Some(digest.as_str()) {
-            return Err(io(
-                &path,
-                &"not the feature cache of these images (content digest differs); delete it",
-            ));
-        }
-        let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| io(&path, &e))?;
-        let t = st.tensor("features").map_err(|e| io(&path, &e))?;
-        let shape = t.shape().to_vec();
-        if t.dtype() != safetensors::Dtype::F32 || shape.len() != 4 || shape[0] != images.len() {
-            return Err(io(
-                &path,
-                &format!(
-                    "`features` is {:?} {shape:?}, expected F32 [{}, C, gh, gw]",
-                    t.dtype(),
-                    images.len()
-                ),
-            ));
-        }
-        let data: Vec<f32> = t
-            .data()
-            .chunks_exact(4)
-            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-            .collect();
-        return Ok((
-            FeatureStore {
-                data,
-                dims: [shape[1], shape[2], shape[3]],
-            },
-            true,
-        ));
+    let file = digest.file(dir);
+    if let Some(store) = file.read()? {
+        return Ok((store, true));
     }
     let store = pooled_features(model, images, width, height, device);
-    std::fs::create_dir_all(dir).map_err(|e| io(dir, &e))?;
-    let [c, gh, gw] = store.dims;
-    let bytes: Vec<u8> = store.data.iter().flat_map(|v| v.to_le_bytes()).collect();
-    let view = safetensors::tensor::TensorView::new(
-        safetensors::Dtype::F32,
-        vec![store.len(), c, gh, gw],
-        &bytes,
-    )
-    .map_err(|e| io(&path, &e))?;
-    let meta = std::collections::HashMap::from([
-        ("content".to_string(), digest.clone()),
-        ("key".to_string(), key.to_string()),
-    ]);
-    let out =
-        safetensors::serialize([("features", view)], Some(meta)).map_err(|e| io(&path, &e))?;
-    reloc_data::reloc_layout::write_atomic(&path, &out)?;
+    file.write(&store)?;
     Ok((store, false))
 }
 
@@ -213,7 +279,9 @@ pub struct SynthPool {
 /// its own RNG seeded by `(seed, view)`; synthesised in parallel, embedded by `model` at the
 /// network input size `(w, h)`. With `geometry` (a head that reads the NN's depth) every row
 /// carries its view's cell geometry ([`FeatureStore::with_geometry`]; rotated copies, never an
-/// NN, zeros).
+/// NN, zeros). With `feature_cache` (a folder and a [`crate::frozen_features_key`]) the rotated
+/// copies' features go through the disk cache ([`ContentDigest`]): they depend on the views and
+/// the seed only, so the models of one run (the demo's three) embed them once.
 #[allow(clippy::too_many_arguments)] // the pool's inputs; one call site
 pub fn build_pool(
     engine: &SynthEngine,
@@ -223,32 +291,68 @@ pub fn build_pool(
     fill_holes: bool,
     (w, h): (u32, u32),
     geometry: bool,
+    feature_cache: Option<(&std::path::Path, &str)>,
     device: &Device,
-) -> SynthPool {
+) -> Result<SynthPool, crate::TrainError> {
     let views = &engine.views;
     let n = views.len();
     let view_seed =
         |kind: u64, i: usize| reloc_geometry::seed::mix(seed ^ (kind << 56), i as u64 + 1);
-    let mut pool = SynthPool::default();
-    let chunk = 64;
-    for start in (0..n).step_by(chunk) {
-        let ids: Vec<usize> = (start..(start + chunk).min(n)).collect();
-        let rot: Vec<(RgbImage, Pose)> = ids
-            .par_iter()
+    let chunks: Vec<Vec<usize>> = (0..n)
+        .step_by(64)
+        .map(|start| (start..(start + 64).min(n)).collect())
+        .collect();
+    let rotated = |ids: &[usize]| -> Vec<(RgbImage, Pose)> {
+        ids.par_iter()
             .map(|&i| {
                 let v = &views[i];
                 let mut rng = ChaCha8Rng::seed_from_u64(view_seed(1, i));
                 let p = sample_query_rotation(&v.pose, &engine.in_dist, &mut rng);
                 (rotate_view(&v.rgb, &v.camera, &v.pose, &p).0, p)
             })
-            .collect();
-        let imgs: Vec<&RgbImage> = rot.iter().map(|r| &r.0).collect();
-        let mut f = pooled_features(model, &imgs, w, h, device);
-        if geometry {
-            f = f.with_geometry(|_, _| None);
+            .collect()
+    };
+    let mut pool = SynthPool::default();
+    // The rotated copies: from the cache when it holds these images (made once to be
+    // digested: a warp each, cheap beside the backbone), else embedded (and cached).
+    let cache_file = match feature_cache {
+        Some((dir, key)) => {
+            let mut digest = ContentDigest::new(&format!("{key}|rotated copies"));
+            let mut poses = Vec::with_capacity(n);
+            for ids in &chunks {
+                for (im, p) in rotated(ids) {
+                    digest.add(&im);
+                    poses.push(p);
+                }
+            }
+            let file = digest.file(dir);
+            if let Some(store) = file.read()? {
+                pool.query_rotation = poses;
+                pool.query_rotation_features = store;
+                None
+            } else {
+                Some(file)
+            }
         }
-        pool.query_rotation.extend(rot.iter().map(|r| r.1));
-        pool.query_rotation_features.append(f);
+        None => None,
+    };
+    if pool.query_rotation.is_empty() {
+        for ids in &chunks {
+            let rot = rotated(ids);
+            let imgs: Vec<&RgbImage> = rot.iter().map(|r| &r.0).collect();
+            pool.query_rotation_features
+                .append(pooled_features(model, &imgs, w, h, device));
+            pool.query_rotation.extend(rot.iter().map(|r| r.1));
+        }
+        if let Some(file) = &cache_file {
+            file.write(&pool.query_rotation_features)?;
+        }
+    }
+    if geometry {
+        pool.query_rotation_features =
+            std::mem::take(&mut pool.query_rotation_features).with_geometry(|_, _| None);
+    }
+    for ids in &chunks {
         // One synthetic view per id from `make`, holes filled if asked, embedded.
         let synthetic = |kind: u64,
                          make: &(dyn Fn(usize, &mut ChaCha8Rng, &mut WarpBuffers) -> SyntheticView
@@ -291,7 +395,7 @@ pub fn build_pool(
             pool.in_dist_features.append(f);
         }
     }
-    pool
+    Ok(pool)
 }
 
 /// Where a sample's image features come from.
@@ -581,5 +685,83 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("features-"), "{err}");
+    }
+    /// The pool's rotated copies through the cache: the first build writes one file, a second
+    /// build of the same views and seed reads it (no new file) and gives the same poses and
+    /// features as a build without a cache; another seed rotates otherwise, so another file.
+    #[test]
+    fn rotated_copies_go_through_the_feature_cache() {
+        use reloc_geometry::{DepthMap, PinholeCamera};
+        let device = Device::flex();
+        let m = model(&device);
+        let camera = PinholeCamera {
+            width: 64,
+            height: 32,
+            fx: 60.0,
+            fy: 60.0,
+            cx: 31.5,
+            cy: 15.5,
+        };
+        let views: Vec<reloc_synth::TrainingView> = (0..3u8)
+            .map(|i| {
+                let mut pose = Pose::identity();
+                pose.centre_world.x = f64::from(i);
+                reloc_synth::TrainingView {
+                    name: format!("v{i}"),
+                    rgb: image(i + 2),
+                    depth: DepthMap::new(64, 32),
+                    camera,
+                    pose,
+                }
+            })
+            .collect();
+        let engine = SynthEngine::new(
+            views,
+            &nalgebra::Vector3::y(),
+            reloc_synth::InDistConfig::default(),
+            reloc_synth::OodConfig::default(),
+            reloc_synth::SynthConfig::default(),
+        );
+        let dir = tempfile::tempdir().unwrap();
+        let build = |seed: u64, cache: bool| {
+            build_pool(
+                &engine,
+                &m,
+                SynthMode::None,
+                seed,
+                false,
+                (64, 32),
+                true,
+                cache.then_some((dir.path(), "k")),
+                &device,
+            )
+            .unwrap()
+        };
+        let files = || std::fs::read_dir(dir.path()).map_or(0, |d| d.count());
+        let plain = build(5, false);
+        assert_eq!(files(), 0);
+        let first = build(5, true);
+        assert_eq!(files(), 1);
+        let again = build(5, true);
+        assert_eq!(files(), 1, "the second build reads the file");
+        for p in [&first, &again] {
+            assert_eq!(p.query_rotation, plain.query_rotation);
+            assert_eq!(
+                p.query_rotation_features.dims,
+                plain.query_rotation_features.dims
+            );
+            assert_eq!(
+                p.query_rotation_features.data,
+                plain.query_rotation_features.data
+            );
+        }
+        // With the geometry channels (zeros) after the backbone's.
+        assert_eq!(
+            plain.query_rotation_features.dims[0],
+            pooled_features(&m, &[&image(2)], 64, 32, &device).dims[0] + GEOMETRY_CHANNELS
+        );
+        let other = build(6, true);
+        assert_eq!(files(), 2);
+        assert_ne!(other.query_rotation, plain.query_rotation);
     }
 }

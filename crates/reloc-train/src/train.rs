@@ -266,6 +266,13 @@ pub fn train(
         state_path: &state_path,
     };
     let refresh = cfg.pool_refresh_epochs.max(1);
+    // The frozen backbone's cache key: the pools' rotated copies go through the cache too.
+    let cache_key = crate::predict::frozen_features_key(
+        cfg,
+        weights_used.as_ref().map(|u| u.sha256.as_str()),
+        w,
+        h,
+    );
     let mut pool: Option<(usize, crate::cached::SynthPool)> = None;
     for epoch in start_epoch..cfg.epochs {
         if cfg.bn_eval_after_first_drop && epoch == cfg.lr_step_epochs && epoch > 0 {
@@ -298,8 +305,9 @@ pub fn train(
                     cfg.fill_holes,
                     (w, h),
                     geometry,
+                    feature_cache.zip(cache_key.as_deref()),
                     &base_device,
-                ),
+                )?,
             ));
         }
         let (r, sums) = run_epoch(

@@ -172,6 +172,12 @@ impl Commands<'_> {
         if let Some(w) = p.train_weights.as_ref().or(p.imagenet_weights.as_ref()) {
             common.push_str(&format!(" --backbone-weights {}", shell_quote(w)));
         }
+        if p.cpu_replicas > 1 {
+            common.push_str(&format!(
+                " --devices {}",
+                vec!["cpu"; p.cpu_replicas].join(",")
+            ));
+        }
         let mut s = String::new();
         for m in p.models() {
             s.push_str(&format!(

@@ -108,6 +108,15 @@ pub struct RunPlan {
     /// `commands.txt` then carry the flag.
     #[serde(default)]
     pub skipped: Option<Vec<reloc_data::Skipped>>,
+    /// Data-parallel replicas of each model's training on the CPU (`reloc train --devices
+    /// cpu,cpu`; [`crate::train::cpu_replicas`]: 2 for `cpu-xfeat`, 1 otherwise). A run on
+    /// another device trains on that one device ([`run_plan`] sets 1 in `plan.json`).
+    #[serde(default = "one_replica")]
+    pub cpu_replicas: usize,
+}
+
+fn one_replica() -> usize {
+    1
 }
 
 impl RunPlan {
@@ -130,6 +139,20 @@ impl RunPlan {
             resume: true,
             seed: self.seed,
             ..TrainOptions::default()
+        }
+    }
+
+    /// Where each model trains: `cpu_replicas` replicas of `device` when it is the CPU, else
+    /// `device` alone.
+    pub fn placement(&self, device: &burn::tensor::Device) -> reloc_train::Placement {
+        let n = if *device == burn::tensor::Device::flex() {
+            self.cpu_replicas.max(1)
+        } else {
+            1
+        };
+        reloc_train::Placement {
+            devices: vec![device.clone(); n],
+            node: None,
         }
     }
 
@@ -186,7 +209,8 @@ pub fn run_plan(
     mut timings: Vec<Timing>,
 ) -> Result<PathBuf> {
     fs::create_dir_all(out)?;
-    let resolved = resolve_refinement(plan, out, progress);
+    let mut resolved = resolve_refinement(plan, out, progress);
+    resolved.cpu_replicas = resolved.placement(device).devices.len();
     let plan = &resolved;
     let oracle_deg = oracle_max_rotation_deg(scene, plan)?;
     fs::write_json(&out.join("plan.json"), plan)?;
@@ -215,8 +239,14 @@ pub fn run_plan(
         let opts = plan.train_options(model, out);
         let dir = out.join(model.dir_name());
         run_stage(out, model.dir_name(), timings, progress, |_| {
-            let placement = reloc_train::Placement::single(device.clone());
-            let o = train::run(scene, &depth_dir, &opts, &dir, &placement, progress)?;
+            let o = train::run(
+                scene,
+                &depth_dir,
+                &opts,
+                &dir,
+                &plan.placement(device),
+                progress,
+            )?;
             Ok(TrainStage {
                 real_pairs: o.real_pairs,
                 metrics: o.metrics,
@@ -323,7 +353,7 @@ fn confirm_training(
         &out.join("depth"),
         &plan.train_options(Model::Out, out),
         &out.join("probe"),
-        device,
+        &plan.placement(device),
     )?;
     let total = est.total_secs * models.len() as f64;
     let pools = if est.pools > 0 {
