@@ -244,8 +244,9 @@ impl Extractor {
     }
 
     /// The features of `frames` at the refinement size (`short_side`), with the camera at that
-    /// size, in order: images loaded and described in parallel for kornia's detectors; loaded
-    /// in parallel in chunks and described one after another for a network.
+    /// size, in order: images loaded and described in parallel for kornia's detectors; for a
+    /// network, two halves at once, each loaded in parallel in chunks and described one after
+    /// another.
     fn features_of(
         &self,
         frames: &[&Frame],
@@ -269,18 +270,22 @@ impl Extractor {
                 })
                 .collect();
         }
-        let mut out = Vec::with_capacity(frames.len());
-        for chunk in frames.chunks(16) {
-            let loaded: Vec<(RgbImage, PinholeCamera)> = chunk
-                .par_iter()
-                .map(|f| load_rgb(f, short_side))
-                .collect::<Result<_>>()?;
-            for (f, (rgb, camera)) in chunk.iter().zip(loaded) {
-                out.push((one(f, &rgb)?, camera));
-                progress.inc();
+        // A network: two halves at once (one image at a time leaves a core of two mostly
+        // idle), each loaded in parallel in chunks and described one after another.
+        reloc_train::parallel::in_halves(frames, 16, |part| {
+            let mut out = Vec::with_capacity(part.len());
+            for chunk in part.chunks(16) {
+                let loaded: Vec<(RgbImage, PinholeCamera)> = chunk
+                    .par_iter()
+                    .map(|f| load_rgb(f, short_side))
+                    .collect::<Result<_>>()?;
+                for (f, (rgb, camera)) in chunk.iter().zip(loaded) {
+                    out.push((one(f, &rgb)?, camera));
+                    progress.inc();
+                }
             }
-        }
-        Ok(out)
+            Ok(out)
+        })
     }
 }
 

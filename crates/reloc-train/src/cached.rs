@@ -47,6 +47,9 @@ impl FeatureStore {
 
     /// Appends the rows of `other` (of the same row shape).
     pub fn append(&mut self, other: FeatureStore) {
+        if other.is_empty() && !self.is_empty() {
+            return;
+        }
         self.dims = other.dims;
         self.data.extend(other.data);
     }
@@ -86,7 +89,8 @@ impl FeatureStore {
 }
 
 /// Computes [`RelativePoseModel::pool_for_head`] of `images` (resized to `width x height`,
-/// ImageNet-normalised, no jitter) with `model` (an inference snapshot on `device`), in batches.
+/// ImageNet-normalised, no jitter) with `model` (an inference snapshot on `device`), in batches
+/// (two halves at once: [`crate::parallel::in_halves`]).
 pub fn pooled_features(
     model: &RelativePoseModel,
     images: &[&RgbImage],
@@ -94,10 +98,17 @@ pub fn pooled_features(
     height: u32,
     device: &Device,
 ) -> FeatureStore {
+    let parts = crate::parallel::in_halves(images, 32, |part| {
+        let mut store = FeatureStore::default();
+        for chunk in part.chunks(32) {
+            let x = images_to_tensor(chunk, width, height, None, device); // [B, 3, H, W]
+            store.push(model.pool_for_head(model.backbone.features(x))); // [B, C, gh, gw]
+        }
+        Ok::<_, std::convert::Infallible>(vec![store])
+    });
     let mut store = FeatureStore::default();
-    for chunk in images.chunks(32) {
-        let x = images_to_tensor(chunk, width, height, None, device); // [B, 3, H, W]
-        store.push(model.pool_for_head(model.backbone.features(x))); // [B, C, gh, gw]
+    for part in parts.unwrap_or_else(|never| match never {}) {
+        store.append(part);
     }
     store
 }

@@ -31,6 +31,29 @@ use burn_collective::{AllReduceStrategy, CollectiveConfig, PeerId, ReduceOperati
 
 use crate::TrainError;
 
+/// `f` over the two halves of `items` at once (split after a whole number of `align`-sized
+/// batches, so that the batches are those of one pass over all), the outputs in order. A
+/// network's forward pass on one image or batch leaves one of two cores mostly idle (XFeat's
+/// sparse extraction on 640x360 frames: 61 ms an image one at a time, 50 ms two at a time on
+/// 2 cores; BENCHMARKS.md); each answer is the same. With one thread, or one batch, `f` runs
+/// once on all.
+pub fn in_halves<T: Sync, R: Send, E: Send>(
+    items: &[T],
+    align: usize,
+    f: impl Fn(&[T]) -> Result<Vec<R>, E> + Sync,
+) -> Result<Vec<R>, E> {
+    let align = align.max(1);
+    if items.len() <= align || rayon::current_num_threads() < 2 {
+        return f(items);
+    }
+    let mid = ((items.len() / align).div_ceil(2) * align).min(items.len());
+    let (a, b) = items.split_at(mid);
+    let (first, second) = rayon::join(|| f(a), || f(b));
+    let mut out = first?;
+    out.extend(second?);
+    Ok(out)
+}
+
 /// The flex backend of burn-collective's burn version, where gradients are reduced.
 type Staging = burn_flex_collective::Flex;
 
@@ -349,6 +372,45 @@ pub fn bench_all_reduce(floats: usize, peers: usize, iters: usize) -> Result<Vec
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The halves keep whole batches and the order: 100 items in batches of 16 split after 48
+    /// (3 batches | 3 batches and the 4 left), 20 after 16, 16 or fewer not at all; an error
+    /// of either half is the answer.
+    #[test]
+    fn in_halves_keeps_batches_and_order() {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            for (n, first) in [(100usize, 48usize), (20, 16), (16, 16), (5, 5)] {
+                let items: Vec<usize> = (0..n).collect();
+                let calls = std::sync::Mutex::new(Vec::new());
+                let out = in_halves(&items, 16, |part| {
+                    calls.lock().unwrap().push((part[0], part.len()));
+                    Ok::<_, ()>(part.iter().map(|v| v * 2).collect())
+                })
+                .unwrap();
+                assert_eq!(out, items.iter().map(|v| v * 2).collect::<Vec<_>>());
+                let mut calls = calls.into_inner().unwrap();
+                calls.sort_unstable();
+                assert_eq!(calls[0], (0, first), "{n}");
+                if first < n {
+                    assert_eq!(calls[1], (first, n - first), "{n}");
+                } else {
+                    assert_eq!(calls.len(), 1);
+                }
+            }
+            let err = in_halves(&[1, 2, 3, 4], 1, |part| {
+                if part.contains(&4) {
+                    Err("four")
+                } else {
+                    Ok(part.to_vec())
+                }
+            });
+            assert_eq!(err, Err("four"));
+        });
+    }
 
     /// Hand-worked splits: 16 over 2 → 8 + 8; 10 over 3 → 4 + 3 + 3; 3 over 3 → 1 each.
     #[test]

@@ -181,24 +181,31 @@ pub fn descriptors(p: &Predictor, images: &[&RgbImage], batch: usize) -> Vec<Vec
 }
 
 /// Run `f` (`[B, 3, H, W] -> [B, C]`) over `images` in batches of `batch` at `width x height`
-/// and split the output into one row per image.
+/// and split the output into one row per image (the two halves of the batches at once:
+/// [`crate::parallel::in_halves`]).
 fn batched_rows(
     images: &[&RgbImage],
     batch: usize,
     width: u32,
     height: u32,
     device: &Device,
-    f: impl Fn(burn::tensor::Tensor<4>) -> burn::tensor::Tensor<2>,
+    f: impl Fn(burn::tensor::Tensor<4>) -> burn::tensor::Tensor<2> + Sync,
 ) -> Vec<Vec<f32>> {
-    let mut out = Vec::with_capacity(images.len());
-    for chunk in images.chunks(batch.max(1)) {
-        let x = images_to_tensor(chunk, width, height, None, device); // [B, 3, H, W]
-        let d = f(x); // [B, C]
-        let c = d.dims()[1];
-        let v = to_vec(d);
-        out.extend(v.chunks(c.max(1)).map(<[f32]>::to_vec));
+    let rows = crate::parallel::in_halves(images, batch, |part| {
+        let mut out = Vec::with_capacity(part.len());
+        for chunk in part.chunks(batch.max(1)) {
+            let x = images_to_tensor(chunk, width, height, None, device); // [B, 3, H, W]
+            let d = f(x); // [B, C]
+            let c = d.dims()[1];
+            let v = to_vec(d);
+            out.extend(v.chunks(c.max(1)).map(<[f32]>::to_vec));
+        }
+        Ok::<_, std::convert::Infallible>(out)
+    });
+    match rows {
+        Ok(rows) => rows,
+        Err(never) => match never {},
     }
-    out
 }
 
 /// An off-the-shelf retrieval network: a torchvision ResNet (ResNet-50 in the paper's GeM
