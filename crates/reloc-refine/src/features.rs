@@ -321,32 +321,53 @@ fn match_unit_vectors(
     let a = nalgebra::DMatrix::<f32>::from_row_slice(n, len, &da[..n * len]);
     let b = nalgebra::DMatrix::<f32>::from_row_slice(m, len, &db[..m * len]);
     let sim = &a * b.transpose(); // [n, m], column-major
-                                  // Per row: best and second best similarity and the best column; per column: best row.
-    let mut row_best = vec![(f32::NEG_INFINITY, f32::NEG_INFINITY, usize::MAX); n];
-    let mut col_best = vec![(f32::NEG_INFINITY, usize::MAX); m];
-    for (j, col) in sim.column_iter().enumerate() {
-        for (i, &c) in col.iter().enumerate() {
-            let r = &mut row_best[i];
-            if c > r.0 {
-                *r = (c, r.0, j);
-            } else if c > r.1 {
-                r.1 = c;
-            }
-            if c > col_best[j].0 {
-                col_best[j] = (c, i);
-            }
-        }
-    }
+    let (row_best, col_best) = best_of_similarities(sim.as_slice(), n, m);
     let dist = |c: f32| (2.0 - 2.0 * c).max(0.0).sqrt();
     row_best
         .iter()
         .enumerate()
         .filter_map(|(i, &(c1, c2, j))| {
-            let mutual = j != usize::MAX && col_best[j].1 == i;
+            let mutual = j != usize::MAX && col_best[j] == i;
             let distinct = m < 2 || dist(c1) < ratio * dist(c2);
             (mutual && distinct && c1 >= min_cosine).then_some((i, j))
         })
         .collect()
+}
+
+/// Per row of the column-major `[n, m]` similarities `sim`: its best and second-best
+/// similarity and the best column (the first of equals), and per column its best row (the
+/// first of equals); `usize::MAX` where nothing beats −∞. Written without branches in the
+/// inner loops, so that they vectorise (a pair of 1,500-keypoint XFeat images is 2.25 M
+/// similarities: the scan was most of the refinement's matching time).
+fn best_of_similarities(sim: &[f32], n: usize, m: usize) -> (Vec<(f32, f32, usize)>, Vec<usize>) {
+    let (mut best, mut second) = (vec![f32::NEG_INFINITY; n], vec![f32::NEG_INFINITY; n]);
+    let mut arg = vec![usize::MAX; n];
+    let mut col_best = vec![usize::MAX; m];
+    for (j, col) in sim.chunks_exact(n.max(1)).take(m).enumerate() {
+        for (((&c, b1), b2), a) in col
+            .iter()
+            .zip(best.iter_mut())
+            .zip(second.iter_mut())
+            .zip(arg.iter_mut())
+        {
+            // A new best moves the old one to second; otherwise c may be the new second
+            // (second <= best always, so both cases are max(second, min(best, c))).
+            *b2 = b2.max(b1.min(c));
+            *a = if c > *b1 { j } else { *a };
+            *b1 = b1.max(c);
+        }
+        let top = col.iter().fold(f32::NEG_INFINITY, |t, &c| t.max(c));
+        if top > f32::NEG_INFINITY {
+            col_best[j] = col.iter().position(|&c| c == top).unwrap_or(usize::MAX);
+        }
+    }
+    let rows = best
+        .into_iter()
+        .zip(second)
+        .zip(arg)
+        .map(|((b1, b2), a)| (b1, b2, a))
+        .collect();
+    (rows, col_best)
 }
 
 #[cfg(test)]
@@ -357,6 +378,43 @@ mod tests {
         Features {
             keypoints_xy: descs.iter().map(|_| [0.0, 0.0]).collect(),
             descriptors: Descriptors::Orb(descs.to_vec()),
+        }
+    }
+
+    /// The branch-free scan against the plain one it replaced (best, second best and first
+    /// best column per row; first best row per column), on similarities with many ties
+    /// (values on a coarse grid) and on shapes 1x1, 1xM, Nx1 and 37x23.
+    #[test]
+    fn best_of_similarities_equals_the_plain_scan() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        for (n, m) in [(1, 1), (1, 9), (9, 1), (37, 23), (64, 64)] {
+            let sim: Vec<f32> = (0..n * m)
+                .map(|_| f32::from(rng.gen_range(-4i8..=4)) / 4.0)
+                .collect();
+            let mut row_best = vec![(f32::NEG_INFINITY, f32::NEG_INFINITY, usize::MAX); n];
+            let mut col_best = vec![(f32::NEG_INFINITY, usize::MAX); m];
+            for j in 0..m {
+                for i in 0..n {
+                    let c = sim[j * n + i];
+                    let r = &mut row_best[i];
+                    if c > r.0 {
+                        *r = (c, r.0, j);
+                    } else if c > r.1 {
+                        r.1 = c;
+                    }
+                    if c > col_best[j].0 {
+                        col_best[j] = (c, i);
+                    }
+                }
+            }
+            let (rows, cols) = best_of_similarities(&sim, n, m);
+            assert_eq!(rows, row_best, "{n}x{m}");
+            assert_eq!(
+                cols,
+                col_best.iter().map(|c| c.1).collect::<Vec<_>>(),
+                "{n}x{m}"
+            );
         }
     }
 
