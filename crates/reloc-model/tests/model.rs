@@ -705,6 +705,71 @@ fn frozen_backbone_gets_no_gradients() -> TestResult {
 /// bias is written before the GEMMs accumulate onto it). Forward output, and the
 /// gradients of input, weight and bias for the loss `Σ y·r` (r fixed random weights), each
 /// within 1e-4 of the reference relative to its largest magnitude (f32 against f64).
+/// The flex backend's f32 `exp` (vendor/burn-flex, `ops::unary::exp_f32`: a polynomial that
+/// vectorises, not a libm call per element) against f64's `exp`: within 2.5e-7 relative on the
+/// whole normal range (a sweep of 480,000 values, in place and on a transposed view), exactly 1
+/// at 0, subnormal results as the true ones round, 0 below and +inf above the f32 range, NaN
+/// kept; and a softmax over the last axis still sums to 1.
+mod exp_kernel {
+    use burn::tensor::{Device, Tensor, TensorData};
+
+    #[test]
+    fn exp_matches_f64_and_keeps_the_edges() {
+        let device = Device::flex();
+        let xs: Vec<f32> = (0..480_000).map(|i| -87.0 + i as f32 * 0.000_365).collect();
+        let t = Tensor::<2>::from_data(TensorData::new(xs.clone(), [600, 800]), &device);
+        for got in [t.clone().exp(), t.transpose().exp().transpose()] {
+            let got = got.into_data().to_vec::<f32>().unwrap();
+            let worst = xs
+                .iter()
+                .zip(&got)
+                .map(|(&x, &g)| {
+                    let want = f64::from(x).exp();
+                    (f64::from(g) - want).abs() / want
+                })
+                .fold(0.0f64, f64::max);
+            assert!(worst < 2.5e-7, "worst relative error {worst:e}");
+        }
+        let edges = [
+            0.0f32,
+            -0.0,
+            -95.0,
+            -103.0,
+            -104.5,
+            f32::NEG_INFINITY,
+            88.8,
+            f32::INFINITY,
+            f32::NAN,
+        ];
+        let got = Tensor::<1>::from_data(TensorData::new(edges.to_vec(), [edges.len()]), &device)
+            .exp()
+            .into_data()
+            .to_vec::<f32>()
+            .unwrap();
+        assert_eq!(got[0], 1.0);
+        assert_eq!(got[1], 1.0);
+        for (k, x) in [(2, -95.0f64), (3, -103.0)] {
+            let want = x.exp();
+            assert!(
+                got[k] > 0.0
+                    && (f64::from(got[k]) - want).abs() <= 2.0 * f64::from(f32::from_bits(1)),
+                "{x}: {}",
+                got[k]
+            );
+        }
+        assert_eq!(&got[4..8], &[0.0, 0.0, f32::INFINITY, f32::INFINITY]);
+        assert!(got[8].is_nan());
+        let logits =
+            Tensor::<2>::from_data(TensorData::new(xs[..4000].to_vec(), [4, 1000]), &device) * 0.1;
+        let sums = burn::tensor::activation::softmax(logits, 1)
+            .sum_dim(1)
+            .into_data()
+            .to_vec::<f32>()
+            .unwrap();
+        assert!(sums.iter().all(|s| (s - 1.0).abs() < 1e-5), "{sums:?}");
+    }
+}
+
 mod conv_kernels {
     use burn::tensor::ops::ConvOptions;
     use burn::tensor::{Device, Distribution, Tensor};
