@@ -719,7 +719,7 @@ mod exp_kernel {
         let xs: Vec<f32> = (0..480_000).map(|i| -87.0 + i as f32 * 0.000_365).collect();
         let t = Tensor::<2>::from_data(TensorData::new(xs.clone(), [600, 800]), &device);
         for got in [t.clone().exp(), t.transpose().exp().transpose()] {
-            let got = got.into_data().to_vec::<f32>().unwrap();
+            let got = got.into_data().try_to_vec::<f32>().unwrap();
             let worst = xs
                 .iter()
                 .zip(&got)
@@ -744,7 +744,7 @@ mod exp_kernel {
         let got = Tensor::<1>::from_data(TensorData::new(edges.to_vec(), [edges.len()]), &device)
             .exp()
             .into_data()
-            .to_vec::<f32>()
+            .try_to_vec::<f32>()
             .unwrap();
         assert_eq!(got[0], 1.0);
         assert_eq!(got[1], 1.0);
@@ -764,7 +764,7 @@ mod exp_kernel {
         let sums = burn::tensor::activation::softmax(logits, 1)
             .sum_dim(1)
             .into_data()
-            .to_vec::<f32>()
+            .try_to_vec::<f32>()
             .unwrap();
         assert!(sums.iter().all(|s| (s - 1.0).abs() < 1e-5), "{sums:?}");
     }
