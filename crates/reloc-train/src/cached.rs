@@ -560,12 +560,40 @@ mod tests {
         })
     }
 
+    /// An engine of three views of `camera` 1 m apart along x, images from `rgb(i)`, empty
+    /// depth, the default synthesis configs.
+    fn line_of_views(
+        camera: reloc_geometry::PinholeCamera,
+        rgb: impl Fn(u8) -> RgbImage,
+    ) -> SynthEngine {
+        let views: Vec<reloc_synth::TrainingView> = (0..3u8)
+            .map(|i| {
+                let mut pose = Pose::identity();
+                pose.centre_world.x = f64::from(i);
+                reloc_synth::TrainingView {
+                    name: format!("v{i}"),
+                    rgb: rgb(i),
+                    depth: reloc_geometry::DepthMap::new(camera.width, camera.height),
+                    camera,
+                    pose,
+                }
+            })
+            .collect();
+        SynthEngine::new(
+            views,
+            &nalgebra::Vector3::y(),
+            reloc_synth::InDistConfig::default(),
+            reloc_synth::OodConfig::default(),
+            reloc_synth::SynthConfig::default(),
+        )
+    }
+
     /// With `nn_needs_depth` a swapped Out-of-Distribution pair never takes the rotated copy (it
     /// has no depth) as its NN but the real view with its pose; without it some do (the
     /// paper's mixing), so the count below can tell the two apart.
     #[test]
     fn swapped_pairs_take_the_real_view_as_nn_when_the_head_reads_depth() {
-        use reloc_geometry::{DepthMap, PinholeCamera};
+        use reloc_geometry::PinholeCamera;
         let camera = PinholeCamera {
             width: 8,
             height: 6,
@@ -574,26 +602,7 @@ mod tests {
             cx: 3.5,
             cy: 2.5,
         };
-        let views: Vec<reloc_synth::TrainingView> = (0..3)
-            .map(|i| {
-                let mut pose = Pose::identity();
-                pose.centre_world.x = i as f64;
-                reloc_synth::TrainingView {
-                    name: format!("v{i}"),
-                    rgb: RgbImage::new(8, 6),
-                    depth: DepthMap::new(8, 6),
-                    camera,
-                    pose,
-                }
-            })
-            .collect();
-        let engine = SynthEngine::new(
-            views,
-            &nalgebra::Vector3::y(),
-            reloc_synth::InDistConfig::default(),
-            reloc_synth::OodConfig::default(),
-            reloc_synth::SynthConfig::default(),
-        );
+        let engine = line_of_views(camera, |_| RgbImage::new(8, 6));
         let mut rotated = Pose::identity();
         rotated.centre_world.z = 5.0;
         let pool = SynthPool {
@@ -702,7 +711,7 @@ mod tests {
     /// features as a build without a cache; another seed rotates otherwise, so another file.
     #[test]
     fn rotated_copies_go_through_the_feature_cache() {
-        use reloc_geometry::{DepthMap, PinholeCamera};
+        use reloc_geometry::PinholeCamera;
         let device = Device::flex();
         let m = model(&device);
         let camera = PinholeCamera {
@@ -713,26 +722,7 @@ mod tests {
             cx: 31.5,
             cy: 15.5,
         };
-        let views: Vec<reloc_synth::TrainingView> = (0..3u8)
-            .map(|i| {
-                let mut pose = Pose::identity();
-                pose.centre_world.x = f64::from(i);
-                reloc_synth::TrainingView {
-                    name: format!("v{i}"),
-                    rgb: image(i + 2),
-                    depth: DepthMap::new(64, 32),
-                    camera,
-                    pose,
-                }
-            })
-            .collect();
-        let engine = SynthEngine::new(
-            views,
-            &nalgebra::Vector3::y(),
-            reloc_synth::InDistConfig::default(),
-            reloc_synth::OodConfig::default(),
-            reloc_synth::SynthConfig::default(),
-        );
+        let engine = line_of_views(camera, |i| image(i + 2));
         let dir = tempfile::tempdir().unwrap();
         let build = |seed: u64, cache: bool| {
             build_pool(
