@@ -4,6 +4,7 @@
 
 use image::RgbImage;
 use rand::Rng;
+use rayon::prelude::*;
 use reloc_geometry::{quaternion_to_wxyz, relative_pose, translation_to_nn_frame, Pose};
 use reloc_retrieval::{Index, WeightFree};
 use reloc_synth::homography::rotate_view;
@@ -48,13 +49,20 @@ pub fn real_pairs(views: &[TrainingView], index: &Index, cfg: &TrainConfig) -> P
     } else {
         cfg.pairs_top_n + 1 + n / step.max(1)
     };
-    for i in 0..n {
-        let nn: Vec<usize> = index
-            .top_k(index.row(i), k.min(n))
-            .into_iter()
-            .map(|(j, _)| j)
-            .filter(|&j| j != i && !is_val(j))
-            .collect();
+    // Each image's neighbours, in parallel (an exact scan of the index per image: seconds on
+    // one core for the demo's 1,600 views), then the pairs in image order.
+    let lists: Vec<Vec<usize>> = (0..n)
+        .into_par_iter()
+        .map(|i| {
+            index
+                .top_k(index.row(i), k.min(n))
+                .into_iter()
+                .map(|(j, _)| j)
+                .filter(|&j| j != i && !is_val(j))
+                .collect()
+        })
+        .collect();
+    for (i, nn) in lists.into_iter().enumerate() {
         if is_val(i) {
             if let Some(&j) = nn.first() {
                 val.push((i, j));
