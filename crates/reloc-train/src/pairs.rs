@@ -211,3 +211,57 @@ pub fn make_sample(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Hand-worked pairs: five views on a line at x = 0, 1, 3, 7, 20 m whose descriptors are
+    /// unit vectors at 0.1 rad a metre (so the dot product ranks by distance, without ties),
+    /// the top 2 neighbours each, at most 5 m apart (L1), no validation views: 0 → 1, 2;
+    /// 1 → 0, 2; 2 → 1, 0; 3 → 2 (1 is 6 m away); 20 m has no neighbour that near.
+    #[test]
+    fn real_pairs_by_hand() {
+        let camera = reloc_geometry::PinholeCamera {
+            width: 4,
+            height: 3,
+            fx: 4.0,
+            fy: 4.0,
+            cx: 1.5,
+            cy: 1.0,
+        };
+        let xs = [0.0, 1.0, 3.0, 7.0, 20.0];
+        let views: Vec<TrainingView> = xs
+            .iter()
+            .enumerate()
+            .map(|(i, &x)| {
+                let mut pose = Pose::identity();
+                pose.centre_world.x = x;
+                TrainingView {
+                    name: format!("v{i}"),
+                    rgb: RgbImage::new(4, 3),
+                    depth: reloc_geometry::DepthMap::new(4, 3),
+                    camera,
+                    pose,
+                }
+            })
+            .collect();
+        let mut index = Index::new(2, "line");
+        for &x in &xs {
+            let a = 0.1 * x as f32;
+            index.push(&[a.cos(), a.sin()]).unwrap();
+        }
+        let cfg = TrainConfig {
+            pairs_top_n: 2,
+            max_pair_distance_l1_m: 5.0,
+            val_fraction: 0.0,
+            ..TrainConfig::cpu()
+        };
+        let set = real_pairs(&views, &index, &cfg);
+        assert_eq!(
+            set.pairs,
+            vec![(0, 1), (0, 2), (1, 0), (1, 2), (2, 1), (2, 0), (3, 2)]
+        );
+        assert!(set.val.is_empty());
+    }
+}
