@@ -272,7 +272,7 @@ impl Extractor {
         }
         // A network: two halves at once (one image at a time leaves a core of two mostly
         // idle), each loaded in parallel in chunks and described one after another.
-        reloc_train::parallel::in_halves(frames, 16, |part| {
+        reloc_train::parallel::try_in_halves(frames, 16, |part| {
             let mut out = Vec::with_capacity(part.len());
             for chunk in part.chunks(16) {
                 let loaded: Vec<(RgbImage, PinholeCamera)> = chunk

@@ -104,10 +104,10 @@ pub fn pooled_features(
             let x = images_to_tensor(chunk, width, height, None, device); // [B, 3, H, W]
             store.push(model.pool_for_head(model.backbone.features(x))); // [B, C, gh, gw]
         }
-        Ok::<_, std::convert::Infallible>(vec![store])
+        vec![store]
     });
     let mut store = FeatureStore::default();
-    for part in parts.unwrap_or_else(|never| match never {}) {
+    for part in parts {
         store.append(part);
     }
     store

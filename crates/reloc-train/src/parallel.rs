@@ -31,13 +31,15 @@ use burn_collective::{AllReduceStrategy, CollectiveConfig, PeerId, ReduceOperati
 
 use crate::TrainError;
 
+/// [`in_halves`] of a fallible `f`: an error of either half is the answer.
+///
 /// `f` over the two halves of `items` at once (split after a whole number of `align`-sized
 /// batches, so that the batches are those of one pass over all), the outputs in order. A
 /// network's forward pass on one image or batch leaves one of two cores mostly idle (XFeat's
 /// sparse extraction on 640x360 frames: 61 ms an image one at a time, 50 ms two at a time on
 /// 2 cores; BENCHMARKS.md); each answer is the same. With one thread, or one batch, `f` runs
 /// once on all.
-pub fn in_halves<T: Sync, R: Send, E: Send>(
+pub fn try_in_halves<T: Sync, R: Send, E: Send>(
     items: &[T],
     align: usize,
     f: impl Fn(&[T]) -> Result<Vec<R>, E> + Sync,
@@ -52,6 +54,21 @@ pub fn in_halves<T: Sync, R: Send, E: Send>(
     let mut out = first?;
     out.extend(second?);
     Ok(out)
+}
+
+/// `f` over the two halves of `items` at once (split after a whole number of `align`-sized
+/// batches), the outputs in order: [`try_in_halves`] for an `f` that cannot fail.
+pub fn in_halves<T: Sync, R: Send>(
+    items: &[T],
+    align: usize,
+    f: impl Fn(&[T]) -> Vec<R> + Sync,
+) -> Vec<R> {
+    match try_in_halves(items, align, |part| {
+        Ok::<_, std::convert::Infallible>(f(part))
+    }) {
+        Ok(out) => out,
+        Err(never) => match never {},
+    }
 }
 
 /// The flex backend of burn-collective's burn version, where gradients are reduced.
@@ -386,7 +403,7 @@ mod tests {
             for (n, first) in [(100usize, 48usize), (20, 16), (16, 16), (5, 5)] {
                 let items: Vec<usize> = (0..n).collect();
                 let calls = std::sync::Mutex::new(Vec::new());
-                let out = in_halves(&items, 16, |part| {
+                let out = try_in_halves(&items, 16, |part| {
                     calls.lock().unwrap().push((part[0], part.len()));
                     Ok::<_, ()>(part.iter().map(|v| v * 2).collect())
                 })
@@ -401,7 +418,7 @@ mod tests {
                     assert_eq!(calls.len(), 1);
                 }
             }
-            let err = in_halves(&[1, 2, 3, 4], 1, |part| {
+            let err = try_in_halves(&[1, 2, 3, 4], 1, |part| {
                 if part.contains(&4) {
                     Err("four")
                 } else {

@@ -191,7 +191,7 @@ fn batched_rows(
     device: &Device,
     f: impl Fn(burn::tensor::Tensor<4>) -> burn::tensor::Tensor<2> + Sync,
 ) -> Vec<Vec<f32>> {
-    let rows = crate::parallel::in_halves(images, batch, |part| {
+    crate::parallel::in_halves(images, batch, |part| {
         let mut out = Vec::with_capacity(part.len());
         for chunk in part.chunks(batch.max(1)) {
             let x = images_to_tensor(chunk, width, height, None, device); // [B, 3, H, W]
@@ -200,12 +200,8 @@ fn batched_rows(
             let v = to_vec(d);
             out.extend(v.chunks(c.max(1)).map(<[f32]>::to_vec));
         }
-        Ok::<_, std::convert::Infallible>(out)
-    });
-    match rows {
-        Ok(rows) => rows,
-        Err(never) => match never {},
-    }
+        out
+    })
 }
 
 /// An off-the-shelf retrieval network: a torchvision ResNet (ResNet-50 in the paper's GeM
