@@ -244,7 +244,7 @@ pub fn distance(a: &Features, i: usize, b: &Features, j: usize) -> Option<f32> {
             Some(kornia_imgproc::features::hamming_distance(&da[i], &db[j]) as f32)
         }
         (Descriptors::Sift(da), Descriptors::Sift(db)) => Some(
-            kornia_imgproc::features::l2_sq(
+            l2_sq(
                 &da[i * SIFT_LEN..(i + 1) * SIFT_LEN],
                 &db[j * SIFT_LEN..(j + 1) * SIFT_LEN],
             )
@@ -283,20 +283,7 @@ pub fn match_mutual(
                 Some(ratio),
             )
         }
-        (Descriptors::Sift(da), Descriptors::Sift(db)) => {
-            kornia_imgproc::features::sift_match_descriptors(
-                da,
-                da.len() / SIFT_LEN,
-                db,
-                db.len() / SIFT_LEN,
-                ratio,
-                true,
-            )
-            .into_iter()
-            .filter(|m| m[0] >= 0 && m[1] >= 0)
-            .map(|m| (m[0] as usize, m[1] as usize))
-            .collect()
-        }
+        (Descriptors::Sift(da), Descriptors::Sift(db)) => match_l2(da, db, SIFT_LEN, ratio),
         (Descriptors::Xfeat(da), Descriptors::Xfeat(db)) => {
             match_unit_vectors(da, db, XFEAT_LEN, ratio, min_cosine)
         }
@@ -330,6 +317,63 @@ fn match_unit_vectors(
             let mutual = j != usize::MAX && col_best[j] == i;
             let distinct = m < 2 || dist(c1) < ratio * dist(c2);
             (mutual && distinct && c1 >= min_cosine).then_some((i, j))
+        })
+        .collect()
+}
+
+/// Squared L2 distance of two equally long descriptors, in eight independent lanes (so that it
+/// vectorises; a single running sum cannot be reordered by the compiler).
+fn l2_sq(a: &[f32], b: &[f32]) -> f32 {
+    let mut lanes = [0f32; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let tail: f32 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, y)| (x - y) * (x - y))
+        .sum();
+    for (x, y) in ca.zip(cb) {
+        for k in 0..8 {
+            let d = x[k] - y[k];
+            lanes[k] += d * d;
+        }
+    }
+    lanes.iter().sum::<f32>() + tail
+}
+
+/// Mutual nearest neighbours by squared L2 distance (`[N * len]`, `[M * len]`, SIFT's 128-d
+/// descriptors), with Lowe's ratio on the distances; in `a`'s order. The semantics of kornia's
+/// brute-force SIFT matcher (squared distances, `d1² < ratio² · d2²`, a lone candidate kept,
+/// the first of equals), computed from one matrix product, `‖a‖² + ‖b‖² − 2 a·b`: kornia's
+/// scan sums each distance with `f32::mul_add`, which without a compile-time FMA target is a
+/// call to the software `fmaf` per term, and was ~45% of a weight-free quick demo's time.
+fn match_l2(da: &[f32], db: &[f32], len: usize, ratio: f32) -> Vec<(usize, usize)> {
+    let (n, m) = (da.len() / len, db.len() / len);
+    if n == 0 || m == 0 {
+        return Vec::new();
+    }
+    let a = nalgebra::DMatrix::<f32>::from_row_slice(n, len, &da[..n * len]);
+    let b = nalgebra::DMatrix::<f32>::from_row_slice(m, len, &db[..m * len]);
+    let norm = |x: &[f32]| x.iter().map(|v| v * v).sum::<f32>();
+    let na: Vec<f32> = da[..n * len].chunks_exact(len).map(norm).collect();
+    let nb: Vec<f32> = db[..m * len].chunks_exact(len).map(norm).collect();
+    let mut neg_d2 = &a * b.transpose(); // [n, m], column-major: a·b, then −‖a − b‖²
+    for (j, col) in neg_d2.as_mut_slice().chunks_exact_mut(n).enumerate() {
+        for (v, &ni) in col.iter_mut().zip(&na) {
+            *v = -(ni + nb[j] - 2.0 * *v).max(0.0);
+        }
+    }
+    let (row_best, col_best) = best_of_similarities(neg_d2.as_slice(), n, m);
+    let ratio2 = ratio * ratio;
+    row_best
+        .iter()
+        .enumerate()
+        .filter_map(|(i, &(c1, c2, j))| {
+            let (d1, d2) = (-c1, -c2);
+            let mutual = j != usize::MAX && col_best[j] == i;
+            // A second best of +∞ (one candidate) keeps the match; ratio ≥ 1 turns the test off.
+            let distinct = ratio2 >= 1.0 || d2 == f32::INFINITY || d1 < ratio2 * d2;
+            (mutual && distinct).then_some((i, j))
         })
         .collect()
 }
@@ -379,6 +423,66 @@ mod tests {
             keypoints_xy: descs.iter().map(|_| [0.0, 0.0]).collect(),
             descriptors: Descriptors::Orb(descs.to_vec()),
         }
+    }
+
+    /// The SIFT matcher against kornia's brute-force scan it replaced, on shapes 1x1, 1xM,
+    /// Nx1 and larger, with true matches, exact copies, many ties and the ratio test off.
+    #[test]
+    fn sift_matching_equals_kornias_scan() {
+        // SIFT descriptors are integers in 0..=255 (kornia rounds and saturates them), so
+        // every distance is an exact integer in f32 either way: the same pairs, ties included.
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let desc = |rng: &mut rand_chacha::ChaCha8Rng, n: usize, hi: u8| -> Vec<f32> {
+            (0..n * SIFT_LEN)
+                .map(|_| f32::from(rng.gen_range(0..=hi)))
+                .collect()
+        };
+        for (n, m, hi, ratio) in [
+            (1, 1, 255, 0.85),
+            (1, 7, 255, 0.85),
+            (7, 1, 255, 0.85),
+            (60, 45, 3, 0.85), // few values: many ties
+            (300, 280, 255, 0.85),
+            (300, 280, 255, 0.95),
+            (40, 40, 255, 1.0),
+        ] {
+            let (da, mut db) = (desc(&mut rng, n, hi), desc(&mut rng, m, hi));
+            // Half of `db` noisy copies of `da`'s rows (true matches), a few of them exact
+            // (distance 0, the best possible).
+            for k in 0..m.min(n) / 2 {
+                let src = (2 * k) % n;
+                for t in 0..SIFT_LEN {
+                    let noise = if k < 5 { 0 } else { rng.gen_range(-3i16..=3) };
+                    db[k * SIFT_LEN + t] =
+                        (da[src * SIFT_LEN + t] as i16 + noise).clamp(0, 255) as f32;
+                }
+            }
+            let want: Vec<(usize, usize)> =
+                kornia_imgproc::features::sift_match_descriptors(&da, n, &db, m, ratio, true)
+                    .into_iter()
+                    .map(|p| (p[0] as usize, p[1] as usize))
+                    .collect();
+            assert_eq!(match_l2(&da, &db, SIFT_LEN, ratio), want, "{n}x{m} hi {hi}");
+            if n == 300 {
+                assert!(
+                    want.len() > 100,
+                    "{} matches: the case proves little",
+                    want.len()
+                );
+            }
+        }
+        assert!(match_l2(&[], &desc(&mut rng, 3, 9), SIFT_LEN, 0.8).is_empty());
+    }
+
+    #[test]
+    fn l2_sq_by_hand() {
+        // 130 values (16 lanes of 8 and a tail of 2): differences 1 everywhere, 3 at the end.
+        let a = vec![2.0f32; 130];
+        let mut b = vec![1.0f32; 130];
+        b[129] = -1.0;
+        assert_eq!(l2_sq(&a, &b), 129.0 + 9.0);
+        assert_eq!(l2_sq(&[], &[]), 0.0);
     }
 
     /// The branch-free scan against the plain one it replaced (best, second best and first
