@@ -13,7 +13,8 @@ pub struct DemoArgs {
     /// Built-in world: `street` (Cambridge Street bias) or `room` (7-Scenes-like).
     #[arg(long = "world", value_enum, default_value_t = WorldPreset::Street)]
     pub preset: WorldPreset,
-    /// Smoke-test size: tiny images and few frames (about a minute after the build).
+    /// Smoke-test size: tiny images and few frames, the refinement at most 256 keypoints an
+    /// image (about a minute after the build).
     #[arg(long, conflicts_with = "paper")]
     pub quick: bool,
     /// The paper's sizes (for a GPU): full-size images and frame counts.

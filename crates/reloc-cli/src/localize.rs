@@ -85,8 +85,10 @@ pub struct MapArgs {
     /// Seed of every random choice: the same seed gives the same output.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Geometric refinement of every answer (beyond the paper): `pnp` matches ORB features of
-    /// the query with its top-K retrieved map images, lifts them to 3-D with the map's metric
+    /// Geometric refinement of every answer (beyond the paper): `pnp` matches local features of
+    /// the query (the scene preset's: XFeat outdoors, XFeat + LighterGlue indoors, SIFT or ORB
+    /// where their weights are not found; `--refine-features`) with its top-K retrieved map
+    /// images, lifts them to 3-D with the map's metric
     /// depth and solves PnP + RANSAC with a Levenberg-Marquardt finish; the answer falls back to
     /// the regressed pose (or the NN's, without a model) when too few matches agree. Each
     /// prediction says which (`refine.status`) and why.

@@ -48,7 +48,7 @@ pub struct RunArgs {
     /// Also train the MLP head of the ablation (paper Table 3).
     #[arg(long)]
     pub mlp: bool,
-    /// Smoke-test sizes (2 epochs of 4 steps).
+    /// Smoke-test sizes (2 epochs of 4 steps; the refinement at most 256 keypoints an image).
     #[arg(long)]
     pub quick: bool,
     /// Run even when the training estimate is above `--confirm-above-hours`.

@@ -391,6 +391,9 @@ fn localize_killed_and_rerun_is_identical() {
                 "histogram",
                 "--refine",
                 "pnp",
+                // SIFT: the same on every machine (no weights), and light enough for four runs.
+                "--refine-features",
+                "sift",
                 "--out",
             ],
             out,

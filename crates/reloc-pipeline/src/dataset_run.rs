@@ -74,7 +74,8 @@ pub struct DatasetRunOptions {
     pub imagenet_weights: Option<PathBuf>,
     /// XFeat's `xfeat.pt` (found by the caller) for the `cpu-xfeat` preset.
     pub xfeat_weights: Option<PathBuf>,
-    /// Smoke-test sizes: 2 epochs of 4 steps.
+    /// Smoke-test sizes: 2 epochs of 4 steps, the refinement's keypoints capped
+    /// ([`reloc_refine::RefineConfig::smoke`]).
     pub quick: bool,
     /// Run even when the training estimate exceeds `confirm_above_secs`.
     pub yes: bool,
@@ -212,9 +213,16 @@ pub fn plan_for(scene: &Scene, opts: &DatasetRunOptions) -> Result<RunPlan> {
             yes: opts.yes,
         }),
         reader: opts.reader,
-        refine: Some(reloc_refine::RefineConfig {
-            seed: opts.seed,
-            ..crate::refine::config_for(scene, opts.scene_preset)?
+        refine: Some({
+            let cfg = reloc_refine::RefineConfig {
+                seed: opts.seed,
+                ..crate::refine::config_for(scene, opts.scene_preset)?
+            };
+            if opts.quick {
+                cfg.smoke()
+            } else {
+                cfg
+            }
         }),
         skipped: None,
     })

@@ -148,7 +148,8 @@ pub fn run(
 
 /// The demo's refinement: the scene's preset; the weight-free variant (no ImageNet weights, not
 /// `--paper`) takes the preset's non-learned fallback (SIFT outdoors, ORB indoors), so that it
-/// reads no weights at all and gives the same answer on every machine.
+/// reads no weights at all and gives the same answer on every machine. `--quick` caps the
+/// keypoints ([`reloc_refine::RefineConfig::smoke`]).
 fn demo_refine_config(
     scene: &reloc_data::Scene,
     args: &DemoOptions,
@@ -157,9 +158,10 @@ fn demo_refine_config(
         seed: args.seed,
         ..crate::refine::config_for(scene, None)?
     };
-    Ok(if args.imagenet_weights.is_none() && !args.paper {
+    let cfg = if args.imagenet_weights.is_none() && !args.paper {
         preset.fallen_back().unwrap_or(preset)
     } else {
         preset
-    })
+    };
+    Ok(if args.quick { cfg.smoke() } else { cfg })
 }

@@ -111,6 +111,9 @@ pub struct RefineConfig {
     pub seed: u64,
 }
 
+/// Keypoints an image at most in [`RefineConfig::smoke`].
+pub const SMOKE_KEYPOINTS: usize = 256;
+
 impl Default for RefineConfig {
     fn default() -> Self {
         Self::indoor()
@@ -200,6 +203,18 @@ impl RefineConfig {
             fallback_detector: None,
             ..self.clone()
         })
+    }
+
+    /// Smoke-test sizes (`reloc run --quick`, `reloc demo --quick`): at most
+    /// [`SMOKE_KEYPOINTS`] keypoints an image and for the learned matcher, everything else
+    /// as set. The quick runs' images are tiny (64x48 to 128x96), upscaled for the features:
+    /// LighterGlue on its 1,024 best keypoints was most of a quick indoor run.
+    pub fn smoke(self) -> Self {
+        Self {
+            max_features: self.max_features.min(SMOKE_KEYPOINTS),
+            matcher_max_keypoints: self.matcher_max_keypoints.min(SMOKE_KEYPOINTS),
+            ..self
+        }
     }
 
     /// Whether round 2 matches guided by round 1's pose: with a radius and nearest-neighbour
@@ -739,6 +754,30 @@ mod tests {
         // Fewer within the limit than asked: then by rotation (40° before 90°).
         assert_eq!(pose_neighbours(&q, &map, 4, 30.0), vec![0, 2, 1, 3]);
         assert!(pose_neighbours(&q, &[], 3, 30.0).is_empty());
+    }
+
+    #[test]
+    fn smoke_caps_only_the_keypoints() {
+        let indoor = RefineConfig::indoor();
+        let smoke = indoor.clone().smoke();
+        assert_eq!(
+            (smoke.max_features, smoke.matcher_max_keypoints),
+            (256, 256)
+        );
+        assert_eq!(
+            RefineConfig {
+                max_features: 2000,
+                matcher_max_keypoints: 1024,
+                ..smoke.clone()
+            },
+            indoor
+        );
+        // Below the cap: kept.
+        let small = RefineConfig {
+            max_features: 100,
+            ..RefineConfig::outdoor()
+        };
+        assert_eq!(small.clone().smoke().max_features, 100);
     }
 
     #[test]
