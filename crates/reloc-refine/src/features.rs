@@ -291,6 +291,22 @@ pub fn match_mutual(
     }
 }
 
+/// The `[n, m]` (column-major) dot products of the rows of `da` (`[n * len]`) with those of
+/// `db` (`[m * len]`), one matrix product; `None` when either has no row.
+fn dot_products(
+    da: &[f32],
+    db: &[f32],
+    len: usize,
+) -> Option<(nalgebra::DMatrix<f32>, usize, usize)> {
+    let (n, m) = (da.len() / len, db.len() / len);
+    if n == 0 || m == 0 {
+        return None;
+    }
+    let a = nalgebra::DMatrix::<f32>::from_row_slice(n, len, &da[..n * len]);
+    let b = nalgebra::DMatrix::<f32>::from_row_slice(m, len, &db[..m * len]);
+    Some((&a * b.transpose(), n, m))
+}
+
 /// Mutual nearest neighbours of unit vectors (`[N * len]`, `[M * len]`) by cosine similarity
 /// (one matrix product), with Lowe's ratio on their L2 distances `√(2 − 2·cos)` and a least
 /// similarity; in `a`'s order.
@@ -301,13 +317,9 @@ fn match_unit_vectors(
     ratio: f32,
     min_cosine: f32,
 ) -> Vec<(usize, usize)> {
-    let (n, m) = (da.len() / len, db.len() / len);
-    if n == 0 || m == 0 {
+    let Some((sim, n, m)) = dot_products(da, db, len) else {
         return Vec::new();
-    }
-    let a = nalgebra::DMatrix::<f32>::from_row_slice(n, len, &da[..n * len]);
-    let b = nalgebra::DMatrix::<f32>::from_row_slice(m, len, &db[..m * len]);
-    let sim = &a * b.transpose(); // [n, m], column-major
+    };
     let (row_best, col_best) = best_of_similarities(sim.as_slice(), n, m);
     let dist = |c: f32| (2.0 - 2.0 * c).max(0.0).sqrt();
     row_best
@@ -348,16 +360,13 @@ fn l2_sq(a: &[f32], b: &[f32]) -> f32 {
 /// scan sums each distance with `f32::mul_add`, which without a compile-time FMA target is a
 /// call to the software `fmaf` per term, and was ~45% of a weight-free quick demo's time.
 fn match_l2(da: &[f32], db: &[f32], len: usize, ratio: f32) -> Vec<(usize, usize)> {
-    let (n, m) = (da.len() / len, db.len() / len);
-    if n == 0 || m == 0 {
+    let Some((mut neg_d2, n, m)) = dot_products(da, db, len) else {
         return Vec::new();
-    }
-    let a = nalgebra::DMatrix::<f32>::from_row_slice(n, len, &da[..n * len]);
-    let b = nalgebra::DMatrix::<f32>::from_row_slice(m, len, &db[..m * len]);
+    };
     let norm = |x: &[f32]| x.iter().map(|v| v * v).sum::<f32>();
     let na: Vec<f32> = da[..n * len].chunks_exact(len).map(norm).collect();
     let nb: Vec<f32> = db[..m * len].chunks_exact(len).map(norm).collect();
-    let mut neg_d2 = &a * b.transpose(); // [n, m], column-major: a·b, then −‖a − b‖²
+    // a·b, then −‖a − b‖²
     for (j, col) in neg_d2.as_mut_slice().chunks_exact_mut(n).enumerate() {
         for (v, &ni) in col.iter_mut().zip(&na) {
             *v = -(ni + nb[j] - 2.0 * *v).max(0.0);
