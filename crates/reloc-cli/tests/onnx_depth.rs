@@ -1,5 +1,6 @@
-//! `reloc depth --dense onnx:MODEL`: with the `onnx` feature, a tiny ONNX model made by
-//! reloc-depth itself runs as the dense prior of every frame; without it, a clear error.
+//! `reloc depth --dense onnx:MODEL`: a tiny ONNX model made by reloc-depth itself runs as the
+//! dense prior of every frame, and a file that is not ONNX is refused by name. (The test build
+//! has the `onnx` feature: reloc-cli's dev-dependencies turn it on.)
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers may panic
 
@@ -17,10 +18,7 @@ fn depth_with_an_onnx_prior() {
     assert!(out.status.success());
     let depth = dir.path().join("depth");
     let model = dir.path().join("mean.onnx");
-    #[cfg(feature = "onnx")]
     std::fs::write(&model, reloc_depth::onnx::channel_mean_model(36, 64)).unwrap();
-    #[cfg(not(feature = "onnx"))]
-    std::fs::write(&model, b"unused").unwrap();
     let spec = format!("onnx:{}:64x36", model.display());
     let out = reloc(&[
         "depth",
@@ -34,35 +32,29 @@ fn depth_with_an_onnx_prior() {
         depth.to_str().unwrap(),
     ]);
     let err = String::from_utf8_lossy(&out.stderr);
-    if cfg!(feature = "onnx") {
-        assert!(out.status.success(), "{err}");
-        let set: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(depth.join("depth.json")).unwrap())
-                .unwrap();
-        assert_eq!(
-            set["frames"].as_array().unwrap().len(),
-            8,
-            "4 sequences x 2 frames"
-        );
-        assert!(set["dense"].as_str().unwrap().starts_with("onnx:"));
-        // A file that is not ONNX: the error names it.
-        let junk = dir.path().join("junk.onnx");
-        std::fs::write(&junk, b"\xff\xfe not protobuf").unwrap();
-        let out = reloc(&[
-            "depth",
-            "--dataset",
-            w,
-            "--sparse",
-            "simulate",
-            "--dense",
-            &format!("onnx:{}", junk.display()),
-            "--out",
-            dir.path().join("d2").to_str().unwrap(),
-        ]);
-        assert!(!out.status.success());
-        assert!(String::from_utf8_lossy(&out.stderr).contains("junk.onnx"));
-    } else {
-        assert!(!out.status.success());
-        assert!(err.contains("`onnx` feature"), "{err}");
-    }
+    assert!(out.status.success(), "{err}");
+    let set: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(depth.join("depth.json")).unwrap()).unwrap();
+    assert_eq!(
+        set["frames"].as_array().unwrap().len(),
+        8,
+        "4 sequences x 2 frames"
+    );
+    assert!(set["dense"].as_str().unwrap().starts_with("onnx:"));
+    // A file that is not ONNX: the error names it.
+    let junk = dir.path().join("junk.onnx");
+    std::fs::write(&junk, b"\xff\xfe not protobuf").unwrap();
+    let out = reloc(&[
+        "depth",
+        "--dataset",
+        w,
+        "--sparse",
+        "simulate",
+        "--dense",
+        &format!("onnx:{}", junk.display()),
+        "--out",
+        dir.path().join("d2").to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("junk.onnx"));
 }

@@ -1,9 +1,9 @@
 //! `reloc train --device wgpu` and `reloc localize --device wgpu` end to end on a tiny built-in
-//! world (issue 13), with `--features wgpu`, on whatever adapter wgpu finds (Mesa's lavapipe on
-//! these machines; `.ci/run` installs it): training runs and saves a model, and localising with
-//! it on wgpu gives the CPU backend's predictions.
-
-#![cfg(feature = "wgpu")]
+//! world (issue 13), on whatever adapter wgpu finds (Mesa's lavapipe on these machines;
+//! `.ci/run` installs it): training runs and saves a model, and localising with it on wgpu
+//! gives the CPU backend's predictions. The test build's `reloc` has the wgpu backend
+//! (reloc-cli's dev-dependencies); the test needs an adapter, so it is ignored by default:
+//! `cargo test --workspace -- --ignored wgpu`.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests may panic
 
 mod common;
@@ -32,6 +32,7 @@ fn poses(path: &std::path::Path) -> Vec<(String, Vec<f64>)> {
 }
 
 #[test]
+#[ignore = "needs a GPU adapter (Vulkan, Metal, DX12; Mesa's lavapipe will do): cargo test --workspace -- --ignored wgpu"]
 fn train_and_localize_on_wgpu_match_the_cpu() {
     let dir = tempfile::tempdir().unwrap();
     let p = |s: &str| dir.path().join(s).to_str().unwrap().to_string();

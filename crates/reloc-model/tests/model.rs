@@ -1283,7 +1283,8 @@ mod conv_kernels {
     }
 }
 
-/// The GPU path proven without a GPU (issue 13): with `--features wgpu`, burn's wgpu backend on
+/// The GPU path proven without a GPU (issue 13): with `--features wgpu` (on in `cargo test
+/// --workspace`, through reloc-cli's dev-dependencies; run with `-- --ignored wgpu`), burn's wgpu backend on
 /// whatever adapter wgpu finds — on these machines Mesa's lavapipe, a CPU Vulkan driver
 /// (`apt-get install mesa-vulkan-drivers`; `.ci/run` installs it) — must give the CPU
 /// backend's numbers: the imported torchvision backbones' features, the head's forward and one
@@ -1312,6 +1313,7 @@ mod wgpu {
     }
 
     #[test]
+    #[ignore = "needs a GPU adapter (Vulkan, Metal, DX12; Mesa's lavapipe will do): cargo test --workspace -- --ignored wgpu"]
     fn imported_backbones_on_wgpu_match_the_cpu() -> TestResult {
         let gpu = wgpu();
         for (config, weights, io, input_name) in [
@@ -1343,6 +1345,7 @@ mod wgpu {
     }
 
     #[test]
+    #[ignore = "needs a GPU adapter (Vulkan, Metal, DX12; Mesa's lavapipe will do): cargo test --workspace -- --ignored wgpu"]
     fn the_head_and_one_adam_step_on_wgpu_match_the_cpu() -> TestResult {
         let cpu = Device::flex().autodiff();
         cpu.seed(7);
