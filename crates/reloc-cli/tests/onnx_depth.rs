@@ -19,18 +19,21 @@ fn depth_with_an_onnx_prior() {
     let depth = dir.path().join("depth");
     let model = dir.path().join("mean.onnx");
     std::fs::write(&model, reloc_depth::onnx::channel_mean_model(36, 64)).unwrap();
-    let spec = format!("onnx:{}:64x36", model.display());
-    let out = reloc(&[
-        "depth",
-        "--dataset",
-        w,
-        "--sparse",
-        "simulate",
-        "--dense",
-        &spec,
-        "--out",
-        depth.to_str().unwrap(),
-    ]);
+    // `reloc depth` on the world with the dense prior `spec`, into `out`.
+    let depth_with = |spec: &str, out: &std::path::Path| {
+        reloc(&[
+            "depth",
+            "--dataset",
+            w,
+            "--sparse",
+            "simulate",
+            "--dense",
+            spec,
+            "--out",
+            out.to_str().unwrap(),
+        ])
+    };
+    let out = depth_with(&format!("onnx:{}:64x36", model.display()), &depth);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
     let set: serde_json::Value =
@@ -44,17 +47,7 @@ fn depth_with_an_onnx_prior() {
     // A file that is not ONNX: the error names it.
     let junk = dir.path().join("junk.onnx");
     std::fs::write(&junk, b"\xff\xfe not protobuf").unwrap();
-    let out = reloc(&[
-        "depth",
-        "--dataset",
-        w,
-        "--sparse",
-        "simulate",
-        "--dense",
-        &format!("onnx:{}", junk.display()),
-        "--out",
-        dir.path().join("d2").to_str().unwrap(),
-    ]);
+    let out = depth_with(&format!("onnx:{}", junk.display()), &dir.path().join("d2"));
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("junk.onnx"));
 }
