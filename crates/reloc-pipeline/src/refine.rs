@@ -328,6 +328,64 @@ pub struct RefineTiming {
     pub retry_refined: usize,
 }
 
+/// Where [`Refiner::retry_from_poses`] starts each open query (`open`: indices into `loc`):
+/// `(position in open, pose)` from its own pose, and from its NN's (a map frame) where that
+/// differs (a model row), so that a model row refines every query its NN's row refines.
+fn retry_starts(
+    map_frames: &[&Frame],
+    loc: &[Localized],
+    open: &[usize],
+) -> Vec<(usize, reloc_geometry::Pose)> {
+    let nn_pose: std::collections::HashMap<&str, reloc_geometry::Pose> = map_frames
+        .iter()
+        .map(|f| (f.name.as_str(), f.pose))
+        .collect();
+    let mut starts = Vec::new();
+    for (o, &i) in open.iter().enumerate() {
+        starts.push((o, loc[i].pose));
+        if let Some(&p) = nn_pose.get(loc[i].nn.as_str()) {
+            if p != loc[i].pose {
+                starts.push((o, p));
+            }
+        }
+    }
+    starts
+}
+
+/// Matching, PnP and refinement seconds.
+type SpentSecs = (f64, f64, f64);
+
+/// Per open query (`n_open` of them), the best of its retries' records (`again`, one per entry
+/// of `starts`): refined before not refined, then the most inliers (ties: the first start, the
+/// row's own pose); and the matching, PnP and refinement seconds its retries spent.
+fn best_retries(
+    starts: &[(usize, reloc_geometry::Pose)],
+    again: Vec<Localized>,
+    n_open: usize,
+) -> Result<(Vec<Option<reloc_refine::Refinement>>, Vec<SpentSecs>)> {
+    let mut best: Vec<Option<reloc_refine::Refinement>> = vec![None; n_open];
+    let mut spent: Vec<SpentSecs> = vec![(0.0, 0.0, 0.0); n_open];
+    for ((o, _), a) in starts.iter().zip(again) {
+        let Some(r) = a.refine else {
+            bail!("refinement: query {} lost its refinement record", a.name);
+        };
+        let s = &mut spent[*o];
+        (s.0, s.1, s.2) = (
+            s.0 + r.matching_secs,
+            s.1 + r.pnp_secs,
+            s.2 + r.refinement_secs,
+        );
+        let better = match &best[*o] {
+            None => true,
+            Some(b) => r.refined && (!b.refined || r.inliers > b.inliers),
+        };
+        if better {
+            best[*o] = Some(r);
+        }
+    }
+    Ok((best, spent))
+}
+
 impl RefineTiming {
     /// Adds another pass's counts and times.
     pub fn merge(&mut self, other: &RefineTiming) {
@@ -794,22 +852,7 @@ impl Refiner {
         }
         let map_frames: Vec<&Frame> = scene.split(Split::Train).collect();
         let map_poses: Vec<reloc_geometry::Pose> = map_frames.iter().map(|f| f.pose).collect();
-        let nn_pose: std::collections::HashMap<&str, reloc_geometry::Pose> = map_frames
-            .iter()
-            .map(|f| (f.name.as_str(), f.pose))
-            .collect();
-        // Each open query from its own pose, and from its NN's where that differs (a model
-        // row): the better of the two kept, so that a model row refines every query its
-        // NN's row refines.
-        let mut candidates: Vec<(usize, reloc_geometry::Pose)> = Vec::new();
-        for (o, &i) in open.iter().enumerate() {
-            candidates.push((o, loc[i].pose));
-            if let Some(&p) = nn_pose.get(loc[i].nn.as_str()) {
-                if p != loc[i].pose {
-                    candidates.push((o, p));
-                }
-            }
-        }
+        let candidates = retry_starts(&map_frames, loc, &open);
         let k = cfg.top_k.max(1);
         let lists: Vec<Vec<usize>> = candidates
             .iter()
@@ -832,28 +875,7 @@ impl Refiner {
         timing.pnp_secs += t.pnp_secs;
         timing.refinement_secs += t.refinement_secs;
         timing.retried += open.len();
-        // Per open query: its candidates' records, the refined one with the most inliers first
-        // (ties: its own pose's).
-        let mut best: Vec<Option<reloc_refine::Refinement>> = vec![None; open.len()];
-        let mut spent = vec![(0.0, 0.0, 0.0); open.len()];
-        for ((o, _), a) in candidates.iter().zip(again) {
-            let Some(r) = a.refine else {
-                bail!("refinement: query {} lost its refinement record", a.name);
-            };
-            let s = &mut spent[*o];
-            (s.0, s.1, s.2) = (
-                s.0 + r.matching_secs,
-                s.1 + r.pnp_secs,
-                s.2 + r.refinement_secs,
-            );
-            let better = match &best[*o] {
-                None => true,
-                Some(b) => r.refined && (!b.refined || r.inliers > b.inliers),
-            };
-            if better {
-                best[*o] = Some(r);
-            }
-        }
+        let (best, spent) = best_retries(&candidates, again, open.len())?;
         for ((&i, retry), spent) in open.iter().zip(best).zip(spent) {
             let (Some(before), Some(retry)) = (loc[i].refine.take(), retry) else {
                 bail!(

@@ -49,6 +49,78 @@ pub struct SynthOutcome {
     pub skipped: Vec<String>,
 }
 
+/// What the synthesis jobs of [`write_views`] share.
+struct ViewWriter<'a> {
+    engine: &'a SynthEngine,
+    args: &'a SynthOptions,
+    out: &'a Path,
+    mode: &'a str,
+    /// Contact-sheet rows come from every `sheet_step`-th anchor.
+    sheet_step: usize,
+    progress: &'a dyn Progress,
+}
+
+impl ViewWriter<'_> {
+    /// View `k` of training view `i` (file names from `stem`): synthesised, its image and
+    /// mask written, its records returned.
+    fn write(&self, i: usize, k: usize, stem: &str, bufs: &mut WarpBuffers) -> Result<Made> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(reloc_geometry::seed::mix(
+            self.args.seed,
+            (i * 1000 + k) as u64,
+        ));
+        let s = if self.args.mode == ViewMode::In {
+            self.engine.in_distribution(i, &mut rng, bufs)
+        } else {
+            self.engine.out_of_distribution(i, false, &mut rng, bufs)
+        };
+        let anchor = &self.engine.views[i];
+        let name = format!("{stem}_synth{k:02}");
+        let (w, h) = s.view.rgb.dimensions();
+        fs::save_image(&s.view.rgb, &self.out.join(format!("images/{name}.png")))?;
+        let mask = image::GrayImage::from_fn(w, h, |x, y| {
+            image::Luma([if s.view.mask[(y * w + x) as usize] {
+                255
+            } else {
+                0
+            }])
+        });
+        fs::save_image(&mask, &self.out.join(format!("masks/{name}.png")))?;
+        self.progress.inc();
+        let tiles = (k == 0 && s.usable && i.is_multiple_of(self.sheet_step)).then(|| {
+            vec![
+                anchor.rgb.clone(),
+                s.view.rgb.clone(),
+                mask_image(&s.view.mask, w, h),
+            ]
+        });
+        Ok((
+            FrameRecord {
+                name: name.clone(),
+                image: format!("images/{name}.png"),
+                depth: None,
+                camera: 0,
+                split: Split::Train,
+                sequence: Some(format!("synthetic-{}", self.mode)),
+                world_from_cam: pose_row_major(&s.pose),
+                depth_invalid: None,
+                depth_registration: None,
+            },
+            ViewRecord {
+                name,
+                anchor: anchor.name.clone(),
+                sources: s
+                    .sources
+                    .iter()
+                    .map(|j| self.engine.views[*j].name.clone())
+                    .collect(),
+                filled_fraction: s.view.filled_fraction,
+                usable: s.usable,
+            },
+            tiles,
+        ))
+    }
+}
+
 /// One written view: its manifest record, its provenance, and contact-sheet tiles if chosen.
 type Made = (FrameRecord, ViewRecord, Option<Vec<image::RgbImage>>);
 
@@ -193,64 +265,18 @@ pub fn write_views(
     progress.start(&format!("synthesising ({mode})"), jobs.len() as u64);
     // Contact-sheet rows from anchors spread over the training set.
     let sheet_step = (engine.views.len() / 16).max(1);
+    let writer = ViewWriter {
+        engine: &engine,
+        args,
+        out,
+        mode,
+        sheet_step,
+        progress,
+    };
     let made: Vec<Result<Made>> = jobs
         .par_iter()
         .map_init(WarpBuffers::default, |bufs, &(i, k)| {
-            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(reloc_geometry::seed::mix(
-                args.seed,
-                (i * 1000 + k) as u64,
-            ));
-            let s = if args.mode == ViewMode::In {
-                engine.in_distribution(i, &mut rng, bufs)
-            } else {
-                engine.out_of_distribution(i, false, &mut rng, bufs)
-            };
-            let anchor = &engine.views[i];
-            let stem = stems[i].as_deref().unwrap_or_default();
-            let name = format!("{stem}_synth{k:02}");
-            let (w, h) = s.view.rgb.dimensions();
-            fs::save_image(&s.view.rgb, &out.join(format!("images/{name}.png")))?;
-            let mask = image::GrayImage::from_fn(w, h, |x, y| {
-                image::Luma([if s.view.mask[(y * w + x) as usize] {
-                    255
-                } else {
-                    0
-                }])
-            });
-            fs::save_image(&mask, &out.join(format!("masks/{name}.png")))?;
-            progress.inc();
-            let tiles = (k == 0 && s.usable && i % sheet_step == 0).then(|| {
-                vec![
-                    anchor.rgb.clone(),
-                    s.view.rgb.clone(),
-                    mask_image(&s.view.mask, w, h),
-                ]
-            });
-            Ok((
-                FrameRecord {
-                    name: name.clone(),
-                    image: format!("images/{name}.png"),
-                    depth: None,
-                    camera: 0,
-                    split: Split::Train,
-                    sequence: Some(format!("synthetic-{mode}")),
-                    world_from_cam: pose_row_major(&s.pose),
-                    depth_invalid: None,
-                    depth_registration: None,
-                },
-                ViewRecord {
-                    name,
-                    anchor: anchor.name.clone(),
-                    sources: s
-                        .sources
-                        .iter()
-                        .map(|j| engine.views[*j].name.clone())
-                        .collect(),
-                    filled_fraction: s.view.filled_fraction,
-                    usable: s.usable,
-                },
-                tiles,
-            ))
+            writer.write(i, k, stems[i].as_deref().unwrap_or_default(), bufs)
         })
         .collect();
     progress.finish();
