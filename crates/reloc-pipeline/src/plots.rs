@@ -303,6 +303,147 @@ pub fn lines_png(
     })
 }
 
+/// Ticks for a logarithmic axis over `[lo, hi]` (both positive): the values d x 10^k inside
+/// it with d in 1..=9, thinned to d in {1, 2, 5} and then to d = 1 while there are more than
+/// ten, so that a range narrower than a decade still gets labels.
+fn log_ticks(lo: f64, hi: f64) -> Vec<f64> {
+    let inside = |digits: &[f64]| -> Vec<f64> {
+        let (k0, k1) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
+        (k0..=k1)
+            .flat_map(|k| digits.iter().map(move |d| d * 10f64.powi(k)))
+            // Rounded to the digit, so that labels read 0.2, not 0.20000000000000004.
+            .map(|v| format!("{v:.12e}").parse::<f64>().unwrap_or(v))
+            .filter(|v| *v >= lo && *v <= hi)
+            .collect()
+    };
+    let all = inside(&[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0]);
+    if all.len() <= 10 {
+        return all;
+    }
+    let some = inside(&[1.0, 2.0, 5.0]);
+    if some.len() <= 10 {
+        return some;
+    }
+    inside(&[1.0])
+}
+
+/// A learning curve: one or more `(x, y)` series on logarithmic x and y axes, each point
+/// marked, and `references` (e.g. the NN's error) as dashed horizontal lines in black. Every
+/// `x` and `y` must be positive and finite (a log axis has no place for the others): a plot
+/// error names the series and point otherwise.
+pub fn log_curves_png(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[(String, Vec<(f64, f64)>)],
+    references: &[(String, f64)],
+) -> Result<()> {
+    ensure_font();
+    let plot_err = |message: String| PipelineError::Plot {
+        path: path.to_path_buf(),
+        message,
+    };
+    for (name, pts) in series {
+        if let Some((x, y)) = pts
+            .iter()
+            .find(|(x, y)| !(x.is_finite() && y.is_finite() && *x > 0.0 && *y > 0.0))
+        {
+            return Err(plot_err(format!(
+                "series {name:?}: point ({x}, {y}) cannot go on logarithmic axes"
+            )));
+        }
+    }
+    if let Some((name, y)) = references
+        .iter()
+        .find(|(_, y)| !(y.is_finite() && *y > 0.0))
+    {
+        return Err(plot_err(format!(
+            "reference {name:?}: {y} cannot go on a logarithmic axis"
+        )));
+    }
+    let xs = || series.iter().flat_map(|s| s.1.iter().map(|p| p.0));
+    let ys = || {
+        series
+            .iter()
+            .flat_map(|s| s.1.iter().map(|p| p.1))
+            .chain(references.iter().map(|r| r.1))
+    };
+    let (x0, x1) = (xs().fold(f64::MAX, f64::min), xs().fold(0.0, f64::max));
+    let (y0, y1) = (ys().fold(f64::MAX, f64::min), ys().fold(0.0, f64::max));
+    if x1 <= 0.0 {
+        return Err(plot_err("no points to plot".into()));
+    }
+    // A margin of 15% each side in log space (and a decade where all values are one).
+    let (x0, x1) = if x1 > x0 {
+        (x0 / 1.15, x1 * 1.15)
+    } else {
+        (x0 / 3.0, x0 * 3.0)
+    };
+    let (y0, y1) = if y1 > y0 {
+        (y0 / 1.15, y1 * 1.15)
+    } else {
+        (y0 / 3.0, y0 * 3.0)
+    };
+    draw_png(path, (900, 520), |root| {
+        root.fill(&WHITE).map_err(err(path))?;
+        let mut chart = ChartBuilder::on(root)
+            .caption(title, ("sans-serif", 22))
+            .margin(12)
+            .x_label_area_size(44)
+            .y_label_area_size(64)
+            .build_cartesian_2d(
+                (x0..x1).log_scale().with_key_points(log_ticks(x0, x1)),
+                (y0..y1).log_scale().with_key_points(log_ticks(y0, y1)),
+            )
+            .map_err(err(path))?;
+        chart
+            .configure_mesh()
+            .x_desc(format!("{x_label}, logarithmic"))
+            .y_desc(format!("{y_label}, logarithmic"))
+            .x_label_formatter(&|v| format!("{v}"))
+            .y_label_formatter(&|v| format!("{v}"))
+            .label_style(("sans-serif", 14))
+            .draw()
+            .map_err(err(path))?;
+        for (name, y) in references {
+            chart
+                .draw_series(DashedLineSeries::new(
+                    [(x0, *y), (x1, *y)],
+                    6,
+                    4,
+                    BLACK.stroke_width(1),
+                ))
+                .map_err(err(path))?
+                .label(name.as_str())
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK));
+        }
+        for (k, (name, pts)) in series.iter().enumerate() {
+            let c = PALETTE[k % PALETTE.len()];
+            chart
+                .draw_series(LineSeries::new(pts.iter().copied(), c.stroke_width(2)))
+                .map_err(err(path))?
+                .label(name.as_str())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2))
+                });
+            chart
+                .draw_series(pts.iter().map(|&p| Circle::new(p, 4, c.filled())))
+                .map_err(err(path))?;
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 14))
+            .draw()
+            .map_err(err(path))?;
+        root.present().map_err(err(path))?;
+        Ok(())
+    })
+}
+
 /// One method's errors for [`error_curves_png`].
 pub struct CurveSeries<'a> {
     pub label: &'a str,
@@ -537,6 +678,57 @@ pub fn birdseye_predictions_png(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Ticks of a log axis: every digit inside a narrow range, 1-2-5 over a few decades.
+    #[test]
+    fn log_ticks_label_narrow_and_wide_ranges() {
+        assert_eq!(log_ticks(2.4, 5.5), vec![3.0, 4.0, 5.0]);
+        assert_eq!(
+            log_ticks(300.0, 800.0),
+            vec![300.0, 400.0, 500.0, 600.0, 700.0, 800.0]
+        );
+        // 300..8000 holds 15 digit ticks: thinned to 1-2-5.
+        assert_eq!(
+            log_ticks(300.0, 8000.0),
+            vec![500.0, 1000.0, 2000.0, 5000.0]
+        );
+        assert_eq!(
+            log_ticks(300.0, 80000.0),
+            vec![500.0, 1000.0, 2000.0, 5000.0, 10000.0, 20000.0, 50000.0]
+        );
+        assert_eq!(log_ticks(0.15, 0.45), vec![0.2, 0.3, 0.4]);
+    }
+
+    /// Two series and a reference on log axes: both series' colours are drawn; a zero (which
+    /// a log axis cannot show) is refused with the series and the point named, not drawn.
+    #[test]
+    fn log_curves_draw_series_and_refuse_zero() {
+        let dir = tempfile::tempdir().unwrap();
+        let png = dir.path().join("l.png");
+        let series = vec![
+            (
+                "real only".to_string(),
+                vec![(400.0, 3.4), (1600.0, 2.95), (6400.0, 2.7)],
+            ),
+            (
+                "OoD".to_string(),
+                vec![(400.0, 3.5), (1600.0, 3.04), (6400.0, 2.6)],
+            ),
+        ];
+        let nn = vec![("the NN".to_string(), 4.77)];
+        log_curves_png(&png, "t", "steps", "median m", &series, &nn).unwrap();
+        let img = image::open(&png).unwrap().to_rgb8();
+        assert_eq!(img.dimensions(), (900, 520));
+        for c in &PALETTE[..2] {
+            assert!(img.pixels().any(|p| p.0 == [c.0, c.1, c.2]));
+        }
+        let bad = vec![("OoD".to_string(), vec![(0.0, 3.0)])];
+        let e = log_curves_png(&png, "t", "steps", "m", &bad, &[]).unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.contains("\"OoD\"") && msg.contains("(0, 3)"), "{msg}");
+        let e = log_curves_png(&png, "t", "s", "m", &series, &[("nn".into(), -1.0)]).unwrap_err();
+        assert!(e.to_string().contains("\"nn\""), "{e}");
+    }
 
     /// Twelve methods, twelve colours; the figure draws every one of them (each colour's pixels
     /// are found in the image) and a dashed row.
