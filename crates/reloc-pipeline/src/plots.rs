@@ -61,6 +61,28 @@ fn err<E: std::fmt::Debug>(path: &Path) -> impl Fn(E) -> PipelineError + '_ {
     }
 }
 
+/// The legend box of every figure with series labels: at `position`, on white, framed, in
+/// 14-pt type.
+fn draw_legend<'a, DB, CT>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    position: SeriesLabelPosition,
+    path: &Path,
+) -> Result<()>
+where
+    DB: DrawingBackend + 'a,
+    CT: plotters::coord::CoordTranslate,
+{
+    chart
+        .configure_series_labels()
+        .position(position)
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(err(path))?;
+    Ok(())
+}
+
 /// Overlaid histograms (as density, so splits of different sizes compare) of several series
 /// over `[lo, hi)` with `bins` bins.
 pub fn histograms_png(
@@ -116,13 +138,8 @@ pub fn histograms_png(
                 .label(*name)
                 .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], c.filled()));
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 14))
-            .draw()
-            .map_err(err(path))?;
+        // plotters' default place for the legend.
+        draw_legend(&mut chart, SeriesLabelPosition::MiddleRight, path)?;
         root.present().map_err(err(path))?;
         Ok(())
     })
@@ -220,13 +237,8 @@ pub fn trajectory_png(path: &Path, title: &str, sets: &[CameraSet]) -> Result<()
                 )
                 .map_err(err(path))?;
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 14))
-            .draw()
-            .map_err(err(path))?;
+        // plotters' default place for the legend.
+        draw_legend(&mut chart, SeriesLabelPosition::MiddleRight, path)?;
         root.present().map_err(err(path))?;
         Ok(())
     })
@@ -291,13 +303,8 @@ pub fn lines_png(
                     PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2))
                 });
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 14))
-            .draw()
-            .map_err(err(path))?;
+        // plotters' default place for the legend.
+        draw_legend(&mut chart, SeriesLabelPosition::MiddleRight, path)?;
         root.present().map_err(err(path))?;
         Ok(())
     })
@@ -431,14 +438,7 @@ pub fn log_curves_png(
                 .draw_series(pts.iter().map(|&p| Circle::new(p, 4, c.filled())))
                 .map_err(err(path))?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 14))
-            .draw()
-            .map_err(err(path))?;
+        draw_legend(&mut chart, SeriesLabelPosition::UpperRight, path)?;
         root.present().map_err(err(path))?;
         Ok(())
     })
