@@ -438,7 +438,8 @@ pub fn log_curves_png(
                 .draw_series(pts.iter().map(|&p| Circle::new(p, 4, c.filled())))
                 .map_err(err(path))?;
         }
-        draw_legend(&mut chart, SeriesLabelPosition::UpperRight, path)?;
+        // Between the curves (low) and the NN's line (high), where neither is drawn.
+        draw_legend(&mut chart, SeriesLabelPosition::MiddleRight, path)?;
         root.present().map_err(err(path))?;
         Ok(())
     })
