@@ -334,8 +334,16 @@ fn log_ticks(lo: f64, hi: f64) -> Vec<f64> {
     inside(&[1.0])
 }
 
+/// Colours of [`log_curves_png`]'s reference lines, in order: black, then greys, none of them
+/// in [`PALETTE`]'s first entries that the series take.
+const REFERENCE_COLOURS: [RGBColor; 3] = [
+    RGBColor(0, 0, 0),
+    RGBColor(136, 136, 136),
+    RGBColor(200, 200, 200),
+];
+
 /// A learning curve: one or more `(x, y)` series on logarithmic x and y axes, each point
-/// marked, and `references` (e.g. the NN's error) as dashed horizontal lines in black. Every
+/// marked, and `references` (e.g. the NN's error) as dashed horizontal lines, black then grey. Every
 /// `x` and `y` must be positive and finite (a log axis has no place for the others): a plot
 /// error names the series and point otherwise.
 pub fn log_curves_png(
@@ -413,17 +421,20 @@ pub fn log_curves_png(
             .label_style(("sans-serif", 14))
             .draw()
             .map_err(err(path))?;
-        for (name, y) in references {
+        for (k, (name, y)) in references.iter().enumerate() {
+            let c = REFERENCE_COLOURS[k % REFERENCE_COLOURS.len()];
             chart
                 .draw_series(DashedLineSeries::new(
                     [(x0, *y), (x1, *y)],
                     6,
                     4,
-                    BLACK.stroke_width(1),
+                    c.stroke_width(2),
                 ))
                 .map_err(err(path))?
                 .label(name.as_str())
-                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK));
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2))
+                });
         }
         for (k, (name, pts)) in series.iter().enumerate() {
             let c = PALETTE[k % PALETTE.len()];
