@@ -11,10 +11,11 @@
 //! Usage: `learning_curve TABLE.tsv OUT_PREFIX X_LABEL` writes `OUT_PREFIX_m.png` and
 //! `OUT_PREFIX_deg.png`. A malformed line is an error naming the file and the line.
 
-use std::collections::BTreeMap;
 use std::process::ExitCode;
 
 type Series = Vec<(String, Vec<(f64, f64)>)>;
+/// A point of the table: x, median metres, median degrees.
+type Point = (f64, f64, f64);
 
 /// Per series in first-seen order, `(x, median m)` and `(x, median °)`; references apart.
 struct Table {
@@ -25,8 +26,8 @@ struct Table {
 
 fn read_table(path: &str) -> Result<Table, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{path}: {e}"))?;
-    let mut order: Vec<String> = Vec::new();
-    let mut points: BTreeMap<String, Vec<(f64, f64, f64)>> = BTreeMap::new();
+    // Per series in first-seen order, its `(x, m, deg)` points.
+    let mut points: Vec<(String, Vec<Point>)> = Vec::new();
     let mut references = Vec::new();
     for (n, line) in text.lines().enumerate().skip(1) {
         let at = |what: &str| format!("{path}:{}: {what}: {line:?}", n + 1);
@@ -49,18 +50,14 @@ fn read_table(path: &str) -> Result<Table, String> {
             continue;
         }
         let x = num("x", x)?;
-        if !points.contains_key(name) {
-            order.push(name.to_string());
+        match points.iter_mut().find(|(n, _)| n == name) {
+            Some((_, pts)) => pts.push((x, m, deg)),
+            None => points.push((name.to_string(), vec![(x, m, deg)])),
         }
-        points
-            .entry(name.to_string())
-            .or_default()
-            .push((x, m, deg));
     }
     let mut metres = Vec::new();
     let mut degrees = Vec::new();
-    for name in order {
-        let mut pts = points.remove(&name).unwrap_or_default();
+    for (name, mut pts) in points {
         pts.sort_by(|a, b| a.0.total_cmp(&b.0));
         metres.push((name.clone(), pts.iter().map(|p| (p.0, p.1)).collect()));
         degrees.push((name, pts.iter().map(|p| (p.0, p.2)).collect()));

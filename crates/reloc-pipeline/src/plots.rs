@@ -343,9 +343,9 @@ const REFERENCE_COLOURS: [RGBColor; 3] = [
 ];
 
 /// A learning curve: one or more `(x, y)` series on logarithmic x and y axes, each point
-/// marked, and `references` (e.g. the NN's error) as dashed horizontal lines, black then grey. Every
-/// `x` and `y` must be positive and finite (a log axis has no place for the others): a plot
-/// error names the series and point otherwise.
+/// marked, and `references` (e.g. the NN's error) as dashed horizontal lines, black then grey.
+/// Every `x` and `y` must be positive and finite (a log axis has no place for the others): a
+/// plot error names the series and point otherwise.
 pub fn log_curves_png(
     path: &Path,
     title: &str,
